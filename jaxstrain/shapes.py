@@ -1,0 +1,163 @@
+"""The paper's test shapes as `ParametricSurface`s, each with its dimensions as arguments.
+
+Parameter conventions: `st` in `[0,1]^2`. Tubes (cylinders, spheres by
+longitude) are periodic in `s` (around) with `t` along the axis. Units are
+whatever the dimensions are given in.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from ._surface import ParametricSurface, reparameterize
+
+TWO_PI = 2.0 * jnp.pi
+
+
+def plane_patch(width: float = 1.0, height: float = 1.0) -> ParametricSurface:
+    """Flat rectangle `(width * s, height * t, 0)`."""
+
+    def fn(st):
+        return jnp.stack([width * st[0], height * st[1], jnp.zeros_like(st[0])])
+
+    return ParametricSurface(fn)
+
+
+def cylinder(radius: float = 1.0, length: float = 2.0) -> ParametricSurface:
+    """Open cylinder about z: `(R cos 2 pi s, R sin 2 pi s, L t)`, periodic in `s`.
+
+    A cylinder stretched by `a` radially and `b` axially is `cylinder(a*R, b*L)`.
+    """
+
+    def fn(st):
+        a = TWO_PI * st[0]
+        return jnp.stack([radius * jnp.cos(a), radius * jnp.sin(a), length * st[1]])
+
+    return ParametricSurface(fn, periodic_s=True)
+
+
+def bent_cylinder(radius: float = 1.0, length: float = 2.0, bend_radius: float = 3.0) -> ParametricSurface:
+    """A cylinder of centreline length `length` bent into a torus section of centreline radius `bend_radius`.
+
+    The ring at `t = 0` coincides with that of `cylinder(radius, length)`; the
+    bend is in the x-z plane, outer side at `s = 0`. Compared with the straight
+    cylinder the axial stretch is `1 + (radius / bend_radius) cos(2 pi s)` and the
+    circumferential stretch 1.
+    """
+
+    def fn(st):
+        alpha = TWO_PI * st[0]
+        theta = length * st[1] / bend_radius
+        rho = bend_radius + radius * jnp.cos(alpha)
+        return jnp.stack(
+            [rho * jnp.cos(theta) - bend_radius, radius * jnp.sin(alpha), rho * jnp.sin(theta)]
+        )
+
+    return ParametricSurface(fn, periodic_s=True)
+
+
+def twisted_cylinder(radius: float = 1.0, length: float = 2.0, twist: float = 0.5) -> ParametricSurface:
+    """A cylinder whose rings turn by `twist * t` radians: simple shear `gamma = radius * twist / length`."""
+
+    def fn(st):
+        a = TWO_PI * st[0] + twist * st[1]
+        return jnp.stack([radius * jnp.cos(a), radius * jnp.sin(a), length * st[1]])
+
+    return ParametricSurface(fn, periodic_s=True)
+
+
+def bent_twisted_cylinder(
+    radius: float = 1.0, length: float = 2.0, bend_radius: float = 3.0, twist: float = 0.5
+) -> ParametricSurface:
+    """Paper Fig. 9: the cylinder twisted by `twist` radians end to end, then bent."""
+    bent = bent_cylinder(radius, length, bend_radius).fn
+
+    def fn(st):
+        return bent(jnp.stack([st[0] + twist * st[1] / TWO_PI, st[1]]))
+
+    return ParametricSurface(fn, periodic_s=True)
+
+
+def _sphere_point(st, axes):
+    lon = TWO_PI * st[0]
+    colat = jnp.pi * st[1]
+    return jnp.stack(
+        [
+            axes[0] * jnp.sin(colat) * jnp.cos(lon),
+            axes[1] * jnp.sin(colat) * jnp.sin(lon),
+            axes[2] * jnp.cos(colat),
+        ]
+    )
+
+
+def sphere(radius: float = 1.0) -> ParametricSurface:
+    """Sphere by longitude `s` (periodic) and colatitude `pi t`. The poles `t = 0, 1` are singular."""
+    return ParametricSurface(lambda st: _sphere_point(st, (radius, radius, radius)), periodic_s=True)
+
+
+def ellipsoid(a: float = 1.0, b: float = 1.0, c: float = 1.0) -> ParametricSurface:
+    """Ellipsoid `diag(a, b, c)` applied to the unit `sphere()`, same parameterisation."""
+    return ParametricSurface(lambda st: _sphere_point(st, (a, b, c)), periodic_s=True)
+
+
+def _patch_point(st, extent, axes):
+    x = (2.0 * st[0] - 1.0) * extent
+    y = (2.0 * st[1] - 1.0) * extent
+    d = jnp.stack([x, y, jnp.ones_like(x)])
+    d = d / jnp.linalg.norm(d)
+    return jnp.asarray(axes) * d
+
+
+def sphere_patch(radius: float = 1.0, extent: float = 0.5) -> ParametricSurface:
+    """Cap of the sphere around the north pole (0, 0, radius), regular at the pole.
+
+    Central projection of the square `[-extent, extent]^2` at height 1; the pole
+    is at `st = (0.5, 0.5)`.
+    """
+    return ParametricSurface(lambda st: _patch_point(st, extent, (radius, radius, radius)))
+
+
+def ellipsoid_patch(a: float = 1.0, b: float = 1.0, c: float = 1.0, extent: float = 0.5) -> ParametricSurface:
+    """`diag(a, b, c)` applied to `sphere_patch(1, extent)`: the pole region of an ellipsoid."""
+    return ParametricSurface(lambda st: _patch_point(st, extent, (a, b, c)))
+
+
+def star_sphere(radius: float = 1.0, amplitude: float = 0.2, lobes: int = 6) -> ParametricSurface:
+    """Paper Fig. 1: sphere with radius `R (1 + amplitude cos(lobes * lon) sin^2(colat))`.
+
+    Alternating radial expansion (ridges) and compression (creases) around the
+    equator, smooth at the poles. Same parameterisation as `sphere()`.
+    """
+
+    def fn(st):
+        unit = _sphere_point(st, (1.0, 1.0, 1.0))
+        lon = TWO_PI * st[0]
+        colat = jnp.pi * st[1]
+        r = radius * (1.0 + amplitude * jnp.cos(lobes * lon) * jnp.sin(colat) ** 2)
+        return r * unit
+
+    return ParametricSurface(fn, periodic_s=True)
+
+
+def skew(amount_s: float = 0.08, amount_t: float = 0.05, periodic_s: bool = True):
+    """A smooth reparameterisation `phi` of `[0,1]^2` that is the identity on the rings `t = 0, 1`.
+
+    `phi(s, t) = (s + amount_s sin(pi t) [sin(2 pi s) if not periodic],
+    t + amount_t sin(pi t) sin(2 pi s))`. A bijection while
+    `amount_t < 1/pi` and `amount_s < 1/(2 pi)`; used to build a wrong initial
+    correspondence (paper Fig. 8). Returns a function of one point (2,).
+    """
+
+    def phi(st):
+        s, t = st[0], st[1]
+        bump = jnp.sin(jnp.pi * t)
+        ds = amount_s * bump * (1.0 if periodic_s else jnp.sin(2.0 * jnp.pi * s))
+        dt = amount_t * bump * jnp.sin(2.0 * jnp.pi * s)
+        return jnp.stack([s + ds, t + dt])
+
+    return phi
+
+
+def skewed(surface: ParametricSurface, amount_s: float = 0.08, amount_t: float = 0.05) -> ParametricSurface:
+    """`surface` reparameterised through `skew(...)`: same shape, wrong correspondence."""
+    return reparameterize(surface, skew(amount_s, amount_t, surface.periodic_s))
