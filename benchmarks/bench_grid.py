@@ -1,0 +1,51 @@
+"""Grid-point strain: the three jaxstrain evaluators vs a vectorised NumPy `neighbors` evaluator."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from benchmarks._timing import attach_speedups, measure, row
+from benchmarks.numpy_strain import numpy_grid_strain
+from benchmarks.problems import grid_points, grid_surfaces
+
+NAME = "grid_strain"
+TARGET = {("paper", "float32"): 5e6}  # points/s, issue 2
+FULL = (1_000, 10_000, 100_000, 1_000_000)
+QUICK = (1_000, 10_000)
+TINY = (100,)
+METHODS = ("analytic", "neighbors", "paper")
+
+
+def _one_precision(sizes, precision, repeats, methods=METHODS):
+    from jaxstrain._strain import _strain
+
+    dtype = np.float32 if precision == "float32" else np.float64
+    (ref, dfm), (f, g) = grid_surfaces()
+    rows = []
+    for n in sizes:
+        st = grid_points(n, dtype)
+        st_dev = jnp.asarray(st)
+        kw = {"unit": "points/s", "precision": precision}
+        for method in methods:
+            t = measure(_strain, ref, dfm, st_dev, method, None, 8, repeats=repeats)
+            rows.append(row(NAME, f"jaxstrain {method} (jit)", len(st), t,
+                            target=TARGET.get((method, precision)), **kw))
+        t = measure(numpy_grid_strain, f, g, st, repeats=repeats)
+        err = np.abs(numpy_grid_strain(f, g, st)["E1"]
+                     - np.asarray(_strain(ref, dfm, st_dev, "neighbors", None, 8).E1)).max()
+        rows.append(row(NAME, "numpy neighbors (vectorised)", len(st), t, baseline=True,
+                        max_abs_diff_E=float(err), **kw))
+    return rows
+
+
+def run(mode: str = "full", repeats: int = 7) -> list[dict]:
+    """Rows for float32 and float64 at the sizes of `mode` ("full", "quick"; "tiny": float32 only)."""
+    sizes = {"full": FULL, "quick": QUICK, "tiny": TINY}[mode]
+    # the smoke test ("tiny") skips the slow compiles: paper evaluator, float64
+    rows = _one_precision(sizes, "float32", repeats, METHODS if mode != "tiny" else METHODS[:2])
+    if mode != "tiny":
+        with jax.enable_x64(True):
+            rows += _one_precision(sizes, "float64", repeats)
+    return attach_speedups(rows, "numpy neighbors (vectorised)", "numpy")

@@ -1,0 +1,58 @@
+"""Smoke test of the benchmark suite at tiny sizes: it runs, writes its files, and its baselines agree.
+
+No timed assertions: speed is reported by `python -m benchmarks`, not tested.
+"""
+
+import json
+
+import numpy as np
+import pytest
+
+from benchmarks import bench_grid, bench_mesh
+from benchmarks.numpy_strain import igl_mesh_strain, numpy_mesh_strain
+from benchmarks.problems import RADIAL, tube_mesh
+from benchmarks.run import main, run_suite
+
+
+def test_numpy_and_igl_baselines_agree_with_each_other():
+    V_ref, V_def, F = tube_mesh(300)
+    rng = np.random.default_rng(0)
+    V_def = V_def + 0.01 * rng.standard_normal(V_def.shape)
+    a, b = numpy_mesh_strain(V_ref, V_def, F), igl_mesh_strain(V_ref, V_def, F)
+    for key in ("E1", "E2", "energy", "J"):
+        np.testing.assert_allclose(a[key], b[key], atol=1e-10, err_msg=key)
+    # axial directions: equal up to sign
+    np.testing.assert_allclose(np.abs(np.sum(a["dir1"] * b["dir1"], -1)), 1.0, atol=1e-6)
+
+
+def test_tube_mesh_baseline_has_the_analytic_hoop_strain():
+    V_ref, V_def, F = tube_mesh(2000)
+    E1 = numpy_mesh_strain(V_ref, V_def, F)["E1"]
+    # the twist adds shear, so E1 is at least the hoop strain of a secant polygon
+    assert np.median(E1) > 0.5 * (RADIAL**2 - 1) - 1e-3
+
+
+@pytest.mark.parametrize("bench", [bench_mesh, bench_grid])
+def test_benchmark_rows_are_complete_and_baselines_match(bench):
+    rows = bench.run("tiny", repeats=1)
+    assert "float32" in {r["precision"] for r in rows}
+    for r in rows:
+        assert r["median_s"] > 0 and np.isfinite(r["throughput"])
+        assert r["baseline"] or r["speedup"], r["case"]
+        if "max_abs_diff_E" in r:  # baseline vs jaxstrain on the same input
+            assert r["max_abs_diff_E"] < (1e-3 if r["precision"] == "float32" else 1e-8), r
+
+
+def test_run_suite_writes_table_json_and_plot(tmp_path):
+    lines = []
+    res = run_suite(["mesh_strain"], "tiny", 1, tmp_path, echo=lines.append)
+    data = json.loads((tmp_path / "results.json").read_text())
+    assert data["machine"]["cores_usable"] >= 1 and data["machine"]["jax"]
+    assert len(data["rows"]) == len(res["rows"]) > 0
+    assert (tmp_path / "scaling.png").stat().st_size > 0
+    assert any(line.startswith("| mesh_strain |") for line in "\n".join(lines).splitlines())
+
+
+def test_cli_rejects_unknown_benchmark():
+    with pytest.raises(SystemExit):
+        main(["--only", "no-such-benchmark"])
