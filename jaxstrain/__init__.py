@@ -3,6 +3,7 @@
 from . import shapes as shapes
 from ._field import StrainField as StrainField
 from ._field import strain_from_F as strain_from_F
+from ._gridsurface import GridSurface as GridSurface
 from ._mesh_strain import face_to_vertex as face_to_vertex
 from ._mesh_strain import mesh_strain as mesh_strain
 from ._mesh_strain import mesh_strain_unchecked as mesh_strain_unchecked
