@@ -1,0 +1,460 @@
+"""`jaxstrain demo`: the paper's experiments and the real heart, on embedded defaults.
+
+Every part writes one PNG figure and adds its numbers to `summary.json` in
+the output folder. Nothing is downloaded: the shapes are analytic
+(`jaxstrain.shapes`) and the heart meshes ship with the package
+(`jaxstrain/data/heart-bivme`, Apache-2.0).
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import shapes
+from ._atomic import check_output, write_json
+from ._mesh_strain import face_areas, mesh_strain
+from ._strain import strain
+
+PARTS = ("fig1", "fig8", "fig9", "fig10", "fig12", "heart")
+FIGURES = {
+    "fig1": "fig1_star_sphere.png",
+    "fig8": "fig8_skewed_cylinder.png",
+    "fig9": "fig9_bent_twisted_sliding.png",
+    "fig10": "fig10_pinned_ring.png",
+    "fig12": "fig12_tube_closing_opening.png",
+    "heart": "heart_lv_strain.png",
+}
+SUMMARY = "summary.json"
+DESCRIPTIONS = {
+    "fig1": "paper Fig. 1: sphere deformed into a star shape, principal strains E1, E2",
+    "fig8": "paper Fig. 8: cylinder mapped to itself through a skewed grid, relaxed with rings fixed",
+    "fig9": "paper Fig. 9: bent and twisted cylinder, relaxed with the end rings sliding",
+    "fig10": "paper Fig. 10: as Fig. 9 with the middle ring pinned",
+    "fig12": "paper Fig. 12 analogue: elliptic tube closing and opening, uneven contour sampling",
+    "heart": "real LV endocardium, frame 000 -> 008, exact per-face strain (mesh_strain)",
+}
+
+
+def heart_path(name: str) -> Path:
+    """Path of a shipped heart mesh, e.g. `heart_path("patient1_LV_ENDOCARDIAL_000.obj")`."""
+    return Path(str(importlib.resources.files("jaxstrain") / "data" / "heart-bivme" / name))
+
+
+def heart_frame(frame: int, surface: str = "LV_ENDOCARDIAL") -> Path:
+    """Path of the shipped LV endocardium (or `"EPICARDIAL"`) mesh at a frame number."""
+    return heart_path(f"patient1_{surface}_{frame:03d}.obj")
+
+
+def load_obj(path) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices and triangles of a mesh file, vertex order kept (trimesh, no processing)."""
+    import trimesh
+
+    mesh = trimesh.load(str(path), process=False, force="mesh")
+    return np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64)
+
+
+def relax_available() -> bool:
+    """Whether the relaxation engine (`jaxstrain.relax`) is present in this build."""
+    import jaxstrain
+
+    return hasattr(jaxstrain, "relax")
+
+
+def _stats(x) -> dict:
+    x = np.asarray(x, float)
+    return {
+        "min": float(np.min(x)),
+        "max": float(np.max(x)),
+        "mean": float(np.mean(x)),
+        "median": float(np.median(x)),
+        "std": float(np.std(x)),
+    }
+
+
+def _fields(field) -> dict:
+    return {k: np.asarray(getattr(field, k)) for k in ("E1", "E2", "energy")}
+
+
+def _grid(ns: int, nt: int, periodic_s: bool, t_margin: float = 0.0) -> np.ndarray:
+    s = np.arange(ns) / (ns if periodic_s else ns - 1)
+    t = np.linspace(t_margin, 1.0 - t_margin, nt)
+    return np.stack(np.meshgrid(s, t, indexing="ij"), axis=-1)
+
+
+# --------------------------------------------------------------------------- parts
+
+
+def part_fig1(out: Path, quick: bool, progress: bool) -> dict:
+    """Sphere -> star-shaped sphere: analytic E1, E2 on a longitude/colatitude grid."""
+    from ._plot import save_figure, surface_strain_figure
+
+    ns, nt = (48, 24) if quick else (120, 60)
+    reference, deformed = shapes.sphere(1.0), shapes.star_sphere(1.0, amplitude=0.2, lobes=6)
+    st = _grid(ns, nt, periodic_s=True, t_margin=0.01)  # the poles are singular points of (s, t)
+    field = strain(reference, deformed, jnp.asarray(st))
+    fields = _fields(field)
+    eq = int(np.argmin(np.abs(st[0, :, 1] - 0.5)))
+    ridge = 0  # cos(6 * 2 pi s) = 1 at s = 0: radius 1.2
+    crease = int(np.argmin(np.abs(st[:, 0, 0] - 1.0 / 12.0)))  # radius 0.8
+    fig = surface_strain_figure(
+        st,
+        np.asarray(deformed(jnp.asarray(st))),
+        fields,
+        periodic_s=True,
+        title="Fig. 1: sphere (radius 1) -> star shape (6 lobes, amplitude 0.2), analytic strain",
+    )
+    path = out / FIGURES["fig1"]
+    save_figure(fig, path)
+    return {
+        "grid": [ns, nt],
+        "E1": _stats(fields["E1"]),
+        "E2": _stats(fields["E2"]),
+        "equator_ridge": {
+            "E1": float(fields["E1"][ridge, eq]),
+            "E2": float(fields["E2"][ridge, eq]),
+        },
+        "equator_crease": {
+            "E1": float(fields["E1"][crease, eq]),
+            "E2": float(fields["E2"][crease, eq]),
+        },
+        "expected_ridge_circumferential": (1.2**2 - 1) / 2,
+        "expected_crease_circumferential": (0.8**2 - 1) / 2,
+        "figures": [str(path)],
+    }
+
+
+def part_heart(out: Path, quick: bool, progress: bool) -> dict:
+    """LV endocardium 000 -> 008: exact per-face strain, same connectivity."""
+    from ._plot import mesh_strain_figure, save_figure
+
+    V0, F = load_obj(heart_frame(0))
+    V8, F8 = load_obj(heart_frame(8))
+    if not np.array_equal(F, F8):
+        raise ValueError("heart frames 000 and 008 do not share connectivity")
+    field = mesh_strain(V0, V8, F)
+    area0 = face_areas(V0, F)
+    E1, E2, J = (np.asarray(x) for x in (field.E1, field.E2, field.J))
+    uv = _heart_uv(V0, F)
+    fig = mesh_strain_figure(
+        V8,
+        F,
+        {"E1": E1, "E2": E2},
+        uv=uv,
+        title="LV endocardium, end-diastole (frame 000) -> end-systole (frame 008), per-face Green strain\n(colour range: 99th percentile of |E|)",
+    )
+    path = out / FIGURES["heart"]
+    save_figure(fig, path)
+    return {
+        "vertices": int(V0.shape[0]),
+        "faces": int(F.shape[0]),
+        "units_input": "mm",
+        "E1": _stats(E1),
+        "E2": _stats(E2),
+        "area_weighted_mean_J": float(np.sum(area0 * J) / np.sum(area0)),
+        "total_area_ratio": float(face_areas(V8, F).sum() / area0.sum()),
+        "fraction_faces_E2_negative": float(np.mean(E2 < 0)),
+        "parameter_domain_view": uv is not None,
+        "figures": [str(path)],
+    }
+
+
+def _heart_uv(V, F):
+    """Periodic-strip parameterisation of the tube, when `MeshSurface` is available."""
+    import jaxstrain
+
+    if not hasattr(jaxstrain, "MeshSurface"):
+        return None
+    surface = jaxstrain.MeshSurface(V, F)
+    uv = getattr(surface, "uv", None)
+    return None if uv is None else np.asarray(uv)
+
+
+def _relax_part(
+    out: Path,
+    key: str,
+    reference,
+    deformed,
+    grid,
+    *,
+    boundary: str,
+    pins=None,
+    levels=None,
+    progress: bool,
+    title: str,
+) -> tuple[dict, object]:
+    """Run `relax`, draw before/after, and return (numbers, result)."""
+    import jaxstrain
+
+    from ._plot import relax_figure, save_figure
+
+    kwargs = {"grid": tuple(grid), "boundary": boundary, "progress": progress, "throw": False}
+    if pins is not None:
+        kwargs["pins"] = pins
+    if levels is not None:
+        kwargs["levels"] = levels
+    t0 = time.perf_counter()
+    result = jaxstrain.relax(reference, deformed, **kwargs)
+    seconds = time.perf_counter() - t0
+    st = np.asarray(result.st)
+    before, after = _fields(result.strain_before), _fields(result.strain_after)
+    fig = relax_figure(
+        st,
+        np.asarray(deformed(jnp.asarray(st))),
+        np.asarray(result.def_points),
+        before,
+        after,
+        phi_before=st,
+        phi_after=np.asarray(result.phi),
+        periodic_s=reference.periodic_s,
+        title=title,
+    )
+    path = out / FIGURES[key]
+    save_figure(fig, path)
+    iterations = np.asarray(result.iterations).tolist()
+    numbers = {
+        "grid": list(grid),
+        "boundary": boundary,
+        "relax_seconds": seconds,
+        "iterations": iterations,
+        "converged": bool(np.asarray(result.converged)),
+        "energy_before": _stats(before["energy"]),
+        "energy_after": _stats(after["energy"]),
+        "E1_after": _stats(after["E1"]),
+        "E2_after": _stats(after["E2"]),
+        "variation_ratio_before_over_after": _variation(before) / max(_variation(after), 1e-300),
+        "figures": [str(path)],
+    }
+    return numbers, result
+
+
+def _variation(fields) -> float:
+    """Spread of the principal strains over the grid: std(E1) + std(E2) (dimensionless)."""
+    return float(np.std(fields["E1"]) + np.std(fields["E2"]))
+
+
+def part_fig8(out: Path, quick: bool, progress: bool) -> dict:
+    """Cylinder to itself through a skewed grid, rings fixed: relaxes back to the identity."""
+    radius = 1.0
+    reference = shapes.cylinder(radius, 2.0)
+    deformed = shapes.skewed(reference, 0.08, 0.05)
+    grid = (16, 12) if quick else (24, 20)
+    numbers, result = _relax_part(
+        out,
+        "fig8",
+        reference,
+        deformed,
+        grid,
+        boundary="fixed",
+        progress=progress,
+        title="Fig. 8: cylinder mapped to itself through a skewed grid; relaxed, rings fixed",
+    )
+    err = np.linalg.norm(np.asarray(result.def_points) - np.asarray(result.ref_points), axis=-1)
+    numbers["max_point_error_over_radius"] = float(err.max() / radius)
+    return numbers
+
+
+def _bent_twisted():
+    return shapes.cylinder(1.0, 2.0), shapes.skewed(
+        shapes.bent_twisted_cylinder(1.0, 2.0, 3.0, 0.6)
+    )
+
+
+def _outer_inner(result, bend_radius: float = 3.0) -> dict:
+    """Mean strain energy on the outer and inner halves of the bend (after relaxation)."""
+    p = np.asarray(result.def_points)
+    rho = np.hypot(p[..., 0] + bend_radius, p[..., 2])  # distance from the bend axis
+    energy = np.asarray(result.strain_after.energy)
+    return {
+        "mean_energy_outer": float(energy[rho > bend_radius].mean()),
+        "mean_energy_inner": float(energy[rho < bend_radius].mean()),
+    }
+
+
+def part_fig9(out: Path, quick: bool, progress: bool) -> dict:
+    """Bent + twisted cylinder, rings sliding: strain spreads, outer side of the bend carries more."""
+    reference, deformed = _bent_twisted()
+    grid = (16, 12) if quick else (24, 20)
+    numbers, result = _relax_part(
+        out,
+        "fig9",
+        reference,
+        deformed,
+        grid,
+        boundary="slide",
+        progress=progress,
+        title="Fig. 9: bent (radius 3) and twisted (0.6 rad) cylinder; relaxed, end rings sliding",
+    )
+    numbers.update(_outer_inner(result))
+    return numbers
+
+
+def part_fig10(out: Path, quick: bool, progress: bool) -> dict:
+    """As Fig. 9 with the middle ring pinned: the ring stays, both halves relax."""
+    reference, deformed = _bent_twisted()
+    grid = (16, 13) if quick else (24, 21)  # odd nt: a grid ring at t = 0.5
+    ns = grid[0]
+    pins = np.stack([np.arange(ns) / ns, np.full(ns, 0.5)], axis=-1)
+    numbers, result = _relax_part(
+        out,
+        "fig10",
+        reference,
+        deformed,
+        grid,
+        boundary="slide",
+        pins=pins,
+        progress=progress,
+        title="Fig. 10: as Fig. 9 with the middle ring (t = 0.5) pinned",
+    )
+    st, phi = np.asarray(result.st), np.asarray(result.phi)
+    mid = int(np.argmin(np.abs(st[0, :, 1] - 0.5)))
+    d = phi[:, mid] - st[:, mid]
+    d[:, 0] = (d[:, 0] + 0.5) % 1.0 - 0.5
+    numbers["pinned_ring_max_parameter_motion"] = float(np.abs(d).max())
+    numbers.update(_outer_inner(result))
+    return numbers
+
+
+def tube_closing_opening(closing: float = 0.6, uneven: float = 0.06):
+    """Fig. 12 analogue: an elliptic tube (reference) and the same tube closing in the middle.
+
+    Reference: radius 1 circles along z in [0, 2] whose cross-section opens
+    from a circle to an ellipse 1.3 x 0.8. Deformed: the minor axis closes by
+    `closing` in the middle (`b(t) = 0.8 (1 - closing sin(pi t))` there) while
+    the ends open. Its contours are sampled unevenly in angle (`uneven`), as a
+    contour-based segmentation would: the initial correspondence carries
+    strain that is not in the shape change. Returns `(reference, deformed)`.
+    """
+    from ._surface import ParametricSurface
+
+    two_pi = 2.0 * jnp.pi
+
+    def ref(st):
+        a = two_pi * st[0]
+        ax, by = 1.0 + 0.3 * st[1], 1.0 - 0.2 * st[1]
+        return jnp.stack([ax * jnp.cos(a), by * jnp.sin(a), 2.0 * st[1]])
+
+    def deformed(st):
+        s, t = st[0], st[1]
+        a = two_pi * (s + uneven * jnp.sin(2 * two_pi * s) * (0.5 + t))
+        ax = (1.0 + 0.3 * t) * (1.0 + 0.15 * jnp.sin(jnp.pi * t))
+        by = (1.0 - 0.2 * t) * (1.0 - closing * jnp.sin(jnp.pi * t))
+        return jnp.stack([ax * jnp.cos(a), by * jnp.sin(a), 2.0 * t * (1.0 + 0.1 * t)])
+
+    return ParametricSurface(ref, periodic_s=True), ParametricSurface(deformed, periodic_s=True)
+
+
+def part_fig12(out: Path, quick: bool, progress: bool) -> dict:
+    """Tube closing and opening from an uneven contour sampling: hot spots removed."""
+    reference, deformed = tube_closing_opening()
+    grid = (20, 12) if quick else (32, 20)
+    numbers, _ = _relax_part(
+        out,
+        "fig12",
+        reference,
+        deformed,
+        grid,
+        boundary="slide",
+        progress=progress,
+        title="Fig. 12 analogue: elliptic tube closing in the middle, uneven contour sampling; "
+        "relaxed, rings sliding",
+    )
+    return numbers
+
+
+RUNNERS: dict[str, Callable[[Path, bool, bool], dict]] = {
+    "fig1": part_fig1,
+    "fig8": part_fig8,
+    "fig9": part_fig9,
+    "fig10": part_fig10,
+    "fig12": part_fig12,
+    "heart": part_heart,
+}
+NEEDS_RELAX = {"fig8", "fig9", "fig10", "fig12"}
+
+
+def outputs(out, parts=PARTS) -> list[Path]:
+    """The files a demo run over `parts` writes into `out`."""
+    out = Path(out)
+    return [out / FIGURES[p] for p in parts] + [out / SUMMARY]
+
+
+def run_demo(
+    out="jaxstrain-demo",
+    *,
+    overwrite: bool = False,
+    quick: bool = False,
+    parts=PARTS,
+    progress: bool = False,
+    log: Callable[[str], None] | None = None,
+) -> dict:
+    """Run the demo parts, write their figures and `summary.json` into `out`; return the summary.
+
+    **Arguments:**
+
+    - `out`: output folder (created if missing).
+    - `overwrite`: replace existing demo outputs; otherwise an existing one
+      raises `FileExistsError` before anything runs.
+    - `quick`: smaller grids (for tests; same code paths).
+    - `parts`: a subset of `PARTS`.
+    - `progress`: progress bars (parts and relaxation iterations) on stderr.
+    - `log`: called with one line per finished part.
+
+    **Returns:** the summary dict (also written to `out/summary.json`): per part
+    its numbers, figure paths and seconds; parts that need an engine piece this
+    build lacks are listed under `"skipped"` with the reason.
+    """
+    parts = list(parts)
+    unknown = [p for p in parts if p not in PARTS]
+    if unknown:
+        raise ValueError(f"unknown demo part(s) {unknown}; choose from {list(PARTS)}")
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{out}: --out must be a folder, but a file of that name exists")
+    for path in outputs(out, parts):
+        check_output(path, overwrite)
+    out.mkdir(parents=True, exist_ok=True)
+    has_relax = relax_available()
+    summary: dict = {
+        "out": str(out.resolve()),
+        "quick": quick,
+        "dtype": str(jnp.result_type(float)),
+        "backend": jax.default_backend(),
+        "conventions": {
+            "map": "reference -> deformed",
+            "principal_strains": "Green-Lagrange, E1 >= E2, dimensionless, positive = stretch",
+            "energy": "E1^2 + E2^2",
+        },
+        "parts": {},
+        "skipped": {},
+    }
+    from tqdm.auto import tqdm
+
+    bar = tqdm(parts, desc="jaxstrain demo", disable=not progress, unit="part")
+    t_all = time.perf_counter()
+    for key in bar:
+        bar.set_postfix_str(key)
+        if key in NEEDS_RELAX and not has_relax:
+            summary["skipped"][key] = "needs jaxstrain.relax, which this build does not have yet"
+            if log:
+                log(f"{key}: skipped (jaxstrain.relax not available)")
+            continue
+        t0 = time.perf_counter()
+        numbers = RUNNERS[key](out, quick, progress and key in NEEDS_RELAX)
+        numbers["seconds"] = time.perf_counter() - t0
+        numbers["description"] = DESCRIPTIONS[key]
+        summary["parts"][key] = numbers
+        if log:
+            log(
+                f"{key}: {DESCRIPTIONS[key]} -> {numbers['figures'][0]} ({numbers['seconds']:.1f} s)"
+            )
+    summary["seconds"] = time.perf_counter() - t_all
+    summary["summary_json"] = str(out / SUMMARY)
+    write_json(out / SUMMARY, summary, overwrite=True)
+    return summary
