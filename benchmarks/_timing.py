@@ -22,12 +22,13 @@ def block(out):
     return out
 
 
-def measure(fn, *args, repeats: int = 7, min_time: float = 0.2, budget: float = 20.0) -> dict:
+def measure(fn, *args, repeats: int = 7, min_time: float = 0.2, budget: float = 20.0,
+            min_calls: int = 3) -> dict:
     """Median wall time of `fn(*args)` after one warm-up call.
 
     Runs at least `repeats` timed calls (and more, up to 5x, while their total
     is under `min_time` s, so tiny sizes are not one-sample noise), but stops
-    after 3 calls once `budget` s are spent (huge sizes).
+    after `min_calls` calls once `budget` s are spent (huge sizes).
 
     **Returns:** `{"median_s", "min_s", "times_s", "warmup_s"}`.
     """
@@ -43,7 +44,7 @@ def measure(fn, *args, repeats: int = 7, min_time: float = 0.2, budget: float = 
         times.append(dt)
         total += dt
         n = len(times)
-        if n >= 3 and total + warm > budget:
+        if n >= min_calls and total + warm > budget:
             break
         if n >= repeats and (total >= min_time or n >= 5 * repeats):
             break

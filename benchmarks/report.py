@@ -31,8 +31,9 @@ def table(rows: list[dict]) -> str:
             tgt_s = f"<= {_time(tgt)}: {'met' if r['median_s'] <= tgt else 'MISSED'}"
         else:
             tgt_s = f">= {_si(tgt)}: {'met' if r['throughput'] >= tgt else 'MISSED'}"
+        size = f"{r['size']:,}" + (f" ({r['x']:,} {r['x_label']})" if "x_label" in r else "")
         lines.append(
-            f"| {r['benchmark']} | {r['case']} | {r['precision']} | {r['size']:,} | "
+            f"| {r['benchmark']} | {r['case']} | {r['precision']} | {size} | "
             f"{_time(r['median_s'])} | {_si(r['throughput'])} {r['unit']} | {sp} | {tgt_s} |"
         )
     return "\n".join(lines)
@@ -57,13 +58,14 @@ def plot(path: Path, rows: list[dict], machine: dict) -> None:
         sub = [r for r in rows if r["benchmark"] == bench]
         cases = list(dict.fromkeys(r["case"] for r in sub))
         for key in dict.fromkeys((r["case"], r["precision"]) for r in sub):
-            pts = sorted((r["size"], r["throughput"]) for r in sub if (r["case"], r["precision"]) == key)
+            pts = sorted((r.get("x", r["size"]), r["throughput"]) for r in sub
+                         if (r["case"], r["precision"]) == key)
             x, y = zip(*pts, strict=True)
             ax.loglog(x, y, "o-" if key[1] == "float32" else "s--", ms=3, lw=1,
                       color=f"C{cases.index(key[0]) % 10}",
                       label=f"{key[0]} [{key[1][5:]}]")
         ax.set_title(bench, fontsize=9)
-        ax.set_xlabel("size")
+        ax.set_xlabel(sub[0].get("x_label", "size"))
         ax.set_ylabel(sub[0]["unit"])
         ax.grid(True, which="both", lw=0.3)
         ax.legend(fontsize=5.5)
