@@ -1,0 +1,283 @@
+"""Triangle (or quad) meshes as surfaces on the parameter domain: `MeshSurface`."""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Bool, Float, Int
+
+from ._locate import TriangleGrid, build_grid
+from ._mesh_strain import check_mesh
+from ._surface import AbstractSurface, batched
+
+
+def triangulate(V, F) -> np.ndarray:
+    """Split quads (#F by 4) into two triangles each, along the shorter 3D diagonal.
+
+    Triangles (#F by 3) are returned unchanged. The triangles of quad `q` are
+    rows `2q` and `2q + 1`, with the quad's orientation.
+    """
+    F = np.asarray(F)
+    if F.ndim == 2 and F.shape[1] == 4:
+        V = np.asarray(V, dtype=float)
+        if not np.issubdtype(F.dtype, np.integer):
+            F = F.astype(np.int64)
+        if F.size and (F.min() < 0 or F.max() >= len(V)):
+            raise ValueError(
+                f"F has vertex indices out of range [0, {len(V) - 1}]: min {F.min()}, max {F.max()}"
+            )
+        d02 = np.linalg.norm(V[F[:, 0]] - V[F[:, 2]], axis=1)
+        d13 = np.linalg.norm(V[F[:, 1]] - V[F[:, 3]], axis=1)
+        a = np.stack([F[:, [0, 1, 2]], F[:, [0, 2, 3]]], axis=1)
+        b = np.stack([F[:, [0, 1, 3]], F[:, [1, 2, 3]]], axis=1)
+        return np.where((d02 <= d13)[:, None, None], a, b).reshape(-1, 3)
+    return F
+
+
+def unwrap_triangles(uv: np.ndarray, F: np.ndarray, periodic_s: bool):
+    """Per-face UV corners; on a periodic domain seam-crossing faces are unwrapped.
+
+    **Returns:** `(tri_uv, tri_face)`: corners (#T, 3, 2) and the face each row
+    comes from. With `periodic_s`, each face's `s` values are made continuous
+    (differences below 1/2), the face is shifted so its smallest `s` lies in
+    `[0, 1)`, and a copy shifted by -1 is added for faces reaching past `s = 1`.
+    """
+    tri = uv[F].astype(float)  # nf, 3, 2
+    face = np.arange(len(F))
+    if not periodic_s:
+        return tri, face
+    s = tri[..., 0]
+    s = s[:, :1] + (np.mod(s - s[:, :1] + 0.5, 1.0) - 0.5)
+    s = s - np.floor(s.min(axis=1, keepdims=True))
+    tri[..., 0] = s
+    over = s.max(axis=1) > 1.0
+    copy = tri[over].copy()
+    copy[..., 0] -= 1.0
+    return np.concatenate([tri, copy]), np.concatenate([face, face[over]])
+
+
+def signed_areas(tri_uv: np.ndarray) -> np.ndarray:
+    """Signed areas (#T,) of 2D triangles (#T, 3, 2); positive counter-clockwise."""
+    e1 = tri_uv[:, 1] - tri_uv[:, 0]
+    e2 = tri_uv[:, 2] - tri_uv[:, 0]
+    return 0.5 * (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+
+
+def check_uv_triangles(tri_uv: np.ndarray, tri_face: np.ndarray, name: str = "uv") -> None:
+    """Raise `ValueError` for degenerate or flipped UV triangles (orientation by majority)."""
+    area = signed_areas(tri_uv)
+    scale = np.median(np.abs(area)) if area.size else 0.0
+    tiny = np.abs(area) <= 1e-9 * max(scale, np.finfo(float).tiny)
+    if tiny.any():
+        bad = np.unique(tri_face[tiny])
+        raise ValueError(
+            f"{name} gives {bad.size} zero-area (degenerate) triangles in the parameter domain "
+            f"(faces {bad[:5].tolist()}); every face needs a non-degenerate UV triangle"
+        )
+    sign = 1.0 if np.sum(area > 0) >= np.sum(area < 0) else -1.0
+    flipped = np.unique(tri_face[sign * area < 0])
+    if flipped.size:
+        raise ValueError(
+            f"{name} has {flipped.size} flipped triangles (orientation opposite to the majority; "
+            f"faces {flipped[:5].tolist()}): the parameterisation folds over itself"
+        )
+
+
+def check_uv(uv, nv: int, periodic_s: bool, name: str = "uv") -> np.ndarray:
+    """Validate user UV coordinates (#V by 2); returns a float NumPy array (`s` mod 1 if periodic)."""
+    uv = np.asarray(uv)
+    if uv.ndim != 2 or uv.shape != (nv, 2):
+        raise ValueError(f"{name} must have shape (#V, 2) = ({nv}, 2), got {uv.shape}")
+    if not np.issubdtype(uv.dtype, np.number):
+        raise ValueError(f"{name} must be numeric, got dtype {uv.dtype}")
+    uv = uv.astype(float)
+    if not np.all(np.isfinite(uv)):
+        bad = np.flatnonzero(~np.all(np.isfinite(uv), axis=1))
+        raise ValueError(f"{name} has NaN or inf at vertices {bad[:5].tolist()}")
+    tol = 1e-6
+    cols = [1] if periodic_s else [0, 1]
+    for c in cols:
+        lo, hi = uv[:, c].min(), uv[:, c].max()
+        if lo < -tol or hi > 1 + tol:
+            which = "st"[c]
+            raise ValueError(
+                f"{name} {which} values must lie in [0, 1], got min {lo:.6g}, max {hi:.6g}"
+                + (" (s may be any real on a periodic mesh)" if periodic_s else "")
+            )
+    uv = uv.copy()
+    uv[:, 1] = np.clip(uv[:, 1], 0.0, 1.0)
+    if periodic_s:
+        uv[:, 0] = np.mod(uv[:, 0], 1.0)
+    else:
+        uv[:, 0] = np.clip(uv[:, 0], 0.0, 1.0)
+    return uv
+
+
+class MeshSurface(AbstractSurface):
+    """A triangle mesh as a surface `f: [0,1]^2 -> R^3` through per-vertex UV coordinates.
+
+    Evaluating at `st` locates the UV triangle holding `st` (bucket grid, built
+    once, usable under `jit`/`vmap`) and interpolates `V` barycentrically; the
+    Jacobian `[df/ds, df/dt]` is constant per triangle. Two meshes of one object
+    with different vertex counts and connectivity correspond through the
+    parameter domain. All array data (`V`, `F`, `uv`, `grid`) are pytree leaves:
+    pass meshes into `jax.jit`, differentiate with respect to `V`
+    (`eqx.filter_grad`), `jax.vmap` over meshes of equal array shapes (e.g.
+    `with_vertices` of one template).
+
+    **Arguments:**
+
+    - `V`: #V by 3 vertex positions (any length unit).
+    - `F`: #F by 3 triangles, or #F by 4 quads (split into two triangles each,
+      along the shorter diagonal; `self.F` holds the triangles).
+    - `uv`: #V by 2 parameter coordinates in `[0,1]^2` (`s` any real, taken
+      mod 1, when `periodic_s`). `None` computes them (`parameterize`): one
+      boundary loop -> harmonic map onto the unit square; two loops (a tube) ->
+      periodic strip, `t` from loop 0 to loop 1, `s` around.
+    - `periodic_s`: `True` for a tube. With `uv=None`, `None` (default) picks it
+      from the topology; with user `uv` it defaults to `False`.
+    - `resolution`: buckets per side of the location grid (default ~sqrt(#faces)).
+    - `corners`, `t0_vertex`, `weights`: passed on to `parameterize` when `uv=None`.
+
+    Queries outside the UV cover (e.g. `t < 0`, or holes) use the nearest
+    candidate triangle with linear extrapolation; `locate` reports them with
+    `inside=False`.
+    """
+
+    V: Float[Array, "nv 3"]
+    F: Int[Array, "nf 3"]
+    uv: Float[Array, "nv 2"]
+    grid: TriangleGrid
+    periodic_s: bool = eqx.field(static=True)
+
+    def __init__(
+        self,
+        V: Float[Array, "nv 3"],
+        F: Int[Array, "nf 3"],
+        uv: Float[Array, "nv 2"] | None = None,
+        periodic_s: bool | None = None,
+        *,
+        resolution: int | None = None,
+        corners=None,
+        t0_vertex: int | None = None,
+        weights: str = "cotan",
+    ):
+        F = triangulate(V, F)
+        V_np, F_np = check_mesh(V, F, "V", "F")
+        if uv is None:
+            from ._param import parameterize
+
+            uv_np, periodic = parameterize(
+                V_np,
+                F_np,
+                periodic_s=periodic_s,
+                corners=corners,
+                t0_vertex=t0_vertex,
+                weights=weights,
+            )
+        else:
+            periodic = bool(periodic_s) if periodic_s is not None else False
+            uv_np = check_uv(uv, V_np.shape[0], periodic)
+        tri_uv, tri_face = unwrap_triangles(uv_np, F_np, periodic)
+        check_uv_triangles(tri_uv, tri_face, "uv" if uv is not None else "computed uv")
+        dtype = jnp.result_type(float)
+        self.V = jnp.asarray(V_np, dtype=dtype)
+        self.F = jnp.asarray(F_np, dtype=jnp.int32)
+        self.uv = jnp.asarray(uv_np, dtype=dtype)
+        self.grid = build_grid(tri_uv, tri_face, resolution)
+        self.periodic_s = periodic
+
+    # -- single point -------------------------------------------------------
+    def _wrap1(self, st):
+        st = jnp.asarray(st, dtype=self.grid.tri_uv.dtype)
+        if self.periodic_s:
+            st = st.at[0].set(jnp.mod(st[0], 1.0))
+        return st
+
+    def _locate(self, st):
+        st = self._wrap1(st)
+        tri, bary, inside = self.grid.locate(st)
+        return tri, bary, inside
+
+    def _point(self, st):
+        tri, bary, _ = self._locate(st)
+        corners = self.V[self.F[self.grid.tri_id[tri]]]  # 3, 3
+        return bary.astype(corners.dtype) @ corners
+
+    def _jacobian(self, st):
+        tri, _, _ = self._locate(st)
+        c = self.V[self.F[self.grid.tri_id[tri]]]
+        E = jnp.stack([c[1] - c[0], c[2] - c[0]], axis=-1)  # 3, 2
+        return E @ self.grid.tri_inv[tri].astype(E.dtype)
+
+    # -- batched, jitted (eager vmap of the location would dispatch op by op) --
+    def __call__(self, st: Float[Array, "... 2"]) -> Float[Array, "... 3"]:
+        """Points `f(st)`, shape `st.shape[:-1] + (3,)`."""
+        return _points(self, jnp.asarray(st))
+
+    def jacobian(self, st: Float[Array, "... 2"]) -> Float[Array, "... 3 2"]:
+        """Jacobians `[df/ds, df/dt]` (constant per triangle), shape (..., 3, 2)."""
+        return _jacobians(self, jnp.asarray(st))
+
+    def point_and_jacobian(self, st):
+        """`(f(st), Jf(st))` in one pass."""
+        return _points_and_jacobians(self, jnp.asarray(st))
+
+    # -- public -------------------------------------------------------------
+    def locate(
+        self, st: Float[Array, "... 2"]
+    ) -> tuple[Int[Array, "..."], Float[Array, "... 3"], Bool[Array, "..."]]:
+        """Where parameter points fall on the mesh.
+
+        **Returns:** `(face, bary, inside)`: face index into `self.F` (...,),
+        barycentric coordinates (..., 3) with respect to `self.F[face]` (they sum
+        to 1; negative entries mean linear extrapolation), and `inside` (...,),
+        `False` where `st` lies outside the mesh's UV cover (then `face` is the
+        nearest candidate triangle).
+        """
+
+        return _locate_batch(self, jnp.asarray(st))
+
+    @property
+    def n_faces(self) -> int:
+        """Number of triangles."""
+        return self.F.shape[-2]
+
+    def with_vertices(self, V: Float[Array, "nv 3"]) -> MeshSurface:
+        """The same connectivity and UV (so the same correspondence) with new vertex positions.
+
+        Cheap (the location grid is reused) and traceable: use it for frames of
+        a sequence with one connectivity, or inside `jax.grad`/`jax.vmap`.
+        """
+        if not isinstance(V, jax.core.Tracer):
+            V_np = np.asarray(V)
+            if V_np.shape != tuple(self.V.shape):
+                raise ValueError(f"V must have shape {tuple(self.V.shape)}, got {V_np.shape}")
+            check_mesh(V_np, np.asarray(self.F), "V", "F")
+        return eqx.tree_at(lambda m: m.V, self, jnp.asarray(V, dtype=self.V.dtype))
+
+
+@eqx.filter_jit
+def _points(mesh, st):
+    return batched(mesh._point, st)
+
+
+@eqx.filter_jit
+def _jacobians(mesh, st):
+    return batched(mesh._jacobian, st)
+
+
+@eqx.filter_jit
+def _points_and_jacobians(mesh, st):
+    return batched(lambda x: (mesh._point(x), mesh._jacobian(x)), st)
+
+
+@eqx.filter_jit
+def _locate_batch(mesh, st):
+    def one(x):
+        tri, bary, inside = mesh._locate(x)
+        return mesh.grid.tri_id[tri], bary, inside
+
+    return batched(one, st)
