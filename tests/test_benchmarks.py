@@ -56,3 +56,40 @@ def test_run_suite_writes_table_json_and_plot(tmp_path):
 def test_cli_rejects_unknown_benchmark():
     with pytest.raises(SystemExit):
         main(["--only", "no-such-benchmark"])
+
+
+def _numpy_relax_problem(ns=12, nt=8):
+    from benchmarks.problems import grid_surfaces
+    from benchmarks.scipy_relax import NumpyRelax
+
+    (ref, dfm), (f, g) = grid_surfaces()
+    return (ref, dfm), NumpyRelax(f, g, ns, nt)
+
+
+def test_numpy_relax_baseline_makes_the_stretched_cylinder_uniform():
+    from benchmarks.problems import AXIAL, RADIAL
+
+    _, R = _numpy_relax_problem()
+    _, info = R.run()
+    E_exact = ((RADIAL**2 - 1) / 2) ** 2 + ((AXIAL**2 - 1) / 2) ** 2
+    assert info["variation"][-1] < 1e-4 * info["variation"][0]
+    assert abs(info["energy"][-1] - E_exact) < 1e-3 * E_exact
+    assert info["iterations"] < 60
+
+
+def test_numpy_relax_baseline_has_the_same_local_step_as_jaxstrain():
+    import jaxstrain
+
+    if not hasattr(jaxstrain, "relax"):
+        pytest.skip("jaxstrain.relax has not landed")
+    (ref, dfm), R = _numpy_relax_problem()
+    res = jaxstrain.relax(ref, dfm, grid=(R.ns, R.nt), max_iterations=1, throw=False)
+    loc = R.local(R.st.copy())
+    np.testing.assert_allclose(float(res.history.energy[0]), loc["energy"], rtol=1e-4)
+
+
+def test_relax_worker_runs_the_numpy_baseline_in_a_subprocess():
+    from benchmarks.bench_relax import worker
+
+    out = worker({"impl": "numpy", "ns": 8, "nt": 5, "iterations": 2})
+    assert out["iterations"] == 2 and out["time_s"] > 0 and out["maxrss_mb"] > 0
