@@ -72,7 +72,7 @@ def _timing(median, times=None, warm=0.0):
 def _row(case, size, timing, unit="grid points/s", **extra):
     from benchmarks._timing import row
 
-    return row(NAME, case, size, timing, unit=unit, **extra)
+    return row(NAME, case, size, timing, unit=unit, plot=False, **extra)
 
 
 def cold_start(repeats: int) -> dict:
@@ -135,7 +135,7 @@ def _scaling(sides, mode, tik):
             rows.append(_row("numpy/scipy per iteration", n, _timing(nres["time_s"] / k), baseline=True,
                              iterations=k, maxrss_mb=nres["maxrss_mb"]))
     for r in rows:
-        r["benchmark"] = "relax_scaling"
+        r["benchmark"], r["plot"], r["unit"] = "relax_scaling", True, "point-iterations/s"
     x, y = np.log([p[0] for p in per_it]), np.log([p[1] for p in per_it])
     slope = float(np.polyfit(x, y, 1)[0]) if len(per_it) > 1 else math.nan
     for r in rows:

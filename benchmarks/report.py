@@ -50,7 +50,8 @@ def plot(path: Path, rows: list[dict], machine: dict) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    benches = list(dict.fromkeys(r["benchmark"] for r in rows if r.get("unit")))
+    rows = [r for r in rows if r.get("plot", True)]
+    benches = list(dict.fromkeys(r["benchmark"] for r in rows))
     if not benches:
         return
     fig, axes = plt.subplots(1, len(benches), figsize=(4.6 * len(benches), 3.8), squeeze=False)
