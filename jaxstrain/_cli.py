@@ -301,7 +301,10 @@ def cmd_strain(args) -> int:
         except ValueError as err:
             raise InputError(f"{args.reference}: {_one_line(err)}") from err
         try:
-            dfm = MeshSurface(V_def, F_def)
+            if same:  # same connectivity: vertex i <-> vertex i, through the reference UV
+                dfm = MeshSurface(V_def, F_def, uv=ref.uv, periodic_s=ref.periodic_s)
+            else:
+                dfm = MeshSurface(V_def, F_def)
         except ValueError as err:
             raise InputError(f"{args.deformed}: {_one_line(err)}") from err
         if ref.periodic_s != dfm.periodic_s:
@@ -330,6 +333,7 @@ def cmd_strain(args) -> int:
             F_ref,
             faces,
             uv=uv,
+            surface="deformed" if method == "faces" else "reference",
             title=f"{Path(args.reference).name} -> {Path(args.deformed).name}",
         )
         save_figure(fig, Path(args.figure))

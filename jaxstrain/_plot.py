@@ -109,10 +109,15 @@ def plot_domain(ax, st, values, norm, cmap, *, phi=None, periodic_s: bool = Fals
     """
     st = np.asarray(st, float)
     v = np.asarray(values, float)
+    if periodic_s:  # close the seam: the column s = 1 repeats s = 0
+        st = np.concatenate([st, st[:1] + np.array([1.0, 0.0])], axis=0)
+        v = np.concatenate([v, v[:1]], axis=0)
     mesh = ax.pcolormesh(st[..., 0], st[..., 1], v, norm=norm, cmap=cmap, shading="gouraud")
     if phi is not None:
-        p = np.asarray(phi, float)
-        if periodic_s:
+        p = np.array(phi, float)
+        if periodic_s:  # unwrap s relative to the grid, then close the seam
+            base = st[:-1, :, 0]
+            p[..., 0] = base + (p[..., 0] - base + 0.5) % 1.0 - 0.5
             p = np.concatenate([p, p[:1] + np.array([1.0, 0.0])], axis=0)
         kw = dict(color="k", lw=0.3, alpha=0.6)
         for i in range(p.shape[0]):
@@ -231,10 +236,12 @@ def surface_strain_figure(
     return fig
 
 
-def mesh_strain_figure(V, F, fields: dict, *, uv=None, title: str = "", view=(15, -60)):
+def mesh_strain_figure(
+    V, F, fields: dict, *, uv=None, title: str = "", view=(15, -60), surface: str = "deformed"
+):
     """Per-face E1, E2 on a triangle mesh (top) and, given `uv`, on the parameter domain (bottom).
 
-    `V` (#V, 3) are the vertices drawn (usually the deformed mesh), `F` (#F, 3)
+    `V` (#V, 3) are the vertices drawn (named by `surface`), `F` (#F, 3)
     the triangles, `fields` per-face `"E1"`, `"E2"` (#F,). `uv` (#V, 2) are
     parameter coordinates; triangles crossing a periodic seam are skipped in
     the parameter-domain view.
@@ -247,7 +254,7 @@ def mesh_strain_figure(V, F, fields: dict, *, uv=None, title: str = "", view=(15
     for c, key in enumerate(["E1", "E2"]):
         ax = fig.add_subplot(rows, 2, 1 + c, projection="3d")
         m = plot_polys_3d(ax, V[F], fields[key], norm, DIVERGING, edges=False, view=view)
-        ax.set_title(f"{key} per face (deformed mesh)", fontsize=9)
+        ax.set_title(f"{key} per face ({surface} mesh)", fontsize=9)
         colorbar(fig, m, ax, LABELS[key])
         if uv is not None:
             uv = np.asarray(uv, float)

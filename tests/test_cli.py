@@ -197,9 +197,23 @@ def test_strain_through_domain_on_heart(tmp_path, capsys):
     assert code == 0, err
     result = json.loads(stdout)
     assert result["method"] == "domain"
-    # same-index vertices carry the correspondence in both paths only approximately
-    # (two independent parameterisations); the contraction must show in both
-    assert result["E2"]["median"] < 0
+    # same connectivity: the deformed mesh shares the reference UV, so the
+    # parameter-domain path sees the same correspondence as the per-face one
+    V0, F = load_mesh(HEART0)
+    V8, _ = load_mesh(HEART8)
+    faces = jaxstrain.mesh_strain(V0, V8, F)
+    for key in ("E1", "E2"):
+        assert result[key]["median"] == pytest.approx(
+            float(np.median(getattr(faces, key))), abs=1e-3
+        )
+
+
+@pytest.mark.skipif(not hasattr(jaxstrain, "MeshSurface"), reason="needs MeshSurface")
+def test_strain_unsupported_topology_names_file(tmp_path, capsys):
+    epi = heart_frame(8, "EPICARDIAL")  # four boundary loops: no common parameter domain
+    code, _, err = _run(["strain", HEART0, epi, "-o", tmp_path / "o.vtk"], capsys)
+    line = _one_error_line(err)
+    assert code == 2 and str(epi) in line and "topology" in line
 
 
 @pytest.mark.skipif(
