@@ -31,7 +31,8 @@ def jittered_square_mesh(n_faces: int, seed: int = 0):
     inner = (uv > 0).all(1) & (uv < 1).all(1)
     uv[inner] += rng.uniform(-0.3, 0.3, (inner.sum(), 2)) / (n - 1)
     F = Delaunay(uv).simplices.astype(np.int32)
-    area = np.cross(uv[F[:, 1]] - uv[F[:, 0]], uv[F[:, 2]] - uv[F[:, 0]])
+    e1, e2 = uv[F[:, 1]] - uv[F[:, 0]], uv[F[:, 2]] - uv[F[:, 0]]
+    area = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
     F[area < 0] = F[area < 0][:, [0, 2, 1]]
     V = np.column_stack([uv, 0.1 * np.sin(3 * uv[:, 0]) * np.cos(2 * uv[:, 1])])
     return V, F, uv

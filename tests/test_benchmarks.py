@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from benchmarks import bench_grid, bench_mesh
+from benchmarks import bench_grid, bench_locate, bench_mesh
 from benchmarks.numpy_strain import igl_mesh_strain, numpy_mesh_strain
 from benchmarks.problems import RADIAL, tube_mesh
 from benchmarks.run import main, run_suite
@@ -32,8 +32,10 @@ def test_tube_mesh_baseline_has_the_analytic_hoop_strain():
     assert np.median(E1) > 0.5 * (RADIAL**2 - 1) - 1e-3
 
 
-@pytest.mark.parametrize("bench", [bench_mesh, bench_grid])
+@pytest.mark.parametrize("bench", [bench_mesh, bench_grid, bench_locate])
 def test_benchmark_rows_are_complete_and_baselines_match(bench):
+    if hasattr(bench, "unavailable") and bench.unavailable():
+        pytest.skip(bench.unavailable())
     rows = bench.run("tiny", repeats=1)
     assert "float32" in {r["precision"] for r in rows}
     for r in rows:
@@ -41,6 +43,8 @@ def test_benchmark_rows_are_complete_and_baselines_match(bench):
         assert r["baseline"] or r["speedup"], r["case"]
         if "max_abs_diff_E" in r:  # baseline vs jaxstrain on the same input
             assert r["max_abs_diff_E"] < (1e-3 if r["precision"] == "float32" else 1e-8), r
+        if "agreement_with_trifinder" in r:  # same triangle as matplotlib for covered points
+            assert r["agreement_with_trifinder"] > 0.999, r
 
 
 def test_run_suite_writes_table_json_and_plot(tmp_path):
