@@ -50,6 +50,8 @@ def run_suite(names, mode: str, repeats: int, out: Path | None, echo=print) -> d
         notes[name] = f"ok in {time.perf_counter() - t0:.1f} s"
         rows += new
     machine["loadavg_end"] = list(os.getloadavg())
+    load = max(machine["loadavg_start"][0], machine["loadavg_end"][0])
+    machine["shared"] = load > 0.75 * machine["cores_usable"]
     text = table(rows)
     echo(_machine_line(machine))
     echo(text)
@@ -66,7 +68,10 @@ def _machine_line(m: dict) -> str:
     return (f"Machine: {m['cpu_model']}, {m['cores_usable']} usable cores "
             f"(load {m['loadavg_start'][0]:.2f} at start, {m['loadavg_end'][0]:.2f} at end), "
             f"Python {m['python']}, jax {m['jax']} ({m['jax_backend']}), numpy {m['numpy']}, "
-            f"scipy {m['scipy']}, libigl {m['libigl']}; {m['float_modes']}; commit {m['git_commit']}.")
+            f"scipy {m['scipy']}, libigl {m['libigl']}; {m['float_modes']}; commit {m['git_commit']}."
+            + (" Shared machine: other processes were running, so absolute times are pessimistic;"
+               " the ratios, measured side by side in this run, are the comparable figures."
+               if m.get("shared") else ""))
 
 
 def main(argv=None) -> int:
