@@ -40,9 +40,13 @@ def run_jax(spec: dict) -> dict:
     t1 = time.perf_counter()
     res = block(call())
     first = time.perf_counter() - t1
-    timing = measure(call, repeats=spec.get("repeats", 5), budget=spec.get("budget", 20.0),
-                     min_calls=spec.get("min_calls", 3))
+    if first > spec.get("skip_warm_after", float("inf")):  # huge sizes: report the first call only
+        timing = {"median_s": first, "min_s": first, "times_s": [first], "warmup_s": 0.0}
+    else:
+        timing = measure(call, repeats=spec.get("repeats", 5), budget=spec.get("budget", 20.0),
+                         min_calls=spec.get("min_calls", 3))
     return {"import_s": t_import, "first_call_s": first, "timing": timing,
+            "warm": first <= spec.get("skip_warm_after", float("inf")),
             "iterations": list(res.iterations), "converged": bool(res.converged),
             "uniformity": _uniformity(res.strain_after.E1, res.strain_after.E2),
             "energy_before": float(res.history.energy[0]), "energy_after": float(res.history.energy[-1])}

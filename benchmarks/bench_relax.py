@@ -120,7 +120,7 @@ def _scaling(sides, mode, tik):
     for side in sides:
         n = side * side
         big = n >= 100_000
-        spec = {"impl": "jax", "ns": side, "nt": side, "levels": 1, "max_iterations": 20,
+        spec = {"impl": "jax", "ns": side, "nt": side, "levels": 1, "max_iterations": 5 if big else 20,
                 "repeats": 1 if big else 3, "min_calls": 1, "budget": 5.0}
         j = worker(spec)
         it = sum(j["iterations"])
@@ -148,8 +148,10 @@ def _million(mode):
     if mode != "full":
         return []
     j = worker({"impl": "jax", "ns": 1000, "nt": 1000, "levels": 5, "max_iterations": 200,
-                "repeats": 1, "min_calls": 1, "budget": 1.0}, timeout=1200)
-    return [_row("jaxstrain.relax 1000x1000, levels=5, to tolerance", 10**6, j["timing"], target=60.0,
+                "repeats": 1, "min_calls": 1, "budget": 1.0, "skip_warm_after": 120.0}, timeout=1200)
+    warm = "warm" if j["warm"] else "first call incl. compile"
+    return [_row(f"jaxstrain.relax 1000x1000, levels=5, to tolerance ({warm})", 10**6, j["timing"],
+                 target=60.0,
                  target_kind="max_s", iterations=j["iterations"], converged=j["converged"],
                  uniformity=j["uniformity"], first_call_s=j["first_call_s"], maxrss_mb=j["maxrss_mb"])]
 
