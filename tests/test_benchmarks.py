@@ -97,3 +97,15 @@ def test_relax_worker_runs_the_numpy_baseline_in_a_subprocess():
 
     out = worker({"impl": "numpy", "ns": 8, "nt": 5, "iterations": 2})
     assert out["iterations"] == 2 and out["time_s"] > 0 and out["maxrss_mb"] > 0
+
+
+@pytest.mark.slow
+def test_relax_benchmark_tiny_runs_end_to_end():
+    from benchmarks import bench_relax
+
+    if bench_relax.unavailable():
+        pytest.skip(bench_relax.unavailable())
+    rows = bench_relax.run("tiny", repeats=1)
+    jax_rows = [r for r in rows if not r["baseline"]]
+    assert jax_rows and all(r["maxrss_mb"] > 0 and r["iterations"] >= 1 for r in jax_rows)
+    assert any(r["baseline"] for r in rows)
