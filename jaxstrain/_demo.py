@@ -37,7 +37,7 @@ DESCRIPTIONS = {
     "fig8": "paper Fig. 8: cylinder mapped to itself through a skewed grid, relaxed with rings fixed",
     "fig9": "paper Fig. 9: bent and twisted cylinder, relaxed with the end rings sliding",
     "fig10": "paper Fig. 10: as Fig. 9 with the middle ring pinned",
-    "fig12": "paper Fig. 12 analogue: elliptic tube closing and opening, uneven contour sampling",
+    "fig12": "paper Fig. 12 analogue: tube meshes from contours, open -> closing, uneven sampling",
     "heart": "real LV endocardium, frame 000 -> 008, exact per-face strain (mesh_strain)",
 }
 
@@ -321,38 +321,40 @@ def part_fig10(out: Path, quick: bool, progress: bool) -> dict:
     return numbers
 
 
-def tube_closing_opening(closing: float = 0.6, uneven: float = 0.06):
-    """Fig. 12 analogue: an elliptic tube (reference) and the same tube closing in the middle.
+def tube_contours(
+    n_rings: int = 21, n_points: int = 48, *, closing: float = 0.0, uneven: float = 0.0
+) -> np.ndarray:
+    """Stacked closed contours (n_rings, n_points, 3) of an elliptic tube along z.
 
-    Reference: radius 1 circles along z in [0, 2] whose cross-section opens
-    from a circle to an ellipse 1.3 x 0.8. Deformed: the minor axis closes by
-    `closing` in the middle (`b(t) = 0.8 (1 - closing sin(pi t))` there) while
-    the ends open. Its contours are sampled unevenly in angle (`uneven`), as a
-    contour-based segmentation would: the initial correspondence carries
-    strain that is not in the shape change. Returns `(reference, deformed)`.
+    The cross-section opens from a circle of radius 1 at `z = 0` to an ellipse
+    1.3 x 0.8 at `z = 2`. `closing` narrows the minor axis in the middle
+    (`b -> b (1 - closing sin(pi t))`, the major axis widening by 15% of
+    that) — the outflow tract closing; `closing = 0` is the open state.
+    `uneven` samples each contour unevenly in angle (`theta = 2 pi (k/n +
+    uneven sin(4 pi k/n))`), as a contour-based segmentation would: the
+    point-by-point correspondence then carries strain that is not in the shape.
     """
-    from ._surface import ParametricSurface
-
-    two_pi = 2.0 * jnp.pi
-
-    def ref(st):
-        a = two_pi * st[0]
-        ax, by = 1.0 + 0.3 * st[1], 1.0 - 0.2 * st[1]
-        return jnp.stack([ax * jnp.cos(a), by * jnp.sin(a), 2.0 * st[1]])
-
-    def deformed(st):
-        s, t = st[0], st[1]
-        a = two_pi * (s + uneven * jnp.sin(2 * two_pi * s) * (0.5 + t))
-        ax = (1.0 + 0.3 * t) * (1.0 + 0.15 * jnp.sin(jnp.pi * t))
-        by = (1.0 - 0.2 * t) * (1.0 - closing * jnp.sin(jnp.pi * t))
-        return jnp.stack([ax * jnp.cos(a), by * jnp.sin(a), 2.0 * t * (1.0 + 0.1 * t)])
-
-    return ParametricSurface(ref, periodic_s=True), ParametricSurface(deformed, periodic_s=True)
+    t = np.linspace(0.0, 1.0, n_rings)[:, None]
+    u = (np.arange(n_points) / n_points)[None, :]
+    theta = 2.0 * np.pi * (u + uneven * np.sin(4.0 * np.pi * u) * (0.5 + t))
+    bump = np.sin(np.pi * t)
+    a = (1.0 + 0.3 * t) * (1.0 + 0.15 * closing * bump)
+    b = (1.0 - 0.2 * t) * (1.0 - closing * bump)
+    z = 2.0 * t * np.ones_like(u)
+    return np.stack([a * np.cos(theta), b * np.sin(theta), z], axis=-1)
 
 
 def part_fig12(out: Path, quick: bool, progress: bool) -> dict:
-    """Tube closing and opening from an uneven contour sampling: hot spots removed."""
-    reference, deformed = tube_closing_opening()
+    """Tube meshes from contours, open -> closing with uneven sampling: hot spots removed.
+
+    Paper Fig. 12 workflow: quad meshes built from stacked contours
+    (`tube_from_contours`), the contour sampling as the initial correspondence.
+    """
+    from ._contours import tube_from_contours
+
+    rings, points = (11, 24) if quick else (21, 48)
+    reference = tube_from_contours(tube_contours(rings, points))
+    deformed = tube_from_contours(tube_contours(rings, points, closing=0.5, uneven=0.04))
     grid = (20, 12) if quick else (32, 20)
     numbers, _ = _relax_part(
         out,
@@ -362,9 +364,10 @@ def part_fig12(out: Path, quick: bool, progress: bool) -> dict:
         grid,
         boundary="slide",
         progress=progress,
-        title="Fig. 12 analogue: elliptic tube closing in the middle, uneven contour sampling; "
-        "relaxed, rings sliding",
+        title="Fig. 12 analogue: tube from contours, open -> closing in the middle, "
+        "uneven contour sampling; relaxed, rings sliding",
     )
+    numbers["contours"] = [rings, points]
     return numbers
 
 
