@@ -4,12 +4,16 @@ from . import shapes as shapes
 from ._contours import tube_from_contours as tube_from_contours
 from ._field import StrainField as StrainField
 from ._field import strain_from_F as strain_from_F
+from ._grid import parameter_grid as parameter_grid
 from ._gridsurface import GridSurface as GridSurface
 from ._mesh import MeshSurface as MeshSurface
 from ._mesh_strain import face_to_vertex as face_to_vertex
 from ._mesh_strain import mesh_strain as mesh_strain
 from ._mesh_strain import mesh_strain_unchecked as mesh_strain_unchecked
 from ._param import parameterize as parameterize
+from ._relax import RelaxHistory as RelaxHistory
+from ._relax import RelaxResult as RelaxResult
+from ._relax import relax as relax
 from ._strain import strain as strain
 from ._surface import AbstractSurface as AbstractSurface
 from ._surface import ParametricSurface as ParametricSurface

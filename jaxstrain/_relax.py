@@ -1,0 +1,432 @@
+"""`relax`: refine a correspondence between two surfaces so that strain varies smoothly (paper §5)."""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float, Int
+
+from ._field import StrainField
+from ._grid import bilinear, parameter_grid, prolongate, wrap_delta
+from ._relax_core import (
+    RESULT_MESSAGES,
+    SUCCESS,
+    Constraints,
+    RelaxConfig,
+    _relax_jit,
+    geometry,
+    grid_strain_field,
+    init_state,
+    iterate,
+    local_step,
+    min_cell_area,
+)
+from ._surface import AbstractSurface
+
+BOUNDARIES = ("slide", "fixed")
+SOLVERS = ("linear", "gradient")
+
+
+class RelaxHistory(eqx.Module):
+    """Per-iteration record over all levels, coarse to fine.
+
+    - `energy`: mean strain energy `E1^2 + E2^2` over the grid points of that level.
+    - `variation`: mean over grid points of `(E1 - <E1>)^2 + (E2 - <E2>)^2`, `<.>`
+      the mean over the 8 neighbours: what the relaxation removes.
+    - `level`: the level index (0 = coarsest) of each entry.
+    """
+
+    energy: Float[Array, " k"]
+    variation: Float[Array, " k"]
+    level: Int[Array, " k"]
+
+
+class RelaxResult(eqx.Module):
+    """Outcome of `relax`, on the finest grid (ns, nt).
+
+    - `st` (ns, nt, 2): reference grid parameters.
+    - `phi` (ns, nt, 2): refined parameters on the deformed surface (`s` wrapped into
+      [0, 1) on a periodic surface): `reference(st[i, j])` corresponds to `deformed(phi[i, j])`.
+    - `ref_points`, `def_points` (ns, nt, 3): `reference(st)` and `deformed(phi)`.
+    - `strain_before`, `strain_after`: `StrainField` on the grid (8-neighbour
+      least-squares deformation gradient, the measure the relaxation uses) for the
+      initial correspondence (`phi = st`) and the refined one.
+    - `history`: a `RelaxHistory` (energy and variation per iteration).
+    - `iterations`: iterations per level, coarse to fine.
+    - `converged`: every level met the energy tolerance.
+    - `result`: the finest level's outcome code (0 converged, 1 maximum iterations,
+      2 stalled on fold-over, 3 non-finite), or the first failing level's; `message` explains it.
+    - `periodic_s`: whether `s` wraps.
+    """
+
+    st: Float[Array, "ns nt 2"]
+    phi: Float[Array, "ns nt 2"]
+    ref_points: Float[Array, "ns nt 3"]
+    def_points: Float[Array, "ns nt 3"]
+    strain_before: StrainField
+    strain_after: StrainField
+    history: RelaxHistory
+    iterations: tuple[int, ...] = eqx.field(static=True)
+    converged: bool = eqx.field(static=True)
+    result: int = eqx.field(static=True)
+    periodic_s: bool = eqx.field(static=True)
+
+    @property
+    def message(self) -> str:
+        return RESULT_MESSAGES[self.result]
+
+    def map(self, st: Float[Array, "... 2"]) -> Float[Array, "... 2"]:
+        """Carry reference parameters through the refined correspondence.
+
+        Bilinear interpolation of the displacement `phi - st` on the grid (periodic
+        in `s` where the surface is); returns deformed-surface parameters (..., 2)
+        (`s` wrapped into [0, 1) on a periodic surface).
+        """
+        st = jnp.asarray(st, self.phi.dtype)
+        disp = wrap_delta(self.phi - self.st, self.periodic_s)
+        out = st + bilinear(disp, st, self.periodic_s)
+        if self.periodic_s:
+            out = out.at[..., 0].set(jnp.mod(out[..., 0], 1.0))
+        return out
+
+
+# ---------------------------------------------------------------------------------------------
+# validation and setup
+
+
+def _check_grid(grid):
+    try:
+        ns, nt = grid
+    except (TypeError, ValueError):
+        raise ValueError(f"grid must be a pair (ns, nt) of integers >= 3, got {grid!r}") from None
+    for name, n in (("ns", ns), ("nt", nt)):
+        if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 3:
+            raise ValueError(f"grid: {name} must be an integer >= 3, got {n!r} (grid={grid!r})")
+    return int(ns), int(nt)
+
+
+def level_sizes(ns: int, nt: int, periodic_s: bool, levels: int) -> list[tuple[int, int]]:
+    """Grid sizes from coarse to fine: each coarser level halves the cells (`levels` >= 1)."""
+    sizes = [(ns, nt)]
+    for _ in range(levels - 1):
+        cs, ct = sizes[0]
+        cs = cs // 2 if periodic_s else (cs - 1) // 2 + 1
+        ct = (ct - 1) // 2 + 1
+        if cs < (4 if periodic_s else 3) or ct < 3:
+            raise ValueError(
+                f"levels={levels} is too many for grid ({ns}, {nt}): level {len(sizes)} "
+                f"would be ({cs}, {ct}); at most {len(sizes)} levels fit"
+            )
+        sizes.insert(0, (cs, ct))
+    return sizes
+
+
+def _as_points(x, name: str, periodic_s: bool) -> np.ndarray:
+    arr = np.asarray(x, dtype=np.float64)
+    if arr.ndim == 1 and arr.shape == (2,):
+        arr = arr[None]
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        raise ValueError(f"{name} must have shape (k, 2), got {np.shape(x)}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} contains NaN or inf")
+    lo = arr[:, 1:] if periodic_s else arr
+    if arr.size and (lo.min() < -1e-9 or lo.max() > 1 + 1e-9):
+        raise ValueError(
+            f"{name} must lie in the parameter domain [0,1]^2, got values from {lo.min():.6g} to {lo.max():.6g}"
+        )
+    return arr
+
+
+def _check_features(features, periodic_s: bool):
+    if features is None:
+        return None
+    try:
+        st_ref, st_def, weight = features
+    except (TypeError, ValueError):
+        raise ValueError(
+            "features must be a triple (st_ref (k,2), st_def (k,2), weight scalar or (k,))"
+        ) from None
+    a = _as_points(st_ref, "features[0] (st_ref)", periodic_s)
+    b = _as_points(st_def, "features[1] (st_def)", periodic_s)
+    if a.shape != b.shape:
+        raise ValueError(f"features: st_ref and st_def must have the same shape, got {a.shape} and {b.shape}")
+    w = np.broadcast_to(np.asarray(weight, dtype=np.float64), (a.shape[0],)).copy()
+    if not np.all(np.isfinite(w)) or np.any(w < 0):
+        raise ValueError(f"features[2] (weight) must be finite and >= 0, got {weight!r}")
+    return a, b, w
+
+
+def _check_tol(tol):
+    if isinstance(tol, (int, float)):
+        rtol, atol = float(tol), 1e-12
+    else:
+        try:
+            rtol, atol = (float(v) for v in tol)
+        except (TypeError, ValueError):
+            raise ValueError(f"tol must be rtol or (rtol, atol), got {tol!r}") from None
+    if not (np.isfinite(rtol) and np.isfinite(atol)) or rtol < 0 or atol < 0:
+        raise ValueError(f"tol must be non-negative and finite, got {tol!r}")
+    return rtol, atol
+
+
+def _snap(points: np.ndarray, ns: int, nt: int, periodic_s: bool) -> np.ndarray:
+    """Flat indices of the grid points nearest to parameter points (k, 2)."""
+    if periodic_s:
+        i = np.mod(np.rint(np.mod(points[:, 0], 1.0) * ns), ns).astype(np.int64)
+    else:
+        i = np.rint(points[:, 0] * (ns - 1)).astype(np.int64)
+    j = np.rint(points[:, 1] * (nt - 1)).astype(np.int64)
+    return i * nt + j
+
+
+def make_constraints(
+    ns: int, nt: int, periodic_s: bool, boundary: str = "slide", pins=None, features=None, dtype=None
+) -> Constraints:
+    """Constraint arrays for one grid: boundary sliding or fixed, hard pins, feature rows."""
+    dtype = jnp.result_type(float) if dtype is None else dtype
+    mask = np.ones((ns, nt, 2))
+    if boundary == "fixed":
+        mask[:, [0, -1], :] = 0
+        if not periodic_s:
+            mask[[0, -1], :, :] = 0
+    else:
+        mask[:, [0, -1], 1] = 0
+        if not periodic_s:
+            mask[[0, -1], :, 0] = 0
+    if pins is not None and len(pins):
+        idx = _snap(np.asarray(pins), ns, nt, periodic_s)
+        mask.reshape(-1, 2)[idx] = 0
+    if features is not None and len(features[0]):
+        fi = _snap(features[0], ns, nt, periodic_s)
+        fst, fw = features[1], features[2]
+    else:
+        fi, fst, fw = np.zeros((0,), np.int64), np.zeros((0, 2)), np.zeros((0,))
+    return Constraints(
+        mask=jnp.asarray(mask, dtype),
+        feat_index=jnp.asarray(fi, jnp.int32),
+        feat_st=jnp.asarray(fst, dtype),
+        feat_weight=jnp.asarray(fw, dtype),
+    )
+
+
+@eqx.filter_jit
+def _grid_strain(reference, deformed, phi, periodic_s: bool):
+    st = parameter_grid(phi.shape[0], phi.shape[1], periodic_s, dtype=phi.dtype)
+    geo = geometry(reference, st, periodic_s)
+    field = grid_strain_field(geo, local_step(geo, deformed, phi))
+    return field, geo.P, deformed(deformed.wrap(phi))
+
+
+@eqx.filter_jit
+def _setup(reference, deformed, cons, config):
+    st = parameter_grid(config.ns, config.nt, config.periodic_s)
+    geo = geometry(reference, st, config.periodic_s)
+    return geo, deformed(deformed.wrap(cons.feat_st)), min_cell_area(geo, config)
+
+
+@eqx.filter_jit
+def _step(state, geo, deformed, cons, feat_points, min_area, config):
+    return iterate(state, geo, deformed, cons, feat_points, min_area, config)
+
+
+def _run_level_with_progress(reference, deformed, phi0, cons, config, bar):
+    geo, feat_points, min_area = _setup(reference, deformed, cons, config)
+    state = init_state(phi0, config)
+    while int(state.k) < config.max_iterations and not bool(state.done):
+        state = _step(state, geo, deformed, cons, feat_points, min_area, config)
+        bar.update(1)
+        bar.set_postfix(energy=f"{float(state.energy_prev):.4g}", level=f"{config.ns}x{config.nt}")
+    stats = dict(
+        iterations=state.k, result=state.code, energy=state.hist_energy, variation=state.hist_variation
+    )
+    return state.phi, stats
+
+
+def relax(
+    reference: AbstractSurface,
+    deformed: AbstractSurface,
+    grid: tuple[int, int] = (32, 32),
+    levels: int = 1,
+    boundary: str = "slide",
+    pins: Float[Array, "k 2"] | None = None,
+    features: tuple | None = None,
+    solver: str = "linear",
+    tol: float | tuple[float, float] = (1e-6, 1e-12),
+    max_iterations: int = 200,
+    progress: bool = False,
+    throw: bool = True,
+    *,
+    memory: int = 5,
+    tikhonov: float = 1e-2,
+) -> RelaxResult:
+    """Refine the correspondence from `reference` to `deformed` so that strain varies smoothly.
+
+    Paper §5 (ALGORITHM.md §3). The initial correspondence is the identity in
+    parameter space, `reference(st) <-> deformed(st)`; the relaxation moves the
+    deformed parameters `phi` of a grid so that the strain at every grid point
+    approaches the average of its neighbours' (principal strains averaged,
+    principal direction by PCA), which spreads strain evenly — "minimise the change
+    in strain", not the strain: a uniform deformation (including a uniform twist
+    between free ends) is a fixed point and stays.
+
+    One iteration: local step (8-neighbour least-squares `F`, edges projected onto
+    the tangent frames), filter, global step (sparse linear least squares in the
+    parameter displacements, 2 unknowns per grid point, solved matrix-free by
+    block-Jacobi PCG on the normal equations with a small Tikhonov term
+    `tikhonov * mean-diagonal * |Jg d|^2` that damps the near-null rotation of
+    sliding rings), then a fold-over-checked update.
+
+    **Acceleration:** the plain fixed point diffuses strain one neighbourhood per
+    iteration (hundreds of iterations). The update is type-II Anderson
+    acceleration with `memory` (default 5) on the fixed-point residual `d`,
+    `phi_{k+1} = phi_k + d_k - (dPhi + dD) gamma`, safeguarded: the memory is
+    emptied when `|d|` grows more than 2x, and whenever the accelerated grid folds
+    or leaves D the plain step `phi + alpha d` (alpha halved until fold-free)
+    is taken instead. On the paper's 24x20 stretched and skewed cylinder with
+    sliding rings this reaches 5e-3 strain uniformity in about 20 iterations
+    (the plain iteration needs several hundred). `memory=0` gives the plain iteration.
+
+    **Arguments:**
+
+    - `reference`, `deformed`: `AbstractSurface`s (`ParametricSurface`, `MeshSurface`) on
+      the same parameter domain (both periodic in `s` or neither).
+    - `grid`: `(ns, nt)` points, each >= 3. Periodic: `s_i = i/ns`; else `s_i = i/(ns-1)`;
+      `t_j = j/(nt-1)`.
+    - `levels`: number of grid levels, coarse to fine, each halving the cells; the
+      coarse solution's `phi - id` is prolongated bilinearly to the next level.
+    - `boundary`: `"slide"` (rows `t = 0, 1` keep `t`; non-periodic columns `s = 0, 1`
+      keep `s`) or `"fixed"` (boundary grid points do not move).
+    - `pins`: reference parameter points (k, 2), snapped to the nearest grid point,
+      which keep `phi = st` (paper Fig. 10).
+    - `features`: `(st_ref (k,2), st_def (k,2), weight)`: the grid point nearest to
+      `st_ref` is attracted to `deformed(st_def)` by a weighted row
+      `sqrt(weight) (g(phi_u + d_u) - deformed(st_def))` (3D, the units of the edge rows).
+    - `solver`: `"linear"` (the paper's implicit linear solve). `"gradient"` is planned.
+    - `tol`: `rtol` or `(rtol, atol)`: stop a level when the change of the mean strain
+      energy between iterations is `<= atol + rtol * energy`.
+    - `max_iterations`: per level.
+    - `progress`: show a tqdm bar (runs a Python loop of a jitted iteration).
+    - `throw`: raise `RuntimeError` when a level does not converge; otherwise report it
+      in `converged` / `result`.
+    - `memory`: Anderson memory (0 = plain fixed point). `tikhonov`: relative weight of
+      the step damping.
+
+    **Returns:** a `RelaxResult`.
+    """
+    for name, surf in (("reference", reference), ("deformed", deformed)):
+        if not isinstance(surf, AbstractSurface):
+            raise ValueError(
+                f"{name} must be an AbstractSurface (ParametricSurface or MeshSurface), got {type(surf).__name__}"
+            )
+    if reference.periodic_s != deformed.periodic_s:
+        raise ValueError(
+            "reference and deformed must share the parameter domain: periodic_s is "
+            f"{reference.periodic_s} for reference and {deformed.periodic_s} for deformed"
+        )
+    periodic = bool(reference.periodic_s)
+    ns, nt = _check_grid(grid)
+    if periodic and ns < 4:
+        raise ValueError(f"grid: ns must be >= 4 on a periodic surface, got {ns}")
+    if not isinstance(levels, (int, np.integer)) or isinstance(levels, bool) or levels < 1:
+        raise ValueError(f"levels must be an integer >= 1, got {levels!r}")
+    sizes = level_sizes(ns, nt, periodic, int(levels))
+    if boundary not in BOUNDARIES:
+        raise ValueError(f"boundary must be one of {BOUNDARIES}, got {boundary!r}")
+    if solver == "gradient":
+        raise ValueError('solver="gradient" is not implemented yet; use solver="linear"')
+    if solver not in SOLVERS:
+        raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
+    rtol, atol = _check_tol(tol)
+    if not isinstance(max_iterations, (int, np.integer)) or isinstance(max_iterations, bool) or max_iterations < 1:
+        raise ValueError(f"max_iterations must be an integer >= 1, got {max_iterations!r}")
+    if not isinstance(memory, (int, np.integer)) or memory < 0:
+        raise ValueError(f"memory must be an integer >= 0, got {memory!r}")
+    if not (np.isfinite(tikhonov) and tikhonov >= 0):
+        raise ValueError(f"tikhonov must be finite and >= 0, got {tikhonov!r}")
+    pins_arr = None if pins is None else _as_points(pins, "pins", periodic)
+    feats = _check_features(features, periodic)
+
+    dtype = jnp.result_type(float)
+    phi, st_prev = None, None
+    energies, variations, level_idx, iterations, codes = [], [], [], [], []
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=max_iterations * len(sizes), desc="relax", unit="it")
+    try:
+        for lev, (ls, lt) in enumerate(sizes):
+            st = parameter_grid(ls, lt, periodic, dtype=dtype)
+            cons = make_constraints(ls, lt, periodic, boundary, pins_arr, feats, dtype)
+            if phi is None:
+                phi0 = st
+            else:
+                phi0 = prolongate(phi, st_prev, st, periodic)
+                # points with both unknowns held (pins, fixed boundary) keep phi = st exactly
+                phi0 = jnp.where(_pinned_points(cons), st, phi0)
+            config = RelaxConfig(
+                ls,
+                lt,
+                periodic,
+                max_iterations=int(max_iterations),
+                rtol=rtol,
+                atol=atol,
+                memory=int(memory),
+                tikhonov=float(tikhonov),
+            )
+            if bar is None:
+                phi, stats = _relax_jit(reference, deformed, phi0, cons, config)
+            else:
+                phi, stats = _run_level_with_progress(reference, deformed, phi0, cons, config, bar)
+            k = int(stats["iterations"])
+            iterations.append(k)
+            codes.append(int(stats["result"]))
+            energies.append(np.asarray(stats["energy"])[:k])
+            variations.append(np.asarray(stats["variation"])[:k])
+            level_idx.append(np.full(k, lev))
+            st_prev = st
+    finally:
+        if bar is not None:
+            bar.close()
+
+    failing = [c for c in codes if c != SUCCESS]
+    code = failing[0] if failing else SUCCESS
+    converged = not failing
+    if throw and not converged:
+        raise RuntimeError(
+            f"relax did not converge: {RESULT_MESSAGES[code]} (iterations per level {iterations}, "
+            f"max_iterations={max_iterations}, tol={tol}); pass throw=False to get the result anyway"
+        )
+    return _assemble(reference, deformed, st, phi, periodic, energies, variations, level_idx, iterations, converged, code)
+
+
+def _pinned_points(cons: Constraints):
+    """(ns, nt, 1) True where both unknowns are held (pins, fixed boundary)."""
+    return jnp.all(cons.mask == 0, axis=-1, keepdims=True)
+
+
+def _assemble(reference, deformed, st, phi, periodic, energies, variations, level_idx, iterations, converged, code):
+    before, P, _ = _grid_strain(reference, deformed, st, periodic)
+    after, _, Q = _grid_strain(reference, deformed, phi, periodic)
+    phi_out = deformed.wrap(phi)
+    history = RelaxHistory(
+        energy=jnp.asarray(np.concatenate(energies)),
+        variation=jnp.asarray(np.concatenate(variations)),
+        level=jnp.asarray(np.concatenate(level_idx)),
+    )
+    return RelaxResult(
+        st=st,
+        phi=phi_out,
+        ref_points=P,
+        def_points=Q,
+        strain_before=before,
+        strain_after=after,
+        history=history,
+        iterations=tuple(iterations),
+        converged=converged,
+        result=code,
+        periodic_s=periodic,
+    )
+
+

@@ -1,0 +1,90 @@
+"""Matrix-free preconditioned conjugate gradients for the relaxation's normal equations.
+
+Hand-written (NUMERICS.md: lineax `CG` returns NaN on large float32 systems;
+this one has no breakdown guard that scales with the system size). Unknowns
+are (ns, nt, 2) fields; the preconditioner is the inverse of the 2x2 diagonal
+blocks of the normal matrix (block Jacobi).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+from ._linalg import inv2
+
+
+def _dot(a, b):
+    return jnp.sum(a * b)
+
+
+def block_apply(Minv, r):
+    """Apply (..., 2, 2) blocks to (..., 2) vectors."""
+    return jnp.einsum("...ij,...j->...i", Minv, r)
+
+
+def pcg(matvec, b, Minv, x0=None, rtol=1e-5, max_steps=200):
+    """Solve `A x = b` (A symmetric positive definite, given by `matvec`) by block-Jacobi PCG.
+
+    **Arguments:** `matvec` (fields -> fields), `b` (..., 2), `Minv` (..., 2, 2)
+    inverse diagonal blocks, `x0` start (default 0), `rtol` on `|r| / |b|`,
+    `max_steps` iterations at most (fixed shapes: jit/vmap friendly).
+
+    **Returns:** `(x, steps, relative_residual)`.
+    """
+    x = jnp.zeros_like(b) if x0 is None else x0
+    r = b - matvec(x) if x0 is not None else b
+    z = block_apply(Minv, r)
+    p = z
+    rz = _dot(r, z)
+    bnorm = jnp.sqrt(_dot(b, b))
+    tiny = jnp.finfo(b.dtype).tiny
+    thresh = rtol * bnorm
+
+    def cond(state):
+        _, r, _, _, _, k = state
+        return (k < max_steps) & (jnp.sqrt(_dot(r, r)) > thresh)
+
+    def body(state):
+        x, r, z, p, rz, k = state
+        Ap = matvec(p)
+        pAp = _dot(p, Ap)
+        alpha = jnp.where(pAp > tiny, rz / jnp.where(pAp > tiny, pAp, 1.0), 0.0)
+        x = x + alpha * p
+        r = r - alpha * Ap
+        z = block_apply(Minv, r)
+        rz_new = _dot(r, z)
+        beta = jnp.where(rz > tiny, rz_new / jnp.where(rz > tiny, rz, 1.0), 0.0)
+        p = z + beta * p
+        return x, r, z, p, rz_new, k + 1
+
+    x, r, _, _, _, k = lax.while_loop(cond, body, (x, r, z, p, rz, jnp.asarray(0)))
+    rel = jnp.sqrt(_dot(r, r)) / jnp.where(bnorm > 0, bnorm, 1.0)
+    return x, k, rel
+
+
+def invert_blocks(D):
+    """Inverse of (..., 2, 2) SPD blocks; a singular block gets the identity instead."""
+    det = D[..., 0, 0] * D[..., 1, 1] - D[..., 0, 1] * D[..., 1, 0]
+    tr = D[..., 0, 0] + D[..., 1, 1]
+    ok = det > 1e-12 * tr * tr + jnp.finfo(D.dtype).tiny
+    eye = jnp.broadcast_to(jnp.eye(2, dtype=D.dtype), D.shape)
+    return jnp.where(ok[..., None, None], inv2(jnp.where(ok[..., None, None], D, eye)), eye)
+
+
+def dense_matrix(linear_fn, shape, dtype):
+    """Dense matrix of a linear map from fields of `shape` to any pytree of arrays (rows stacked).
+
+    For tests and small grids only (one JVP per unknown).
+    """
+    n = 1
+    for s in shape:
+        n *= s
+    basis = jnp.eye(n, dtype=dtype).reshape((n,) + tuple(shape))
+
+    def column(e):
+        out = linear_fn(e)
+        return jnp.concatenate([jnp.ravel(o) for o in jax.tree_util.tree_leaves(out)])
+
+    return jax.vmap(column)(basis).T
