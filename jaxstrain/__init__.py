@@ -6,6 +6,9 @@ from ._field import StrainField as StrainField
 from ._field import strain_from_F as strain_from_F
 from ._grid import parameter_grid as parameter_grid
 from ._gridsurface import GridSurface as GridSurface
+from ._io import read_mesh as read_mesh
+from ._io import write_mesh as write_mesh
+from ._io import write_strain as write_strain
 from ._mesh import MeshSurface as MeshSurface
 from ._mesh_strain import face_to_vertex as face_to_vertex
 from ._mesh_strain import mesh_strain as mesh_strain
@@ -18,5 +21,7 @@ from ._strain import strain as strain
 from ._surface import AbstractSurface as AbstractSurface
 from ._surface import ParametricSurface as ParametricSurface
 from ._surface import reparameterize as reparameterize
+from ._transfer import MeshCorrespondence as MeshCorrespondence
+from ._transfer import transfer_correspondence as transfer_correspondence
 
 __version__ = "0.1.0"

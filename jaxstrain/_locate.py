@@ -178,7 +178,15 @@ def build_grid(
 def locate_points(
     grid: TriangleGrid, st: Float[Array, "... 2"]
 ) -> tuple[Int[Array, "..."], Float[Array, "... 3"], Bool[Array, "..."]]:
-    """Batched `grid.locate`: triangle index, barycentric coordinates, inside flag."""
+    """Batched, jitted `grid.locate`: triangle index, barycentric coordinates, inside flag.
+
+    Triangle indices refer to the grid's rows (`grid.tri_id[tri]` gives the mesh face).
+    """
+    return _locate_points(grid, jnp.asarray(st, dtype=grid.tri_uv.dtype))
+
+
+@eqx.filter_jit
+def _locate_points(grid, st):
     from ._surface import batched
 
-    return batched(grid.locate, jnp.asarray(st, dtype=grid.tri_uv.dtype))
+    return batched(grid.locate, st)
