@@ -361,19 +361,32 @@ def cmd_strain(args) -> int:
     return 0
 
 
-def _mesh_surface(path):
+def _mesh_surfaces(paths) -> list:
+    """`MeshSurface`s of mesh files; meshes sharing the first one's connectivity share its UV.
+
+    Frames of one template (vertex i <-> vertex i) then start from that
+    correspondence instead of from independent parameterisations.
+    """
     MeshSurface = _require("MeshSurface", "issue 4")
-    V, F = load_mesh(path)
-    try:
-        return MeshSurface(V, F)
-    except ValueError as err:
-        raise InputError(f"{path}: {_one_line(err)}") from err
+    surfaces, first, first_F = [], None, None
+    for path in paths:
+        V, F = load_mesh(path)
+        try:
+            if first is not None and np.array_equal(F, first_F) and V.shape == first.V.shape:
+                surfaces.append(first.with_vertices(V))
+                continue
+            surface = MeshSurface(V, F)
+        except ValueError as err:
+            raise InputError(f"{path}: {_one_line(err)}") from err
+        if first is None:
+            first, first_F = surface, F
+        surfaces.append(surface)
+    return surfaces
 
 
 def cmd_relax(args) -> int:
     relax = _require("relax", "issue 3")
-    ref = _mesh_surface(args.reference)
-    dfm = _mesh_surface(args.deformed)
+    ref, dfm = _mesh_surfaces([args.reference, args.deformed])
     pins = load_pins(args.pins) if args.pins else None
     out = _output(args.output, args.overwrite, (".npz",) + MESH_OUT)
     figure = Path(args.figure) if args.figure else out.with_suffix(".png")
@@ -443,7 +456,12 @@ def cmd_relax(args) -> int:
         f"wrote {out}" + ("" if args.no_figure else f" and {figure}"),
     ]
     _emit(args, summary, lines)
-    return 0 if converged else 3
+    if not converged:
+        print(
+            f"{PROG}: warning: the relaxation did not converge (result written anyway)",
+            file=sys.stderr,
+        )
+    return 3 if not converged and args.strict else 0
 
 
 def _grid_triangles(ns: int, nt: int, periodic_s: bool) -> np.ndarray:
@@ -474,17 +492,21 @@ def cmd_similarity(args) -> int:
     similarity_matrix = _require("similarity_matrix", "issue 8")
     if len(args.shapes) < 2:
         raise InputError("similarity needs at least two mesh files")
-    surfaces = [_mesh_surface(p) for p in args.shapes]
+    surfaces = _mesh_surfaces(args.shapes)
     if args.csv:
         _output(args.csv, args.overwrite, (".csv",))
     kinds = {s.periodic_s for s in surfaces}
     if len(kinds) > 1:
         tubes = [str(p) for p, s in zip(args.shapes, surfaces, strict=True) if s.periodic_s]
         raise InputError(f"all shapes must have the same topology; tubes: {tubes}, others are not")
-    kwargs = {"grid": tuple(args.grid)}
+    kwargs = {"grid": tuple(args.grid), "symmetric": args.symmetric, "throw": False}
     if _progress(args):
         kwargs["progress"] = True
-    D = np.asarray(similarity_matrix(surfaces, **kwargs), float)
+    D, info = similarity_matrix(surfaces, return_info=True, **kwargs)
+    D = np.asarray(D, float)
+    codes = np.asarray(info.get("result", np.zeros_like(D)))
+    off = ~np.eye(len(surfaces), dtype=bool)
+    not_converged = int(np.count_nonzero((codes != 0) & off))
     names = [str(p) for p in args.shapes]
     pairs = [
         {"a": names[i], "b": names[j], "distance": float(D[i, j])}
@@ -508,22 +530,27 @@ def cmd_similarity(args) -> int:
         "matrix": D.tolist(),
         "pairs": pairs,
         "csv": args.csv,
+        "symmetric": args.symmetric,
+        "not_converged": not_converged,
         "units": "area-weighted mean strain energy (dimensionless)",
     }
     if args.matrix:
-        width = max(len(Path(n).name) for n in names)
-        lines = [" " * width + "  " + "  ".join(f"{Path(n).name[:10]:>10}" for n in names)]
-        lines += [
-            f"{Path(names[i]).name:>{width}}  " + "  ".join(f"{v:10.4g}" for v in D[i])
-            for i in range(len(names))
-        ]
+        lines = [f"[{i}] {n}" for i, n in enumerate(names)]
+        lines.append("distance (row: reference, column: deformed; mean strain energy)")
+        lines.append("     " + "".join(f"{f'[{j}]':>11}" for j in range(len(names))))
+        lines += [f"{f'[{i}]':<5}" + "".join(f"{v:11.4g}" for v in D[i]) for i in range(len(names))]
     else:
         lines = ["a\tb\tdistance (mean strain energy, dimensionless)"]
         lines += [f"{p['a']}\t{p['b']}\t{p['distance']:.6g}" for p in pairs]
     if args.csv:
         lines.append(f"wrote {args.csv}")
     _emit(args, result, lines)
-    return 0
+    if not_converged:
+        print(
+            f"{PROG}: warning: {not_converged} relaxations did not converge (values reported anyway)",
+            file=sys.stderr,
+        )
+    return 3 if not_converged and args.strict else 0
 
 
 # --------------------------------------------------------------------------- parser
@@ -556,6 +583,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--float64",
         action="store_true",
         help="compute in float64 (jax_enable_x64); default float32",
+    )
+    common.add_argument(
+        "--strict",
+        action="store_true",
+        help="exit with status 3 when a relaxation did not converge (default: warn, exit 0)",
     )
     common.add_argument(
         "--debug",
@@ -686,12 +718,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--csv", metavar="FILE", help="also write the table (or matrix) as CSV")
     p.add_argument("--matrix", action="store_true", help="print the distance matrix, not pairs")
+    p.add_argument(
+        "--symmetric", action="store_true", help="average both directions (a symmetric matrix)"
+    )
     p.set_defaults(func=cmd_similarity)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the command line; returns the exit status (0 ok, 1 unexpected, 2 input/usage, 3 not converged)."""
+    """Run the command line; returns the exit status.
+
+    0: done; 1: unexpected failure; 2: usage or input error; 3: a relaxation
+    did not converge and `--strict` was given.
+    """
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
     try:

@@ -225,7 +225,7 @@ def test_relax_heart_small(tmp_path, capsys):
     code, stdout, err = _run(
         ["relax", HEART0, HEART8, "-o", out, "--grid", "12", "8", "--json", "--no-progress"], capsys
     )
-    assert code in (0, 3), err
+    assert code == 0, err
     result = json.loads(stdout)
     data = np.load(out)
     assert data["phi"].shape == (12, 8, 2) and np.all(np.isfinite(data["E1_after"]))
@@ -258,7 +258,18 @@ def test_similarity_heart_small(tmp_path, capsys):
     assert code == 0, err
     D = np.asarray(json.loads(stdout)["matrix"])
     assert D.shape == (3, 3) and np.all(np.isfinite(D)) and np.all(D >= -1e-9)
+    assert np.all(np.diag(D) == 0) and np.all(D[~np.eye(3, dtype=bool)] > 0)
     assert csv.read_text().count("\n") == 4
+
+
+@pytest.mark.skipif(not hasattr(jaxstrain, "MeshSurface"), reason="needs MeshSurface")
+def test_frames_of_one_template_share_uv():
+    from jaxstrain._cli import _mesh_surfaces
+
+    a, b = _mesh_surfaces([HEART0, HEART8])
+    np.testing.assert_array_equal(np.asarray(a.uv), np.asarray(b.uv))
+    V8, _ = load_mesh(HEART8)
+    np.testing.assert_allclose(np.asarray(b.V), V8, rtol=1e-6)
 
 
 # --------------------------------------------------------------------------- installed script
