@@ -146,9 +146,12 @@ def _signed_area_sign(uv, F, periodic_s):
 def square_parameterization(V, F, loop, corners=None, weights: str = "cotan"):
     """Harmonic map of a disk onto `[0,1]^2`, boundary laid on the square by arc length.
 
-    `corners`: four boundary vertex indices mapped to (0,0), (1,0), (1,1), (0,1)
-    in boundary order; default: the boundary vertices nearest to 0, 1/4, 1/2, 3/4
-    of the arc length from `loop[0]`.
+    `corners`: four boundary vertex indices in boundary order (either
+    direction); `corners[0]` goes to (0,0), `corners[2]` to (1,1), and
+    `corners[1]`, `corners[3]` to (1,0) and (0,1) or the other way round, so
+    that the map keeps the mesh's orientation (positive UV areas). Default:
+    the boundary vertices nearest to 0, 1/4, 1/2, 3/4 of the arc length from
+    `loop[0]`.
     """
     loop = np.asarray(loop)
     if corners is None:
@@ -343,4 +346,22 @@ def parameterize(
             return uv, periodic
         except ValueError as e:
             err = e
+    ears = _boundary_ears(F, topo.loops)
+    if ears.size:
+        raise ValueError(
+            f"cannot parameterise F: {ears.size} faces have all three vertices on the boundary "
+            f"(first {ears[:5].tolist()}); such 'ears' on a straight side of the square (or on one "
+            "loop of the strip) become zero-area UV triangles. Remove them, e.g. "
+            "trimesh.Trimesh(V, F[mask]) plus remove_unreferenced_vertices, or supply uv"
+        ) from None
     raise ValueError(f"{err}; supply uv yourself") from None
+
+
+def _boundary_ears(F, loops) -> np.ndarray:
+    """Faces whose three vertices all lie on one boundary loop."""
+    out = np.zeros(len(F), bool)
+    for lp in loops:
+        on = np.zeros(F.max() + 1, bool)
+        on[lp] = True
+        out |= on[F].all(axis=1)
+    return np.flatnonzero(out)
