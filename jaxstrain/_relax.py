@@ -24,7 +24,7 @@ from ._relax_core import (
 )
 from ._surface import AbstractSurface
 
-BOUNDARIES = ("slide", "fixed")
+BOUNDARIES = ("slide", "fixed", "slide-free")
 SOLVERS = ("linear", "gradient")
 
 
@@ -186,6 +186,8 @@ def make_constraints(
     """Constraint arrays for one grid: boundary sliding or fixed, hard pins, feature rows."""
     dtype = jnp.result_type(float) if dtype is None else dtype
     mask = np.ones((ns, nt, 2))
+    if boundary not in BOUNDARIES:
+        raise ValueError(f"boundary must be one of {BOUNDARIES}, got {boundary!r}")
     if boundary == "fixed":
         mask[:, [0, -1], :] = 0
         if not periodic_s:
@@ -258,7 +260,7 @@ def relax(
     throw: bool = True,
     *,
     memory: int = 5,
-    tikhonov: float = 1e-2,
+    tikhonov: float = 1e-3,
 ) -> RelaxResult:
     """Refine the correspondence from `reference` to `deformed` so that strain varies smoothly.
 
@@ -296,7 +298,16 @@ def relax(
     - `levels`: number of grid levels, coarse to fine, each halving the cells; the
       coarse solution's `phi - id` is prolongated bilinearly to the next level.
     - `boundary`: `"slide"` (rows `t = 0, 1` keep `t`; non-periodic columns `s = 0, 1`
-      keep `s`) or `"fixed"` (boundary grid points do not move).
+      keep `s`; on a periodic surface each boundary ring also keeps its *mean*
+      rotation, i.e. the mean `s`-shift of its free points is 0), `"slide-free"`
+      (the same without the mean-rotation constraint: the paper's literal sliding) or
+      `"fixed"` (boundary grid points do not move). Why the default holds the ring
+      rotation: a rigid rotation of a tube is strain-free and a uniform twist between
+      free rings is a fixed point of the relaxation (uniform strain), so with
+      free rings these directions are neutral and the iteration drifts along them
+      (measured on the bent and twisted cylinder, paper Fig. 9: the mean energy grew
+      from 0.086 to 6 in 100 accelerated iterations, 0.086 to 0.117 in 100 plain
+      ones, by adding twist).
     - `pins`: reference parameter points (k, 2), snapped to the nearest grid point,
       which keep `phi = st` (paper Fig. 10).
     - `features`: `(st_ref (k,2), st_def (k,2), weight)`: the grid point nearest to
@@ -374,6 +385,7 @@ def relax(
                 atol=atol,
                 memory=int(memory),
                 tikhonov=float(tikhonov),
+                keep_ring_rotation=periodic and boundary == "slide",
             )
             if bar is None:
                 phi, stats = _relax_jit(reference, deformed, phi0, cons, config)

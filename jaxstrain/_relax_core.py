@@ -78,6 +78,7 @@ class RelaxConfig:
     cg_rtol: float = 1e-4
     cg_max_steps: int = 100
     max_halvings: int = 12
+    keep_ring_rotation: bool = False  # hold the mean s-shift of each boundary ring (t = 0, 1)
     min_area_fraction: float = 1e-3  # of a reference cell's area in D
 
 
@@ -291,8 +292,31 @@ def global_step(geo: Geometry, loc: Local, cons: Constraints, feat_points, confi
     N = normal_stencil(a, b, Jg, cons, mu)
     rhs = normal_rhs(a, b, Jg, rows0, feat0, cons)
     Minv = invert_blocks(N[:, :, 0])
-    d, steps, _ = pcg(lambda x: stencil_apply(N, x), rhs, Minv, rtol=config.cg_rtol, max_steps=config.cg_max_steps)
+    project = ring_projector(cons.mask) if config.keep_ring_rotation else None
+    d, steps, _ = pcg(
+        lambda x: stencil_apply(N, x),
+        rhs,
+        Minv,
+        rtol=config.cg_rtol,
+        max_steps=config.cg_max_steps,
+        project=project,
+    )
     return cons.mask * d, steps
+
+
+def ring_projector(mask):
+    """Orthogonal projector onto `{d : held unknowns 0, mean s-shift of the free points of each
+    boundary ring (t = 0 and t = 1) 0}`: sliding rings redistribute but keep their mean rotation."""
+
+    def project(d):
+        d = mask * d
+        for j in (0, -1):
+            f = mask[:, j, 0]
+            m = jnp.sum(f * d[:, j, 0]) / jnp.maximum(jnp.sum(f), 1.0)
+            d = d.at[:, j, 0].add(-f * m)
+        return d
+
+    return project
 
 
 def dense_global_step(geo: Geometry, loc: Local, cons: Constraints, feat_points, mu):

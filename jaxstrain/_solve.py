@@ -24,18 +24,25 @@ def block_apply(Minv, r):
     return jnp.einsum("...ij,...j->...i", Minv, r)
 
 
-def pcg(matvec, b, Minv, x0=None, rtol=1e-5, max_steps=200):
+def pcg(matvec, b, Minv, x0=None, rtol=1e-5, max_steps=200, project=None):
     """Solve `A x = b` (A symmetric positive definite, given by `matvec`) by block-Jacobi PCG.
 
     **Arguments:** `matvec` (fields -> fields), `b` (..., 2), `Minv` (..., 2, 2)
     inverse diagonal blocks, `x0` start (default 0), `rtol` on `|r| / |b|`,
-    `max_steps` iterations at most (fixed shapes: jit/vmap friendly).
+    `max_steps` iterations at most (fixed shapes: jit/vmap friendly), `project`
+    an optional orthogonal projector onto a subspace of linear constraints:
+    then `P A P x = P b` is solved for `x = P x` (projected CG).
 
     **Returns:** `(x, steps, relative_residual)`.
     """
-    x = jnp.zeros_like(b) if x0 is None else x0
+    P = (lambda v: v) if project is None else project
+    if project is not None:
+        mv = matvec
+        matvec = lambda v: P(mv(P(v)))  # noqa: E731
+        b = P(b)
+    x = jnp.zeros_like(b) if x0 is None else P(x0)
     r = b - matvec(x) if x0 is not None else b
-    z = block_apply(Minv, r)
+    z = P(block_apply(Minv, r))
     p = z
     rz = _dot(r, z)
     bnorm = jnp.sqrt(_dot(b, b))
@@ -53,7 +60,7 @@ def pcg(matvec, b, Minv, x0=None, rtol=1e-5, max_steps=200):
         alpha = jnp.where(pAp > tiny, rz / jnp.where(pAp > tiny, pAp, 1.0), 0.0)
         x = x + alpha * p
         r = r - alpha * Ap
-        z = block_apply(Minv, r)
+        z = P(block_apply(Minv, r))
         rz_new = _dot(r, z)
         beta = jnp.where(rz > tiny, rz_new / jnp.where(rz > tiny, rz, 1.0), 0.0)
         p = z + beta * p
