@@ -57,7 +57,7 @@ def run_numpy(spec: dict) -> dict:
     from benchmarks.scipy_relax import NumpyRelax
 
     R = NumpyRelax(np_cylinder(1.0, 2.0), np_skewed(np_cylinder(RADIAL, 2.0 * AXIAL)), spec["ns"], spec["nt"],
-                   tikhonov=spec.get("tikhonov", 1e-2))
+                   tikhonov=spec.get("tikhonov", 1e-3))
     t0 = time.perf_counter()
     _, info = R.run(fixed_iterations=spec.get("iterations"), max_iterations=spec.get("max_iterations", 200))
     dt = time.perf_counter() - t0

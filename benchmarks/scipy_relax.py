@@ -13,7 +13,8 @@ way a NumPy user would: per iteration
    displacements `d` (2 per grid point; rows `B~_u^T (Jg_v d_v - Jg_u d_u) =
    T_u x_uk - y_uk`, plus Tikhonov rows `sqrt(mu) Jg_u d_u`), assembled with
    `scipy.sparse` and solved by `spsolve` on the normal equations (or `lsqr`);
-   the `t = 0, 1` rows slide (`d_t = 0`);
+   the `t = 0, 1` rows slide (`d_t = 0`) keeping their mean rotation (the sum of
+   each ring's `d_s` is 0, a KKT system), as `jaxstrain.relax(boundary="slide")`;
 4. update `phi + d` (type-II Anderson, memory 5, restarted when the residual
    grows 2x) with the fold-over check and step halving.
 
@@ -69,7 +70,7 @@ def cell_ok(phi, min_area, eps=1e-6):
 class NumpyRelax:
     """Relaxation of the map from reference `f` to deformed `g` on an `ns x nt` periodic grid."""
 
-    def __init__(self, f, g, ns, nt, solver="spsolve", tikhonov=1e-4, memory=5):
+    def __init__(self, f, g, ns, nt, solver="spsolve", tikhonov=1e-3, memory=5, keep_ring_rotation=True):
         self.f, self.g, self.ns, self.nt = f, g, ns, nt
         self.solver, self.tikhonov, self.memory = solver, tikhonov, memory
         S, T = np.meshgrid(np.arange(ns) / ns, np.arange(nt) / (nt - 1), indexing="ij")
@@ -87,6 +88,13 @@ class NumpyRelax:
         mask = np.ones((ns, nt, 2))
         mask[:, 0, 1] = mask[:, -1, 1] = 0.0  # rings slide: d_t = 0 on t = 0, 1
         self.free = np.flatnonzero(mask.reshape(-1))
+        # rings slide but keep their mean rotation (jaxstrain's boundary="slide"): sum of d_s = 0 per ring
+        self.ring_rows = None
+        if keep_ring_rotation:
+            pos = {c: k for k, c in enumerate(self.free)}
+            rows = [[pos[2 * (i * nt + j)] for i in range(ns)] for j in (0, nt - 1)]
+            self.ring_rows = sp.csr_matrix(
+                (np.ones(2 * ns), (np.repeat([0, 1], ns), np.ravel(rows))), shape=(2, len(self.free)))
 
     def local(self, phi):
         """Strain at `phi` and the filtered targets. Returns a dict (E1, E2, energy, variation, T, Q, Jg, Bdef, Y)."""
@@ -143,7 +151,15 @@ class NumpyRelax:
         TX = np.einsum("...ij,...kj->...ki", loc["T"], self.X)
         b = np.concatenate([(-np.sqrt(self.w)[..., None] * (loc["Y"] - TX)).ravel(), np.zeros(3 * ns * nt)])
         if self.solver == "lsqr":
+            if self.ring_rows is not None:  # the ring condition as a heavily weighted row
+                w = 1e3 * np.sqrt(mu)
+                A = sp.vstack([A, w * self.ring_rows])
+                b = np.concatenate([b, np.zeros(2)])
             x = spla.lsqr(A, b, atol=1e-8, btol=1e-8)[0]
+        elif self.ring_rows is not None:  # KKT system of the equality-constrained normal equations
+            C = self.ring_rows
+            K = sp.bmat([[A.T @ A, C.T], [C, None]]).tocsc()
+            x = spla.spsolve(K, np.concatenate([A.T @ b, np.zeros(2)]))[: A.shape[1]]
         else:
             x = spla.spsolve((A.T @ A).tocsc(), A.T @ b)
         d = np.zeros(2 * ns * nt)

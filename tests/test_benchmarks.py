@@ -81,15 +81,18 @@ def test_numpy_relax_baseline_makes_the_stretched_cylinder_uniform():
     assert info["iterations"] < 60
 
 
-def test_numpy_relax_baseline_has_the_same_local_step_as_jaxstrain():
+def test_numpy_relax_baseline_runs_the_same_iteration_as_jaxstrain():
     import jaxstrain
 
     if not hasattr(jaxstrain, "relax"):
         pytest.skip("jaxstrain.relax has not landed")
     (ref, dfm), R = _numpy_relax_problem()
-    res = jaxstrain.relax(ref, dfm, grid=(R.ns, R.nt), max_iterations=1, throw=False)
-    loc = R.local(R.st.copy())
-    np.testing.assert_allclose(float(res.history.energy[0]), loc["energy"], rtol=1e-4)
+    res = jaxstrain.relax(ref, dfm, grid=(R.ns, R.nt), throw=False)
+    _, info = R.run()
+    # same local step (first energy), same fixed point, similar iteration counts
+    np.testing.assert_allclose(float(res.history.energy[0]), info["energy"][0], rtol=1e-4)
+    np.testing.assert_allclose(float(res.history.energy[-1]), info["energy"][-1], rtol=1e-4)
+    assert abs(sum(res.iterations) - info["iterations"]) <= 0.3 * info["iterations"]
 
 
 def test_relax_worker_runs_the_numpy_baseline_in_a_subprocess():
