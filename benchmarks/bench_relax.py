@@ -144,11 +144,22 @@ def _scaling(sides, mode, tik):
     return rows
 
 
+NOTES: list[str] = []  # parts that failed (the suite records them; the other rows are kept)
+
+
+def _guarded(fn, *args):
+    try:
+        return fn(*args)
+    except Exception as exc:  # a timeout at 10^6 must not lose the other rows
+        NOTES.append(f"{fn.__name__}: {type(exc).__name__}: {str(exc)[-300:]}")
+        return []
+
+
 def _million(mode):
     if mode != "full":
         return []
     j = worker({"impl": "jax", "ns": 1000, "nt": 1000, "levels": 5, "max_iterations": 200,
-                "repeats": 1, "min_calls": 1, "budget": 1.0, "skip_warm_after": 120.0}, timeout=1200)
+                "repeats": 1, "min_calls": 1, "budget": 1.0, "skip_warm_after": 120.0}, timeout=900)
     warm = "warm" if j["warm"] else "first call incl. compile"
     return [_row(f"jaxstrain.relax 1000x1000, levels=5, to tolerance ({warm})", 10**6, j["timing"],
                  target=60.0,
@@ -164,13 +175,18 @@ def run(mode: str = "full", repeats: int = 7) -> list[dict]:
     tik = inspect.signature(jaxstrain.relax).parameters["tikhonov"].default
     if mode == "tiny":
         return _scaling((8,), "tiny", tik)
-    rows = _paper_case("paper", PAPER_GRID, PAPER_S[480], repeats, tik, mode)
-    rows += _paper_case("tube ~1000 points", TUBE_GRID, PAPER_S[1000], repeats, tik, mode)
-    cold = cold_start(1 if mode == "quick" else 3)
-    rows.append(_row("jaxstrain.relax cold (fresh python -c, end to end), paper 24x20", 480,
-                     _timing(statistics.median(cold["times"]), cold["times"]), target=5.0,
-                     target_kind="max_s", inside_process_s=cold["inside"]))
-    rows += _scaling(SCALING_FULL if mode == "full" else SCALING_QUICK, mode, tik)
+    NOTES.clear()
+    rows = _guarded(_paper_case, "paper", PAPER_GRID, PAPER_S[480], repeats, tik, mode)
+    rows += _guarded(_paper_case, "tube ~1000 points", TUBE_GRID, PAPER_S[1000], repeats, tik, mode)
+    rows += _guarded(_cold_row, mode)
+    rows += _guarded(_scaling, SCALING_FULL if mode == "full" else SCALING_QUICK, mode, tik)
     attach_speedups(rows, "numpy/scipy per iteration", "numpy/scipy")
-    rows += _million(mode)
+    rows += _guarded(_million, mode)
     return rows
+
+
+def _cold_row(mode):
+    cold = cold_start(1 if mode == "quick" else 3)
+    return [_row("jaxstrain.relax cold (fresh python -c, end to end), paper 24x20", 480,
+                 _timing(statistics.median(cold["times"]), cold["times"]), target=5.0,
+                 target_kind="max_s", inside_process_s=cold["inside"])]

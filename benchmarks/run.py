@@ -48,6 +48,9 @@ def run_suite(names, mode: str, repeats: int, out: Path | None, echo=print) -> d
             echo(f"[{name}] FAILED\n{traceback.format_exc()}")
             continue
         notes[name] = f"ok in {time.perf_counter() - t0:.1f} s"
+        for note in getattr(mod, "NOTES", []):
+            notes[name] += f"; part failed: {note}"
+            echo(f"[{name}] part failed: {note}")
         rows += new
     machine["loadavg_end"] = list(os.getloadavg())
     load = max(machine["loadavg_start"][0], machine["loadavg_end"][0])
