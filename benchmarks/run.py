@@ -61,7 +61,8 @@ def run_suite(names, mode: str, repeats: int, out: Path | None, echo=print) -> d
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         write_json(out / "results.json", machine, rows, notes)
-        (out / "results.md").write_text(_machine_line(machine) + "\n\n" + text + "\n")
+        notes_md = "\n".join(f"- {k}: {v}" for k, v in notes.items())
+        (out / "results.md").write_text(_machine_line(machine) + "\n\n" + text + "\n\n" + notes_md + "\n")
         plot(out / "scaling.png", rows, machine)
         echo(f"wrote {out / 'results.json'}, {out / 'results.md'}, {out / 'scaling.png'}")
     return {"machine": machine, "rows": rows, "notes": notes}
