@@ -17,10 +17,28 @@ def _time(t: float) -> str:
     return f"{t * 1e3:.3g} ms" if t < 1 else f"{t:.3g} s"
 
 
+DETAILS = (  # (key, label, format) shown in the table's details column when present
+    ("iterations", "iterations", "{}"),
+    ("converged", "converged", "{}"),
+    ("uniformity", "max |E - exact|", "{:.1e}"),
+    ("first_call_s", "first call", "{:.3g} s"),
+    ("maxrss_mb", "peak RSS", "{:.0f} MB"),
+    ("max_abs_diff_E", "max |E - jaxstrain|", "{:.1e}"),
+    ("agreement_with_trifinder", "same triangle", "{:.4f}"),
+    ("build_s", "build", "{:.3g} s"),
+    ("cluster_startup_s", "cluster start", "{:.3g} s"),
+    ("max_abs_diff_vs_local", "max |D - local|", "{:.1e}"),
+)
+
+
+def _details(r: dict) -> str:
+    return "; ".join(f"{label} {fmt.format(r[k])}" for k, label, fmt in DETAILS if k in r)
+
+
 def table(rows: list[dict]) -> str:
     """A Markdown table: one line per row, speedups as `baseline time / this time`."""
-    head = "| benchmark | case | precision | size | median | throughput | speedup | target |"
-    lines = [head, "|" + "---|" * 8]
+    head = "| benchmark | case | precision | size | median | throughput | speedup | target | details |"
+    lines = [head, "|" + "---|" * 9]
     for r in rows:
         sp = ", ".join(f"{v:.3g}x vs {k}" for k, v in r.get("speedup", {}).items()) or (
             "baseline" if r.get("baseline") else "")
@@ -34,7 +52,7 @@ def table(rows: list[dict]) -> str:
         size = f"{r['size']:,}" + (f" ({r['x']:,} {r['x_label']})" if "x_label" in r else "")
         lines.append(
             f"| {r['benchmark']} | {r['case']} | {r['precision']} | {size} | "
-            f"{_time(r['median_s'])} | {_si(r['throughput'])} {r['unit']} | {sp} | {tgt_s} |"
+            f"{_time(r['median_s'])} | {_si(r['throughput'])} {r['unit']} | {sp} | {tgt_s} | {_details(r)} |"
         )
     return "\n".join(lines)
 
@@ -75,3 +93,51 @@ def plot(path: Path, rows: list[dict], machine: dict) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+INTRO = """## Benchmarks
+
+`python -m benchmarks` (or `python benchmarks/run.py`) runs the suite; `--quick` keeps to small
+sizes, `--only NAME` runs one of `mesh_strain`, `grid_strain`, `relax`, `locate`, `similarity`,
+and `--out DIR` (default `benchmarks/results/`, git-ignored) receives `results.json` (machine,
+every timing sample), `results.md` and the scaling plot `scaling.png`. Every figure is the median
+of repeated calls after a warm-up call, synchronised with `block_until_ready`, and measured in
+the same run as its baselines; *speedup* is baseline time / jaxstrain time. Baselines live in
+`benchmarks/`: a vectorised NumPy per-face strain, libigl's `grad` operator, a NumPy
+`neighbors` evaluator, and a NumPy + `scipy.sparse` implementation of the same relaxation
+iteration (`benchmarks/scipy_relax.py`). The benchmarks are not part of `pytest`; only a smoke
+test at tiny sizes is (`tests/test_benchmarks.py`).
+"""
+
+
+def headline(rows: list[dict]) -> list[dict]:
+    """Rows at the largest size of each size sweep, plus every relaxation and similarity row."""
+    sweeps = {"mesh_strain", "grid_strain", "locate", "relax_scaling"}
+    biggest: dict = {}
+    for r in rows:
+        if r["benchmark"] in sweeps:
+            key = (r["benchmark"], r["case"], r["precision"])
+            if key not in biggest or r.get("x", r["size"]) > biggest[key].get("x", biggest[key]["size"]):
+                biggest[key] = r
+    keep = {id(r) for r in biggest.values()}
+    return [r for r in rows if r["benchmark"] not in sweeps or id(r) in keep]
+
+
+def readme_section(results: dict, plot_path: str = "docs/benchmarks.png") -> str:
+    """The README's benchmark section from a `results.json` dict: intro, machine, headline table, plot."""
+    from benchmarks.run import _machine_line
+
+    rows = results["rows"]
+    slopes = {r["loglog_slope"] for r in rows if "loglog_slope" in r}
+    slope = (f"Relaxation cost per iteration grows as size^{slopes.pop():.2f} "
+             "(log-log slope of the levels=1 sweep).\n\n" if slopes else "")
+    notes = "\n".join(f"- {k}: {v}" for k, v in results["notes"].items())
+    return (f"{INTRO}\n{_machine_line(results['machine'])}\n\n{table(headline(rows))}\n\n{slope}"
+            f"The full table (every size) is in `results.md`. Run notes:\n{notes}\n\n"
+            f"![benchmark scaling]({plot_path})\n")
+
+
+if __name__ == "__main__":  # python -m benchmarks.report results.json > section.md
+    import sys
+
+    print(readme_section(json.loads(Path(sys.argv[1]).read_text())))
