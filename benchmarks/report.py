@@ -20,14 +20,14 @@ def _time(t: float) -> str:
 DETAILS = (  # (key, label, format) shown in the table's details column when present
     ("iterations", "iterations", "{}"),
     ("converged", "converged", "{}"),
-    ("uniformity", "max |E - exact|", "{:.1e}"),
+    ("uniformity", "max dev. from exact E", "{:.1e}"),
     ("first_call_s", "first call", "{:.3g} s"),
     ("maxrss_mb", "peak RSS", "{:.0f} MB"),
-    ("max_abs_diff_E", "max |E - jaxstrain|", "{:.1e}"),
+    ("max_abs_diff_E", "max dev. from jaxstrain E", "{:.1e}"),
     ("agreement_with_trifinder", "same triangle", "{:.4f}"),
     ("build_s", "build", "{:.3g} s"),
     ("cluster_startup_s", "cluster start", "{:.3g} s"),
-    ("max_abs_diff_vs_local", "max |D - local|", "{:.1e}"),
+    ("max_abs_diff_vs_local", "max dev. from local D", "{:.1e}"),
 )
 
 
