@@ -240,6 +240,39 @@ class MeshSurface(AbstractSurface):
 
         return _locate_batch(self, jnp.asarray(st))
 
+    def to_grid_surface(self, shape: tuple[int, int] | None = None):
+        """A smooth (`C^2`, bicubic) `GridSurface` through samples of this mesh on a parameter grid.
+
+        The mesh is piecewise flat, so its Jacobian jumps across edges; the
+        relaxation's linearisation assumes a continuous one and, measured on two
+        triangulations of one cylinder, drifts on raw meshes (median strain
+        0 -> 0.03-0.06 in 200 iterations) but not on their `GridSurface`s.
+        Relax the smooth surfaces and evaluate strain on either.
+
+        **Arguments:** `shape` `(ms, mt)` samples (grid convention of `relax`:
+        periodic `s_i = i/ms`, else `i/(ms-1)`; `t_j = j/(mt-1)`); default about
+        `#V / 2` samples, at least 8 x 4, in proportion to the mesh's UV extent
+        in 3D.
+
+        **Returns:** `GridSurface(points, periodic_s)`.
+        """
+        from ._gridsurface import GridSurface
+
+        if shape is None:
+            J = np.asarray(self.jacobian(np.asarray(self.uv)))
+            ls, lt = np.median(np.linalg.norm(J, axis=-2), axis=0)  # 3D length per unit s, t
+            n = max(len(self.uv) / 2.0, 32.0)
+            ms = max(int(round(np.sqrt(n * ls / lt))), 8)
+            mt = max(int(round(n / ms)), 4)
+            shape = (ms, mt)
+        ms, mt = (int(x) for x in shape)
+        if ms < 3 or mt < 2:
+            raise ValueError(f"shape must be (ms >= 3, mt >= 2), got {shape}")
+        s = np.arange(ms) / ms if self.periodic_s else np.linspace(0.0, 1.0, ms)
+        t = np.linspace(0.0, 1.0, mt)
+        st = np.stack(np.meshgrid(s, t, indexing="ij"), axis=-1)
+        return GridSurface(self(st), periodic_s=self.periodic_s)
+
     @property
     def n_faces(self) -> int:
         """Number of triangles."""

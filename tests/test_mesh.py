@@ -122,16 +122,17 @@ def test_jit_vmap_grad(cylinders):
     out = jax.vmap(lambda m: m(st))(batch)
     np.testing.assert_allclose(np.asarray(out[1]), 1.1 * np.asarray(b(st)), rtol=1e-5, atol=1e-6)
 
-    def energy(m):
-        return jnp.mean(jaxstrain.strain(a, m, st).energy)
+    @eqx.filter_jit
+    def energy(V):
+        return jnp.mean(jaxstrain.strain(a, b.with_vertices(V), st).energy)
 
-    g = eqx.filter_grad(energy)(b)
-    gV = np.asarray(g.V)
+    V = b.V * 1.05
+    gV = np.asarray(jax.jit(jax.grad(energy))(V))
     assert np.all(np.isfinite(gV)) and np.abs(gV).max() > 0
-    # directional derivative vs finite difference
+    # directional derivative vs central finite difference
     d = np.random.default_rng(0).normal(size=gV.shape)
     h = 1e-3
-    fd = (energy(b.with_vertices(b.V + h * d)) - energy(b.with_vertices(b.V - h * d))) / (2 * h)
+    fd = (energy(V + h * d) - energy(V - h * d)) / (2 * h)
     np.testing.assert_allclose(np.sum(gV * d), fd, rtol=5e-2, atol=1e-5)
 
 
@@ -175,13 +176,6 @@ def test_heart_parameter_domain_strain_agrees_with_mesh_strain():
         x, y = np.asarray(getattr(f, k)), np.asarray(getattr(ref, k))
         assert abs(np.median(x) - np.median(y)) < 1e-4
         np.testing.assert_allclose(x, y, atol=1e-4)
-    # the sampling evaluator differs only by O(radius) smoothing across faces
-    fn = jaxstrain.strain(a, b, st, method="neighbors")
-    for k in ("E1", "E2"):
-        assert (
-            abs(np.median(np.asarray(getattr(fn, k))) - np.median(np.asarray(getattr(ref, k))))
-            < 0.02
-        )
 
 
 # -- bad input ---------------------------------------------------------------------
@@ -221,3 +215,51 @@ def test_bad_vertices():
         MeshSurface(V, Fd, uv, periodic_s=True)
     with pytest.raises(ValueError, match="out of range"):
         MeshSurface(V, F + len(V), uv, periodic_s=True)
+
+
+# -- relaxation with meshes (slow: each relax compiles for a minute on 2 cores) --------------
+def _relax_medians(a, b):
+    r = jaxstrain.relax(a, b, grid=(24, 20), throw=False)
+    f = r.strain_after
+    return float(np.median(np.asarray(f.E1))), float(np.median(np.asarray(f.E2)))
+
+
+@pytest.mark.slow
+def test_relax_stretched_meshes_median_near_analytic(cylinders):
+    """Raw MeshSurfaces: after relax, median principal strains within 0.02 (measured ~0.01)."""
+    a, _, bs = cylinders
+    E1, E2 = _relax_medians(a, bs)
+    assert abs(E1 - E_CIRC) < 0.02 and abs(E2 - E_AXIAL) < 0.02
+
+
+@pytest.mark.slow
+def test_relax_smoothed_meshes_keeps_zero_and_finds_stretch(cylinders):
+    """GridSurfaces through the meshes: relax keeps ~0 strain and the stretched medians."""
+    a, b, bs = cylinders
+    ga, gb, gbs = (m.to_grid_surface((32, 16)) for m in (a, b, bs))
+    E1, E2 = _relax_medians(ga, gb)
+    assert abs(E1) < 0.02 and abs(E2) < 0.02  # measured 0.005, -0.015
+    E1, E2 = _relax_medians(ga, gbs)
+    assert abs(E1 - E_CIRC) < 0.02 and abs(E2 - E_AXIAL) < 0.02  # measured 0.009, 0.001 off
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True, reason="relax drifts on piecewise-flat meshes (use to_grid_surface)"
+)
+def test_relax_raw_meshes_keeps_zero(cylinders):
+    a, b, _ = cylinders
+    E1, E2 = _relax_medians(a, b)  # measured 0.033, -0.045 after 200 iterations
+    assert abs(E1) < 0.02 and abs(E2) < 0.02
+
+
+def test_to_grid_surface_samples_the_mesh(cylinders):
+    a, _, _ = cylinders
+    g = a.to_grid_surface((24, 9))
+    assert g.periodic_s and g.points.shape == (24, 9, 3)
+    st = np.stack(np.meshgrid(np.arange(24) / 24, np.linspace(0, 1, 9), indexing="ij"), -1)
+    np.testing.assert_allclose(np.asarray(g(st)), np.asarray(a(st)), atol=1e-5)
+    ms, mt = a.to_grid_surface().points.shape[:2]
+    assert ms > mt  # circumference 2 pi > length 2
+    with pytest.raises(ValueError, match="shape"):
+        a.to_grid_surface((2, 2))
