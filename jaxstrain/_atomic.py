@@ -5,7 +5,6 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import tempfile
 from pathlib import Path
 
 
@@ -21,23 +20,21 @@ def check_output(path, overwrite: bool = False) -> Path:
 
 @contextlib.contextmanager
 def atomic_path(path, overwrite: bool = True):
-    """Yield a temporary path in the target's folder; on success rename it onto `path`.
+    """Yield a temporary path in the target's folder; on success move it onto `path`.
 
-    The suffix of `path` is kept (writers that pick a format by extension
-    work). On any exception the temporary file is removed and `path` is left
-    as it was.
+    Built on `jaxstrain._io.atomic_output` (the mesh writers' helper): the
+    suffix of `path` is kept, so writers that pick a format by extension work;
+    on any exception the temporary file is removed and `path` is left as it
+    was. Creates the folder if needed and gives the file the usual
+    permissions (umask), not `mkstemp`'s 0600.
     """
+    from ._io import atomic_output
+
     path = check_output(path, overwrite)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual permissions
-    try:
+    with atomic_output(path, overwrite) as tmp:
+        os.chmod(tmp, 0o666 & ~_umask())
         yield tmp
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
 
 
 def _umask() -> int:

@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 
 PROG = "jaxstrain"
-MESH_IN = (".obj", ".ply", ".off", ".stl")
-MESH_OUT = (".ply", ".vtk")
+MESH_IN = (".obj", ".ply", ".off", ".stl", ".vtk", ".vtu")
+MESH_OUT = (".ply", ".vtk", ".vtu")
 
 
 class InputError(ValueError):
@@ -64,7 +64,8 @@ def load_mesh(path) -> tuple[np.ndarray, np.ndarray]:
     except InputError:
         raise
     except Exception as err:  # noqa: BLE001 - any parser failure is an unreadable file
-        raise InputError(f"{p}: cannot read mesh ({_one_line(err)})") from err
+        msg = _one_line(err)
+        raise InputError(msg if str(p) in msg else f"{p}: cannot read mesh ({msg})") from err
     if V.ndim != 2 or V.shape[0] == 0:
         raise InputError(f"{p}: no vertices found (not a mesh file?)")
     if F.ndim != 2 or F.shape[0] == 0:
@@ -86,16 +87,10 @@ def load_mesh(path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _read_mesh(p: Path) -> tuple[np.ndarray, np.ndarray]:
-    import jaxstrain
+    from ._io import read_mesh
 
-    if hasattr(jaxstrain, "read_mesh"):
-        mesh = jaxstrain.read_mesh(p)
-        V, F = (mesh if isinstance(mesh, tuple) else (mesh.V, mesh.F))[:2]
-        return np.asarray(V, float), np.asarray(F)
-    import trimesh
-
-    mesh = trimesh.load(str(p), process=False, force="mesh")
-    return np.asarray(mesh.vertices, float), np.asarray(mesh.faces)
+    V, F = read_mesh(p)
+    return np.asarray(V, float), np.asarray(F)
 
 
 def load_pins(path) -> np.ndarray:
@@ -168,29 +163,10 @@ def _require(name: str, issue: str):
 
 
 def write_mesh_fields(path: Path, V, F, point_data: dict, cell_data: dict, overwrite: bool) -> None:
-    """Write a triangle mesh with per-vertex and per-face fields (PLY or VTK), atomically."""
-    import jaxstrain
+    """Write a triangle mesh with per-vertex and per-face fields (PLY, VTK, VTU), atomically."""
+    from ._io import write_mesh
 
-    if hasattr(jaxstrain, "write_mesh"):
-        try:
-            jaxstrain.write_mesh(
-                path, V, F, point_data=point_data, cell_data=cell_data, overwrite=overwrite
-            )
-            return
-        except TypeError:
-            pass  # a different signature: fall back to meshio below
-    import meshio
-
-    from ._atomic import atomic_path
-
-    mesh = meshio.Mesh(
-        np.asarray(V, float),
-        [("triangle", np.asarray(F, np.int32))],
-        point_data={k: np.asarray(v) for k, v in point_data.items()},
-        cell_data={k: [np.asarray(v)] for k, v in cell_data.items()},
-    )
-    with atomic_path(path, overwrite) as tmp:
-        mesh.write(tmp, file_format="ply" if path.suffix.lower() == ".ply" else "vtk")
+    write_mesh(path, V, F, point_data=point_data, cell_data=cell_data, overwrite=overwrite)
 
 
 def _field_arrays(field) -> dict:

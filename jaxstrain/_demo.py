@@ -260,10 +260,29 @@ def part_fig8(out: Path, quick: bool, progress: bool) -> dict:
     return numbers
 
 
+def double_skew(amount_s: float = 0.05, amount_t: float = 0.04):
+    """A smooth periodic reparameterisation that is the identity on the rings `t = 0, 1/2, 1`.
+
+    `phi(s, t) = (s + amount_s sin(2 pi t), t + amount_t sin(2 pi t) sin(2 pi s))`;
+    a bijection of the periodic strip for these amounts (Jacobian determinant
+    >= 1 - 2 pi amount_t - 4 pi^2 amount_s amount_t > 0). Vanishing on the middle
+    ring, it lets Fig. 10 pin that ring at its true correspondence.
+    """
+
+    def phi(st):
+        s, t = st[0], st[1]
+        bump = jnp.sin(2.0 * jnp.pi * t)
+        return jnp.stack([s + amount_s * bump, t + amount_t * bump * jnp.sin(2.0 * jnp.pi * s)])
+
+    return phi
+
+
 def _bent_twisted():
-    return shapes.cylinder(1.0, 2.0), shapes.skewed(
-        shapes.bent_twisted_cylinder(1.0, 2.0, 3.0, 0.6)
-    )
+    """Reference cylinder and the bent + twisted one through a wrong (skewed) parameterisation."""
+    from ._surface import reparameterize
+
+    deformed = shapes.bent_twisted_cylinder(1.0, 2.0, 3.0, 0.6)
+    return shapes.cylinder(1.0, 2.0), reparameterize(deformed, double_skew())
 
 
 def _outer_inner(result, bend_radius: float = 3.0) -> dict:

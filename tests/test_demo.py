@@ -13,16 +13,24 @@ from jaxstrain._demo import FIGURES, NEEDS_RELAX, PARTS, SUMMARY, relax_availabl
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
+FAST_PARTS = ("fig1", "fig8", "heart")  # every code path: analytic, relax + figure, meshes
+
+
 @pytest.fixture(scope="module")
 def quick_demo(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo")
+    return out, run_demo(out, quick=True, parts=FAST_PARTS)
+
+
+@pytest.fixture(scope="module")
+def quick_demo_all(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo_all")
     return out, run_demo(out, quick=True)
 
 
-def test_all_parts_run_or_are_explained(quick_demo):
-    out, summary = quick_demo
+def _check_parts(out, summary, parts):
     done, skipped = set(summary["parts"]), set(summary["skipped"])
-    assert done | skipped == set(PARTS) and not done & skipped
+    assert done | skipped == set(parts) and not done & skipped
     assert skipped <= NEEDS_RELAX and (not skipped or not relax_available())
     for key in done:
         path = out / FIGURES[key]
@@ -30,6 +38,10 @@ def test_all_parts_run_or_are_explained(quick_demo):
         assert summary["parts"][key]["figures"] == [str(path)]
     on_disk = json.loads((out / SUMMARY).read_text())
     assert on_disk["parts"].keys() == summary["parts"].keys()
+
+
+def test_parts_run_or_are_explained(quick_demo):
+    _check_parts(*quick_demo, FAST_PARTS)
 
 
 def test_fig1_star_sphere_values(quick_demo):
@@ -52,11 +64,17 @@ def test_heart_numbers(quick_demo):
 
 
 @pytest.mark.skipif(not relax_available(), reason="needs jaxstrain.relax")
-def test_relax_parts(quick_demo):
-    parts = quick_demo[1]["parts"]
-    fig8 = parts["fig8"]
-    assert fig8["energy_after"]["max"] < 0.1 * fig8["energy_before"]["max"]
-    assert fig8["max_point_error_over_radius"] < 1e-2
+def test_fig8_relaxes_to_identity(quick_demo):
+    fig8 = quick_demo[1]["parts"]["fig8"]
+    assert fig8["energy_after"]["max"] < 1e-3 * fig8["energy_before"]["max"]
+    assert fig8["max_point_error_over_radius"] < 1e-3
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not relax_available(), reason="needs jaxstrain.relax")
+def test_all_parts_quick(quick_demo_all):
+    _check_parts(*quick_demo_all, PARTS)
+    parts = quick_demo_all[1]["parts"]
     for key in ("fig9", "fig10", "fig12"):
         assert parts[key]["variation_ratio_before_over_after"] > 1.0
     assert parts["fig9"]["mean_energy_outer"] > parts["fig9"]["mean_energy_inner"]
