@@ -17,9 +17,12 @@ from ._param import parameterize as parameterize
 from ._relax import RelaxHistory as RelaxHistory
 from ._relax import RelaxResult as RelaxResult
 from ._relax import relax as relax
+from ._strain import sample_circle as sample_circle
 from ._strain import strain as strain
+from ._strain import strain_from_points as strain_from_points
 from ._surface import AbstractSurface as AbstractSurface
 from ._surface import ParametricSurface as ParametricSurface
+from ._surface import TransformedSurface as TransformedSurface
 from ._surface import reparameterize as reparameterize
 from ._transfer import MeshCorrespondence as MeshCorrespondence
 from ._transfer import transfer_correspondence as transfer_correspondence

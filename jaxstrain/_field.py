@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from functools import partial
+
 import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from ._linalg import det2, normalize, perp2, safe_sqrt, sym_eig2
+from ._linalg import safe_atan2, safe_sqrt
 
 
 class StrainField(eqx.Module):
@@ -85,32 +87,54 @@ def strain_from_F(
 ) -> StrainField:
     """Build a `StrainField` from deformation gradients in the given frames.
 
-    Closed form throughout: finite values and gradients at the identity and at
+    **Arguments:**
+
+    - `F` (..., 2, 2): deformation gradient from the reference frame to the
+      deformed frame (`F x` is the deformed image of the reference tangent
+      vector `frame_ref @ x`, written in `frame_def`).
+    - `frame_ref`, `frame_def` (..., 3, 2): orthonormal tangent frames (columns
+      `e1`, `e2`) at the reference and deformed points.
+
+    **Returns:** the `StrainField` (see its conventions: Green–Lagrange strain,
+    `E1 >= E2`, dimensionless; directions as unit 3D vectors).
+
+    Closed form throughout, written component by component (elementwise ops
+    only, which XLA fuses; batched 2x2 matmuls/einsums are several times
+    slower on CPU): finite values and gradients at the identity and at
     isotropic strain (repeated principal values).
     """
-    C = jnp.swapaxes(F, -1, -2) @ F
-    eye = jnp.eye(2, dtype=F.dtype)
-    green = 0.5 * (C - eye)
-    E1, E2, a1 = sym_eig2(green)
-    a2 = perp2(a1)
-    stretches = jnp.stack([safe_sqrt(1.0 + 2.0 * E1), safe_sqrt(1.0 + 2.0 * E2)], axis=-1)
-    dir1 = jnp.einsum("...ij,...j->...i", frame_ref, a1)
-    dir2 = jnp.einsum("...ij,...j->...i", frame_ref, a2)
-    dir1_def = normalize(jnp.einsum("...ij,...jk,...k->...i", frame_def, F, a1))
-    dir2_def = normalize(jnp.einsum("...ij,...jk,...k->...i", frame_def, F, a2))
-    energy = jnp.sum(green * green, axis=(-2, -1))
+    f00, f01, f10, f11 = F[..., 0, 0], F[..., 0, 1], F[..., 1, 0], F[..., 1, 1]
+    g00 = 0.5 * (f00 * f00 + f10 * f10 - 1.0)
+    g01 = 0.5 * (f00 * f01 + f10 * f11)
+    g11 = 0.5 * (f01 * f01 + f11 * f11 - 1.0)
+    mean = 0.5 * (g00 + g11)
+    half = 0.5 * (g00 - g11)
+    r = safe_sqrt(half * half + g01 * g01)
+    E1, E2 = mean + r, mean - r
+    theta = 0.5 * safe_atan2(g01, half)
+    c, s = jnp.cos(theta), jnp.sin(theta)
+
+    def push(frame, x, y):
+        return [frame[..., i, 0] * x + frame[..., i, 1] * y for i in range(3)]
+
+    def unit(v):
+        n = safe_sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+        n = jnp.where(n > 0, n, 1.0)
+        return jnp.stack([x / n for x in v], axis=-1)
+
+    stack = partial(jnp.stack, axis=-1)
     return StrainField(
         F=F,
-        green=green,
-        stretches=stretches,
+        green=jnp.stack([stack([g00, g01]), stack([g01, g11])], axis=-2),
+        stretches=stack([safe_sqrt(1.0 + 2.0 * E1), safe_sqrt(1.0 + 2.0 * E2)]),
         E1=E1,
         E2=E2,
-        dir1=dir1,
-        dir2=dir2,
-        dir1_def=dir1_def,
-        dir2_def=dir2_def,
-        energy=energy,
-        J=det2(F),
+        dir1=stack(push(frame_ref, c, s)),
+        dir2=stack(push(frame_ref, -s, c)),
+        dir1_def=unit(push(frame_def, f00 * c + f01 * s, f10 * c + f11 * s)),
+        dir2_def=unit(push(frame_def, f01 * c - f00 * s, f11 * c - f10 * s)),
+        energy=g00 * g00 + 2.0 * g01 * g01 + g11 * g11,
+        J=f00 * f11 - f01 * f10,
         frame_ref=frame_ref,
         frame_def=frame_def,
     )

@@ -9,7 +9,7 @@ import numpy as np
 from jaxtyping import Array, Float, Int
 
 from ._field import StrainField, strain_from_F
-from ._linalg import inv2, normalize
+from ._linalg import normalize, safe_sqrt
 
 
 def _face_frames(V, F):
@@ -22,13 +22,51 @@ def _face_frames(V, F):
     return edges, jnp.stack([t1, t2], axis=-1)
 
 
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _unit(a):
+    n = safe_sqrt(_dot(a, a))
+    n = jnp.where(n > 0, n, 1.0)
+    return tuple(x / n for x in a)
+
+
+def _triangle_frame(V, F):
+    """Component-wise frame of each triangle and its edges in that frame.
+
+    Returns `(e1, e2, x00, x01, x11)`: `e1 = unit(v1 - v0)`, `e2 = n x e1` as
+    triples of (#F,) arrays, and the edge matrix `[[x00, x01], [0, x11]]`
+    (columns: `v1 - v0`, `v2 - v0` in the frame; upper triangular by construction).
+    """
+    VT = V.T
+    p = [[VT[i][F[:, k]] for i in range(3)] for k in range(3)]
+    u = tuple(p[1][i] - p[0][i] for i in range(3))
+    w = tuple(p[2][i] - p[0][i] for i in range(3))
+    e1 = _unit(u)
+    n = _unit(_cross(u, w))
+    e2 = _cross(n, e1)
+    return e1, e2, _dot(e1, u), _dot(e1, w), _dot(e2, w)
+
+
 @jax.jit
 def _mesh_strain(V_ref, V_def, F):
-    E, B = _face_frames(V_ref, F)
-    Et, Bt = _face_frames(V_def, F)
-    X = jnp.swapaxes(B, -1, -2) @ E  # edges in the reference frame, columns
-    Y = jnp.swapaxes(Bt, -1, -2) @ Et
-    return strain_from_F(Y @ inv2(X), B, Bt)
+    e1, e2, x00, x01, x11 = _triangle_frame(V_ref, F)
+    f1, f2, y00, y01, y11 = _triangle_frame(V_def, F)
+    # F = Y X^{-1} with X, Y upper triangular (elementwise: faster than batched 2x2 algebra)
+    x00 = jnp.where(x00 != 0, x00, 1.0)
+    x11 = jnp.where(x11 != 0, x11, 1.0)
+    F00 = y00 / x00
+    F01 = (y01 - F00 * x01) / x11
+    F11 = y11 / x11
+    Fm = jnp.stack([jnp.stack([F00, F01], -1), jnp.stack([jnp.zeros_like(F00), F11], -1)], -2)
+    B = jnp.stack([jnp.stack(e1, -1), jnp.stack(e2, -1)], -1)
+    Bt = jnp.stack([jnp.stack(f1, -1), jnp.stack(f2, -1)], -1)
+    return strain_from_F(Fm, B, Bt)
 
 
 def check_mesh(V, F, name_v: str = "V", name_f: str = "F", *, allow_degenerate=False):
@@ -106,12 +144,12 @@ def mesh_strain(
     respect to both vertex arrays (call `mesh_strain_unchecked` inside `jax.grad`).
     """
     V_ref_np, F_np = check_mesh(V_ref, F, "V_ref", "F")
-    V_def_np, _ = check_mesh(V_def, F_np, "V_def", "F")
-    if V_def_np.shape != V_ref_np.shape:
+    if np.shape(V_def) != V_ref_np.shape and np.ndim(V_def) == 2 and np.shape(V_def)[-1] == 3:
         raise ValueError(
             f"V_ref and V_def must have the same shape (same vertices), got {V_ref_np.shape} "
-            f"and {V_def_np.shape}"
+            f"and {np.shape(V_def)}"
         )
+    check_mesh(V_def, F_np, "V_def", "F")
     dtype = jnp.result_type(float)
     return _mesh_strain(
         jnp.asarray(V_ref, dtype=dtype), jnp.asarray(V_def, dtype=dtype), jnp.asarray(F_np)

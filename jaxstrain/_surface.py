@@ -158,3 +158,37 @@ def check_st(st, name: str = "st", *, periodic_s: bool = False) -> np.ndarray | 
             f"{name} must lie in [0,1]^2 ({which} out of range: min {lo.min():.6g}, max {lo.max():.6g})"
         )
     return st
+
+
+class TransformedSurface(AbstractSurface):
+    """`x -> matrix @ base(st) + offset`: a surface moved by an affine map of R^3.
+
+    `matrix` (3, 3) and `offset` (3,) are array fields (not static), so a
+    jitted strain evaluation does not recompile when they change and JAX can
+    differentiate with respect to them. A rotation gives a rigid motion, a
+    multiple of the identity a uniform scale. Same parameter domain as `base`.
+    """
+
+    base: AbstractSurface
+    matrix: Float[Array, "3 3"]
+    offset: Float[Array, "3"]
+    periodic_s: bool = eqx.field(static=True)
+
+    def __init__(self, base: AbstractSurface, matrix=None, offset=None):
+        if not isinstance(base, AbstractSurface):
+            raise ValueError(f"base must be a surface, got {type(base).__name__}")
+        dtype = jnp.result_type(float)
+        self.base = base
+        self.matrix = jnp.eye(3, dtype=dtype) if matrix is None else jnp.asarray(matrix, dtype)
+        self.offset = jnp.zeros(3, dtype) if offset is None else jnp.asarray(offset, dtype)
+        self.periodic_s = base.periodic_s
+        if self.matrix.shape != (3, 3):
+            raise ValueError(f"matrix must have shape (3, 3), got {self.matrix.shape}")
+        if self.offset.shape != (3,):
+            raise ValueError(f"offset must have shape (3,), got {self.offset.shape}")
+
+    def _point(self, st):
+        return self.matrix @ self.base._point(st) + self.offset
+
+    def _jacobian(self, st):
+        return self.matrix @ self.base._jacobian(st)
