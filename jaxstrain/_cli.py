@@ -373,6 +373,8 @@ def cmd_relax(args) -> int:
             f"{args.reference} and {args.deformed} have different topology "
             f"(tube: {ref.periodic_s} vs {dfm.periodic_s}); no common parameter domain"
         )
+    if not args.raw_mesh:  # relax smooth (bicubic) surfaces through the meshes' samples
+        ref, dfm = ref.to_grid_surface(), dfm.to_grid_surface()
     kwargs = {
         "grid": tuple(args.grid),
         "boundary": args.boundary,
@@ -671,6 +673,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--pins",
         metavar="FILE",
         help="text file of reference parameter points 's t' (one per line) to pin",
+    )
+    p.add_argument(
+        "--raw-mesh",
+        action="store_true",
+        help="relax on the piecewise-flat meshes themselves (default: on smooth bicubic "
+        "surfaces through samples of each mesh, which the relaxation's linearisation needs)",
     )
     p.add_argument("--figure", metavar="PNG", help="figure path (default: OUT with .png)")
     p.add_argument("--no-figure", action="store_true", help="do not draw the figure")

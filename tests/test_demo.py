@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -106,3 +108,64 @@ def test_out_must_be_a_folder(tmp_path, capsys):
     f.write_text("x")
     assert main(["demo", "--out", str(f), "--parts", "fig1"]) == 2
     assert "folder" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------- README
+
+
+README = Path(__file__).resolve().parent.parent / "README.md"
+
+
+def _code_blocks(text: str, lang: str) -> list[str]:
+    return re.findall(rf"```{lang}\n(.*?)```", text, re.S)
+
+
+def test_readme_quickstart_and_example():
+    text = README.read_text(encoding="utf-8")
+    quick = text.split("## Quickstart", 1)[1].split("\n## ", 1)[0]
+    blocks = [b.strip() for b in _code_blocks(quick, "bash")]
+    assert blocks[:2] == [
+        'pip install -e ".[test]" && jaxstrain demo',
+        'pip install -e ".[test]" && pytest',
+    ]
+    example = _code_blocks(text.split("## Python example", 1)[1], "python")[0]
+    assert len(example.strip().splitlines()) <= 15
+    assert (README.parent / "docs" / "heart_lv_strain.png").read_bytes()[:8] == PNG
+    assert "jax_enable_x64" in text and "reference -> deformed" in text
+
+
+@pytest.mark.slow
+def test_readme_python_example_runs():
+    example = _code_blocks(
+        README.read_text(encoding="utf-8").split("## Python example", 1)[1], "python"
+    )[0]
+    namespace: dict = {}
+    exec(compile(example, "README example", "exec"), namespace)  # noqa: S102
+    after = namespace["result"].strain_after
+    assert float(after.E1.mean()) == pytest.approx((1.2**2 - 1) / 2, abs=5e-3)
+    assert float(after.E2.mean()) == pytest.approx((0.9**2 - 1) / 2, abs=5e-3)
+
+
+def test_progress_bar_and_float64(tmp_path, capsys):
+    code = main(["demo", "--out", str(tmp_path / "p"), "--quick", "--parts", "fig1", "--progress"])
+    err = capsys.readouterr().err
+    assert code == 0 and "jaxstrain demo" in err  # tqdm bar on stderr
+    import jax
+
+    try:
+        code = main(
+            [
+                "demo",
+                "--out",
+                str(tmp_path / "f"),
+                "--quick",
+                "--parts",
+                "fig1",
+                "--float64",
+                "--json",
+            ]
+        )
+        assert code == 0
+        assert json.loads(capsys.readouterr().out)["dtype"] == "float64"
+    finally:
+        jax.config.update("jax_enable_x64", False)
