@@ -3,8 +3,9 @@
 1000 pairs (25 reference shapes x 40 targets) of tubes at the default 16 x 11
 grid: cylinders of varied radius, length and twist, each through a skewed
 parameterisation. Shapes are sampled to `GridSurface`s before timing, so the
-figure is the relaxation of the pairs. Warm-up: one call of the same chunk size
-(one compile locally; on Dask, enough chunks that both workers compile).
+figure is the relaxation of the pairs. Warm-up: a smaller call of the same chunk
+size (one compile locally; on Dask, enough chunks that both workers compile), then
+one timed call of all pairs (minutes on 2 cores: no repeats).
 Distributed and local results are compared (`max_abs_diff_vs_local`).
 """
 
@@ -14,7 +15,7 @@ import time
 
 import numpy as np
 
-from benchmarks._timing import measure, row
+from benchmarks._timing import block, row
 
 NAME = "similarity"
 PAIRS = {"full": (25, 40), "quick": (10, 20), "tiny": (2, 3)}
@@ -51,10 +52,9 @@ def run(mode: str = "full", repeats: int = 3) -> list[dict]:
     def local(a, b):
         return jaxstrain.similarity_matrix(a, b, throw=False)
 
-    local(sub, sub)  # compile the chunk program
-    reps = 1 if mode != "full" else min(repeats, 2)
-    t_local = measure(local, A, B, repeats=reps, min_time=0.0, min_calls=1)
-    D_local = local(A, B)
+    local(sub, sub)  # compile the chunk program (every chunk has the same shape)
+    t_local = _once(local, A, B)
+    D_local = t_local.pop("value")
     extra = {"grid": list(DEFAULT_GRID), "pairs": pairs}
     rows = [row(NAME, "similarity_matrix local (vmapped chunks)", pairs, t_local, unit="pairs/s",
                 target=TARGET_S_PER_1000 * pairs / 1000, target_kind="max_s", baseline=True,
@@ -64,6 +64,14 @@ def run(mode: str = "full", repeats: int = 3) -> list[dict]:
     rows.append(_dask_row(A, B, sub, D_local, pairs, extra))
     rows[-1]["speedup"] = {"local": t_local["median_s"] / rows[-1]["median_s"]}
     return rows
+
+
+def _once(fn, *args) -> dict:
+    """One timed call (the program is already compiled by a smaller call of the same chunk shape)."""
+    t0 = time.perf_counter()
+    value = block(fn(*args))
+    dt = time.perf_counter() - t0
+    return {"median_s": dt, "min_s": dt, "times_s": [dt], "warmup_s": 0.0, "value": value}
 
 
 def _dask_row(A, B, warm, D_local, pairs, extra):
@@ -82,10 +90,8 @@ def _dask_row(A, B, warm, D_local, pairs, extra):
             dist(warm, B)  # 2 x n_targets pairs: several chunks, so both workers compile
             # one timed call: a second call with the same arrays hit "lost dependencies" in
             # jaxstrain 0.1.0's Dask path (content-keyed scatter released by the previous call)
-            t0 = time.perf_counter()
-            D = dist(A, B)
-            dt = time.perf_counter() - t0
-            t = {"median_s": dt, "min_s": dt, "times_s": [dt], "warmup_s": 0.0}
+            t = _once(dist, A, B)
+            D = t.pop("value")
     return row(NAME, "similarity_matrix on Dask LocalCluster (2 workers x 1 thread)", pairs, t,
                unit="pairs/s", target=TARGET_S_PER_1000 * pairs / 1000, target_kind="max_s",
                cluster_startup_s=startup,

@@ -81,6 +81,7 @@ def test_numpy_relax_baseline_makes_the_stretched_cylinder_uniform():
     assert info["iterations"] < 60
 
 
+@pytest.mark.slow
 def test_numpy_relax_baseline_runs_the_same_iteration_as_jaxstrain():
     import jaxstrain
 
