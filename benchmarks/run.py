@@ -52,6 +52,9 @@ def run_suite(names, mode: str, repeats: int, out: Path | None, echo=print) -> d
             notes[name] += f"; part failed: {note}"
             echo(f"[{name}] part failed: {note}")
         rows += new
+        if out is not None:  # partial results survive an interrupted run
+            out.mkdir(parents=True, exist_ok=True)
+            write_json(out / "results.partial.json", machine, rows, notes)
     machine["loadavg_end"] = list(os.getloadavg())
     load = max(machine["loadavg_start"][0], machine["loadavg_end"][0])
     machine["shared"] = load > 0.75 * machine["cores_usable"]
