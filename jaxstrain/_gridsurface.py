@@ -165,6 +165,22 @@ class GridSurface(AbstractSurface):
             surface(jnp.asarray(st, dtype=jnp.result_type(float))), periodic_s=surface.periodic_s
         )
 
+    @classmethod
+    def stack(cls, surfaces) -> GridSurface:
+        """One batched `GridSurface` (points (n, ms, mt, 3)) from n of the same grid shape and periodicity.
+
+        The result is for `jax.vmap` (`jax.vmap(lambda g: g(st))(stacked)`); index it
+        back with `jax.tree.map(lambda p: p[k], stacked)`.
+        """
+        surfaces = list(surfaces)
+        if not surfaces or not all(isinstance(g, GridSurface) for g in surfaces):
+            raise ValueError("stack needs a non-empty sequence of GridSurfaces")
+        kinds = {(g.points.shape, g.periodic_s) for g in surfaces}
+        if len(kinds) > 1:
+            raise ValueError(f"stack needs one grid shape and periodicity, got {sorted(kinds)}")
+        dtype = jnp.result_type(float)
+        return jax.tree.map(lambda *p: jnp.stack([jnp.asarray(x, dtype) for x in p]), *surfaces)
+
     def grid(self) -> np.ndarray:
         """Parameter points of the samples, shape (ms, mt, 2)."""
         return grid_st(self.shape, self.periodic_s)
