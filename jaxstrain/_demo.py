@@ -459,7 +459,7 @@ def run_demo(
     from tqdm.auto import tqdm
 
     bar = tqdm(parts, desc="jaxstrain demo", disable=not progress, unit="part")
-    t_all = time.perf_counter()
+    t_all, c_all = time.perf_counter(), time.process_time()
     for key in bar:
         bar.set_postfix_str(key)
         if key in NEEDS_RELAX and not has_relax:
@@ -467,9 +467,10 @@ def run_demo(
             if log:
                 log(f"{key}: skipped (jaxstrain.relax not available)")
             continue
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         numbers = RUNNERS[key](out, quick, progress and key in NEEDS_RELAX)
         numbers["seconds"] = time.perf_counter() - t0
+        numbers["cpu_seconds"] = time.process_time() - c0  # all threads of this process
         numbers["description"] = DESCRIPTIONS[key]
         summary["parts"][key] = numbers
         if log:
@@ -477,6 +478,7 @@ def run_demo(
                 f"{key}: {DESCRIPTIONS[key]} -> {numbers['figures'][0]} ({numbers['seconds']:.1f} s)"
             )
     summary["seconds"] = time.perf_counter() - t_all
+    summary["cpu_seconds"] = time.process_time() - c_all
     summary["summary_json"] = str(out / SUMMARY)
     write_json(out / SUMMARY, summary, overwrite=True)
     return summary
