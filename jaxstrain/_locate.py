@@ -6,15 +6,18 @@ The grid is built once per mesh with NumPy. A `g x g` grid over `[0,1]^2`
 triangles even where the parameterisation crowds many tiny triangles (the LV
 apex in a harmonic map). Leaves store their candidates (triangles whose
 bounding box meets the leaf) in one flat list; an empty leaf stores the
-triangles with the nearest centroids. A query computes barycentric
+triangles nearest to its centre. A query computes barycentric
 coordinates for its leaf's candidates (a fixed number `K`, padded by
-repetition) and keeps the containing triangle, else the nearest one (then the
-barycentric coordinates extrapolate linearly and `inside` is `False`).
+repetition) and keeps the containing triangle, else the nearest candidate
+(then the barycentric coordinates extrapolate linearly and `inside` is
+`False`). Outside the UV cover that is the nearest triangle up to about one
+leaf size (exact for points beyond a convex cover such as the square or strip).
 """
 
 from __future__ import annotations
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
@@ -28,22 +31,31 @@ EMPTY_FILL = 8  # nearest triangles stored for an empty leaf
 class TriangleGrid(eqx.Module):
     """Adaptive bucket grid over `[0,1]^2` for locating points in 2D triangles.
 
-    Fields (all pytree leaves, so meshes can be jitted and vmapped):
-    `tri_uv` (#T, 3, 2) triangle corners, `tri_inv` (#T, 2, 2) inverses of the
-    edge matrices `[b - a, c - a]`, `tri_id` (#T,) the caller's id of each
-    triangle (the mesh face a shifted copy comes from), `top` (g, g, 2) first
-    leaf and sub-grid size `n` of each bucket, `leaf` (#L, 2) start and count of
-    each leaf's candidates in `items` (#P,), `slots` (K,) = `arange(K)`, `K` the
-    largest leaf count.
+    Fields (all pytree leaves, so meshes can be jitted and vmapped): `data`
+    (#T, 10) per triangle its corners `a, b, c` and the inverse of the edge
+    matrix `[b - a, c - a]` (row-major), packed so that one gather fetches a
+    candidate; `tri_id` (#T,) the caller's id of each triangle (the mesh face a
+    shifted copy comes from); `top` (g, g, 2) first leaf and sub-grid size `n` of
+    each bucket; `leaf` (#L, 2) start and count of each leaf's candidates in
+    `items` (#P,); `slots` (K,) = `arange(K)`, `K` the largest leaf count.
     """
 
-    tri_uv: Float[Array, "nt 3 2"]
-    tri_inv: Float[Array, "nt 2 2"]
+    data: Float[Array, "nt 10"]
     tri_id: Int[Array, " nt"]
     top: Int[Array, "g g 2"]
     leaf: Int[Array, "nl 2"]
     items: Int[Array, " np"]
     slots: Int[Array, " k"]
+
+    @property
+    def tri_uv(self) -> Float[Array, "nt 3 2"]:
+        """Triangle corners (#T, 3, 2)."""
+        return self.data[..., :6].reshape(self.data.shape[:-1] + (3, 2))
+
+    @property
+    def tri_inv(self) -> Float[Array, "nt 2 2"]:
+        """Inverse edge matrices (#T, 2, 2): barycentrics `(l1, l2) = tri_inv @ (st - a)`."""
+        return self.data[..., 6:].reshape(self.data.shape[:-1] + (2, 2))
 
     @property
     def resolution(self) -> int:
@@ -57,22 +69,65 @@ class TriangleGrid(eqx.Module):
 
     def locate(self, st: Float[Array, " 2"]):
         """Locate ONE point `st` (2,): `(triangle, bary (3,), inside)`; see the module docstring."""
-        g = self.top.shape[-3]
-        x = st * g
-        ij = jnp.clip(jnp.floor(x).astype(jnp.int32), 0, g - 1)
-        off, n = self.top[ij[0], ij[1], 0], self.top[ij[0], ij[1], 1]
-        loc = jnp.clip(jnp.floor((x - ij) * n).astype(jnp.int32), 0, n - 1)
-        start, count = self.leaf[off + loc[0] * n + loc[1]]
-        cand = self.items[start + jnp.minimum(self.slots, count - 1)]  # K
-        tri = self.tri_uv[cand]  # K, 3, 2
-        lam = jnp.einsum("kij,kj->ki", self.tri_inv[cand], st - tri[:, 0])
-        bary = jnp.concatenate([1.0 - lam.sum(-1, keepdims=True), lam], axis=-1)  # K, 3
-        min_bary = bary.min(-1)
-        dist = _point_triangle_distance(st, tri)
-        score = jnp.where(min_bary >= 0, -min_bary, dist)
-        k = jnp.argmin(score)
-        inside = (min_bary[k] >= 0) | (dist[k] <= INSIDE_TOL)
-        return cand[k], bary[k], inside
+        tri, bary, inside = locate_flat(self, jnp.asarray(st)[None, :])
+        return tri[0], bary[0], inside[0]
+
+
+def _candidates(grid: TriangleGrid, st):
+    """Candidate triangles (N, K) of the leaves holding points `st` (N, 2)."""
+    g = grid.top.shape[-3]
+    x = st * g
+    ij = jnp.clip(jnp.floor(x).astype(jnp.int32), 0, g - 1)
+    top = grid.top[ij[:, 0], ij[:, 1]]  # N, 2
+    off, n = top[:, 0], top[:, 1]
+    loc = jnp.clip(jnp.floor((x - ij) * n[:, None]).astype(jnp.int32), 0, n[:, None] - 1)
+    se = grid.leaf[off + loc[:, 0] * n + loc[:, 1]]  # N, 2
+    return grid.items[se[:, :1] + jnp.minimum(grid.slots[None, :], se[:, 1:] - 1)]
+
+
+def locate_flat(grid: TriangleGrid, st):
+    """Locate points `st` (N, 2): `(triangle (N,), bary (N, 3), inside (N,))`.
+
+    Elementwise arithmetic on one gathered row per candidate (tiny einsums are
+    slow on CPU). The deepest containing candidate wins; only when some point
+    lies in no candidate (outside the cover) are the point-triangle distances
+    computed (`lax.cond`, a real branch unless vmapped) and the nearest taken.
+    """
+    cand = _candidates(grid, st)  # N, K
+    d = grid.data[cand]  # N, K, 10
+    px = st[:, None, 0] - d[..., 0]
+    py = st[:, None, 1] - d[..., 1]
+    l1 = d[..., 6] * px + d[..., 7] * py
+    l2 = d[..., 8] * px + d[..., 9] * py
+    l0 = 1.0 - l1 - l2
+    mb = jnp.minimum(jnp.minimum(l0, l1), l2)
+    k_in = jnp.argmax(mb, axis=1)
+    rows = jnp.arange(st.shape[0])
+    covered = mb[rows, k_in] >= 0
+
+    def nearest(_):
+        dist = _distances(st, d)
+        k = jnp.argmin(jnp.where(mb >= 0, -mb, dist), axis=1)
+        return k, covered | (dist[rows, k] <= INSIDE_TOL)
+
+    k, inside = jax.lax.cond(jnp.all(covered), lambda _: (k_in, covered), nearest, None)
+    bary = jnp.stack([l0[rows, k], l1[rows, k], l2[rows, k]], axis=-1)
+    return cand[rows, k], bary, inside
+
+
+def _distances(st, d):
+    """Distances (N, K) from points (N, 2) to the boundaries of gathered triangles (N, K, 10)."""
+    best = None
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        ax, ay = d[..., 2 * i], d[..., 2 * i + 1]
+        ex, ey = d[..., 2 * j] - ax, d[..., 2 * j + 1] - ay
+        qx, qy = st[:, None, 0] - ax, st[:, None, 1] - ay
+        den = ex * ex + ey * ey
+        h = jnp.clip((qx * ex + qy * ey) / jnp.where(den > 0, den, 1.0), 0.0, 1.0)
+        rx, ry = qx - h * ex, qy - h * ey
+        d2 = rx * rx + ry * ry
+        best = d2 if best is None else jnp.minimum(best, d2)
+    return jnp.sqrt(best)
 
 
 def _point_triangle_distance(p, tri):
@@ -85,6 +140,20 @@ def _point_triangle_distance(p, tri):
     h = jnp.clip(jnp.sum(ap * ab, -1) / jnp.where(den > 0, den, 1.0), 0.0, 1.0)
     d = ap - h[..., None] * ab
     return jnp.sqrt(jnp.min(jnp.sum(d * d, -1), axis=-1))
+
+
+def _np_point_triangle_distance(p, tri):
+    """NumPy distances from points p (N, 2) to triangles tri (N, M, 3, 2) (0 inside)."""
+    a = tri
+    b = np.roll(tri, -1, axis=2)
+    ab = b - a
+    ap = p[:, None, None, :] - a
+    den = np.maximum(np.sum(ab * ab, -1), 1e-300)
+    h = np.clip(np.sum(ap * ab, -1) / den, 0.0, 1.0)
+    d = np.sqrt(np.min(np.sum((ap - h[..., None] * ab) ** 2, -1), axis=-1))
+    cross = ab[..., 0] * ap[..., 1] - ab[..., 1] * ap[..., 0]
+    inside = np.all(cross >= 0, axis=-1) | np.all(cross <= 0, axis=-1)
+    return np.where(inside, 0.0, d)
 
 
 def _box_pairs(lo, hi, origin, size, n):
@@ -113,8 +182,8 @@ def build_grid(
 ) -> TriangleGrid:
     """Build a `TriangleGrid` for triangles `tri_uv` (#T, 3, 2) (NumPy, non-degenerate).
 
-    `resolution` (top-level buckets per side) defaults to `ceil(sqrt(#T))`
-    (about one triangle per bucket), at most 1024. A bucket with `c >
+    `resolution` (top-level buckets per side) defaults to `ceil(2 sqrt(#T))`
+    (four buckets per triangle: fewer candidates per query), at most 1024. A bucket with `c >
     TARGET_BUCKET` candidates is split into `n x n` leaves, `n = ceil(2
     sqrt(c / TARGET_BUCKET))` (at most 32).
     """
@@ -124,7 +193,11 @@ def build_grid(
         tri_id = np.arange(nt)
     if resolution is not None and int(resolution) < 1:
         raise ValueError(f"resolution must be a positive integer, got {resolution}")
-    g = int(resolution) if resolution is not None else int(np.clip(np.ceil(np.sqrt(nt)), 1, 1024))
+    g = (
+        int(resolution)
+        if resolution is not None
+        else int(np.clip(np.ceil(2 * np.sqrt(nt)), 1, 1024))
+    )
     lo, hi = tri_uv.min(1), tri_uv.max(1)
     # top level: the unit square as one box split g x g
     one = np.ones(nt, dtype=np.int64)
@@ -145,7 +218,7 @@ def build_grid(
     lcount = np.bincount(leaf_of, minlength=n_leaves)
     lstart = np.cumsum(lcount) - lcount
     empty = np.flatnonzero(lcount == 0)
-    if empty.size:  # store the triangles with the nearest centroids
+    if empty.size:  # store the triangles nearest to the leaf centre
         b_of_leaf = np.repeat(np.arange(g * g), n * n)
         loc = np.arange(n_leaves) - off[b_of_leaf]
         nb = n[b_of_leaf]
@@ -153,9 +226,12 @@ def build_grid(
             np.stack([b_of_leaf // g, b_of_leaf % g], 1) / g
             + (np.stack([loc // nb, loc % nb], 1) + 0.5) / (g * nb)[:, None]
         )
-        kf = min(EMPTY_FILL, nt)
-        _, near = cKDTree(tri_uv.mean(1)).query(centre[empty], k=kf)
-        near = np.asarray(near).reshape(empty.size, kf)
+        kf = min(EMPTY_FILL, max(4, int(lcount.max())), nt)
+        kq = min(4 * kf, nt)  # centroid neighbours, re-ranked by distance to the triangle
+        _, near = cKDTree(tri_uv.mean(1)).query(centre[empty], k=kq)
+        near = np.asarray(near).reshape(empty.size, kq)
+        dist = _np_point_triangle_distance(centre[empty], tri_uv[near])
+        near = np.take_along_axis(near, np.argsort(dist, axis=1)[:, :kf], axis=1)
         lstart = lstart.copy()
         lstart[empty] = item.size + kf * np.arange(empty.size)
         lcount[empty] = kf
@@ -164,9 +240,9 @@ def build_grid(
     M = np.stack([tri_uv[:, 1] - a, tri_uv[:, 2] - a], axis=-1)  # nt, 2, 2 (columns: edges)
     dtype = jnp.result_type(float)
     i32 = jnp.int32
+    data = np.concatenate([tri_uv.reshape(nt, 6), np.linalg.inv(M).reshape(nt, 4)], axis=1)
     return TriangleGrid(
-        tri_uv=jnp.asarray(tri_uv, dtype=dtype),
-        tri_inv=jnp.asarray(np.linalg.inv(M), dtype=dtype),
+        data=jnp.asarray(data, dtype=dtype),
         tri_id=jnp.asarray(tri_id, dtype=i32),
         top=jnp.asarray(np.stack([off, n], axis=1).reshape(g, g, 2), dtype=i32),
         leaf=jnp.asarray(np.stack([lstart, lcount], axis=1), dtype=i32),
@@ -178,15 +254,15 @@ def build_grid(
 def locate_points(
     grid: TriangleGrid, st: Float[Array, "... 2"]
 ) -> tuple[Int[Array, "..."], Float[Array, "... 3"], Bool[Array, "..."]]:
-    """Batched, jitted `grid.locate`: triangle index, barycentric coordinates, inside flag.
+    """Locate points of any batch shape (jitted): triangle index, barycentric coordinates, inside flag.
 
     Triangle indices refer to the grid's rows (`grid.tri_id[tri]` gives the mesh face).
     """
-    return _locate_points(grid, jnp.asarray(st, dtype=grid.tri_uv.dtype))
+    return _locate_points(grid, jnp.asarray(st, dtype=grid.data.dtype))
 
 
 @eqx.filter_jit
 def _locate_points(grid, st):
-    from ._surface import batched
-
-    return batched(grid.locate, st)
+    batch = st.shape[:-1]
+    tri, bary, inside = locate_flat(grid, st.reshape(-1, 2))
+    return tri.reshape(batch), bary.reshape(batch + (3,)), inside.reshape(batch)

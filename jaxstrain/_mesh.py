@@ -8,9 +8,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from ._locate import TriangleGrid, build_grid
+from ._locate import TriangleGrid, build_grid, locate_flat
 from ._mesh_strain import check_mesh
-from ._surface import AbstractSurface, batched
+from ._surface import AbstractSurface
 
 
 def triangulate(V, F) -> np.ndarray:
@@ -189,28 +189,12 @@ class MeshSurface(AbstractSurface):
         self.grid = build_grid(tri_uv, tri_face, resolution)
         self.periodic_s = periodic
 
-    # -- single point -------------------------------------------------------
-    def _wrap1(self, st):
-        st = jnp.asarray(st, dtype=self.grid.tri_uv.dtype)
-        if self.periodic_s:
-            st = st.at[0].set(jnp.mod(st[0], 1.0))
-        return st
-
-    def _locate(self, st):
-        st = self._wrap1(st)
-        tri, bary, inside = self.grid.locate(st)
-        return tri, bary, inside
-
+    # -- single point (the AbstractSurface interface; vmapped by callers) -----
     def _point(self, st):
-        tri, bary, _ = self._locate(st)
-        corners = self.V[self.F[self.grid.tri_id[tri]]]  # 3, 3
-        return bary.astype(corners.dtype) @ corners
+        return _evaluate(self, jnp.asarray(st)[None], True, False)["point"][0]
 
     def _jacobian(self, st):
-        tri, _, _ = self._locate(st)
-        c = self.V[self.F[self.grid.tri_id[tri]]]
-        E = jnp.stack([c[1] - c[0], c[2] - c[0]], axis=-1)  # 3, 2
-        return E @ self.grid.tri_inv[tri].astype(E.dtype)
+        return _evaluate(self, jnp.asarray(st)[None], False, True)["jacobian"][0]
 
     # -- batched, jitted (eager vmap of the location would dispatch op by op) --
     def __call__(self, st: Float[Array, "... 2"]) -> Float[Array, "... 3"]:
@@ -292,25 +276,50 @@ class MeshSurface(AbstractSurface):
         return eqx.tree_at(lambda m: m.V, self, jnp.asarray(V, dtype=self.V.dtype))
 
 
+def _evaluate(mesh, st, want_point: bool, want_jacobian: bool):
+    """Batch evaluation on the flattened points: locate once, then interpolate."""
+    batch = st.shape[:-1]
+    x = st.reshape(-1, 2).astype(mesh.grid.data.dtype)
+    if mesh.periodic_s:
+        x = x.at[:, 0].set(jnp.mod(x[:, 0], 1.0))
+    tri, bary, inside = locate_flat(mesh.grid, x)
+    face = mesh.grid.tri_id[tri]
+    c = mesh.V[mesh.F[face]]  # N, 3 (corners), 3 (xyz)
+    out = {
+        "face": face.reshape(batch),
+        "bary": bary.reshape(batch + (3,)),
+        "inside": inside.reshape(batch),
+    }
+    if want_point:
+        b = bary.astype(c.dtype)
+        p = b[:, 0:1] * c[:, 0] + b[:, 1:2] * c[:, 1] + b[:, 2:3] * c[:, 2]
+        out["point"] = p.reshape(batch + (3,))
+    if want_jacobian:
+        inv = mesh.grid.data[tri, 6:].astype(c.dtype)  # N, 4: row-major 2x2
+        e1, e2 = c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]  # N, 3
+        js = e1 * inv[:, 0:1] + e2 * inv[:, 2:3]  # column d/ds of E @ inv
+        jt = e1 * inv[:, 1:2] + e2 * inv[:, 3:4]
+        out["jacobian"] = jnp.stack([js, jt], axis=-1).reshape(batch + (3, 2))
+    return out
+
+
 @eqx.filter_jit
 def _points(mesh, st):
-    return batched(mesh._point, st)
+    return _evaluate(mesh, st, True, False)["point"]
 
 
 @eqx.filter_jit
 def _jacobians(mesh, st):
-    return batched(mesh._jacobian, st)
+    return _evaluate(mesh, st, False, True)["jacobian"]
 
 
 @eqx.filter_jit
 def _points_and_jacobians(mesh, st):
-    return batched(lambda x: (mesh._point(x), mesh._jacobian(x)), st)
+    out = _evaluate(mesh, st, True, True)
+    return out["point"], out["jacobian"]
 
 
 @eqx.filter_jit
 def _locate_batch(mesh, st):
-    def one(x):
-        tri, bary, inside = mesh._locate(x)
-        return mesh.grid.tri_id[tri], bary, inside
-
-    return batched(one, st)
+    out = _evaluate(mesh, st, False, False)
+    return out["face"], out["bary"], out["inside"]

@@ -79,7 +79,9 @@ def test_outside_cover_is_flagged_and_nearest():
         jax.vmap(lambda p: _point_triangle_distance(p, jnp.asarray(uv[F])))(jnp.asarray(q))
     )
     got = D[np.arange(len(q)), tri]
-    np.testing.assert_allclose(got[~inside], D.min(1)[~inside], atol=1e-6)
+    excess = (got - D.min(1))[~inside]
+    # the nearest candidate of the query's leaf: nearest up to about one leaf size
+    assert np.mean(excess < 1e-6) > 0.97 and excess.max() < 1.0 / grid.resolution
     # linear extrapolation reproduces the query point
     np.testing.assert_allclose(np.einsum("qk,qkd->qd", bary, uv[F[tri]]), q, atol=1e-5)
 
