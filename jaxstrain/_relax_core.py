@@ -38,6 +38,7 @@ from ._grid import (
     OFFSETS,
     _slice,
     _wrap_pad,
+    cell_areas,
     grid_ok,
     neighbour_weights,
     neighbours,
@@ -75,8 +76,8 @@ class RelaxConfig:
     memory: int = 5  # Anderson memory; 0 = plain fixed point
     restart_growth: float = 2.0  # restart Anderson when |f| grows by this factor
     tikhonov: float = 1e-4  # mu, relative to the edge rows' scale
-    cg_rtol: float = 1e-4
-    cg_max_steps: int = 100
+    cg_rtol: float = 1e-5
+    cg_max_steps: int = 200
     max_halvings: int = 12
     keep_ring_rotation: bool = False  # hold the mean s-shift of each boundary ring (t = 0, 1)
     min_area_fraction: float = 1e-3  # of a reference cell's area in D
@@ -392,6 +393,8 @@ def _safe_step(phi, d, periodic_s, min_area, max_halvings):
 def iterate(state: State, geo: Geometry, deformed, cons: Constraints, feat_points, min_area, config: RelaxConfig):
     """One relaxation iteration (local step, filter, global step, accelerated and fold-checked update)."""
     phi = state.phi
+    # a step may not shrink any cell below half the current smallest one (nor below the floor)
+    min_area = jnp.minimum(min_area, 0.5 * jnp.min(cell_areas(phi, config.periodic_s)))
     loc = local_step(geo, deformed, phi)
     E = loc.energy
     k = state.k
