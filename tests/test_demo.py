@@ -147,7 +147,7 @@ def test_readme_python_example_runs():
 
 
 def test_progress_bar_and_float64(tmp_path, capsys):
-    code = main(["demo", "--out", str(tmp_path / "p"), "--quick", "--parts", "fig1", "--progress"])
+    code = main(["demo", "--out", str(tmp_path / "p"), "--quick", "--parts", "heart", "--progress"])
     err = capsys.readouterr().err
     assert code == 0 and "jaxstrain demo" in err  # tqdm bar on stderr
     import jax
@@ -160,7 +160,7 @@ def test_progress_bar_and_float64(tmp_path, capsys):
                 str(tmp_path / "f"),
                 "--quick",
                 "--parts",
-                "fig1",
+                "heart",
                 "--float64",
                 "--json",
             ]
