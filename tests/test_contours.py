@@ -8,6 +8,8 @@ import jaxstrain
 from jaxstrain import shapes
 from jaxstrain._contours import tube_from_contours
 
+from .conftest import tol
+
 
 def _cylinder_contours(n_rings=9, n_pts=40, radius=1.0, length=2.0):
     s = np.arange(n_pts) / n_pts
@@ -44,13 +46,16 @@ def test_strain_against_parametric_cylinder():
     np.testing.assert_allclose(np.asarray(f.E2), 0.0, atol=2e-5)
 
 
-def test_stretched_tube_strain_exact():
+def test_stretched_tube_strain_exact(precision):
+    """Same sampling, tube scaled 1.2 radially and 0.9 axially: every facet strains exactly so."""
     A = tube_from_contours(_cylinder_contours())
     B = tube_from_contours(_cylinder_contours(radius=1.2, length=1.8))
+    assert A.V.dtype == (np.float64 if precision == "float64" else np.float32)
     st = np.random.default_rng(1).uniform(size=(100, 2))
     f = jaxstrain.strain(A, B, st)
-    np.testing.assert_allclose(np.asarray(f.E1), 0.5 * (1.2**2 - 1), atol=1e-4)
-    np.testing.assert_allclose(np.asarray(f.E2), 0.5 * (0.9**2 - 1), atol=1e-4)
+    atol = tol(precision, 1e-5, 1e-12)
+    np.testing.assert_allclose(np.asarray(f.E1), 0.5 * (1.2**2 - 1), atol=atol)
+    np.testing.assert_allclose(np.asarray(f.E2), 0.5 * (0.9**2 - 1), atol=atol)
 
 
 def test_list_input_resampling_and_repeated_point():
