@@ -373,6 +373,7 @@ def cmd_relax(args) -> int:
             f"{args.reference} and {args.deformed} have different topology "
             f"(tube: {ref.periodic_s} vs {dfm.periodic_s}); no common parameter domain"
         )
+    ref_mesh, dfm_mesh = ref, dfm
     if not args.raw_mesh:  # relax smooth (bicubic) surfaces through the meshes' samples
         ref, dfm = ref.to_grid_surface(), dfm.to_grid_surface()
     kwargs = {
@@ -396,6 +397,12 @@ def cmd_relax(args) -> int:
         **{f"{k}_before": v for k, v in before.items()},
         **{f"{k}_after": v for k, v in after.items()},
     }
+    if out.suffix.lower() == ".npz":  # the refined correspondence of every reference vertex
+        from ._transfer import transfer_correspondence
+
+        corr = transfer_correspondence(ref_mesh, dfm_mesh, result.map)
+        for key in ("st", "face", "bary", "xyz", "inside"):
+            arrays[f"vertex_{key}"] = np.asarray(getattr(corr, key))
     _write_relax_output(out, arrays, ref.periodic_s, args.overwrite)
     if not args.no_figure:
         from ._plot import relax_figure, save_figure
@@ -646,8 +653,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="refine the correspondence by strain relaxation",
         description="Relax the correspondence REF -> DEF on an NS x NT grid so "
         "that strain varies smoothly (paper Sec. 5). Writes the refined "
-        "correspondence and strain before/after (.npz arrays, or the deformed grid "
-        "as .ply/.vtk with point fields) and a before/after figure.",
+        "correspondence and strain before/after (.npz arrays, including for every "
+        "reference vertex its corresponding point on DEF: vertex_xyz, vertex_face, "
+        "vertex_bary; or the deformed grid as .ply/.vtk with point fields) and a "
+        "before/after figure.",
     )
     p.add_argument("reference", metavar="REF", help="reference mesh")
     p.add_argument("deformed", metavar="DEF", help="deformed mesh")

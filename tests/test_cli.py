@@ -229,6 +229,7 @@ def test_relax_heart_small(tmp_path, capsys):
     result = json.loads(stdout)
     data = np.load(out)
     assert data["phi"].shape == (12, 8, 2) and np.all(np.isfinite(data["E1_after"]))
+    assert data["vertex_xyz"].shape == (1572, 3) and np.all(np.isfinite(data["vertex_xyz"]))
     assert Path(result["figure"]).read_bytes()[:4] == b"\x89PNG"
 
 
