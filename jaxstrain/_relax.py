@@ -22,6 +22,7 @@ from ._relax_core import (
     local_step,
     min_cell_area,
 )
+from ._relax_gradient import _relax_gradient_jit
 from ._surface import AbstractSurface
 
 BOUNDARIES = ("slide", "fixed", "slide-free")
@@ -255,7 +256,7 @@ def relax(
     features: tuple | None = None,
     solver: str = "linear",
     tol: float | tuple[float, float] = (1e-6, 1e-12),
-    max_iterations: int = 200,
+    max_iterations: int = 500,
     progress: bool = False,
     throw: bool = True,
     *,
@@ -285,9 +286,13 @@ def relax(
     `phi_{k+1} = phi_k + d_k - (dPhi + dD) gamma`, safeguarded: the memory is
     emptied when `|d|` grows more than 2x, and whenever the accelerated grid folds
     or leaves D the plain step `phi + alpha d` (alpha halved until fold-free)
-    is taken instead. On the paper's 24x20 stretched and skewed cylinder with
-    sliding rings this reaches 5e-3 strain uniformity in about 20 iterations
-    (the plain iteration needs several hundred). `memory=0` gives the plain iteration.
+    is taken instead. Measured on the paper's 24x20 cylinder (stretched 1.2
+    radially, 0.9 axially, seen through a skew, rings sliding, float32): 5e-3
+    strain uniformity after 18 iterations, stop at the default tolerance after
+    about 34 (max error 1e-4); the plain iteration was still 3e-2 from uniform
+    after 400. `memory=0` gives the plain iteration. Harder cases (bent and
+    twisted tube, outflow-tract-like tube) take 150–200 iterations to meet the
+    energy tolerance, most of the variation drop happening in the first 20.
 
     **Arguments:**
 
@@ -313,7 +318,9 @@ def relax(
     - `features`: `(st_ref (k,2), st_def (k,2), weight)`: the grid point nearest to
       `st_ref` is attracted to `deformed(st_def)` by a weighted row
       `sqrt(weight) (g(phi_u + d_u) - deformed(st_def))` (3D, the units of the edge rows).
-    - `solver`: `"linear"` (the paper's implicit linear solve). `"gradient"` is planned.
+    - `solver`: `"linear"` (the paper's implicit linear solve) or `"gradient"` (the same
+      frozen-target least squares minimised by optimistix Gauss–Newton with matrix-free
+      LSMR; see `_relax_gradient.py`; no progress bar).
     - `tol`: `rtol` or `(rtol, atol)`: stop a level when the change of the mean strain
       energy between iterations is `<= atol + rtol * energy`.
     - `max_iterations`: per level.
@@ -344,8 +351,6 @@ def relax(
     sizes = level_sizes(ns, nt, periodic, int(levels))
     if boundary not in BOUNDARIES:
         raise ValueError(f"boundary must be one of {BOUNDARIES}, got {boundary!r}")
-    if solver == "gradient":
-        raise ValueError('solver="gradient" is not implemented yet; use solver="linear"')
     if solver not in SOLVERS:
         raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
     rtol, atol = _check_tol(tol)
@@ -387,7 +392,9 @@ def relax(
                 tikhonov=float(tikhonov),
                 keep_ring_rotation=periodic and boundary == "slide",
             )
-            if bar is None:
+            if solver == "gradient":  # optimistix global step (_relax_gradient.py)
+                phi, stats = _relax_gradient_jit(reference, deformed, phi0, cons, config)
+            elif bar is None:
                 phi, stats = _relax_jit(reference, deformed, phi0, cons, config)
             else:
                 phi, stats = _run_level_with_progress(reference, deformed, phi0, cons, config, bar)
