@@ -266,6 +266,7 @@ def test_not_converged_reported_or_raised_and_progress():
     np.testing.assert_allclose(np.asarray(rp.phi), np.asarray(r.phi), atol=1e-6)
 
 
+@pytest.mark.slow
 def test_relax_level_is_jittable_and_vmappable():
     """The pure level function batches over surface pairs of identical structure."""
 
