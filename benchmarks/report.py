@@ -137,7 +137,29 @@ def readme_section(results: dict, plot_path: str = "docs/benchmarks.png") -> str
             f"![benchmark scaling]({plot_path})\n")
 
 
-if __name__ == "__main__":  # python -m benchmarks.report results.json > section.md
+def merge(results: list[dict]) -> dict:
+    """Several runs' results as one (rows concatenated; notes prefixed by each run's mode)."""
+    machine = dict(results[0]["machine"])
+    machine["loadavg_start"] = [max(r["machine"]["loadavg_start"][0] for r in results)] * 3
+    machine["loadavg_end"] = [max(r["machine"]["loadavg_end"][0] for r in results)] * 3
+    machine["shared"] = any(r["machine"].get("shared") for r in results)
+    notes = {}
+    for r in results:
+        mode = r["notes"].get("mode", "?")
+        notes.update({k: f"{v} ({mode} mode)" for k, v in r["notes"].items() if k != "mode"})
+    return {"machine": machine, "notes": notes, "rows": [x for r in results for x in r["rows"]]}
+
+
+if __name__ == "__main__":  # python -m benchmarks.report a.json [b.json ...] [--plot out.png] > section.md
     import sys
 
-    print(readme_section(json.loads(Path(sys.argv[1]).read_text())))
+    args = sys.argv[1:]
+    out_png = None
+    if "--plot" in args:
+        k = args.index("--plot")
+        out_png = Path(args[k + 1])
+        args = args[:k] + args[k + 2:]
+    res = merge([json.loads(Path(a).read_text()) for a in args])
+    if out_png is not None:
+        plot(out_png, res["rows"], res["machine"])
+    print(readme_section(res))
