@@ -141,7 +141,8 @@ def merge(results: list[dict]) -> dict:
     """Several runs' results as one (rows concatenated; notes prefixed by each run's mode)."""
     machine = dict(results[0]["machine"])
     machine["loadavg_start"] = [max(r["machine"]["loadavg_start"][0] for r in results)] * 3
-    machine["loadavg_end"] = [max(r["machine"]["loadavg_end"][0] for r in results)] * 3
+    machine["loadavg_end"] = [max(r["machine"].get("loadavg_end", r["machine"]["loadavg_start"])[0]
+                                  for r in results)] * 3
     machine["shared"] = any(r["machine"].get("shared") for r in results)
     notes = {}
     for r in results:
