@@ -230,11 +230,22 @@ def strain(
           parameterisation; error `O(radius^2)`;
         - `"paper"`: the paper's iterated Kabsch alignment and symmetric fit
           (Eq. 6–9) on the same samples; error `O(radius^2)`.
-    - `radius`: circle radius in the surface's 3D units (`neighbors`, `paper`);
-      default 1% of the local length scale `sqrt(|f_s x f_t|)`.
-    - `samples`: points on the circle (even, >= 4).
+    - `radius`: circle radius in the surface's 3D units (`neighbors`, `paper`):
+      a number or an array broadcasting to `st.shape[:-1]`; may be traced
+      (then checked with `equinox.error_if`); default 1% of the local length
+      scale `sqrt(|f_s x f_t|)`. Ignored by `analytic`.
+    - `samples`: points on the circle (even integer >= 4).
 
-    **Returns:** a `StrainField` of batch shape `st.shape[:-1]`.
+    **Returns:** a `StrainField` of batch shape `st.shape[:-1]`: `F` (..., 2, 2)
+    in the tangent frames `frame_ref`/`frame_def` (`e1` along `df/ds`,
+    `e2 = n x e1`), Green–Lagrange `green`, `E1 >= E2`, `stretches`, unit
+    principal directions, `energy = E1^2 + E2^2`, `J = det F`.
+
+    **Raises:** `ValueError` naming the argument for a non-surface, mismatched
+    `periodic_s`, unknown `method`, non-positive/non-finite/mis-shaped `radius`,
+    bad `samples`, or `st` of the wrong shape, non-finite or outside the domain.
+    Jitted and differentiable (with respect to `st`, `radius` and array fields
+    of the surfaces, e.g. `TransformedSurface`).
     """
     _check_pair(reference, deformed)
     if method not in METHODS:
