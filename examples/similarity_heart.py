@@ -1,0 +1,87 @@
+"""Strain-based distance matrices: the left-ventricle endocardium over the cardiac cycle, and a tube family.
+
+Run: `python examples/similarity_heart.py [figure.png]` (a few minutes on 2 CPU cores).
+
+- Heart: the LV endocardium frames shipped in `jaxstrain/data/heart-bivme`
+  (biv-me, Apache-2.0, same connectivity in every frame). Frame 000's mesh is
+  parameterised once (periodic strip: `s` around, `t` from one boundary loop to the
+  other); every frame reuses those `uv` (vertex i is the same material point) and
+  is sampled onto one `GridSurface`. `D[i, j]` is the symmetric strain distance.
+- Tubes: cylinders bent more and more (bend radius 16 .. 4 radii), each with a
+  different skewed parameterisation: the distance grows with the difference in bend,
+  not with the parameterisation.
+"""
+
+from __future__ import annotations
+
+import sys
+from importlib.resources import files
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+import jaxstrain  # noqa: E402
+from jaxstrain import GridSurface, MeshSurface, shapes  # noqa: E402
+
+GRID = (16, 11)
+SAMPLES = (48, 25)
+
+
+def heart_frames():
+    folder = files("jaxstrain") / "data" / "heart-bivme"
+    paths = sorted(p for p in folder.iterdir() if p.name.startswith("patient1_LV_ENDOCARDIAL_"))
+    meshes = [jaxstrain.read_mesh(p) for p in paths]
+    V0, F = meshes[0]
+    uv0 = np.asarray(MeshSurface(V0, F).uv)  # periodic strip, from frame 000
+    grids = [
+        GridSurface.from_surface(MeshSurface(V, F, uv=uv0, periodic_s=True), SAMPLES)
+        for V, _ in meshes
+    ]
+    labels = [p.name.rsplit("_", 1)[-1].split(".")[0] for p in paths]
+    return grids, labels
+
+
+def tube_family():
+    bends = [16.0, 10.0, 7.0, 5.0, 4.0]
+    tubes = [
+        shapes.skewed(shapes.bent_cylinder(1.0, 2.0, b), 0.03 * (k % 3), 0.02 * ((k + 1) % 3))
+        for k, b in enumerate(bends)
+    ]
+    return tubes, [f"R={b:g}" for b in bends]
+
+
+def show(ax, D, labels, title):
+    im = ax.imshow(D, cmap="magma")
+    ax.set_xticks(range(len(labels)), labels, rotation=45)
+    ax.set_yticks(range(len(labels)), labels)
+    ax.set_title(title)
+    plt.colorbar(im, ax=ax, fraction=0.046, label="mean strain energy (E1² + E2²)")
+
+
+def main(out="similarity_heart.png"):
+    grids, heart_labels = heart_frames()
+    kw = dict(grid=GRID, symmetric=True, throw=False, return_info=True, progress=True)
+    D_heart, info_heart = jaxstrain.similarity_matrix(grids, **kw)
+    tubes, tube_labels = tube_family()
+    D_tubes, info_tubes = jaxstrain.similarity_matrix(tubes, **kw)
+    np.set_printoptions(precision=4, suppress=True)
+    print("heart frames", heart_labels)
+    print(D_heart)
+    print("result codes (0 converged, 1 max iterations, 2 stalled on fold-over)")
+    print(info_heart["result"])
+    print("tubes", tube_labels)
+    print(D_tubes)
+    print(info_tubes["result"])
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5), constrained_layout=True)
+    show(axes[0], D_heart, heart_labels, "LV endocardium, frame vs frame")
+    show(axes[1], D_tubes, tube_labels, "bent tubes (bend radius / tube radius)")
+    fig.savefig(out, dpi=120)
+    print("wrote", out)
+    return D_heart, D_tubes
+
+
+if __name__ == "__main__":
+    main(*sys.argv[1:2])
