@@ -147,7 +147,9 @@ def merge(results: list[dict]) -> dict:
     notes = {}
     for r in results:
         mode = r["notes"].get("mode", "?")
-        notes.update({k: f"{v} ({mode} mode)" for k, v in r["notes"].items() if k != "mode"})
+        when = f"{mode} mode, commit {r['machine'].get('git_commit')}, {r['machine'].get('time_utc')}, " \
+               f"load {r['machine']['loadavg_start'][0]:.1f}"
+        notes.update({k: f"{v} ({when})" for k, v in r["notes"].items() if k != "mode"})
     return {"machine": machine, "notes": notes, "rows": [x for r in results for x in r["rows"]]}
 
 
