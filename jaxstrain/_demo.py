@@ -299,7 +299,7 @@ def _outer_inner(result, bend_radius: float = 3.0) -> dict:
 def part_fig9(out: Path, quick: bool, progress: bool) -> dict:
     """Bent + twisted cylinder, rings sliding: strain spreads, outer side of the bend carries more."""
     reference, deformed = _bent_twisted()
-    grid = (16, 12) if quick else (24, 20)
+    grid = (24, 20)  # also in quick mode: coarser grids fold here (relax engine)
     numbers, result = _relax_part(
         out,
         "fig9",
@@ -317,7 +317,7 @@ def part_fig9(out: Path, quick: bool, progress: bool) -> dict:
 def part_fig10(out: Path, quick: bool, progress: bool) -> dict:
     """As Fig. 9 with the middle ring pinned: the ring stays, both halves relax."""
     reference, deformed = _bent_twisted()
-    grid = (16, 13) if quick else (24, 21)  # odd nt: a grid ring at t = 0.5
+    grid = (24, 21)  # odd nt: a grid ring at t = 0.5; coarser grids fold here
     ns = grid[0]
     pins = np.stack([np.arange(ns) / ns, np.full(ns, 0.5)], axis=-1)
     numbers, result = _relax_part(
