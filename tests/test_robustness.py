@@ -1,0 +1,270 @@
+"""Robustness sweep (issue 9): bad input gives a ValueError naming the argument, edge cases stay finite.
+
+Fast: strain/mesh checks only; one small relax. Values are checked against
+closed forms (uniform scale k: E = (k^2 - 1) / 2), never against recorded numbers.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import trimesh
+
+import jaxstrain as js
+from jaxstrain import shapes
+
+
+def _plane_mesh(n: int = 5):
+    s, t = np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n), indexing="ij")
+    V = np.stack([s.ravel(), t.ravel(), np.zeros(n * n)], 1)
+    i = np.arange(n * n).reshape(n, n)
+    a, b, c, d = i[:-1, :-1].ravel(), i[1:, :-1].ravel(), i[1:, 1:].ravel(), i[:-1, 1:].ravel()
+    F = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+    return V, F, i
+
+
+V0, F0, IDX = _plane_mesh()
+
+
+# --------------------------------------------------------------------------- mesh_strain / face_to_vertex
+def _nan_at(V, k):
+    V = V.copy()
+    V[k, 1] = np.nan
+    return V
+
+
+def _collapse(V):
+    V = V.copy()
+    V[IDX[2, 2]] = V[IDX[2, 1]]
+    return V
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        ((np.zeros((0, 3)), np.zeros((0, 3)), F0), "V_ref is empty"),
+        ((V0, V0, np.zeros((0, 3), int)), "F is empty"),
+        ((V0, V0, F0 + 0.5), "F must hold integer"),
+        ((V0.astype(str), V0, F0), "V_ref must be numeric"),
+        ((V0, V0[:-1], F0), "same shape"),
+        ((V0, V0[:, :2], F0), "V_def must have shape"),
+        ((V0, _nan_at(V0, 3), F0), "V_def has NaN"),
+        ((V0, np.where(np.isfinite(V0), np.inf, 0) + V0, F0), "V_def has NaN or inf"),
+        ((V0, _collapse(V0), F0), "V_def has 2 zero-area faces"),
+        ((V0, V0 * [1, 0, 0], F0), "zero-area faces"),
+        ((V0, V0, F0 - 1), "out of range"),
+        ((V0, V0, np.c_[F0, F0[:, 0]]), "F must have shape"),
+    ],
+)
+def test_mesh_strain_bad_input(args, words):
+    with pytest.raises(ValueError, match=words):
+        js.mesh_strain(*args)
+
+
+@pytest.mark.parametrize("scale", [1e-6, 1.0, 1e6])
+def test_mesh_strain_scales_and_sliver(scale):
+    k = 1.1
+    f = js.mesh_strain(V0 * scale, V0 * scale * k, F0)
+    np.testing.assert_allclose(f.E1, (k * k - 1) / 2, rtol=1e-5)
+    np.testing.assert_allclose(f.E2, (k * k - 1) / 2, rtol=1e-5)
+    assert np.all(np.abs(js.mesh_strain(V0 * scale, V0 * scale, F0).E1) < 1e-6)
+    # a sliver of aspect 1e-7 is not degenerate: exact strain of stretching y by 2
+    Vs = np.array([[0, 0, 0], [1, 0, 0], [0.5, 1e-7, 0]]) * scale
+    fs = js.mesh_strain(Vs, Vs * [1, 2, 1], np.array([[0, 1, 2]]))
+    np.testing.assert_allclose(fs.E1, 1.5, rtol=1e-4)
+    np.testing.assert_allclose(fs.E2, 0.0, atol=1e-4)
+
+
+def test_mesh_strain_mirror_is_per_face_rigid():
+    """Documented: each triangle's frame uses its own normal, so a mirror copy has zero strain, J = +1."""
+    f = js.mesh_strain(V0, V0 * [-1, 1, 1], F0)
+    np.testing.assert_allclose(f.J, 1.0, atol=1e-6)
+    np.testing.assert_allclose(f.energy, 0.0, atol=1e-10)
+
+
+def test_face_to_vertex_checks():
+    with pytest.raises(ValueError, match="leading dimension"):
+        js.face_to_vertex(np.ones(3), V0, F0)
+    with pytest.raises(ValueError, match="F must have shape"):
+        js.face_to_vertex(np.ones(len(F0)), V0, F0[:, :2])
+    # an unreferenced vertex gets 0, not NaN
+    out = js.face_to_vertex(np.ones(len(F0)), np.r_[V0, [[5.0, 5.0, 5.0]]], F0)
+    assert np.all(np.isfinite(out)) and out[-1] == 0
+
+
+# --------------------------------------------------------------------------- surfaces
+def test_parametric_surface_checks():
+    with pytest.raises(ValueError, match="shape \\(3,\\)"):
+        js.ParametricSurface(lambda st: st)
+    with pytest.raises(ValueError, match="callable"):
+        js.ParametricSurface(3)
+
+
+@pytest.mark.parametrize(
+    "points, words",
+    [
+        (np.zeros((1, 5, 3)), "at least"),
+        (np.full((4, 4, 3), np.nan), "NaN or inf"),
+        (np.zeros((4, 4, 2)), "shape \\(ms, mt, 3\\)"),
+        (np.array([[["a"] * 3] * 3] * 3), "numeric"),
+    ],
+)
+def test_grid_surface_bad_points(points, words):
+    with pytest.raises(ValueError, match=words):
+        js.GridSurface(points)
+
+
+def test_mesh_surface_bad_uv_and_topology():
+    with pytest.raises(ValueError, match="flipped"):
+        uv = V0[:, :2].copy()
+        uv[IDX[2, 2]] = [0.9, 0.9]
+        js.MeshSurface(V0, F0, uv=uv)
+    with pytest.raises(ValueError, match="uv has NaN"):
+        js.MeshSurface(V0, F0, uv=np.full((len(V0), 2), np.nan))
+    with pytest.raises(ValueError, match="must lie in"):
+        js.MeshSurface(V0, F0, uv=V0[:, :2] * 2)
+    with pytest.raises(ValueError, match="uv must have shape"):
+        js.MeshSurface(V0, F0, uv=V0[:-1, :2])
+    # duplicate (unreferenced) vertex, non-manifold fin, closed, torus, two components
+    with pytest.raises(ValueError, match="in no face"):
+        js.MeshSurface(np.r_[V0, V0[:1]], F0)
+    fin = np.r_[F0, [[IDX[0, 0], IDX[1, 0], len(V0)]]]
+    with pytest.raises(ValueError, match="F "):
+        js.MeshSurface(np.r_[V0, [[0.5, 0.0, 1.0]]], fin)
+    ico = trimesh.creation.icosphere(1)
+    with pytest.raises(ValueError, match="closed surface"):
+        js.MeshSurface(ico.vertices, ico.faces)
+    torus = trimesh.creation.torus(1.0, 0.3)
+    with pytest.raises(ValueError, match="unsupported topology"):
+        js.MeshSurface(torus.vertices, torus.faces)
+    with pytest.raises(ValueError, match="2 component"):
+        js.MeshSurface(np.r_[V0, V0 + [3, 0, 0]], np.r_[F0, F0 + len(V0)])
+
+
+def test_mesh_surface_mirrored_uv_is_accepted_and_exact():
+    """Documented: UV orientation is by majority, so a globally mirrored UV is valid."""
+    uv = V0[:, :2].copy()
+    uv[:, 0] = 1 - uv[:, 0]
+    a = js.MeshSurface(V0, F0, uv=uv)
+    b = js.MeshSurface(V0 * 1.1, F0, uv=uv)
+    f = js.strain(a, b, jnp.array([[0.3, 0.4], [0.7, 0.2]]))
+    np.testing.assert_allclose(f.E1, 0.105, rtol=1e-4)
+    np.testing.assert_allclose(f.E2, 0.105, rtol=1e-4)
+
+
+# --------------------------------------------------------------------------- strain
+CYL = shapes.cylinder()
+
+
+@pytest.mark.parametrize(
+    "kwargs, words",
+    [
+        (dict(deformed=shapes.plane_patch()), "periodic_s"),
+        (dict(st=jnp.array([np.nan, 0.5])), "NaN or inf"),
+        (dict(st=jnp.zeros(3)), "st must have shape"),
+        (dict(st=0.5), "st must have shape"),
+        (dict(st=jnp.array([0.5, 1.5])), "must lie in"),
+        (dict(st=np.array([True, False])), "numeric"),
+        (dict(method="x"), "method must be"),
+        (dict(method="neighbors", radius=-1.0), "radius must be positive"),
+        (dict(method="neighbors", radius=np.inf), "radius must be positive"),
+        (dict(method="neighbors", samples=3), "samples must be"),
+        (dict(reference=1), "reference must be"),
+    ],
+)
+def test_strain_bad_input(kwargs, words):
+    args = dict(reference=CYL, deformed=CYL, st=jnp.array([0.2, 0.5]))
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=words):
+        js.strain(**args)
+
+
+def test_strain_empty_batch_and_outside_mesh_query():
+    assert js.strain(CYL, CYL, jnp.zeros((0, 2))).E1.shape == (0,)
+    ms = js.MeshSurface(V0, F0)
+    with pytest.raises(ValueError, match="must lie in"):
+        js.strain(ms, ms, jnp.array([1.5, 0.5]))
+
+
+@pytest.mark.parametrize("method", ["analytic", "neighbors", "paper"])
+@pytest.mark.parametrize("scale", [1e-6, 1.0, 1e6])
+def test_uniform_scale_at_extreme_coordinate_scales(method, scale):
+    """Coordinates from 1e-6 to 1e6 (float32): k = 1.1 gives (k^2 - 1) / 2 for every evaluator."""
+    k = 1.1
+    ref = js.TransformedSurface(shapes.sphere_patch(), scale * np.eye(3))
+    dfm = js.TransformedSurface(shapes.sphere_patch(), k * scale * np.eye(3))
+    f = js.strain(ref, dfm, jnp.array([[0.3, 0.4], [0.5, 0.5]]), method=method)
+    np.testing.assert_allclose(f.E1, (k * k - 1) / 2, rtol=2e-3)
+    np.testing.assert_allclose(f.E2, (k * k - 1) / 2, rtol=2e-3)
+
+
+@pytest.mark.parametrize("method", ["analytic", "neighbors", "paper"])
+def test_sphere_poles_are_finite(method):
+    """The sphere parameterisation is singular at t = 0, 1: values stay finite there."""
+    f = js.strain(
+        shapes.sphere(),
+        shapes.ellipsoid(1, 1, 2),
+        jnp.array([[0.3, 0.0], [0.3, 1.0], [0.3, 0.5]]),
+        method=method,
+    )
+    for name, value in f.as_dict().items():
+        assert np.all(np.isfinite(value)), name
+
+
+@pytest.mark.parametrize("method", ["analytic", "neighbors", "paper"])
+def test_collapse_to_a_line_gives_J_zero(method):
+    """Deformed surface collapsed in t (J -> 0): E2 = -1/2, J = 0, finite values and gradients."""
+    flat = js.ParametricSurface(lambda st: jnp.array([st[0], 0.0 * st[1], 0.0]))
+    f = js.strain(shapes.plane_patch(), flat, jnp.array([0.3, 0.5]), method=method)
+    np.testing.assert_allclose(f.E2, -0.5, atol=1e-5)
+    np.testing.assert_allclose(f.J, 0.0, atol=1e-5)
+    np.testing.assert_allclose(f.E1, 0.0, atol=1e-5)
+
+
+def _near_singular_energy(eps):
+    st = jnp.array([0.4, 0.6])
+    ref = shapes.plane_patch()
+    J = js.ParametricSurface(lambda p: jnp.array([p[0], eps * p[1], 0.0])).jacobian(st)
+    F, B, Bt = js._strain.analytic_F(ref.jacobian(st), J)
+    return js.strain_from_F(F, B, Bt).energy
+
+
+@pytest.mark.parametrize("eps", [1.0, 1e-3, 0.0])
+def test_gradients_finite_near_J_zero_and_identity(eps):
+    g = jax.grad(_near_singular_energy)(jnp.asarray(eps, jnp.result_type(float)))
+    assert np.isfinite(g)
+
+
+def test_isotropic_strain_direction_is_defined():
+    """Repeated principal values: dir1 = e1 (documented), finite gradients of every output."""
+    ref, dfm = shapes.plane_patch(), js.TransformedSurface(shapes.plane_patch(), 1.2 * np.eye(3))
+    st = jnp.array([0.3, 0.3])
+    f = js.strain(ref, dfm, st)
+    np.testing.assert_allclose(f.dir1, f.frame_ref[:, 0], atol=1e-6)
+    np.testing.assert_allclose(f.E1, f.E2, atol=1e-6)
+
+    def total(k):
+        g = js.strain(ref, js.TransformedSurface(shapes.plane_patch(), k * jnp.eye(3)), st)
+        return sum(jnp.sum(v) for v in (g.E1, g.E2, g.dir1, g.dir1_def, g.stretches))
+
+    for k in (1.0, 1.2):
+        assert np.isfinite(jax.grad(total)(jnp.asarray(k, jnp.result_type(float))))
+
+
+@pytest.mark.xfail(
+    strict=True, reason="degenerate reference (f_t = 0) returns finite E values silently"
+)
+def test_degenerate_reference_is_flagged():
+    flat = js.ParametricSurface(lambda st: jnp.array([st[0], 0.0 * st[1], 0.0]))
+    f = js.strain(flat, shapes.plane_patch(), jnp.array([0.3, 0.5]))
+    assert not np.isfinite(float(f.E1))
+
+
+@pytest.mark.xfail(
+    strict=True, reason="a constant (degenerate) GridSurface is accepted without a check"
+)
+def test_degenerate_grid_surface_rejected():
+    with pytest.raises(ValueError):
+        js.GridSurface(np.zeros((4, 4, 3)))
