@@ -58,7 +58,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from ._linalg import safe_atan2
+from ._linalg import safe_atan2, safe_sqrt
 
 REALIGNMENTS = 3
 NEWTON = {4: 5, 8: 6}  # scaled Newton steps by float size: exact to rounding for stretch ratios up to ~12
@@ -154,6 +154,11 @@ def paper_F(a, b, B, Bt, realignments: int = REALIGNMENTS, newton: int | None = 
     if newton is None:
         newton = NEWTON.get(jnp.dtype(a.dtype).itemsize, 6)
     K = a.shape[-2]
+    # F is invariant to scaling a and b together; normalise so that the cubic
+    # products in the symmetric fit neither underflow (tiny radii, float32) nor overflow
+    scale = safe_sqrt(jnp.mean(jnp.sum(a * a, axis=-1), axis=-1))
+    inv = 1.0 / jnp.where(scale > 0, scale, 1.0)
+    a, b = a * inv[..., None, None], b * inv[..., None, None]
     A = [tuple(a[..., k, i] for i in range(3)) for k in range(K)]
     Bv = [tuple(b[..., k, i] for i in range(3)) for k in range(K)]
     e1, e2 = tuple(B[..., i, 0] for i in range(3)), tuple(B[..., i, 1] for i in range(3))
