@@ -374,13 +374,12 @@ def cmd_relax(args) -> int:
             f"(tube: {ref.periodic_s} vs {dfm.periodic_s}); no common parameter domain"
         )
     ref_mesh, dfm_mesh = ref, dfm
-    if not args.raw_mesh:  # relax smooth (bicubic) surfaces through the meshes' samples
-        ref, dfm = ref.to_grid_surface(), dfm.to_grid_surface()
     kwargs = {
         "grid": tuple(args.grid),
         "boundary": args.boundary,
         "progress": _progress(args),
         "throw": False,
+        "smooth_meshes": not args.raw_mesh,  # relax smooth (bicubic) surfaces through the samples
     }
     if args.levels is not None:
         kwargs["levels"] = args.levels

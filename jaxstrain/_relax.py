@@ -262,6 +262,7 @@ def relax(
     *,
     memory: int = 5,
     tikhonov: float = 1e-3,
+    smooth_meshes: bool = True,
 ) -> RelaxResult:
     """Refine the correspondence from `reference` to `deformed` so that strain varies smoothly.
 
@@ -329,6 +330,14 @@ def relax(
       in `converged` / `result`.
     - `memory`: Anderson memory (0 = plain fixed point). `tikhonov`: relative weight of
       the step damping.
+    - `smooth_meshes`: relax a `MeshSurface` through its smooth bicubic
+      `MeshSurface.to_grid_surface()` (default). A raw mesh is piecewise flat, its
+      Jacobian jumps across edges, and the iteration drifts on it (measured on two
+      triangulations of one cylinder: median strain 0 -> 0.03-0.06 in 200
+      iterations); the smooth surface passes through the mesh's samples. The
+      result's points and strain fields are then those of the smooth surfaces;
+      `phi` is a map of the shared parameter domain either way. `False` relaxes the
+      piecewise-linear surfaces as given.
 
     **Returns:** a `RelaxResult`.
     """
@@ -343,6 +352,8 @@ def relax(
             f"{reference.periodic_s} for reference and {deformed.periodic_s} for deformed"
         )
     periodic = bool(reference.periodic_s)
+    if smooth_meshes:
+        reference, deformed = _smooth_if_mesh(reference), _smooth_if_mesh(deformed)
     ns, nt = _check_grid(grid)
     if periodic and ns < 4:
         raise ValueError(f"grid: ns must be >= 4 on a periodic surface, got {ns}")
@@ -418,6 +429,13 @@ def relax(
             f"max_iterations={max_iterations}, tol={tol}); pass throw=False to get the result anyway"
         )
     return _assemble(reference, deformed, st, phi, periodic, energies, variations, level_idx, iterations, converged, code)
+
+
+def _smooth_if_mesh(surface):
+    """A `MeshSurface`'s smooth `GridSurface` (see `relax(smooth_meshes=...)`); others unchanged."""
+    from ._mesh import MeshSurface
+
+    return surface.to_grid_surface() if isinstance(surface, MeshSurface) else surface
 
 
 def _pinned_points(cons: Constraints):

@@ -218,8 +218,8 @@ def test_bad_vertices():
 
 
 # -- relaxation with meshes (slow: each relax compiles for a minute on 2 cores) --------------
-def _relax_medians(a, b):
-    r = jaxstrain.relax(a, b, grid=(24, 20), throw=False)
+def _relax_medians(a, b, smooth_meshes=False):
+    r = jaxstrain.relax(a, b, grid=(24, 20), throw=False, smooth_meshes=smooth_meshes)
     f = r.strain_after
     return float(np.median(np.asarray(f.E1))), float(np.median(np.asarray(f.E2)))
 
@@ -241,6 +241,14 @@ def test_relax_smoothed_meshes_keeps_zero_and_finds_stretch(cylinders):
     assert abs(E1) < 0.02 and abs(E2) < 0.02  # measured 0.005, -0.015
     E1, E2 = _relax_medians(ga, gbs)
     assert abs(E1 - E_CIRC) < 0.02 and abs(E2 - E_AXIAL) < 0.02  # measured 0.009, 0.001 off
+
+
+@pytest.mark.slow
+def test_relax_meshes_by_default_keeps_zero(cylinders):
+    """`relax` on two triangulations relaxes their smooth surfaces by default: strain stays ~0."""
+    a, b, _ = cylinders
+    E1, E2 = _relax_medians(a, b, smooth_meshes=True)
+    assert abs(E1) < 0.02 and abs(E2) < 0.02
 
 
 @pytest.mark.slow
