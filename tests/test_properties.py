@@ -148,7 +148,11 @@ def _wavy(amp):
 
 class Wavy(js.AbstractSurface):
     amp: jax.Array
-    periodic_s: bool = eqx.field(static=True, default=False)
+    periodic_s: bool = eqx.field(static=True)
+
+    def __init__(self, amp):
+        self.amp = amp
+        self.periodic_s = False
 
     def _point(self, st_):
         return _wavy(self.amp[0])(st_)
