@@ -77,7 +77,7 @@ def _grads(f, P):
 _SLOW = pytest.mark.slow
 _CASES = [
     *[pytest.param(m, p, True) for m in ("analytic", "neighbors") for p in ("float32", "float64")],
-    pytest.param("paper", "float64", False),
+    pytest.param("paper", "float64", False, marks=_SLOW),  # >10 GB compile on 2 cores
     # the paper evaluator's reverse pass through every output (directions included) is a
     # minute-long, memory-hungry compile: slow
     pytest.param("paper", "float64", True, marks=_SLOW),
