@@ -312,7 +312,6 @@ def test_relax_level_is_jittable_and_vmappable():
         (dict(grid=(8, 6), pins=[[0.5, 0.5, 0.5]]), "pins"),
         (dict(grid=(8, 6), levels=0), "levels"),
         (dict(grid=(8, 6), levels=4), "levels"),
-        (dict(grid=(8, 6), solver="gradient"), "not implemented"),
         (dict(grid=(8, 6), solver="newton"), "solver"),
         (dict(grid=(8, 6), tol=-1.0), "tol"),
         (dict(grid=(8, 6), max_iterations=0), "max_iterations"),

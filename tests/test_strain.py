@@ -267,7 +267,11 @@ def _energy(method, radius=0.05):
     return energy
 
 
-@pytest.mark.parametrize("method", METHODS)
+# the paper evaluator's reverse-mode compile takes >10 GB and minutes on 2 cores: slow
+GRAD_METHODS = ["analytic", "neighbors", pytest.param("paper", marks=pytest.mark.slow)]
+
+
+@pytest.mark.parametrize("method", GRAD_METHODS)
 def test_gradient_zero_at_identity(method):
     with jax.enable_x64(True):
         g = jax.grad(_energy(method))(jnp.eye(3))
@@ -278,7 +282,7 @@ def test_gradient_zero_at_identity(method):
         assert np.all(np.isfinite(g)) and np.abs(g).max() > 0
 
 
-@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("method", GRAD_METHODS)
 def test_gradient_matches_finite_differences(method):
     with jax.enable_x64(True):
         M0 = jnp.asarray(np.diag([1.2, 0.9, 1.05]) + 0.05 * np.random.default_rng(2).normal(size=(3, 3)))
