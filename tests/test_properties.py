@@ -73,6 +73,7 @@ def test_frame_indifference_both_surfaces_moved(rotvec_a, rotvec_b, shift):
         np.testing.assert_allclose(base[m][1], moved[m][1], atol=2e-4, err_msg=m)
 
 
+@pytest.mark.slow  # 70 s: recompiles per example; test_strain covers uniform scale by default
 @SETTINGS
 @given(st.floats(0.3, 3.0), vec3)
 def test_uniform_scale_values(k, rotvec):
