@@ -392,18 +392,30 @@ def _safe_step(phi, d, periodic_s, min_area, max_halvings):
 
 def iterate(state: State, geo: Geometry, deformed, cons: Constraints, feat_points, min_area, config: RelaxConfig):
     """One relaxation iteration (local step, filter, global step, accelerated and fold-checked update)."""
+    phi, min_area, loc, converged, finite = measure(state, geo, deformed, min_area, config)
+    d, cg_steps = global_step(geo, loc, cons, feat_points, config)
+    return advance(state, phi, d, loc, converged, finite, min_area, cg_steps, config)
+
+
+def measure(state: State, geo: Geometry, deformed, min_area, config: RelaxConfig):
+    """Local step at the current map and the stopping test: `(phi, min_area, loc, converged, finite)`."""
     phi = state.phi
     # a step may not shrink any cell below half the current smallest one (nor below the floor)
     min_area = jnp.minimum(min_area, 0.5 * jnp.min(cell_areas(phi, config.periodic_s)))
     loc = local_step(geo, deformed, phi)
     E = loc.energy
-    k = state.k
     dE = jnp.abs(E - state.energy_prev)
-    converged = (k > 0) & (dE <= config.atol + config.rtol * jnp.abs(E))
-    finite = jnp.isfinite(E)
-    d, cg_steps = global_step(geo, loc, cons, feat_points, config)
-    f = d
+    converged = (state.k > 0) & (dE <= config.atol + config.rtol * jnp.abs(E))
+    return phi, min_area, loc, converged, jnp.isfinite(E)
+
+
+def advance(state: State, phi, f, loc, converged, finite, min_area, cg_steps, config: RelaxConfig):
+    """Take the fixed-point step `f` (the global step's displacement): Anderson-accelerated,
+    fold-checked with halving, and record history. Shared by every global-step solver."""
+    E = loc.energy
+    k = state.k
     fnorm = jnp.sqrt(jnp.sum(f * f))
+    d = f
 
     mem = state.mem
     if config.memory > 0:

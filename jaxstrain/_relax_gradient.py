@@ -38,19 +38,13 @@ from __future__ import annotations
 import dataclasses
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import lineax as lx
 import optimistix as optx
 from jax import lax
 
-from . import _anderson as anderson
-from ._grid import cell_areas, parameter_grid
+from ._grid import parameter_grid
 from ._relax_core import (
-    MAX_ITERATIONS,
-    NONFINITE,
-    STALLED,
-    SUCCESS,
     Constraints,
     Geometry,
     Local,
@@ -58,11 +52,10 @@ from ._relax_core import (
     State,
     _row_coefficients,
     _rows_from_points,
-    _safe_step,
+    advance,
     geometry,
-    grid_ok,
     init_state,
-    local_step,
+    measure,
     min_cell_area,
     normal_stencil,
     ring_projector,
@@ -146,61 +139,13 @@ def gradient_global_step(
 def iterate_gradient(state: State, geo, deformed, cons, feat_points, min_area, config, options):
     """`_relax_core.iterate` with the global step replaced by `gradient_global_step`.
 
-    A copy of the outer iteration (Anderson, restart, fold-over safeguard, stopping
-    rule): keep it in step with `_relax_core.iterate`; the solver-agreement tests
-    in `tests/test_gradient_solver.py` catch a divergence.
+    The outer iteration (Anderson, restart, fold-over safeguard, stopping rule) is
+    `_relax_core.measure` / `_relax_core.advance`, shared with the linear solver.
     """
-    phi = state.phi
-    # a step may not shrink any cell below half the current smallest one (nor below the floor)
-    min_area = jnp.minimum(min_area, 0.5 * jnp.min(cell_areas(phi, config.periodic_s)))
-    loc = local_step(geo, deformed, phi)
-    E = loc.energy
-    k = state.k
-    dE = jnp.abs(E - state.energy_prev)
-    converged = (k > 0) & (dE <= config.atol + config.rtol * jnp.abs(E))
-    finite = jnp.isfinite(E)
+    phi, min_area, loc, converged, finite = measure(state, geo, deformed, min_area, config)
     f, steps = gradient_global_step(geo, deformed, loc, cons, feat_points, phi, config, options)
     f = jnp.where(jnp.isfinite(f), f, 0.0)
-    fnorm = jnp.sqrt(jnp.sum(f * f))
-
-    mem = state.mem
-    if config.memory > 0:
-        have_prev = k > 0
-        grew = fnorm > config.restart_growth * state.fnorm_prev
-        pushed = anderson.push(mem, phi - state.x_prev, f - state.f_prev)
-        mem = jax.tree_util.tree_map(lambda a, b: jnp.where(have_prev, a, b), pushed, mem)
-        mem = jax.tree_util.tree_map(lambda a, b: jnp.where(grew, a, b), anderson.restart(mem), mem)
-        cand = anderson.step(mem, phi, f)
-        cand_ok = grid_ok(cand, config.periodic_s, min_area)
-        plain, n_half, plain_ok = _safe_step(phi, f, config.periodic_s, min_area, config.max_halvings)
-        new_phi = jnp.where(cand_ok, cand, plain)
-        mem = jax.tree_util.tree_map(lambda a, b: jnp.where(cand_ok, a, b), mem, anderson.restart(mem))
-        step_ok = cand_ok | plain_ok
-        n_half = jnp.where(cand_ok, 0, n_half)
-    else:
-        new_phi, n_half, step_ok = _safe_step(phi, f, config.periodic_s, min_area, config.max_halvings)
-
-    stop = converged | ~finite | ~step_ok
-    code = jnp.where(
-        converged, SUCCESS, jnp.where(~finite, NONFINITE, jnp.where(~step_ok, STALLED, MAX_ITERATIONS))
-    )
-    new_phi = jnp.where(stop, phi, new_phi)
-    idx = jnp.minimum(k, config.max_iterations - 1)
-    return State(
-        phi=new_phi,
-        mem=mem,
-        x_prev=phi,
-        f_prev=f,
-        fnorm_prev=fnorm,
-        energy_prev=E,
-        k=k + 1,
-        done=stop,
-        code=code,
-        hist_energy=state.hist_energy.at[idx].set(E),
-        hist_variation=state.hist_variation.at[idx].set(loc.variation),
-        cg_steps=state.cg_steps + steps,
-        halvings=state.halvings + n_half,
-    )
+    return advance(state, phi, f, loc, converged, finite, min_area, steps, config)
 
 
 def _relax_gradient_level(reference, deformed, phi0, cons: Constraints, config: RelaxConfig, options=None):
