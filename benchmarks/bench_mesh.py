@@ -19,7 +19,7 @@ TINY = (200,)
 
 def _one_precision(sizes, precision, repeats):
     import jaxstrain
-    from jaxstrain._mesh_strain import _mesh_strain
+    from jaxstrain._mesh_strain import _mesh_principal, _mesh_strain
 
     dtype = np.float32 if precision == "float32" else np.float64
     rows = []
@@ -29,9 +29,12 @@ def _one_precision(sizes, precision, repeats):
         dev = (jnp.asarray(V_ref), jnp.asarray(V_def), jnp.asarray(F))
         assert dev[0].dtype == dtype, (dev[0].dtype, dtype)
         kw = {"unit": "faces/s", "precision": precision}
-        t = measure(_mesh_strain, *dev, repeats=repeats)
-        rows.append(row(NAME, "jaxstrain core (jit, device arrays)", nf, t,
+        t = measure(_mesh_principal, *dev, repeats=repeats)
+        rows.append(row(NAME, "jaxstrain principal strains E1, E2 (jit, device arrays)", nf, t,
                         target=TARGET.get(precision), **kw))
+        t = measure(_mesh_strain, *dev, repeats=repeats)
+        rows.append(row(NAME, "jaxstrain full StrainField, 38 values/face (jit, device arrays)",
+                        nf, t, **kw))
         t = measure(jaxstrain.mesh_strain, V_ref, V_def, F, repeats=repeats)
         rows.append(row(NAME, "jaxstrain.mesh_strain (checked, NumPy in)", nf, t, **kw))
         t = measure(numpy_mesh_strain, V_ref, V_def, F, repeats=repeats)

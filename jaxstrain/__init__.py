@@ -11,6 +11,7 @@ from ._io import write_mesh as write_mesh
 from ._io import write_strain as write_strain
 from ._mesh import MeshSurface as MeshSurface
 from ._mesh_strain import face_to_vertex as face_to_vertex
+from ._mesh_strain import mesh_principal_strains as mesh_principal_strains
 from ._mesh_strain import mesh_strain as mesh_strain
 from ._mesh_strain import mesh_strain_unchecked as mesh_strain_unchecked
 from ._param import parameterize as parameterize

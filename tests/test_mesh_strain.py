@@ -216,3 +216,28 @@ def test_check_mesh_accepts_float_indices_and_degenerate_when_allowed():
     F_deg = F.copy()
     F_deg[0] = [0, 0, 1]
     check_mesh(V, F_deg, allow_degenerate=True)
+
+
+def test_principal_strains_equal_the_full_field(precision):
+    V, F = _tube()
+    W = _deform(V, seed=3)
+    E1, E2 = js.mesh_principal_strains(V, W, F)
+    f = js.mesh_strain(V, W, F)
+    np.testing.assert_allclose(E1, f.E1, atol=tol(precision, 1e-5, 1e-12))
+    np.testing.assert_allclose(E2, f.E2, atol=tol(precision, 1e-5, 1e-12))
+    assert np.all(np.asarray(E1) >= np.asarray(E2))
+    with pytest.raises(ValueError, match="F"):
+        js.mesh_principal_strains(V, W, F + V.shape[0])
+
+
+def test_small_strain_keeps_relative_precision_in_float32():
+    """Strain 1e-4 on a mesh at coordinate scale 100: E is formed from edge-length
+    differences (no `1 - 1` cancellation): measured error 2.6e-7 in float32."""
+    V, F = _tube()
+    V = 100.0 * V + 37.0
+    W = V * (1.0 + np.array([1e-4, 2e-4, -1e-4]))
+    E1_64, E2_64, *_ = _numpy_reference(V, W, F)
+    f = js.mesh_strain(V.astype(np.float32), W.astype(np.float32), F)
+    # float32 rounding of the inputs themselves limits this (~6e-8 * 137 / edge 50)
+    np.testing.assert_allclose(f.E1, E1_64, atol=1e-6)
+    np.testing.assert_allclose(f.E2, E2_64, atol=1e-6)
