@@ -17,6 +17,7 @@ import os
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -51,6 +52,8 @@ def unavailable():
 def _env():
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    env["JAXSTRAIN_COMPILATION_CACHE"] = "0"  # workers' "first call" includes the compile
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)
     return env
 
 
@@ -75,12 +78,16 @@ def _row(case, size, timing, unit="grid points/s", **extra):
     return row(NAME, case, size, timing, unit=unit, plot=False, **extra)
 
 
-def cold_start(repeats: int) -> dict:
-    """Wall time of a fresh `python -c "import jaxstrain; relax(...)"` (interpreter start to result)."""
+def cold_start(repeats: int, cache_dir: str) -> dict:
+    """Wall time of a fresh `python -c "import jaxstrain; relax(...)"` (interpreter start to result),
+    with jaxstrain's persistent compilation cache in `cache_dir`."""
     times, inside = [], []
+    env = _env()
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)
+    env["JAXSTRAIN_COMPILATION_CACHE"] = cache_dir
     for _ in range(repeats):
         t0 = time.perf_counter()
-        out = subprocess.run([sys.executable, "-c", COLD], capture_output=True, text=True, env=_env(),
+        out = subprocess.run([sys.executable, "-c", COLD], capture_output=True, text=True, env=env,
                              cwd=ROOT, timeout=300)
         times.append(time.perf_counter() - t0)
         line = [x for x in out.stdout.splitlines() if x.startswith("INSIDE")]
@@ -186,7 +193,19 @@ def run(mode: str = "full", repeats: int = 7) -> list[dict]:
 
 
 def _cold_row(mode):
-    cold = cold_start(1 if mode == "quick" else 3)
-    return [_row("jaxstrain.relax cold (fresh python -c, end to end), paper 24x20", 480,
-                 _timing(statistics.median(cold["times"]), cold["times"]), target=5.0,
-                 target_kind="max_s", inside_process_s=cold["inside"])]
+    """Cold start twice: a first-ever run (empty compilation cache: every solver compiles) and a
+    new process after it (the persistent cache that `import jaxstrain` enables is warm)."""
+    rows = []
+    for label, warm in (("empty compilation cache", False), ("warm compilation cache", True)):
+        times, inside = [], []
+        for _ in range(1 if mode == "quick" else 3):
+            with tempfile.TemporaryDirectory() as tmp:
+                if warm:
+                    cold_start(1, tmp)
+                got = cold_start(1, tmp)
+            times += got["times"]
+            inside += got["inside"]
+        rows.append(_row(f"jaxstrain.relax cold (fresh python -c, {label}), paper 24x20", 480,
+                         _timing(statistics.median(times), times), target=5.0,
+                         target_kind="max_s", inside_process_s=inside))
+    return rows

@@ -1,6 +1,7 @@
 """jaxstrain: mechanical strain between surfaces in 3D, strain-relaxed correspondence, shape similarity."""
 
 from . import shapes as shapes
+from ._cache import enable_compilation_cache as enable_compilation_cache
 from ._contours import tube_from_contours as tube_from_contours
 from ._field import StrainField as StrainField
 from ._field import strain_from_F as strain_from_F
@@ -31,3 +32,7 @@ from ._transfer import MeshCorrespondence as MeshCorrespondence
 from ._transfer import transfer_correspondence as transfer_correspondence
 
 __version__ = "0.1.0"
+
+from . import _cache  # noqa: E402
+
+_cache._enable_default()  # persistent XLA cache unless JAXSTRAIN_COMPILATION_CACHE=0
