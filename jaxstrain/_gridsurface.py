@@ -46,6 +46,39 @@ def _check_shape(shape, periodic_s: bool) -> tuple[int, int]:
     return ms, mt
 
 
+_SPREAD_RTOL = 1e-6
+
+
+def _check_spread(points: np.ndarray) -> None:
+    """Raise `ValueError` for samples (ms, mt, 3) that span no surface.
+
+    Degenerate: all samples one point, all on one line, or no change along `s`
+    (every column the same curve) or along `t`; each relative to the samples'
+    extent (tolerance `1e-6`, above float32 rounding). Local degeneracies (a
+    pole row, a collapsed edge) are allowed: `strain` flags them where it is
+    evaluated.
+    """
+    centred = (points - points.mean(axis=(0, 1))).reshape(-1, 3)
+    sv = np.linalg.svd(centred, compute_uv=False)
+    scale = max(float(np.abs(points).max()), np.finfo(np.float64).tiny)
+    if sv[0] <= _SPREAD_RTOL * scale:
+        raise ValueError(
+            f"points are all the same point (extent {sv[0]:.3g}): a constant surface has no tangent plane"
+        )
+    if sv[1] <= _SPREAD_RTOL * sv[0]:
+        raise ValueError(
+            f"points all lie on one line (second extent {sv[1]:.3g} of {sv[0]:.3g}): no tangent plane"
+        )
+    extent = float(np.ptp(centred, axis=0).max())
+    for axis, name in ((0, "s"), (1, "t")):
+        change = float(np.abs(np.diff(points, axis=axis)).max())
+        if change <= _SPREAD_RTOL * extent:
+            raise ValueError(
+                f"points do not change along {name} (largest step {change:.3g}): the grid is a curve, "
+                f"not a surface (f_{name} = 0)"
+            )
+
+
 @functools.lru_cache(maxsize=64)
 def _prefilter(m: int, periodic: bool) -> np.ndarray:
     """Map (m_ext, m) from m samples to the uniform cubic B-spline coefficients one axis needs.
@@ -119,7 +152,8 @@ class GridSurface(AbstractSurface):
     **Arguments:**
 
     - `points`: samples (ms, mt, 3) on the grid; at least 3 x 2 (periodic) or
-      2 x 2; finite.
+      2 x 2; finite; spanning a surface (`ValueError` for samples that are one
+      point, on one line, or constant along `s` or `t`).
     - `periodic_s`: `True` for a tube (`s` wraps).
     """
 
@@ -140,6 +174,8 @@ class GridSurface(AbstractSurface):
         if len(shape) != 3 or shape[-1] != 3:
             raise ValueError(f"points must have shape (ms, mt, 3), got {shape}")
         _check_shape(shape[:2], self.periodic_s)
+        if not isinstance(points, jax.core.Tracer):
+            _check_spread(np.asarray(points, dtype=np.float64))
         self.points = jnp.asarray(points, dtype=jnp.result_type(float))
 
     @property

@@ -13,7 +13,7 @@ from jaxtyping import Array, Float
 from ._field import StrainField, strain_from_F
 from ._linalg import safe_sqrt
 from ._paper import _cross, _dot, paper_F
-from ._surface import AbstractSurface, check_st
+from ._surface import AbstractSurface, check_regular, check_st
 
 Method = Literal["analytic", "neighbors", "paper"]
 METHODS = ("analytic", "neighbors", "paper")
@@ -243,7 +243,10 @@ def strain(
 
     **Raises:** `ValueError` naming the argument for a non-surface, mismatched
     `periodic_s`, unknown `method`, non-positive/non-finite/mis-shaped `radius`,
-    bad `samples`, or `st` of the wrong shape, non-finite or outside the domain.
+    bad `samples`, `st` of the wrong shape, non-finite or outside the domain, or
+    a degenerate `reference` at a point of `st` (no tangent plane, `f_s x f_t = 0`:
+    a pole, a collapsed edge; inside `jit`/`grad` the same check is an
+    `equinox.error_if`). A collapsing *deformed* surface is allowed (`J -> 0`).
     Jitted and differentiable (with respect to `st`, `radius` and array fields
     of the surfaces, e.g. `TransformedSurface`).
     """
@@ -256,7 +259,8 @@ def strain(
     check_st(st, "st", periodic_s=reference.periodic_s)
     if radius is not None:
         _check_broadcast(radius, st)
-    return _strain(reference, deformed, st, method, radius, samples)
+    field = _strain(reference, deformed, st, method, radius, samples)
+    return check_regular(reference, st, field, "reference")  # a collapsing deformed surface is J = 0
 
 
 def sample_circle(

@@ -160,6 +160,52 @@ def check_st(st, name: str = "st", *, periodic_s: bool = False) -> np.ndarray | 
     return st
 
 
+def degenerate_points(J: Float[Array, "... 3 2"]) -> jax.Array:
+    """`True` where a Jacobian `[f_s, f_t]` has no tangent plane (rank below 2 to rounding) or is not finite.
+
+    Degenerate means `|f_s x f_t| <= 64 eps (|f_s|^2 + |f_t|^2) / 2`, `eps` the
+    machine epsilon of `J`'s dtype: scale-free, it catches `f_s = 0`, `f_t = 0`,
+    parallel tangents and aspect ratios beyond about `1 / (64 eps)` (1.3e5 in
+    float32).
+    """
+    fs, ft = J[..., 0], J[..., 1]
+    area = jnp.linalg.norm(jnp.cross(fs, ft), axis=-1)
+    scale = 0.5 * (jnp.sum(fs * fs, axis=-1) + jnp.sum(ft * ft, axis=-1))
+    rtol = 64 * jnp.finfo(J.dtype).eps
+    finite = jnp.all(jnp.isfinite(J), axis=(-2, -1))
+    return ~finite | (area <= rtol * scale)
+
+
+@eqx.filter_jit
+def _degenerate_at(surface, st):
+    return degenerate_points(surface.jacobian(jnp.asarray(st, jnp.result_type(float))))
+
+
+def check_regular(surface: AbstractSurface, st, value, name: str = "reference"):
+    """Flag parameter points where `surface` has no tangent plane (see `degenerate_points`).
+
+    Concrete `surface` and `st`: raises `ValueError` naming `name`, how many
+    points are degenerate and the first one; otherwise returns `value` (the
+    result computed at `st`). Traced (inside `jit`, `grad`, `vmap`): returns
+    `value` (any pytree) through `equinox.error_if`, which raises at run time
+    when a point is degenerate and the result is used.
+    """
+    msg = f"{name} is degenerate (no tangent plane: f_s x f_t = 0, or a non-finite Jacobian) at st"
+    bad = _degenerate_at(surface, st)
+    if isinstance(bad, jax.core.Tracer):  # inside a trace (even with concrete surface and st)
+        return eqx.error_if(value, jnp.any(bad), msg)
+    bad = np.asarray(bad)
+    if bad.any():
+        flat = np.asarray(st).reshape(-1, 2)
+        first = flat[int(np.flatnonzero(bad.ravel())[0])]
+        raise ValueError(
+            f"{msg}: {int(bad.sum())} of {bad.size} points, first at st = "
+            f"({first[0]:.6g}, {first[1]:.6g}); strain needs a regular reference "
+            "(a pole or a collapsed edge has no strain there)"
+        )
+    return value
+
+
 class TransformedSurface(AbstractSurface):
     """`x -> matrix @ base(st) + offset`: a surface moved by an affine map of R^3.
 

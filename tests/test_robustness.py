@@ -204,14 +204,13 @@ def test_uniform_scale_at_extreme_coordinate_scales(method, scale):
 
 
 @pytest.mark.parametrize("method", ["analytic", "neighbors", "paper"])
-def test_sphere_poles_are_finite(method):
-    """The sphere parameterisation is singular at t = 0, 1: values stay finite there."""
-    f = js.strain(
-        shapes.sphere(),
-        shapes.ellipsoid(1, 1, 2),
-        jnp.array([[0.3, 0.0], [0.3, 1.0], [0.3, 0.5]]),
-        method=method,
-    )
+def test_sphere_poles_are_flagged(method):
+    """The sphere parameterisation is singular at t = 0, 1 (f_s = 0): a ValueError, not silent
+    values; 1e-3 away from the pole the values are finite."""
+    ref, dfm = shapes.sphere(), shapes.ellipsoid(1, 1, 2)
+    with pytest.raises(ValueError, match="reference is degenerate.*2 of 3 points"):
+        js.strain(ref, dfm, jnp.array([[0.3, 0.0], [0.3, 1.0], [0.3, 0.5]]), method=method)
+    f = js.strain(ref, dfm, jnp.array([[0.3, 1e-3], [0.3, 1 - 1e-3], [0.3, 0.5]]), method=method)
     for name, value in f.as_dict().items():
         assert np.all(np.isfinite(value)), name
 
@@ -270,18 +269,58 @@ def test_isotropic_strain_direction_is_defined():
         assert np.isfinite(jax.grad(total)(jnp.asarray(k, jnp.result_type(float))))
 
 
-@pytest.mark.xfail(
-    strict=True, reason="degenerate reference (f_t = 0) returns finite E values silently"
-)
-def test_degenerate_reference_is_flagged():
-    flat = js.ParametricSurface(lambda st: jnp.array([st[0], 0.0 * st[1], 0.0]))
-    f = js.strain(flat, shapes.plane_patch(), jnp.array([0.3, 0.5]))
-    assert not np.isfinite(float(f.E1))
+_FLAT = js.ParametricSurface(lambda st: jnp.array([st[0], 0.0 * st[1], 0.0]))  # f_t = 0
 
 
-@pytest.mark.xfail(
-    strict=True, reason="a constant (degenerate) GridSurface is accepted without a check"
+@pytest.mark.parametrize("method", ["analytic", "neighbors", "paper"])
+def test_degenerate_reference_is_flagged(method):
+    """f_t = 0 everywhere: a clear ValueError naming `reference`, how many points and the first."""
+    with pytest.raises(ValueError, match=r"reference is degenerate.* 1 of 1 points, first at st = \(0.3, 0.5\)"):
+        js.strain(_FLAT, shapes.plane_patch(), jnp.array([0.3, 0.5]), method=method)
+
+
+def test_degenerate_reference_at_a_pole_only():
+    """Sphere poles (f_s = 0 at t = 0, 1) are flagged; points next to them are regular."""
+    st = jnp.array([[0.2, 0.0], [0.2, 0.01], [0.7, 0.5], [0.4, 1.0]])
+    with pytest.raises(ValueError, match=r"2 of 4 points, first at st = \(0.2, 0\)"):
+        js.strain(shapes.sphere(), shapes.ellipsoid(1.1, 1.0, 0.9), st)
+    f = js.strain(shapes.sphere(), shapes.ellipsoid(1.1, 1.0, 0.9), st[1:3])
+    assert np.all(np.isfinite(np.asarray(f.E1)))
+
+
+def test_degenerate_reference_traced_raises_at_run_time():
+    """Inside jit the same check is an `equinox.error_if` (a runtime error, not silent values)."""
+    ref = shapes.plane_patch()
+    fn = jax.jit(lambda st, k: js.strain(ref, js.TransformedSurface(ref, k * jnp.eye(3)), st).E1)
+    np.testing.assert_allclose(fn(jnp.array([0.3, 0.5]), 1.1), 0.5 * (1.1**2 - 1), rtol=1e-5)
+    bent_flat = js.ParametricSurface(lambda st: jnp.array([st[0], st[0] ** 2, 0.0 * st[1]]))
+    flat = jax.jit(lambda st: js.strain(bent_flat, ref, st).E1)
+    with pytest.raises(Exception, match="reference is degenerate"):
+        jax.block_until_ready(flat(jnp.array([0.3, 0.5])))
+
+
+def test_degenerate_deformed_is_allowed():
+    """The deformed surface may collapse (J = 0 is a strain, not an input error)."""
+    f = js.strain(shapes.plane_patch(), _FLAT, jnp.array([0.3, 0.5]))
+    np.testing.assert_allclose(f.J, 0.0, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    "points, match",
+    [
+        (np.zeros((4, 4, 3)), "same point"),
+        (np.full((4, 4, 3), 7.0), "same point"),
+        (np.linspace(0, 1, 16)[:, None].repeat(3, 1).reshape(4, 4, 3), "one line"),
+        (np.random.default_rng(0).normal(size=(1, 4, 3)).repeat(5, 0), "along s"),
+        (np.random.default_rng(1).normal(size=(5, 1, 3)).repeat(4, 1), "along t"),
+    ],
 )
-def test_degenerate_grid_surface_rejected():
-    with pytest.raises(ValueError):
-        js.GridSurface(np.zeros((4, 4, 3)))
+def test_degenerate_grid_surface_rejected(points, match):
+    with pytest.raises(ValueError, match=match):
+        js.GridSurface(points)
+
+
+def test_grid_surface_with_a_pole_row_is_accepted():
+    """A collapsed row (a sphere's pole) is a local degeneracy: allowed, as for ParametricSurface."""
+    g = js.GridSurface.from_surface(shapes.sphere(), (8, 5))
+    np.testing.assert_allclose(g.points[:, 0], g.points[:1, 0].repeat(8, 0), atol=1e-6)

@@ -87,3 +87,22 @@ def test_check_st_periodic_allows_s_outside():
     check_st(np.array([[1.5, 0.5], [-0.2, 0.1]]), periodic_s=True)
     with pytest.raises(ValueError, match="t out of range"):
         check_st(np.array([[0.5, 1.5]]), periodic_s=True)
+
+
+def test_degenerate_points():
+    from jaxstrain._surface import degenerate_points
+
+    e1, e2 = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
+    J = np.stack(
+        [
+            np.stack([e1, e2], -1),  # regular
+            np.stack([e1, 1e-3 * e2], -1),  # anisotropic but regular
+            np.stack([e1, 0 * e2], -1),  # f_t = 0
+            np.stack([0 * e1, e2], -1),  # f_s = 0 (a pole)
+            np.stack([e1, 2 * e1], -1),  # parallel tangents
+            np.stack([e1, np.array([np.nan, 0, 0])], -1),  # not finite
+            np.stack([1e-8 * e1, 1e-8 * e2], -1),  # tiny scale, still regular (scale-free)
+        ]
+    )
+    got = np.asarray(degenerate_points(jnp.asarray(J, jnp.float32)))
+    np.testing.assert_array_equal(got, [False, False, True, True, True, True, False])
