@@ -178,7 +178,10 @@ def _run_dask(client, pool, chunks, counts, cons, plan, bar):
 
     x64 = bool(jax.config.jax_enable_x64)
     cons_np = jax.tree.map(np.asarray, cons)
-    pool_f = client.scatter(pool, broadcast=True)
+    # hash=False: a key of its own. A content-hashed key is shared with any other scatter of
+    # the same array (an earlier or concurrent call, the user's own); cancelling it below
+    # then cancelled theirs too and their tasks failed ("lost dependencies", FutureCancelledError)
+    pool_f = client.scatter(pool, broadcast=True, hash=False)
     futures = [
         client.submit(_dask_chunk, pool_f, r, d, cons_np, plan, x64, pure=False) for r, d in chunks
     ]
@@ -188,6 +191,6 @@ def _run_dask(client, pool, chunks, counts, cons, plan, bar):
             if bar is not None:
                 bar.update(counts[position[fut.key]])
         return client.gather(futures)
-    finally:
+    finally:  # only this call's keys (pure=False tasks, unhashed data): frees worker memory now
         client.cancel(futures)
         client.cancel(pool_f)

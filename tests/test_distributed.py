@@ -42,6 +42,36 @@ def test_dask_local_cluster_matches_local():
     assert remote[0, 2] > 1e-3
 
 
+def test_dask_repeated_and_concurrent_calls_on_one_client():
+    """Each call scatters under its own key: a second call, two calls at once and the user's
+    own scattered copy of the same data all survive a call's clean-up (threads, so it is quick)."""
+    distributed = pytest.importorskip("distributed")
+    from concurrent.futures import ThreadPoolExecutor
+
+    from jaxstrain._similarity import as_grid_surfaces
+
+    family = _family()
+    local = jaxstrain.similarity_matrix(family, **KW)
+    with (
+        distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None
+        ) as cluster,
+        distributed.Client(cluster) as client,
+    ):
+        mine = client.scatter(np.asarray(as_grid_surfaces(family, GRID).points), broadcast=True)
+        for _ in range(2):
+            np.testing.assert_array_equal(
+                jaxstrain.similarity_matrix(family, client=client, **KW), local
+            )
+        with ThreadPoolExecutor(2) as pool:
+            both = list(
+                pool.map(lambda kw: jaxstrain.similarity_matrix(family, client=client, **kw), [KW] * 2)
+            )
+        for D in both:
+            np.testing.assert_array_equal(D, local)
+        assert mine.status == "finished"
+
+
 def test_dask_rejects_devices():
     # the check comes before the client is used
     with pytest.raises(ValueError, match="devices"):
