@@ -7,6 +7,7 @@ from ._field import StrainField as StrainField
 from ._field import strain_from_F as strain_from_F
 from ._grid import parameter_grid as parameter_grid
 from ._gridsurface import GridSurface as GridSurface
+from ._implicit import relaxed_energy as relaxed_energy
 from ._io import read_mesh as read_mesh
 from ._io import write_mesh as write_mesh
 from ._io import write_strain as write_strain
