@@ -167,3 +167,84 @@ def test_bad_input(family):
         jaxstrain.similarity_matrix(family, grid=GRID, chunk_size=0)
     with pytest.raises(ValueError, match="boundary"):
         jaxstrain.similarity_matrix(family, grid=GRID, boundary="glued")
+
+
+# --- batch independence (issue 8): a stalled relaxation must not depend on its companions ---
+
+
+def _projected_system(big):
+    """A projected SPD system whose right side is dominated by the ring rotation that
+    `keep_ring_rotation` projects out (as in the relaxation's global step near convergence)."""
+    import jax.numpy as jnp
+
+    from jaxstrain._relax_core import ring_projector
+
+    ns, nt = 8, 6
+    n = ns * nt * 2
+    rng = np.random.default_rng(0)
+    Q = rng.normal(size=(n, n))
+    A = Q @ Q.T / n + 0.05 * np.eye(n)
+    mask = np.ones((ns, nt, 2))
+    mask[:, [0, -1], 1] = 0  # sliding rings: t held
+    ring = np.zeros((ns, nt, 2))
+    ring[:, 0, 0], ring[:, -1, 0] = 1.0, -1.0  # a rotation of the end rings (projected out)
+    rhs = mask * rng.normal(size=(ns, nt, 2)) * 1e-4 + big * ring
+    P = ring_projector(jnp.asarray(mask, jnp.float32))
+    A32 = jnp.asarray(A, jnp.float32)
+    Minv = jnp.broadcast_to(jnp.eye(2, dtype=jnp.float32), (ns, nt, 2, 2))
+    # reference: the float64 minimum-norm solution of P A P x = P b
+    Pm = np.asarray(jax.vmap(lambda e: P(e.reshape(ns, nt, 2)).ravel())(jnp.eye(n, dtype=jnp.float32)))
+    Pm = Pm.astype(np.float64)
+    ref = np.linalg.lstsq(Pm @ A @ Pm, Pm @ rhs.ravel(), rcond=1e-10)[0]
+    return (lambda v: (A32 @ v.ravel()).reshape(v.shape)), jnp.asarray(rhs, jnp.float32), Minv, P, ref
+
+
+def _solve_projected(big):
+    from jaxstrain._solve import pcg
+
+    matvec, rhs, Minv, P, ref = _projected_system(big)
+    x, steps, rel = jax.jit(
+        lambda b: pcg(matvec, b, Minv, rtol=1e-5, max_steps=200, project=P)
+    )(rhs)
+    err = np.linalg.norm(np.asarray(x, np.float64).ravel() - ref) / np.linalg.norm(ref)
+    return err, int(steps), float(rel)
+
+
+@pytest.mark.parametrize("big", [0.1, 1.0, 10.0])
+def test_projected_pcg_with_large_removed_component(big):  # before the fix: err 0.09, 2e13, 2e13
+    """The cause of the stalls: CG stagnated on the rounding residue of `P(b)` and its iterate
+    blew up (|x| 1e10 for |x_ref| 3e-3), the fold check then halved the step to nothing."""
+    err, steps, rel = _solve_projected(big)
+    assert err < 1e-2, (err, steps, rel)  # rtol 1e-5 on the residual allows ~1e-3 here
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="jaxstrain._solve.pcg keeps the rounding residue of P(b) in its recursive residual "
+    "(not reducible by CG): it runs on to max_steps or stops above rtol although x is accurate "
+    "(fix: r = P(r - alpha Ap); see the issue-8 report)",
+)
+@pytest.mark.parametrize("big", [0.1, 1.0, 10.0])
+def test_projected_pcg_reaches_its_tolerance(big):
+    err, steps, rel = _solve_projected(big)
+    assert rel <= 1e-5 and steps < 100, (err, steps, rel)
+
+
+@pytest.mark.slow  # two compiles of a 2-level 16 x 11 relaxation (about 30 s on 2 cores)
+def test_pair_value_does_not_depend_on_its_batch():
+    """Bent tubes 16 / 10 (the example's family, levels=2), alone and among 15 companions: before
+    the pcg fix the chunk of 16 stalled (result 2) on this pair, and another pair ended at 8.1
+    instead of 6e-3."""
+    tubes = [
+        shapes.skewed(shapes.bent_cylinder(1.0, 2.0, b), 0.03 * (k % 3), 0.02 * ((k + 1) % 3))
+        for k, b in enumerate([16.0, 10.0, 7.0, 5.0, 4.0])
+    ]
+    kw = dict(grid=(16, 11), levels=2, throw=False, return_info=True)
+    D16, info16 = jaxstrain.similarity_matrix(tubes, chunk_size=16, **kw)
+    D1, info1 = jaxstrain.similarity_matrix(tubes[:2], chunk_size=1, **kw)
+    assert info1["result"][0, 1] == 0 and info16["result"][0, 1] == 0
+    np.testing.assert_allclose(D16[:2, :2], D1, rtol=1e-3)
+    off = ~np.eye(5, dtype=bool)
+    assert np.all(info16["result"][off] <= 1)  # no stall, nothing non-finite
+    # the distance grows with the difference in bend (row 0: 16 against 10, 7, 5, 4)
+    assert np.all(np.diff(D16[0, 1:]) > 0), D16[0]
