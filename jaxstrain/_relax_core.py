@@ -436,6 +436,14 @@ def advance(state: State, phi, f, loc, converged, finite, min_area, cg_steps, co
     else:
         new_phi, n_half, step_ok = _safe_step(phi, d, config.periodic_s, min_area, config.max_halvings)
 
+    # Also converged: the fixed-point step at rounding level (RMS below 4 eps in parameter
+    # units) while the energy has settled to 100 rtol. In float32 the energy can keep
+    # drifting by ~5e-5 relative per iteration there, so the energy test alone may never
+    # fire, and the extra iterations only accumulate rounding (measured: a solve then broke
+    # down and threw the map away). A small step alone is no test: slow contraction.
+    small = fnorm <= 4 * jnp.finfo(f.dtype).eps * np.sqrt(f.size)
+    settled = jnp.abs(E - state.energy_prev) <= config.atol + 100 * config.rtol * jnp.abs(E)
+    converged = converged | (small & settled)
     stop = converged | ~finite | ~step_ok
     code = jnp.where(
         converged, SUCCESS, jnp.where(~finite, NONFINITE, jnp.where(~step_ok, STALLED, MAX_ITERATIONS))

@@ -49,25 +49,40 @@ def pcg(matvec, b, Minv, x0=None, rtol=1e-5, max_steps=200, project=None):
     tiny = jnp.finfo(b.dtype).tiny
     thresh = rtol * bnorm
 
+    # Breakdown: a search direction whose curvature is at rounding level (the cosine between
+    # p and A p below 1000 eps; an SPD system would need a condition number above ~1e8 in
+    # float32 for that, these have 1e4 to 1e7). It is numerically in a null space (held unknowns, the projected-out
+    # ring rotation, leaked by rounding) and a step along it would be arbitrary: CG stops.
+    flat = 1e3 * jnp.finfo(b.dtype).eps
+
+    # In finite precision the residual stalls at the attainable accuracy (about 1e-5 of |b| in
+    # float32 for these systems) and further steps drift: the best iterate is returned.
     def cond(state):
-        _, r, _, _, _, k = state
-        return (k < max_steps) & (jnp.sqrt(_dot(r, r)) > thresh)
+        k, broke, rnorm = state[5], state[6], state[7]
+        return (k < max_steps) & (rnorm > thresh) & ~broke
 
     def body(state):
-        x, r, z, p, rz, k = state
+        x, r, z, p, rz, k, _, _, x_best, r_best = state
         Ap = matvec(p)
         pAp = _dot(p, Ap)
-        alpha = jnp.where(pAp > tiny, rz / jnp.where(pAp > tiny, pAp, 1.0), 0.0)
+        broke = (pAp <= flat * jnp.sqrt(_dot(p, p) * _dot(Ap, Ap))) | (pAp <= tiny)
+        alpha = jnp.where(broke, 0.0, rz / jnp.where(broke, 1.0, pAp))
         x = x + alpha * p
         r = r - alpha * Ap
         z = P(block_apply(Minv, r))
         rz_new = _dot(r, z)
         beta = jnp.where(rz > tiny, rz_new / jnp.where(rz > tiny, rz, 1.0), 0.0)
         p = z + beta * p
-        return x, r, z, p, rz_new, k + 1
+        rnorm = jnp.sqrt(_dot(r, r))
+        better = rnorm < r_best
+        x_best = jnp.where(better, x, x_best)
+        r_best = jnp.where(better, rnorm, r_best)
+        return x, r, z, p, rz_new, k + 1, broke, rnorm, x_best, r_best
 
-    x, r, _, _, _, k = lax.while_loop(cond, body, (x, r, z, p, rz, jnp.asarray(0)))
-    rel = jnp.sqrt(_dot(r, r)) / jnp.where(bnorm > 0, bnorm, 1.0)
+    r0 = jnp.sqrt(_dot(r, r))
+    init = (x, r, z, p, rz, jnp.asarray(0), jnp.asarray(False), r0, x, r0)
+    *_, k, _, _, x, rbest = lax.while_loop(cond, body, init)
+    rel = rbest / jnp.where(bnorm > 0, bnorm, 1.0)
     return x, k, rel
 
 

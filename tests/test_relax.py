@@ -347,3 +347,29 @@ def test_fig12_outflow_tract_from_contours_mesh():
     v = np.asarray(r.history.variation)
     assert v[-1] < v[0] / 2
     assert _no_fold(r)
+
+
+def test_float32_pair_converges_alone_and_batched():
+    """Regression: tubes that used to stall (a float32 PCG drifting past its attainable
+    accuracy threw the map away: energy 0.0058 -> 41, code STALLED) and to depend on their
+    batch (vmap vs plain). Now both converge to the same distance."""
+    import jax
+
+    from benchmarks.bench_similarity import tube_family
+    from jaxstrain._gridsurface import GridSurface
+    from jaxstrain._similarity import DEFAULT_GRID, as_grid_surfaces, make_plan, pair_distance
+
+    A = as_grid_surfaces(tube_family(8, 0)[6:7] + tube_family(8, 0)[1:2], DEFAULT_GRID)
+    B = as_grid_surfaces(tube_family(8, 1)[5:6] + tube_family(8, 1)[4:5], DEFAULT_GRID)
+    plan, cons = make_plan(DEFAULT_GRID, True)
+
+    def one(p, q):
+        return pair_distance(GridSurface(p, True), GridSurface(q, True), cons, plan)
+
+    plain = [jax.jit(one)(A.points[k], B.points[k]) for k in range(2)]
+    batched = jax.jit(jax.vmap(one))(A.points, B.points)
+    for k in range(2):
+        d, code, its = plain[k]
+        assert int(code) == 0 and int(batched[1][k]) == 0, (k, int(code), int(batched[1][k]))
+        assert float(d) < 0.1  # a relaxed distance, not a blown-up map (was 41 and 19)
+        np.testing.assert_allclose(float(batched[0][k]), float(d), rtol=5e-3)
