@@ -68,7 +68,7 @@ def pcg(matvec, b, Minv, x0=None, rtol=1e-5, max_steps=200, project=None):
         broke = (pAp <= flat * jnp.sqrt(_dot(p, p) * _dot(Ap, Ap))) | (pAp <= tiny)
         alpha = jnp.where(broke, 0.0, rz / jnp.where(broke, 1.0, pAp))
         x = x + alpha * p
-        r = r - alpha * Ap
+        r = P(r - alpha * Ap)  # re-projected: rounding must not leave an unreducible residue
         z = P(block_apply(Minv, r))
         rz_new = _dot(r, z)
         beta = jnp.where(rz > tiny, rz_new / jnp.where(rz > tiny, rz, 1.0), 0.0)

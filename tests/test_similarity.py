@@ -218,14 +218,10 @@ def test_projected_pcg_with_large_removed_component(big):  # before the fix: err
     assert err < 1e-2, (err, steps, rel)  # rtol 1e-5 on the residual allows ~1e-3 here
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="jaxstrain._solve.pcg keeps the rounding residue of P(b) in its recursive residual "
-    "(not reducible by CG): it runs on to max_steps or stops above rtol although x is accurate "
-    "(fix: r = P(r - alpha Ap); see the issue-8 report)",
-)
 @pytest.mark.parametrize("big", [0.1, 1.0, 10.0])
 def test_projected_pcg_reaches_its_tolerance(big):
+    """The residual is re-projected each step (`r = P(r - alpha A p)`), so rounding leaves no
+    unreducible residue of `P(b)`: CG reaches `rtol` in few steps."""
     err, steps, rel = _solve_projected(big)
     assert rel <= 1e-5 and steps < 100, (err, steps, rel)
 
