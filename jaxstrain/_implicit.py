@@ -271,8 +271,10 @@ def relaxed_energy(
     - `mesh_grid`: sample grid of a `MeshSurface`'s smooth surface
       (`MeshSurface.to_grid_surface(mesh_grid)`); needed when its vertices are traced.
     - `gmres_rtol` (default `1e-8` in float64, `1e-4` in float32; the absolute
-      tolerance is the same number), `gmres_max_steps`, `gmres_restart`: the adjoint
-      GMRES solve (lineax). It raises if it does not reach the tolerance.
+      tolerance is the same number, both per component), `gmres_max_steps` (restart
+      cycles, lineax's count), `gmres_restart` (Krylov vectors per cycle): the adjoint
+      GMRES solve (lineax). It raises if it does not reach the tolerance. Measured
+      (bent tube, float64): 3 cycles on 10x7, 24 on 16x11, 16 on 24x16.
 
     **Returns:** a scalar array (dimensionless, >= 0).
     """

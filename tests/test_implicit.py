@@ -141,6 +141,53 @@ def test_envelope_gradient_is_not_enough(x64):
     assert abs(g_env - g_imp) > 0.01 * abs(g_imp), (g_env, g_imp)
 
 
+@pytest.mark.slow
+def test_last_solve_gradient_is_not_enough(x64):
+    """Differentiating only the last global step from the relaxed map (targets, frames and the
+    Gauss-Newton matrix frozen; what unrolling one iteration gives) is also measurably off."""
+    import lineax as lx
+
+    from jaxstrain._grid import parameter_grid
+    from jaxstrain._implicit import _grid_energy, fixed_point_residual
+    from jaxstrain._relax import make_constraints
+    from jaxstrain._relax_core import (
+        RelaxConfig,
+        _relax_level,
+        _row_coefficients,
+        geometry,
+        local_step,
+        normal_stencil,
+        ring_projector,
+        stencil_apply,
+        tikhonov_mu,
+    )
+
+    config = RelaxConfig(*GRID, True, rtol=1e-7, atol=1e-12, tikhonov=1e-3, keep_ring_rotation=True)
+    cons = make_constraints(*GRID, True, "slide")
+    st = parameter_grid(*GRID, True, dtype=jnp.float64)
+    project = ring_projector(cons.mask)
+
+    def last_solve(b):
+        deformed = shapes.bent_cylinder(1.0, 2.0, b)
+        phi = jax.lax.stop_gradient(_relax_level(REF, deformed, st, cons, config)[0])
+        loc = jax.lax.stop_gradient(local_step(geometry(REF, st, True), deformed, phi))
+        a, c = _row_coefficients(geometry(REF, st, True), loc.Jg, loc.Bdef)
+        N = normal_stencil(a, c, loc.Jg, cons, tikhonov_mu(a, c, loc.Jg, config.tikhonov))
+        op = lx.FunctionLinearOperator(
+            lambda x: project(stencil_apply(N, project(x))) + x - project(x),
+            jax.ShapeDtypeStruct(st.shape, st.dtype),
+            tags=lx.positive_semidefinite_tag,
+        )
+        rhs = -fixed_point_residual(phi, REF, deformed, cons, config)
+        step = lx.linear_solve(op, rhs, lx.CG(rtol=1e-12, atol=1e-12, max_steps=2000)).value
+        return _grid_energy(REF, deformed, phi + project(step), config)
+
+    g_last = float(jax.jit(jax.grad(last_solve))(3.0))
+    g_imp = float(_bent_loss()(3.0)[1])
+    # measured: -0.02861 vs -0.02947 (2.9 %)
+    assert abs(g_last - g_imp) > 0.01 * abs(g_imp), (g_last, g_imp)
+
+
 def _directional_check(value_and_grad, x, seed, h=1e-4, rtol=2e-4):
     _, grad = value_and_grad(x)
     d = jnp.asarray(np.random.default_rng(seed).normal(size=x.shape))
