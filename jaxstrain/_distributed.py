@@ -18,6 +18,10 @@ from ._gridsurface import GridSurface
 
 
 def _batch_impl(ref_points, def_points, cons, plan):
+    """Distances of a chunk of pairs. On CPU the pairs run one after another inside the
+    program (`lax.map`): a vmapped relaxation runs every pair for as many iterations (and
+    inner CG steps) as the slowest one and evaluates both sides of every branch, which
+    measured 2-7x slower on 2 cores; on accelerators the pairs are vmapped (parallel lanes)."""
     from ._similarity import pair_distance
 
     periodic = plan.configs[-1].periodic_s
@@ -25,6 +29,8 @@ def _batch_impl(ref_points, def_points, cons, plan):
     def one(p, q):
         return pair_distance(GridSurface(p, periodic), GridSurface(q, periodic), cons, plan)
 
+    if jax.default_backend() == "cpu":
+        return jax.lax.map(lambda pq: one(*pq), (ref_points, def_points))
     return jax.vmap(one)(ref_points, def_points)
 
 
