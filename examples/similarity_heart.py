@@ -1,6 +1,6 @@
 """Strain-based distance matrices: the left-ventricle endocardium over the cardiac cycle, and a tube family.
 
-Run: `python examples/similarity_heart.py [figure.png]` (a few minutes on 2 CPU cores).
+Run: `python examples/similarity_heart.py [figure.png]` (about 40 s on 2 CPU cores).
 
 - Heart: the LV endocardium frames shipped in `jaxstrain/data/heart-bivme`
   (biv-me, Apache-2.0, same connectivity in every frame). Frame 000's mesh is
@@ -10,6 +10,11 @@ Run: `python examples/similarity_heart.py [figure.png]` (a few minutes on 2 CPU 
 - Tubes: cylinders bent more and more (bend radius 16 .. 4 radii), each with a
   different skewed parameterisation: the distance grows with the difference in bend,
   not with the parameterisation.
+
+Entries whose relaxation did not converge are marked with an x: their value is the
+last iterate. Measured: the tube entries converge; on the heart frames the relaxation
+does not settle (almost every pair ends on the fold check or on `max_iterations`), so
+those values are only indicative.
 """
 
 from __future__ import annotations
@@ -53,11 +58,15 @@ def tube_family():
     return tubes, [f"R={b:g}" for b in bends]
 
 
-def show(ax, D, labels, title):
+def show(ax, D, labels, title, result):
     im = ax.imshow(D, cmap="magma")
     ax.set_xticks(range(len(labels)), labels, rotation=45)
     ax.set_yticks(range(len(labels)), labels)
-    ax.set_title(title)
+    # entries whose relaxation did not converge (result 1: max iterations, 2: stalled on a fold)
+    bad = np.argwhere(result > 0)
+    ax.plot(bad[:, 1], bad[:, 0], "x", color="tab:cyan", markersize=6, linestyle="none")
+    off = int(np.sum(result >= 0))
+    ax.set_title(f"{title}\n{off - len(bad)} of {off} converged (x: not converged)", fontsize=10)
     plt.colorbar(im, ax=ax, fraction=0.046, label="mean strain energy (E1² + E2²)")
 
 
@@ -76,8 +85,8 @@ def main(out="similarity_heart.png"):
     print(D_tubes)
     print(info_tubes["result"])
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.5), constrained_layout=True)
-    show(axes[0], D_heart, heart_labels, "LV endocardium, frame vs frame")
-    show(axes[1], D_tubes, tube_labels, "bent tubes (bend radius / tube radius)")
+    show(axes[0], D_heart, heart_labels, "LV endocardium, frame vs frame", info_heart["result"])
+    show(axes[1], D_tubes, tube_labels, "bent tubes (bend radius / tube radius)", info_tubes["result"])
     fig.savefig(out, dpi=120)
     print("wrote", out)
     return D_heart, D_tubes
