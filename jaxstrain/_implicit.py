@@ -39,9 +39,9 @@ principal directions separately, and these are not smooth where `E1 == E2`
 (isotropic strain, the identity included), so neither is the fixed-point map
 there; the computed derivative is finite but conventional. Measured (10x7,
 float64, `cylinder(r, L)` against `skewed(cylinder(1, 2))`): at the identity the
-gradient is 0 within 1e-6 (1e-17 without the skew; the energy is quadratic
-there); at anisotropic uniform stretch `(r, L) = (1.2, 1.8)` it equals the
-analytic `((r^2-1) r, ...)` within 1e-5 relative;
+gradient is 1e-7 (1e-17 without the skew; the energy is quadratic there); at
+anisotropic uniform stretch `(r, L) = (1.2, 1.8)` it equals the analytic
+`((r^2-1) r, ...)` (0.52800001 vs 0.528);
 at isotropic stretch `(1.2, 2.4)` it is 0.9 % off (0.5327 vs 0.528 for `d/dr`;
 exact, 1e-15, when the reference is not skewed and the map stays the identity).
 
