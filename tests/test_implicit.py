@@ -76,6 +76,15 @@ def test_uniform_stretch_value_and_gradient_are_analytic(x64, radius, length):
     np.testing.assert_allclose(np.asarray(grad), g, rtol=1e-5, atol=1e-6)
 
 
+def test_tube_gradient_matches_finite_differences(x64):
+    """radius and length of `shapes.cylinder(radius, length)` built inside the loss."""
+    f = _tube_loss()
+    p, h = jnp.array([1.2, 1.8]), 1e-4
+    _, grad = f(p)
+    fd = [(f(p + h * e)[0] - f(p - h * e)[0]) / (2 * h) for e in jnp.eye(2)]
+    np.testing.assert_allclose(np.asarray(grad), np.asarray(fd), rtol=1e-5)
+
+
 def test_isotropic_strain_gradient_is_finite_and_close(x64):
     """Known limit: at isotropic strain (E1 == E2) the filter's principal values and directions,
     hence the fixed-point map, are not differentiable; with a non-trivial map (the skew) the
