@@ -243,22 +243,27 @@ def relaxed_energy(
     grid: the same number as `similarity(reference, deformed, grid, levels=1, ...)`
     with the same relaxation settings (measured equal to 2e-17 in float64).
 
-    **Gradients** (`jax.grad`, `jax.vjp`; reverse mode) with respect to any array the
+    **Gradients** (`jax.grad`, `jax.vjp`; `jax.jvp` too) with respect to any array the
     surfaces hold or close over (`GridSurface.points`, `MeshSurface.V` through
     `with_vertices`, shape parameters of a `ParametricSurface` built inside the
     differentiated function, e.g. `jaxstrain.shapes.cylinder(radius, length)`) come
     from the **implicit function theorem** at the relaxation's fixed point, not from
     the envelope theorem (the relaxation minimises strain variation, not this energy,
     so the map's motion counts) nor from the last solve (that misses how the targets
-    move). Measured against central differences in float64: relative difference
+    move with the map). Measured against central differences in float64: relative difference
     1.5e-7 (bend radius of a bent tube), where holding the map (envelope) is 4.3 %
     off and differentiating the last global step 2.9 % off; see
     `jaxstrain/_implicit.py`. One grid level; jittable (jit the whole loss once:
     a `ParametricSurface` built inside it compiles once for all parameter values).
+    Where the strain is isotropic (`E1 == E2`) the relaxation's filter is not
+    differentiable: the gradient stays finite but can be off by about 1 % (measured
+    0.9 % at a uniform isotropic stretch seen through a skewed parameterisation).
 
-    Use float64 (`jax.config.update("jax_enable_x64", True)`): in float32 the relaxation
-    stops at a residual near the float32 resolution, the adjoint GMRES solve may not
-    reach its tolerance and then raises (lineax: "stagnation" or "breakdown").
+    Precision: float64 (`jax.config.update("jax_enable_x64", True)`) where the gradient
+    matters. float32 works with its default adjoint tolerance (`gmres_rtol=1e-4`; measured
+    1e-7 relative to the analytic gradient on a stretched tube, 7e-7 from float64 on the
+    bent tube); a tighter `gmres_rtol` in float32 makes lineax raise ("stagnation",
+    "breakdown").
 
     **Arguments:**
 
