@@ -128,6 +128,19 @@ def test_shape_parameter_gradient_matches_finite_differences(x64):
     np.testing.assert_allclose(float(g), float(fd), rtol=1e-5)
 
 
+@pytest.mark.slow
+def test_reference_shape_parameter_gradient_matches_finite_differences(x64):
+    """The reference side (its frames, edges and area weights) is differentiated too."""
+    deformed = shapes.cylinder(1.1, 2.0)
+    f = jax.jit(
+        jax.value_and_grad(lambda b: js.relaxed_energy(shapes.bent_cylinder(1.0, 2.0, b), deformed, grid=GRID))
+    )
+    b, h = 3.0, 1e-3
+    fd = (f(b + h)[0] - f(b - h)[0]) / (2 * h)
+    # measured -0.03953054 vs -0.03953055
+    np.testing.assert_allclose(float(f(b)[1]), float(fd), rtol=1e-5)
+
+
 def test_envelope_gradient_is_not_enough(x64):
     """Holding the relaxed map (envelope theorem) misses the map's motion: measurably off,
     while the implicit gradient matches finite differences (previous test)."""
