@@ -45,8 +45,8 @@ anisotropic uniform stretch `(r, L) = (1.2, 1.8)` it equals the analytic
 at isotropic stretch `(1.2, 2.4)` it is 0.9 % off (0.5327 vs 0.528 for `d/dr`;
 exact, 1e-15, when the reference is not skewed and the map stays the identity).
 
-The forward pass runs the ordinary (linear-solver) relaxation on one grid level;
-its result is under `stop_gradient` and JAX drops the unused derivative of its
+The forward pass runs the ordinary (linear-solver) relaxation, level by level as
+`relax`; its result is under `stop_gradient` and JAX drops the unused derivative of its
 `while_loop` (measured: the same compile time as relaxing surfaces whose outputs
 are under `stop_gradient`). optimistix closure-converts the residual `G`, so
 shape parameters closed over by a `ParametricSurface` function (not pytree
@@ -64,13 +64,15 @@ import optimistix as optx
 from jax import lax
 from jaxtyping import Array, Float
 
-from ._grid import parameter_grid
+from ._grid import parameter_grid, prolongate
 from ._relax import (
     BOUNDARIES,
     _as_points,
     _check_features,
     _check_grid,
     _check_tol,
+    _pinned_points,
+    level_sizes,
     make_constraints,
 )
 from ._relax_core import (
@@ -138,10 +140,22 @@ def _grid_energy(reference, deformed, phi, config: RelaxConfig):
     return jnp.sum(w * energy) / jnp.sum(w)
 
 
-def _relaxed_phi(reference, deformed, cons, config: RelaxConfig, gmres):
-    st = parameter_grid(config.ns, config.nt, config.periodic_s, dtype=cons.mask.dtype)
-    phi_star, stats = _relax_level(reference, deformed, st, cons, config)
-    phi_star = lax.stop_gradient(phi_star)
+def _relaxed_phi(reference, deformed, cons_levels, configs, gmres):
+    """The relaxed map on the finest level (forward: every level, coarse to fine, as `relax`;
+    derivative: the implicit function theorem at the finest level's fixed point, which is what
+    the value depends on; the coarse levels only choose the starting point) and its result code."""
+    phi = st_prev = None
+    code = jnp.asarray(SUCCESS)
+    for cons, config in zip(cons_levels, configs, strict=True):
+        st = parameter_grid(config.ns, config.nt, config.periodic_s, dtype=cons.mask.dtype)
+        if phi is None:
+            phi0 = st
+        else:
+            phi0 = jnp.where(_pinned_points(cons), st, prolongate(phi, st_prev, st, config.periodic_s))
+        phi, stats = _relax_level(reference, deformed, phi0, cons, config)
+        code = jnp.where(code == SUCCESS, stats["result"], code)
+        st_prev = st
+    phi_star = lax.stop_gradient(phi)
 
     def G(phi, surfaces):
         return fixed_point_residual(phi, surfaces[0], surfaces[1], cons, config)
@@ -154,15 +168,14 @@ def _relaxed_phi(reference, deformed, cons, config: RelaxConfig, gmres):
         adjoint=optx.ImplicitAdjoint(linear_solver=gmres),
         throw=False,
     )
-    return sol.value, stats
+    return sol.value, code
 
 
 @eqx.filter_jit
-def _relaxed_energy(reference, deformed, cons, config, gmres, throw: bool):
-    phi, stats = _relaxed_phi(reference, deformed, cons, config, gmres)
-    value = _grid_energy(reference, deformed, phi, config)
+def _relaxed_energy(reference, deformed, cons_levels, configs, gmres, throw: bool):
+    phi, code = _relaxed_phi(reference, deformed, cons_levels, configs, gmres)
+    value = _grid_energy(reference, deformed, phi, configs[-1])
     if throw:
-        code = stats["result"]
         value = eqx.error_if(
             value,
             code != SUCCESS,
@@ -221,6 +234,7 @@ def relaxed_energy(
     reference: AbstractSurface,
     deformed: AbstractSurface,
     grid: tuple[int, int] = (16, 11),
+    levels: int = 1,
     boundary: str = "slide",
     pins: Float[Array, "k 2"] | None = None,
     features: tuple | None = None,
@@ -240,7 +254,7 @@ def relaxed_energy(
 
     **Value:** the area-weighted mean strain energy `sum_u A_u W_u / sum_u A_u`
     (`W = E1^2 + E2^2`, `A_u` the reference area of grid point `u`) on the relaxed
-    grid: the same number as `similarity(reference, deformed, grid, levels=1, ...)`
+    grid: the same number as `similarity(reference, deformed, grid, levels, ...)`
     with the same relaxation settings (measured equal to 2e-17 in float64).
 
     **Gradients** (`jax.grad`, `jax.vjp`; `jax.jvp` too) with respect to any array the
@@ -253,7 +267,7 @@ def relaxed_energy(
     move with the map). Measured against central differences in float64: relative difference
     1.5e-7 (bend radius of a bent tube), where holding the map (envelope) is 4.3 %
     off and differentiating the last global step 2.9 % off; see
-    `jaxstrain/_implicit.py`. One grid level; jittable (jit the whole loss once:
+    `jaxstrain/_implicit.py`. Jittable (jit the whole loss once:
     a `ParametricSurface` built inside it compiles once for all parameter values).
     Where the strain is isotropic (`E1 == E2`) the relaxation's filter is not
     differentiable: the gradient stays finite but can be off by about 1 % (measured
@@ -268,8 +282,10 @@ def relaxed_energy(
     **Arguments:**
 
     - `reference`, `deformed`: `AbstractSurface`s on the same parameter domain.
-    - `grid`, `boundary`, `pins`, `features`, `tol`, `max_iterations`, `memory`,
-      `tikhonov`, `smooth_meshes`: as `relax` (`levels` is 1). A tight `tol` (default
+    - `grid`, `levels`, `boundary`, `pins`, `features`, `tol`, `max_iterations`, `memory`,
+      `tikhonov`, `smooth_meshes`: as `relax`. With `levels > 1` the coarse levels only
+      choose the finest level's starting point; the derivative is that of the finest
+      level's fixed point (each level compiles its own loop). A tight `tol` (default
       `1e-7` relative change of the energy) matters: the gradient is exact at the
       exact fixed point.
     - `throw`: raise (through `equinox.error_if`) when the relaxation does not converge.
@@ -300,6 +316,7 @@ def relaxed_energy(
         raise ValueError(f"grid: ns must be >= 4 on a periodic surface, got {ns}")
     if boundary not in BOUNDARIES:
         raise ValueError(f"boundary must be one of {BOUNDARIES}, got {boundary!r}")
+    levels = _positive_int(levels, "levels")
     rtol, atol = _check_tol(tol)
     max_iterations = _positive_int(max_iterations, "max_iterations")
     memory = _positive_int(memory, "memory", 0)
@@ -318,17 +335,21 @@ def relaxed_energy(
         reference = _smooth_mesh(reference, mesh_grid, "reference")
         deformed = _smooth_mesh(deformed, mesh_grid, "deformed")
 
-    cons = make_constraints(ns, nt, periodic, boundary, pins_arr, feats, dtype)
-    config = RelaxConfig(
-        ns,
-        nt,
-        periodic,
-        max_iterations=max_iterations,
-        rtol=rtol,
-        atol=atol,
-        memory=memory,
-        tikhonov=tikhonov,
-        keep_ring_rotation=periodic and boundary == "slide",
+    sizes = level_sizes(ns, nt, periodic, levels)
+    cons_levels = tuple(make_constraints(ls, lt, periodic, boundary, pins_arr, feats, dtype) for ls, lt in sizes)
+    configs = tuple(
+        RelaxConfig(
+            ls,
+            lt,
+            periodic,
+            max_iterations=max_iterations,
+            rtol=rtol,
+            atol=atol,
+            memory=memory,
+            tikhonov=tikhonov,
+            keep_ring_rotation=periodic and boundary == "slide",
+        )
+        for ls, lt in sizes
     )
     gmres = lx.GMRES(rtol=gmres_rtol, atol=gmres_rtol, max_steps=gmres_max_steps, restart=gmres_restart)
-    return _relaxed_energy(reference, deformed, cons, config, gmres, bool(throw))
+    return _relaxed_energy(reference, deformed, cons_levels, configs, gmres, bool(throw))

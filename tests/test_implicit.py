@@ -141,6 +141,22 @@ def test_reference_shape_parameter_gradient_matches_finite_differences(x64):
     np.testing.assert_allclose(float(f(b)[1]), float(fd), rtol=1e-5)
 
 
+@pytest.mark.slow
+def test_two_levels_value_is_similarity_and_gradient_matches_finite_differences(x64):
+    bent = shapes.bent_cylinder(1.0, 2.0, 3.0)
+    expected = js.similarity(REF, bent, grid=GRID, levels=2, tol=(1e-7, 1e-12), max_iterations=200)
+    f = jax.jit(
+        jax.value_and_grad(
+            lambda b: js.relaxed_energy(REF, shapes.bent_cylinder(1.0, 2.0, b), grid=GRID, levels=2)
+        )
+    )
+    value, grad = f(3.0)
+    np.testing.assert_allclose(float(value), float(expected), rtol=1e-12)
+    h = 1e-3
+    fd = (f(3.0 + h)[0] - f(3.0 - h)[0]) / (2 * h)
+    np.testing.assert_allclose(float(grad), float(fd), rtol=1e-5)
+
+
 def test_envelope_gradient_is_not_enough(x64):
     """Holding the relaxed map (envelope theorem) misses the map's motion: measurably off,
     while the implicit gradient matches finite differences (previous test)."""
@@ -271,6 +287,8 @@ def test_non_convergence_with_throw_false_returns_the_value():
         (dict(boundary="free"), "boundary"),
         (dict(tol=-1.0), "tol"),
         (dict(max_iterations=0), "max_iterations"),
+        (dict(levels=0), "levels"),
+        (dict(levels=4), "levels"),
         (dict(memory=-1), "memory"),
         (dict(tikhonov=float("nan")), "tikhonov"),
         (dict(gmres_rtol=0.0), "gmres_rtol"),
