@@ -29,9 +29,9 @@ difference 1.5e-7); the envelope approximation (`phi*` held) -0.02819 (4.3 %
 off); differentiating the last linear solve only (one global step from `phi*`,
 targets and Gauss-Newton matrix frozen) -0.02861 (2.9 % off); ten unrolled
 steps -0.02939 (0.26 % off, 3x the implicit version's compile-and-run time).
-The unrolled error decays like the plain fixed-point iteration, i.e. slowly
-(the relaxation diffuses strain one neighbourhood per step), which is why the
-implicit derivative is used. It is exact at an exact fixed point; with the
+Unrolling converges to the implicit derivative (2.9 % off after one step, 0.26 %
+after ten) at a cost that grows with the steps, while the implicit derivative
+is exact at the fixed point for one linear solve: that is why it is used. It is exact at an exact fixed point; with the
 relaxation stopped at tolerance the error is set by the residual `|G(phi*)|`.
 
 **Not differentiable everywhere.** The filter averages principal strains and
