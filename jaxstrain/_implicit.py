@@ -181,7 +181,8 @@ def _relaxed_energy(reference, deformed, cons_levels, configs, gmres, throw: boo
             code != SUCCESS,
             "relaxed_energy: the relaxation did not converge (codes: "
             + "; ".join(f"{k} {m}" for k, m in RESULT_MESSAGES.items() if k != SUCCESS)
-            + "); raise max_iterations, loosen tol, or pass throw=False",
+            + "); code 4 is accepted by relax but not here: the implicit gradient needs an exact"
+            " fixed point. Raise max_iterations, loosen tol, or pass throw=False",
         )
     return value
 

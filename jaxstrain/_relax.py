@@ -10,7 +10,9 @@ from jaxtyping import Array, Float, Int
 from ._field import StrainField
 from ._grid import bilinear, parameter_grid, prolongate, wrap_delta
 from ._relax_core import (
+    ACCEPTED,
     RESULT_MESSAGES,
+    STAGNATED,
     SUCCESS,
     Constraints,
     RelaxConfig,
@@ -420,8 +422,8 @@ def relax(
         if bar is not None:
             bar.close()
 
-    failing = [c for c in codes if c != SUCCESS]
-    code = failing[0] if failing else SUCCESS
+    failing = [c for c in codes if c not in ACCEPTED]
+    code = failing[0] if failing else (STAGNATED if STAGNATED in codes else SUCCESS)
     converged = not failing
     if throw and not converged:
         raise RuntimeError(

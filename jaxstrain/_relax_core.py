@@ -55,11 +55,26 @@ SUCCESS = 0
 MAX_ITERATIONS = 1
 STALLED = 2  # no step without a fold could be found
 NONFINITE = 3
+STAGNATED = 4  # accepted: the strain variation stopped improving; the least-variation map
+ACCEPTED = (SUCCESS, STAGNATED)
+
+
+def combine_codes(first, second, xp=jnp):
+    """Result of two stages (levels, directions): the first failure, else STAGNATED if either
+    stagnated, else SUCCESS. `xp` is `jnp` (traced) or `numpy`."""
+    ok1 = (first == SUCCESS) | (first == STAGNATED)
+    ok2 = (second == SUCCESS) | (second == STAGNATED)
+    return xp.where(ok1, xp.where(ok2, xp.maximum(first, second), second), first)
+
+STAGNATION_PATIENCE = 60  # iterations without ...
+STAGNATION_GAIN = 1e-3  # ... a 0.1% improvement of the best strain variation: converged
 RESULT_MESSAGES = {
     SUCCESS: "converged",
     MAX_ITERATIONS: "the maximum number of iterations was reached before the energy settled",
     STALLED: "no step without a fold-over could be found (step halved to nothing)",
     NONFINITE: "the strain energy became NaN or inf",
+    STAGNATED: "converged: the strain variation stopped improving (no 0.1% gain in 60 "
+    "iterations); the map with the least variation is returned (not an exact fixed point)",
 }
 
 
@@ -350,6 +365,9 @@ class State(eqx.Module):
     hist_variation: jax.Array
     cg_steps: jax.Array
     halvings: jax.Array
+    best_variation: jax.Array
+    since_best: jax.Array
+    best_phi: jax.Array
 
 
 def init_state(phi0, config: RelaxConfig) -> State:
@@ -369,6 +387,9 @@ def init_state(phi0, config: RelaxConfig) -> State:
         hist_variation=nanv,
         cg_steps=jnp.asarray(0),
         halvings=jnp.asarray(0),
+        best_variation=jnp.asarray(jnp.inf, dtype),
+        since_best=jnp.asarray(0),
+        best_phi=phi0,
     )
 
 
@@ -444,11 +465,27 @@ def advance(state: State, phi, f, loc, converged, finite, min_area, cg_steps, co
     small = fnorm <= 4 * jnp.finfo(f.dtype).eps * np.sqrt(f.size)
     settled = jnp.abs(E - state.energy_prev) <= config.atol + 100 * config.rtol * jnp.abs(E)
     converged = converged | (small & settled)
-    stop = converged | ~finite | ~step_ok
+    # Stagnation: the strain variation (what the relaxation reduces) has not improved by
+    # STAGNATION_GAIN on its best in STAGNATION_PATIENCE iterations. Hard cases (tapering or
+    # bent tubes) otherwise drift for hundreds of iterations along near-neutral directions
+    # with the energy wandering by a few percent and no further gain in uniformity.
+    improved = loc.variation < (1.0 - STAGNATION_GAIN) * state.best_variation
+    best_variation = jnp.where(improved, loc.variation, state.best_variation)
+    since_best = jnp.where(improved, 0, state.since_best + 1)
+    best_phi = jnp.where(improved, phi, state.best_phi)
+    stagnated = (since_best >= STAGNATION_PATIENCE) & ~converged
+    stop = converged | stagnated | ~finite | ~step_ok
     code = jnp.where(
-        converged, SUCCESS, jnp.where(~finite, NONFINITE, jnp.where(~step_ok, STALLED, MAX_ITERATIONS))
+        converged,
+        SUCCESS,
+        jnp.where(
+            stagnated,
+            STAGNATED,
+            jnp.where(~finite, NONFINITE, jnp.where(~step_ok, STALLED, MAX_ITERATIONS)),
+        ),
     )
-    new_phi = jnp.where(stop, phi, new_phi)
+    # on stagnation the map with the least variation seen is the result
+    new_phi = jnp.where(stop, jnp.where(stagnated, best_phi, phi), new_phi)
     idx = jnp.minimum(k, config.max_iterations - 1)
     return State(
         phi=new_phi,
@@ -464,6 +501,9 @@ def advance(state: State, phi, f, loc, converged, finite, min_area, cg_steps, co
         hist_variation=state.hist_variation.at[idx].set(loc.variation),
         cg_steps=state.cg_steps + cg_steps,
         halvings=state.halvings + n_half,
+        best_variation=best_variation,
+        since_best=since_best,
+        best_phi=best_phi,
     )
 
 

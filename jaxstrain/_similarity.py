@@ -22,7 +22,16 @@ from ._relax import (
     make_constraints,
     relax,
 )
-from ._relax_core import RESULT_MESSAGES, SUCCESS, RelaxConfig, _relax_level, geometry, local_step
+from ._relax_core import (
+    ACCEPTED,
+    RESULT_MESSAGES,
+    SUCCESS,
+    RelaxConfig,
+    _relax_level,
+    combine_codes,
+    geometry,
+    local_step,
+)
 from ._surface import AbstractSurface
 
 DEFAULT_GRID = (16, 11)
@@ -146,7 +155,7 @@ def pair_distance(reference: GridSurface, deformed: GridSurface, cons: tuple, pl
         else:
             phi0 = jnp.where(_pinned_points(c), st, prolongate(phi, st_prev, st, config.periodic_s))
         phi, stats = _relax_level(reference, deformed, phi0, c, config)
-        code = jnp.where(code == SUCCESS, stats["result"], code)
+        code = combine_codes(code, stats["result"])
         iterations = iterations + stats["iterations"]
         st_prev = st
     periodic = plan.configs[-1].periodic_s
@@ -374,9 +383,9 @@ def similarity_matrix(
         D2, R2, IT2 = (D.T, R.T, IT.T) if targets is None else matrices(dist[k:], code[k:], its[k:])
         off = R >= 0
         D = 0.5 * (D + D2)
-        R = np.where(off & (R == SUCCESS), R2, R)
+        R = np.where(off, combine_codes(R, R2, np), R)
         IT = np.where(off, IT + IT2, -1)
-    failed = np.argwhere(R > SUCCESS)
+    failed = np.argwhere((R >= 0) & ~np.isin(R, ACCEPTED))
     if throw and len(failed):
         i, j = failed[0]
         raise RuntimeError(

@@ -150,7 +150,10 @@ def test_fig9_bent_twisted_cylinder_rings_slide():
 def test_fig12_outflow_tract_hot_spots_removed():
     r = relax(OFT_OPEN, OFT_CLOSING, grid=(24, 20), max_iterations=400)
     v = np.asarray(r.history.variation)
-    assert v[-1] < v[0] / 3  # measured 3.6x
+    # the variation stops improving after ~10 iterations and the energy then wanders: the
+    # stagnation stop ends it (measured 70 iterations, result 4; 308 without it)
+    assert r.converged and sum(r.iterations) < 150
+    assert np.nanmin(v) < v[0] / 3  # measured 4.2x at the returned (least-variation) map
     # the hot spots: the largest energy deviation from the neighbourhood mean goes down
     assert float(jnp.max(r.strain_after.energy)) < float(jnp.max(r.strain_before.energy))
     assert _no_fold(r)
@@ -373,3 +376,19 @@ def test_float32_pair_converges_alone_and_batched():
         assert int(code) == 0 and int(batched[1][k]) == 0, (k, int(code), int(batched[1][k]))
         assert float(d) < 0.1  # a relaxed distance, not a blown-up map (was 41 and 19)
         np.testing.assert_allclose(float(batched[0][k]), float(d), rtol=5e-3)
+
+
+def test_result_codes_combine_first_failure_then_stagnation():
+    from jaxstrain._relax_core import (
+        MAX_ITERATIONS,
+        STAGNATED,
+        STALLED,
+        SUCCESS,
+        combine_codes,
+    )
+
+    a = np.array([SUCCESS, SUCCESS, STAGNATED, STAGNATED, STALLED, SUCCESS])
+    b = np.array([SUCCESS, STAGNATED, SUCCESS, MAX_ITERATIONS, SUCCESS, STALLED])
+    want = [SUCCESS, STAGNATED, STAGNATED, MAX_ITERATIONS, STALLED, STALLED]
+    np.testing.assert_array_equal(combine_codes(a, b, np), want)
+    np.testing.assert_array_equal(combine_codes(jnp.asarray(a), jnp.asarray(b)), want)
