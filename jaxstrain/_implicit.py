@@ -64,22 +64,21 @@ import optimistix as optx
 from jax import lax
 from jaxtyping import Array, Float
 
-from ._grid import parameter_grid, prolongate
+from ._grid import parameter_grid
 from ._relax import (
     BOUNDARIES,
     _as_points,
     _check_features,
     _check_grid,
     _check_tol,
-    _pinned_points,
     level_sizes,
     make_constraints,
+    relax_levels,
 )
 from ._relax_core import (
     RESULT_MESSAGES,
     SUCCESS,
     RelaxConfig,
-    _relax_level,
     _rows_from_points,
     geometry,
     local_step,
@@ -144,17 +143,8 @@ def _relaxed_phi(reference, deformed, cons_levels, configs, gmres):
     """The relaxed map on the finest level (forward: every level, coarse to fine, as `relax`;
     derivative: the implicit function theorem at the finest level's fixed point, which is what
     the value depends on; the coarse levels only choose the starting point) and its result code."""
-    phi = st_prev = None
-    code = jnp.asarray(SUCCESS)
-    for cons, config in zip(cons_levels, configs, strict=True):
-        st = parameter_grid(config.ns, config.nt, config.periodic_s, dtype=cons.mask.dtype)
-        if phi is None:
-            phi0 = st
-        else:
-            phi0 = jnp.where(_pinned_points(cons), st, prolongate(phi, st_prev, st, config.periodic_s))
-        phi, stats = _relax_level(reference, deformed, phi0, cons, config)
-        code = jnp.where(code == SUCCESS, stats["result"], code)
-        st_prev = st
+    phi, _, code, _ = relax_levels(reference, deformed, cons_levels, configs, cons_levels[0].mask.dtype)
+    cons, config = cons_levels[-1], configs[-1]
     phi_star = lax.stop_gradient(phi)
 
     def G(phi, surfaces):

@@ -21,7 +21,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
-from scipy.spatial import cKDTree
 
 INSIDE_TOL = 1e-6  # distance in parameter units below which a point counts as covered
 TARGET_BUCKET = 16  # buckets holding more candidates are split into a sub-grid
@@ -228,6 +227,8 @@ def build_grid(
         )
         kf = min(EMPTY_FILL, max(4, int(lcount.max())), nt)
         kq = min(4 * kf, nt)  # centroid neighbours, re-ranked by distance to the triangle
+        from scipy.spatial import cKDTree  # lazily: scipy.spatial costs ~0.4 s of import
+
         _, near = cKDTree(tri_uv.mean(1)).query(centre[empty], k=kq)
         near = np.asarray(near).reshape(empty.size, kq)
         dist = _np_point_triangle_distance(centre[empty], tri_uv[near])

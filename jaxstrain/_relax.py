@@ -17,6 +17,8 @@ from ._relax_core import (
     Constraints,
     RelaxConfig,
     _relax_jit,
+    _relax_level,
+    combine_codes,
     geometry,
     grid_strain_field,
     init_state,
@@ -443,6 +445,31 @@ def _smooth_if_mesh(surface):
 def _pinned_points(cons: Constraints):
     """(ns, nt, 1) True where both unknowns are held (pins, fixed boundary)."""
     return jnp.all(cons.mask == 0, axis=-1, keepdims=True)
+
+
+def relax_levels(reference, deformed, cons_levels, configs, dtype):
+    """Every level, coarse to fine, as one pure function (jit/vmap/grad friendly): each level
+    starts from the previous one's `phi - id` prolongated (pins kept). Used by the batched
+    similarity and by `relaxed_energy`; `relax` runs the same levels from Python (progress,
+    per-level histories).
+
+    **Returns:** `(phi, st, code, iterations)` on the finest level: refined parameters and grid
+    (ns, nt, 2), the combined result code (`combine_codes`) and the total iterations.
+    """
+    phi = st_prev = None
+    code = jnp.asarray(SUCCESS)
+    iterations = jnp.asarray(0)
+    for cons, config in zip(cons_levels, configs, strict=True):
+        st = parameter_grid(config.ns, config.nt, config.periodic_s, dtype=dtype)
+        if phi is None:
+            phi0 = st
+        else:
+            phi0 = jnp.where(_pinned_points(cons), st, prolongate(phi, st_prev, st, config.periodic_s))
+        phi, stats = _relax_level(reference, deformed, phi0, cons, config)
+        code = combine_codes(code, stats["result"])
+        iterations = iterations + stats["iterations"]
+        st_prev = st
+    return phi, st, code, iterations
 
 
 def _assemble(reference, deformed, st, phi, periodic, energies, variations, level_idx, iterations, converged, code):

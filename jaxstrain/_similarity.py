@@ -10,24 +10,21 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ._grid import parameter_grid, prolongate
 from ._gridsurface import GridSurface
 from ._relax import (
     BOUNDARIES,
     _as_points,
     _check_grid,
     _check_tol,
-    _pinned_points,
     level_sizes,
     make_constraints,
     relax,
+    relax_levels,
 )
 from ._relax_core import (
     ACCEPTED,
     RESULT_MESSAGES,
-    SUCCESS,
     RelaxConfig,
-    _relax_level,
     combine_codes,
     geometry,
     local_step,
@@ -145,19 +142,7 @@ def pair_distance(reference: GridSurface, deformed: GridSurface, cons: tuple, pl
     energy on the finest grid, the first non-success level code (0 if all
     converged), and the total iterations over the levels.
     """
-    phi = st_prev = None
-    code = jnp.asarray(SUCCESS)
-    iterations = jnp.asarray(0)
-    for c, config in zip(cons, plan.configs, strict=True):
-        st = parameter_grid(config.ns, config.nt, config.periodic_s, dtype=reference.points.dtype)
-        if phi is None:
-            phi0 = st
-        else:
-            phi0 = jnp.where(_pinned_points(c), st, prolongate(phi, st_prev, st, config.periodic_s))
-        phi, stats = _relax_level(reference, deformed, phi0, c, config)
-        code = combine_codes(code, stats["result"])
-        iterations = iterations + stats["iterations"]
-        st_prev = st
+    phi, st, code, iterations = relax_levels(reference, deformed, cons, plan.configs, reference.points.dtype)
     periodic = plan.configs[-1].periodic_s
     geo = geometry(reference, st, periodic)
     energy = _energy_from_F(local_step(geo, deformed, phi).F)
