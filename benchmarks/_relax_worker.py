@@ -64,10 +64,24 @@ def run_numpy(spec: dict) -> dict:
     return {"time_s": dt, "iterations": info["iterations"], "uniformity": _uniformity(info["E1"], info["E2"])}
 
 
+def peak_rss_mb() -> float:
+    """This process's peak resident memory. `/proc/self/status` VmHWM where there is one: on
+    Linux `ru_maxrss` survives `exec`, so a worker started by a big parent reported the
+    parent's peak (measured: 3468 MB for a 24x20 relaxation)."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return float(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
 def main(argv=None) -> int:
     spec = json.loads((argv or sys.argv[1:])[0])
     out = run_jax(spec) if spec["impl"] == "jax" else run_numpy(spec)
-    out["maxrss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    out["maxrss_mb"] = peak_rss_mb()
     print("RESULT " + json.dumps(out), flush=True)
     return 0
 

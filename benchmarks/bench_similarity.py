@@ -56,7 +56,7 @@ def run(mode: str = "full", repeats: int = 3) -> list[dict]:
     t_local = _once(local, A, B)
     D_local = t_local.pop("value")
     extra = {"grid": list(DEFAULT_GRID), "pairs": pairs}
-    rows = [row(NAME, "similarity_matrix local (vmapped chunks)", pairs, t_local, unit="pairs/s",
+    rows = [row(NAME, "similarity_matrix local (one process, chunks of pairs)", pairs, t_local, unit="pairs/s",
                 target=TARGET_S_PER_1000 * pairs / 1000, target_kind="max_s", baseline=True,
                 finite=bool(np.all(np.isfinite(D_local))), **extra)]
     if mode == "tiny":
