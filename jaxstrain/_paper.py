@@ -22,7 +22,8 @@ correct or fast result):
    rotation is unchanged, the singular values come near the stretches). This
    fixes the reflection case and keeps `H` well conditioned.
 4. **Polar decomposition without SVD.** `R_a` comes from a fixed number of
-   scaled Newton steps (`X <- (z X + X^{-T}/z)/2`, `z = |det X|^{-1/3}`; 5 in
+   scaled Newton steps (a rolled `lax.fori_loop`, like the re-alignment passes: unrolled,
+   reverse mode compiled to a program of > 14 GB) (`X <- (z X + X^{-T}/z)/2`, `z = |det X|^{-1/3}`; 5 in
    float32, 6 in float64: converged to rounding for stretch ratios up to ~12)
    instead of a batched 3x3 SVD (10-30x faster on CPU, finite gradients at the
    identity; NUMERICS.md). Far beyond that ratio `R_a` is slightly inexact.
@@ -57,6 +58,7 @@ elementwise ops only), which XLA fuses; batched 3x3 einsums were 2-5x slower.
 from __future__ import annotations
 
 import jax.numpy as jnp
+from jax import lax
 
 from ._linalg import safe_atan2, safe_sqrt
 
@@ -93,15 +95,18 @@ def _polar3(H, iterations):
 
     `X <- (z X + X^{-T} / z) / 2`, `z = |det X|^{-1/3}`, `X^{-T} = cof(X) / det X`.
     """
-    X = H
-    for _ in range(iterations):
+
+    def step(_, X):
         cof = (_cross(X[1], X[2]), _cross(X[2], X[0]), _cross(X[0], X[1]))
         d = _dot(X[0], cof[0])
         d = jnp.where(d != 0, d, 1.0)
         z = jnp.cbrt(jnp.abs(d))  # 1/z = |det|^{1/3}
         a, c = 0.5 / z, 0.5 * z / d
-        X = tuple(tuple(a * X[i][j] + c * cof[i][j] for j in range(3)) for i in range(3))
-    return X
+        return tuple(tuple(a * X[i][j] + c * cof[i][j] for j in range(3)) for i in range(3))
+
+    # a rolled loop, not unrolled: the reverse pass of 4 x 6 unrolled steps compiled to a
+    # program that needed > 14 GB (jax.grad of 4 points, float64; measured)
+    return lax.fori_loop(0, iterations, step, H)
 
 
 def _lift2(v):
@@ -167,10 +172,8 @@ def paper_F(a, b, B, Bt, realignments: int = REALIGNMENTS, newton: int | None = 
     Rxyz = (f1, f2, nt)  # rows: deformed frame -> (x, y, z)
     Y = [_lift2(_matvec(Rxyz, bk)) for bk in Bv]
     # Kabsch on the reference points, later (Eq. 9) on Q^T S* Q a_k with Q = R_xyz R_a
-    a_scaled = A
-    Ra = None
-    S = None
-    for _ in range(1 + realignments):
+    def one_pass(_, carry):
+        a_scaled = carry[0]
         w = 0.5 * sum(_dot(x, x) for x in a_scaled)
         H = tuple(
             tuple(sum(bk[i] * ak[j] for ak, bk in zip(a_scaled, Bv, strict=True)) + w * nt[i] * n[j] for j in range(3))
@@ -187,6 +190,13 @@ def paper_F(a, b, B, Bt, realignments: int = REALIGNMENTS, newton: int | None = 
         a_scaled = [
             _matvec(QT, (S[0] * c[0] + S[1] * c[1], S[1] * c[0] + S[2] * c[1], c[2])) for c in C
         ]
+        return a_scaled, Ra, S
+
+    zero = jnp.zeros_like(A[0][0])
+    init = (A, tuple(tuple(zero for _ in range(3)) for _ in range(3)), (zero, zero, zero))
+    # rolled (see _polar3): the first pass is Kabsch on the reference points, later ones (Eq. 9)
+    # on Q^T S* Q a_k with Q = R_xyz R_a
+    _, Ra, S = lax.fori_loop(0, 1 + realignments, one_pass, init)
     # in-plane rotation between the frames: R2 = polar(Bt^T Ra B)
     Ra_e1, Ra_e2 = _matvec(Ra, e1), _matvec(Ra, e2)
     m00, m01, m10, m11 = _dot(f1, Ra_e1), _dot(f1, Ra_e2), _dot(f2, Ra_e1), _dot(f2, Ra_e2)

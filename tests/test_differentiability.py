@@ -74,12 +74,12 @@ def _grads(f, P):
     return jnp.stack(rows)
 
 
+# The paper evaluator's reverse pass through every output: about 10 s of compile per case since
+# its loops are rolled (unrolled, the first float64 case was OOM-killed at 24 GB): slow
 _SLOW = pytest.mark.slow
 _CASES = [
     *[pytest.param(m, p, True) for m in ("analytic", "neighbors") for p in ("float32", "float64")],
-    pytest.param("paper", "float64", False, marks=_SLOW),  # >10 GB compile on 2 cores
-    # the paper evaluator's reverse pass through every output (directions included) is a
-    # minute-long, memory-hungry compile: slow
+    pytest.param("paper", "float64", False, marks=_SLOW),
     pytest.param("paper", "float64", True, marks=_SLOW),
     pytest.param("paper", "float32", True, marks=_SLOW),
 ]

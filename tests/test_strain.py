@@ -267,7 +267,7 @@ def _energy(method, radius=0.05):
     return energy
 
 
-# the paper evaluator's reverse-mode compile takes >10 GB and minutes on 2 cores: slow
+# the paper evaluator's reverse-mode compile: ~10 s per case (rolled loops; unrolled it took >14 GB): slow
 GRAD_METHODS = ["analytic", "neighbors", pytest.param("paper", marks=pytest.mark.slow)]
 
 
