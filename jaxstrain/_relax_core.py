@@ -513,11 +513,13 @@ def min_cell_area(geo: Geometry, config: RelaxConfig):
     return jnp.asarray(config.min_area_fraction * 0.5 * cell, geo.P.dtype)
 
 
-def _relax_level(reference, deformed, phi0, cons: Constraints, config: RelaxConfig):
+def run_level(reference, deformed, phi0, cons: Constraints, config: RelaxConfig, step=None):
     """One relaxation level as a pure function: a `lax.while_loop` with fixed shapes.
 
     **Arguments:** surfaces (pytrees), `phi0` (ns, nt, 2) start, `cons` from
-    `make_constraints`, `config` a static `RelaxConfig`.
+    `make_constraints`, `config` a static `RelaxConfig`, `step` the iteration
+    `step(state, geo, deformed, cons, feat_points, min_area, config) -> state`
+    (default `iterate`, the linear global step).
 
     **Returns:** `(phi, stats)`, `stats` a dict of arrays: `iterations`, `result`
     (code), `energy`/`variation` histories (NaN-padded to `max_iterations`),
@@ -525,6 +527,7 @@ def _relax_level(reference, deformed, phi0, cons: Constraints, config: RelaxConf
     """
     from ._grid import parameter_grid
 
+    step = iterate if step is None else step
     st = parameter_grid(config.ns, config.nt, config.periodic_s, dtype=phi0.dtype)
     geo = geometry(reference, st, config.periodic_s)
     feat_points = deformed(deformed.wrap(cons.feat_st))
@@ -534,7 +537,7 @@ def _relax_level(reference, deformed, phi0, cons: Constraints, config: RelaxConf
         return (~s.done) & (s.k < config.max_iterations)
 
     def body(s):
-        return iterate(s, geo, deformed, cons, feat_points, min_area, config)
+        return step(s, geo, deformed, cons, feat_points, min_area, config)
 
     final = lax.while_loop(cond, body, init_state(phi0, config))
     stats = dict(
@@ -546,6 +549,11 @@ def _relax_level(reference, deformed, phi0, cons: Constraints, config: RelaxConf
         halvings=final.halvings,
     )
     return final.phi, stats
+
+
+def _relax_level(reference, deformed, phi0, cons: Constraints, config: RelaxConfig):
+    """`run_level` with the linear global step (see there)."""
+    return run_level(reference, deformed, phi0, cons, config)
 
 
 _relax_jit = eqx.filter_jit(_relax_level)

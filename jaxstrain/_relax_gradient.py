@@ -43,7 +43,6 @@ import lineax as lx
 import optimistix as optx
 from jax import lax
 
-from ._grid import parameter_grid
 from ._relax_core import (
     Constraints,
     Geometry,
@@ -53,12 +52,10 @@ from ._relax_core import (
     _row_coefficients,
     _rows_from_points,
     advance,
-    geometry,
-    init_state,
     measure,
-    min_cell_area,
     normal_stencil,
     ring_projector,
+    run_level,
     tikhonov_mu,
 )
 
@@ -151,27 +148,11 @@ def iterate_gradient(state: State, geo, deformed, cons, feat_points, min_area, c
 def _relax_gradient_level(reference, deformed, phi0, cons: Constraints, config: RelaxConfig, options=None):
     """One relaxation level with the optimistix global step; same contract as `_relax_core._relax_level`."""
     options = GradientOptions() if options is None else options
-    st = parameter_grid(config.ns, config.nt, config.periodic_s, dtype=phi0.dtype)
-    geo = geometry(reference, st, config.periodic_s)
-    feat_points = deformed(deformed.wrap(cons.feat_st))
-    min_area = min_cell_area(geo, config)
 
-    def cond(s):
-        return (~s.done) & (s.k < config.max_iterations)
-
-    def body(s):
+    def step(s, geo, deformed, cons, feat_points, min_area, config):
         return iterate_gradient(s, geo, deformed, cons, feat_points, min_area, config, options)
 
-    final = lax.while_loop(cond, body, init_state(phi0, config))
-    stats = dict(
-        iterations=final.k,
-        result=final.code,
-        energy=final.hist_energy,
-        variation=final.hist_variation,
-        cg_steps=final.cg_steps,
-        halvings=final.halvings,
-    )
-    return final.phi, stats
+    return run_level(reference, deformed, phi0, cons, config, step)
 
 
 _relax_gradient_jit = eqx.filter_jit(_relax_gradient_level)
