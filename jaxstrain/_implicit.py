@@ -71,6 +71,7 @@ from ._relax import (
     _check_features,
     _check_grid,
     _check_tol,
+    level_config,
     level_sizes,
     make_constraints,
     relax_levels,
@@ -329,16 +330,9 @@ def relaxed_energy(
     sizes = level_sizes(ns, nt, periodic, levels)
     cons_levels = tuple(make_constraints(ls, lt, periodic, boundary, pins_arr, feats, dtype) for ls, lt in sizes)
     configs = tuple(
-        RelaxConfig(
-            ls,
-            lt,
-            periodic,
-            max_iterations=max_iterations,
-            rtol=rtol,
-            atol=atol,
-            memory=memory,
-            tikhonov=tikhonov,
-            keep_ring_rotation=periodic and boundary == "slide",
+        level_config(
+            ls, lt, periodic, boundary, max_iterations=max_iterations, rtol=rtol, atol=atol,
+            memory=memory, tikhonov=tikhonov,
         )
         for ls, lt in sizes
     )

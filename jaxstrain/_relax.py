@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
@@ -12,7 +14,6 @@ from ._grid import bilinear, parameter_grid, prolongate, wrap_delta
 from ._relax_core import (
     ACCEPTED,
     RESULT_MESSAGES,
-    STAGNATED,
     SUCCESS,
     Constraints,
     RelaxConfig,
@@ -59,9 +60,10 @@ class RelaxResult(eqx.Module):
       initial correspondence (`phi = st`) and the refined one.
     - `history`: a `RelaxHistory` (energy and variation per iteration).
     - `iterations`: iterations per level, coarse to fine.
-    - `converged`: every level met the energy tolerance.
-    - `result`: the finest level's outcome code (0 converged, 1 maximum iterations,
-      2 stalled on fold-over, 3 non-finite), or the first failing level's; `message` explains it.
+    - `converged`: every level converged (result 0) or stagnated (result 4).
+    - `result`: the first failing level's code (1 maximum iterations, 2 stalled on
+      fold-over, 3 non-finite); else 4 if a level stagnated (the strain variation stopped
+      improving: the least-variation map is kept), else 0; `message` explains it.
     - `periodic_s`: whether `s` wraps.
     """
 
@@ -109,6 +111,23 @@ def _check_grid(grid):
         if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 3:
             raise ValueError(f"grid: {name} must be an integer >= 3, got {n!r} (grid={grid!r})")
     return int(ns), int(nt)
+
+
+def level_config(ls, lt, periodic_s, boundary, *, max_iterations, rtol, atol, memory, tikhonov):
+    """The static `RelaxConfig` of one `ls` x `lt` level for `relax`'s options (also used by the
+    batched similarity and `relaxed_energy`): `boundary="slide"` on a tube holds each ring's
+    mean rotation."""
+    return RelaxConfig(
+        ls,
+        lt,
+        periodic_s,
+        max_iterations=int(max_iterations),
+        rtol=rtol,
+        atol=atol,
+        memory=int(memory),
+        tikhonov=float(tikhonov),
+        keep_ring_rotation=periodic_s and boundary == "slide",
+    )
 
 
 def level_sizes(ns: int, nt: int, periodic_s: bool, levels: int) -> list[tuple[int, int]]:
@@ -396,16 +415,9 @@ def relax(
                 phi0 = prolongate(phi, st_prev, st, periodic)
                 # points with both unknowns held (pins, fixed boundary) keep phi = st exactly
                 phi0 = jnp.where(_pinned_points(cons), st, phi0)
-            config = RelaxConfig(
-                ls,
-                lt,
-                periodic,
-                max_iterations=int(max_iterations),
-                rtol=rtol,
-                atol=atol,
-                memory=int(memory),
-                tikhonov=float(tikhonov),
-                keep_ring_rotation=periodic and boundary == "slide",
+            config = level_config(
+                ls, lt, periodic, boundary, max_iterations=max_iterations, rtol=rtol, atol=atol,
+                memory=memory, tikhonov=tikhonov,
             )
             if solver == "gradient":  # optimistix global step (_relax_gradient.py)
                 phi, stats = _relax_gradient_jit(reference, deformed, phi0, cons, config)
@@ -424,9 +436,8 @@ def relax(
         if bar is not None:
             bar.close()
 
-    failing = [c for c in codes if c not in ACCEPTED]
-    code = failing[0] if failing else (STAGNATED if STAGNATED in codes else SUCCESS)
-    converged = not failing
+    code = int(functools.reduce(lambda a, b: combine_codes(a, b, np), codes, SUCCESS))
+    converged = code in ACCEPTED
     if throw and not converged:
         raise RuntimeError(
             f"relax did not converge: {RESULT_MESSAGES[code]} (iterations per level {iterations}, "

@@ -16,6 +16,7 @@ from ._relax import (
     _as_points,
     _check_grid,
     _check_tol,
+    level_config,
     level_sizes,
     make_constraints,
     relax,
@@ -199,17 +200,9 @@ def make_plan(
     for ls, lt in level_sizes(ns, nt, periodic_s, int(levels)):
         cons.append(make_constraints(ls, lt, periodic_s, boundary, pins, None, dtype))
         configs.append(
-            RelaxConfig(
-                ls,
-                lt,
-                periodic_s,
-                max_iterations=int(max_iterations),
-                rtol=rtol,
-                atol=atol,
-                memory=int(memory),
-                tikhonov=float(tikhonov),
-                # as relax(): boundary="slide" on a tube holds each ring's mean rotation
-                keep_ring_rotation=periodic_s and boundary == "slide",
+            level_config(
+                ls, lt, periodic_s, boundary, max_iterations=max_iterations, rtol=rtol, atol=atol,
+                memory=memory, tikhonov=tikhonov,
             )
         )
     return PairPlan(tuple(configs)), tuple(cons)
