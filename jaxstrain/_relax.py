@@ -113,6 +113,17 @@ def _check_grid(grid):
     return int(ns), int(nt)
 
 
+def check_iteration_options(max_iterations, memory, tikhonov):
+    """`ValueError` naming `max_iterations` (integer >= 1), `memory` (integer >= 0) or
+    `tikhonov` (finite, >= 0) when one is out of range."""
+    if not isinstance(max_iterations, (int, np.integer)) or isinstance(max_iterations, bool) or max_iterations < 1:
+        raise ValueError(f"max_iterations must be an integer >= 1, got {max_iterations!r}")
+    if not isinstance(memory, (int, np.integer)) or memory < 0:
+        raise ValueError(f"memory must be an integer >= 0, got {memory!r}")
+    if not (np.isfinite(tikhonov) and tikhonov >= 0):
+        raise ValueError(f"tikhonov must be finite and >= 0, got {tikhonov!r}")
+
+
 def level_config(ls, lt, periodic_s, boundary, *, max_iterations, rtol, atol, memory, tikhonov):
     """The static `RelaxConfig` of one `ls` x `lt` level for `relax`'s options (also used by the
     batched similarity and `relaxed_energy`): `boundary="slide"` on a tube holds each ring's
@@ -388,12 +399,7 @@ def relax(
     if solver not in SOLVERS:
         raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
     rtol, atol = _check_tol(tol)
-    if not isinstance(max_iterations, (int, np.integer)) or isinstance(max_iterations, bool) or max_iterations < 1:
-        raise ValueError(f"max_iterations must be an integer >= 1, got {max_iterations!r}")
-    if not isinstance(memory, (int, np.integer)) or memory < 0:
-        raise ValueError(f"memory must be an integer >= 0, got {memory!r}")
-    if not (np.isfinite(tikhonov) and tikhonov >= 0):
-        raise ValueError(f"tikhonov must be finite and >= 0, got {tikhonov!r}")
+    check_iteration_options(max_iterations, memory, tikhonov)
     pins_arr = None if pins is None else _as_points(pins, "pins", periodic)
     feats = _check_features(features, periodic)
 

@@ -16,6 +16,7 @@ from ._relax import (
     _as_points,
     _check_grid,
     _check_tol,
+    check_iteration_options,
     level_config,
     level_sizes,
     make_constraints,
@@ -184,16 +185,7 @@ def make_plan(
     if boundary not in BOUNDARIES:
         raise ValueError(f"boundary must be one of {BOUNDARIES}, got {boundary!r}")
     rtol, atol = _check_tol(tol)
-    if (
-        not isinstance(max_iterations, (int, np.integer))
-        or isinstance(max_iterations, bool)
-        or max_iterations < 1
-    ):
-        raise ValueError(f"max_iterations must be an integer >= 1, got {max_iterations!r}")
-    if not isinstance(memory, (int, np.integer)) or memory < 0:
-        raise ValueError(f"memory must be an integer >= 0, got {memory!r}")
-    if not (np.isfinite(tikhonov) and tikhonov >= 0):
-        raise ValueError(f"tikhonov must be finite and >= 0, got {tikhonov!r}")
+    check_iteration_options(max_iterations, memory, tikhonov)
     pins = None if pins is None else _as_points(pins, "pins", periodic_s)
     dtype = jnp.result_type(float) if dtype is None else dtype
     configs, cons = [], []
