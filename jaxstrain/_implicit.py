@@ -303,9 +303,7 @@ def relaxed_energy(
             "reference and deformed must share the parameter domain: periodic_s is "
             f"{reference.periodic_s} for reference and {deformed.periodic_s} for deformed"
         )
-    ns, nt = _check_grid(grid)
-    if periodic and ns < 4:
-        raise ValueError(f"grid: ns must be >= 4 on a periodic surface, got {ns}")
+    ns, nt = _check_grid(grid, periodic)
     if boundary not in BOUNDARIES:
         raise ValueError(f"boundary must be one of {BOUNDARIES}, got {boundary!r}")
     levels = _positive_int(levels, "levels")

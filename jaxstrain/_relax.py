@@ -102,7 +102,8 @@ class RelaxResult(eqx.Module):
 # validation and setup
 
 
-def _check_grid(grid):
+def _check_grid(grid, periodic_s: bool = False):
+    """`(ns, nt)` from `grid`, each an integer >= 3 (ns >= 4 when `periodic_s`), else `ValueError`."""
     try:
         ns, nt = grid
     except (TypeError, ValueError):
@@ -110,7 +111,15 @@ def _check_grid(grid):
     for name, n in (("ns", ns), ("nt", nt)):
         if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 3:
             raise ValueError(f"grid: {name} must be an integer >= 3, got {n!r} (grid={grid!r})")
+    if periodic_s and ns < 4:
+        raise ValueError(f"grid: ns must be >= 4 on a periodic surface, got {ns}")
     return int(ns), int(nt)
+
+
+def _check_levels(levels) -> int:
+    if not isinstance(levels, (int, np.integer)) or isinstance(levels, bool) or levels < 1:
+        raise ValueError(f"levels must be an integer >= 1, got {levels!r}")
+    return int(levels)
 
 
 def check_iteration_options(max_iterations, memory, tikhonov):
@@ -388,12 +397,8 @@ def relax(
     periodic = bool(reference.periodic_s)
     if smooth_meshes:
         reference, deformed = _smooth_if_mesh(reference), _smooth_if_mesh(deformed)
-    ns, nt = _check_grid(grid)
-    if periodic and ns < 4:
-        raise ValueError(f"grid: ns must be >= 4 on a periodic surface, got {ns}")
-    if not isinstance(levels, (int, np.integer)) or isinstance(levels, bool) or levels < 1:
-        raise ValueError(f"levels must be an integer >= 1, got {levels!r}")
-    sizes = level_sizes(ns, nt, periodic, int(levels))
+    ns, nt = _check_grid(grid, periodic)
+    sizes = level_sizes(ns, nt, periodic, _check_levels(levels))
     if boundary not in BOUNDARIES:
         raise ValueError(f"boundary must be one of {BOUNDARIES}, got {boundary!r}")
     if solver not in SOLVERS:

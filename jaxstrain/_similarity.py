@@ -15,6 +15,7 @@ from ._relax import (
     BOUNDARIES,
     _as_points,
     _check_grid,
+    _check_levels,
     _check_tol,
     check_iteration_options,
     level_config,
@@ -177,11 +178,8 @@ def make_plan(
     defaults = inspect.signature(relax).parameters
     memory = defaults["memory"].default if memory is None else memory
     tikhonov = defaults["tikhonov"].default if tikhonov is None else tikhonov
-    ns, nt = _check_grid(grid)
-    if periodic_s and ns < 4:
-        raise ValueError(f"grid: ns must be >= 4 on a periodic surface, got {ns}")
-    if not isinstance(levels, (int, np.integer)) or isinstance(levels, bool) or levels < 1:
-        raise ValueError(f"levels must be an integer >= 1, got {levels!r}")
+    ns, nt = _check_grid(grid, periodic_s)
+    levels = _check_levels(levels)
     if boundary not in BOUNDARIES:
         raise ValueError(f"boundary must be one of {BOUNDARIES}, got {boundary!r}")
     rtol, atol = _check_tol(tol)
@@ -189,7 +187,7 @@ def make_plan(
     pins = None if pins is None else _as_points(pins, "pins", periodic_s)
     dtype = jnp.result_type(float) if dtype is None else dtype
     configs, cons = [], []
-    for ls, lt in level_sizes(ns, nt, periodic_s, int(levels)):
+    for ls, lt in level_sizes(ns, nt, periodic_s, levels):
         cons.append(make_constraints(ls, lt, periodic_s, boundary, pins, None, dtype))
         configs.append(
             level_config(
