@@ -17,11 +17,12 @@ import numpy as np
 from ._gridsurface import GridSurface
 
 
-def _batch_impl(ref_points, def_points, cons, plan):
+def _batch_impl(ref_points, def_points, cons, plan, sequential: bool):
     """Distances of a chunk of pairs. On CPU the pairs run one after another inside the
     program (`lax.map`): a vmapped relaxation runs every pair for as many iterations (and
     inner CG steps) as the slowest one and evaluates both sides of every branch, which
-    measured 2-7x slower on 2 cores; on accelerators the pairs are vmapped (parallel lanes)."""
+    measured 2-7x slower on 2 cores; on accelerators the pairs are vmapped (parallel lanes).
+    `sequential` is chosen by the platform of the devices the chunk runs on."""
     from ._similarity import pair_distance
 
     periodic = plan.configs[-1].periodic_s
@@ -29,7 +30,7 @@ def _batch_impl(ref_points, def_points, cons, plan):
     def one(p, q):
         return pair_distance(GridSurface(p, periodic), GridSurface(q, periodic), cons, plan)
 
-    if jax.default_backend() == "cpu":
+    if sequential:
         return jax.lax.map(lambda pq: one(*pq), (ref_points, def_points))
     return jax.vmap(one)(ref_points, def_points)
 
@@ -46,7 +47,7 @@ def _sharded(plan, devices):
         P = jax.sharding.PartitionSpec
         mesh = jax.sharding.Mesh(np.asarray(devices), ("pairs",))
         body = jax.shard_map(
-            lambda p, q, c: _batch_impl(p, q, c, plan),
+            lambda p, q, c: _batch_impl(p, q, c, plan, devices[0].platform == "cpu"),
             mesh=mesh,
             in_specs=(P("pairs"), P("pairs"), P()),
             out_specs=P("pairs"),
@@ -106,7 +107,7 @@ def run_chunk(pool, ref_idx, def_idx, cons, plan, devices=None):
         out = _sharded(plan, devices)(p, q, cons)
     else:
         p, q = jax.device_put((p, q), devices[0])
-        out = _batch(p, q, cons, plan)
+        out = _batch(p, q, cons, plan, devices[0].platform == "cpu")
     return tuple(np.asarray(o) for o in out)
 
 
