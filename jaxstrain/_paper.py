@@ -22,19 +22,25 @@ correct or fast result):
    rotation is unchanged, the singular values come near the stretches). This
    fixes the reflection case and keeps `H` well conditioned.
 4. **Polar decomposition without SVD.** `R_a` comes from a fixed number of
-   scaled Newton steps (a rolled `lax.fori_loop`, like the re-alignment passes: unrolled,
-   reverse mode compiled to a program of > 14 GB) (`X <- (z X + X^{-T}/z)/2`, `z = |det X|^{-1/3}`; 5 in
-   float32, 6 in float64: converged to rounding for stretch ratios up to ~12)
+   scaled Newton steps (`X <- (z X + X^{-T}/z)/2` with the Frobenius scaling
+   `z = (|X^{-1}|_F/|X|_F)^{1/2}`; 4 in float32, 5 in float64: converged to
+   rounding for stretch ratios up to ~12; a rolled `lax.fori_loop`, like the
+   re-alignment passes: unrolled, reverse mode compiled to a program of > 14 GB)
    instead of a batched 3x3 SVD (10-30x faster on CPU, finite gradients at the
    identity; NUMERICS.md). Far beyond that ratio `R_a` is slightly inexact.
 5. **Lifting.** Points are laid in the plane with their 3D length and the
    azimuth of their in-plane projection ("same length and proportional
    angle", with proportionality factor 1). `R_xyz` takes the deformed frame
    `(e1~, e2~, n~)` to `(x, y, z)`, as in the paper.
-6. **Eq. 9 exactly as written.** Re-alignment `j` runs Kabsch on
+6. **Eq. 9 exactly as written, by moments.** Re-alignment `j` runs Kabsch on
    `R_a^T R_xyz^T S* R_xyz R_a q_k` with `S* = [[S, 0], [0, 1]]` (z untouched)
    and the *latest* `R_a`, `S`; the fit itself always lifts `R_xyz R_a q_k`
    (the unscaled points). Three re-alignments by default, as in the paper.
+   The points Kabsch aligns are always a linear image `M a_k` of the reference
+   edges (`M = I`, then `Q^T S* Q` with `Q = R_xyz R_a`), so its covariance is
+   `(sum_k b_k a_k^T) M^T` and its weight `tr(M (sum_k a_k a_k^T) M^T) / 2`:
+   two 3x3 moments computed once, not a sum over the points per pass (the
+   same numbers up to rounding). The lifting uses `|R_xyz R_a a_k| = |a_k|`.
 7. **The rotation part of F.** The paper reports only the symmetric tensor;
    `F = S R2` with `R2` the in-plane part of `R_a` between the two tangent
    frames (`polar2(Bt^T R_a B)`), so that principal directions can be carried
@@ -63,7 +69,7 @@ from jax import lax
 from ._linalg import safe_atan2, safe_sqrt
 
 REALIGNMENTS = 3
-NEWTON = {4: 5, 8: 6}  # scaled Newton steps by float size: exact to rounding for stretch ratios up to ~12
+NEWTON = {4: 4, 8: 5}  # scaled Newton steps by float size: exact to rounding for stretch ratios up to ~12
 
 
 # ---------------------------------------------------------------- component-wise 3-vectors and 3x3
@@ -86,22 +92,25 @@ def _matmul(A, Bm):
     return tuple(tuple(_dot(A[i], cols[j]) for j in range(3)) for i in range(3))
 
 
-def _transpose(M):
-    return tuple(tuple(M[j][i] for j in range(3)) for i in range(3))
-
-
 def _polar3(H, iterations):
     """Rotation factor of H (3x3 as nested tuples, det > 0) by scaled Newton, component-wise.
 
-    `X <- (z X + X^{-T} / z) / 2`, `z = |det X|^{-1/3}`, `X^{-T} = cof(X) / det X`.
+    `X <- (z X + X^{-T} / z) / 2` with `X^{-T} = cof(X) / det X` and the Frobenius
+    scaling `z = (|X^{-1}|_F / |X|_F)^{1/2}` (Higham), which needs two square roots
+    where the determinant scaling `|det X|^{-1/3}` needs a cube root: `cbrt` is a
+    scalar library call on XLA CPU, ~10x the cost of `sqrt`, and made up 40% of
+    the evaluator's time. Both converge in the same number of steps (measured:
+    4 in float32, 5 in float64 to rounding for stretch ratios up to 12).
     """
 
     def step(_, X):
         cof = (_cross(X[1], X[2]), _cross(X[2], X[0]), _cross(X[0], X[1]))
         d = _dot(X[0], cof[0])
         d = jnp.where(d != 0, d, 1.0)
-        z = jnp.cbrt(jnp.abs(d))  # 1/z = |det|^{1/3}
-        a, c = 0.5 / z, 0.5 * z / d
+        nx = _dot(X[0], X[0]) + _dot(X[1], X[1]) + _dot(X[2], X[2])
+        nc = _dot(cof[0], cof[0]) + _dot(cof[1], cof[1]) + _dot(cof[2], cof[2])
+        z = jnp.sqrt(jnp.sqrt(nc / (d * d * jnp.where(nx > 0, nx, 1.0))))
+        a, c = 0.5 * z, 0.5 / (z * d)
         return tuple(tuple(a * X[i][j] + c * cof[i][j] for j in range(3)) for i in range(3))
 
     # a rolled loop, not unrolled: the reverse pass of 4 x 6 unrolled steps compiled to a
@@ -129,10 +138,10 @@ def _sym_fit2(X, Y):
     # [[sxx, sxy, 0], [sxy, sxx + syy, sxy], [0, sxy, syy]] s = b, by Cramer's rule
     m11 = sxx + syy
     det = sxx * (m11 * syy - sxy * sxy) - sxy * sxy * syy
-    det = jnp.where(det != 0, det, 1.0)
-    s0 = (b0 * (m11 * syy - sxy * sxy) - sxy * (b1 * syy - sxy * b2)) / det
-    s1 = (sxx * (b1 * syy - sxy * b2) - b0 * sxy * syy) / det
-    s2 = (sxx * (m11 * b2 - sxy * b1) - sxy * sxy * b2 + b0 * sxy * sxy) / det
+    inv = 1.0 / jnp.where(det != 0, det, 1.0)
+    s0 = (b0 * (m11 * syy - sxy * sxy) - sxy * (b1 * syy - sxy * b2)) * inv
+    s1 = (sxx * (b1 * syy - sxy * b2) - b0 * sxy * syy) * inv
+    s2 = (sxx * (m11 * b2 - sxy * b1) - sxy * sxy * b2 + b0 * sxy * sxy) * inv
     return s0, s1, s2
 
 
@@ -146,8 +155,8 @@ def paper_F(a, b, B, Bt, realignments: int = REALIGNMENTS, newton: int | None = 
     - `B`, `Bt` (..., 3, 2): orthonormal tangent frames at `p` and `p~`
       (columns `e1`, `e2`; normal `e1 x e2`);
     - `realignments`: re-alignments after the first fit (paper: 3);
-    - `newton`: scaled Newton iterations per polar decomposition (default 5 in
-      float32, 6 in float64: converged to rounding for stretch ratios up to ~12).
+    - `newton`: scaled Newton iterations per polar decomposition (default 4 in
+      float32, 5 in float64: converged to rounding for stretch ratios up to ~12).
 
     **Returns:** `F` (..., 2, 2) from the reference frame to the deformed frame:
     `F = S R2` with `S` the symmetric fit of Eq. 8 (mapping aligned reference
@@ -157,46 +166,58 @@ def paper_F(a, b, B, Bt, realignments: int = REALIGNMENTS, newton: int | None = 
     only) for speed; differentiable, finite gradients at the identity.
     """
     if newton is None:
-        newton = NEWTON.get(jnp.dtype(a.dtype).itemsize, 6)
+        newton = NEWTON.get(jnp.dtype(a.dtype).itemsize, 5)
     K = a.shape[-2]
     # F is invariant to scaling a and b together; normalise so that the cubic
     # products in the symmetric fit neither underflow (tiny radii, float32) nor overflow
     scale = safe_sqrt(jnp.mean(jnp.sum(a * a, axis=-1), axis=-1))
     inv = 1.0 / jnp.where(scale > 0, scale, 1.0)
-    a, b = a * inv[..., None, None], b * inv[..., None, None]
-    A = [tuple(a[..., k, i] for i in range(3)) for k in range(K)]
-    Bv = [tuple(b[..., k, i] for i in range(3)) for k in range(K)]
+    A = [tuple(a[..., k, i] * inv for i in range(3)) for k in range(K)]
+    Bv = [tuple(b[..., k, i] * inv for i in range(3)) for k in range(K)]
     e1, e2 = tuple(B[..., i, 0] for i in range(3)), tuple(B[..., i, 1] for i in range(3))
     f1, f2 = tuple(Bt[..., i, 0] for i in range(3)), tuple(Bt[..., i, 1] for i in range(3))
     n, nt = _cross(e1, e2), _cross(f1, f2)
     Rxyz = (f1, f2, nt)  # rows: deformed frame -> (x, y, z)
     Y = [_lift2(_matvec(Rxyz, bk)) for bk in Bv]
-    # Kabsch on the reference points, later (Eq. 9) on Q^T S* Q a_k with Q = R_xyz R_a
+    # Every pass aligns linear images M a_k of the reference points (M = I, then
+    # Q^T S* Q), so Kabsch needs only the moments sum b a^T and sum a a^T (see module doc)
+    P = tuple(tuple(sum(bk[i] * ak[j] for ak, bk in zip(A, Bv, strict=True)) for j in range(3)) for i in range(3))
+    A0 = tuple(tuple(sum(ak[i] * ak[j] for ak in A) for j in range(3)) for i in range(3))
+    length2 = [_dot(ak, ak) for ak in A]  # |Q a_k| = |a_k|: Q is a rotation
+
     def one_pass(_, carry):
-        a_scaled = carry[0]
-        w = 0.5 * sum(_dot(x, x) for x in a_scaled)
-        H = tuple(
-            tuple(sum(bk[i] * ak[j] for ak, bk in zip(a_scaled, Bv, strict=True)) + w * nt[i] * n[j] for j in range(3))
-            for i in range(3)
-        )
-        # normalise (singular values near the stretches): fewer Newton steps needed
+        M = carry[0]
+        MA = _matmul(M, A0)
+        w = 0.5 * (_dot(M[0], MA[0]) + _dot(M[1], MA[1]) + _dot(M[2], MA[2]))  # sum |M a_k|^2 / 2
+        # H = (sum b_k (M a_k)^T + w nt n^T) / w: singular values near the stretches
         inv_w = 1.0 / jnp.where(w > 0, w, 1.0)
-        H = tuple(tuple(h * inv_w for h in row) for row in H)
+        H = tuple(tuple(_dot(P[i], M[j]) * inv_w + nt[i] * n[j] for j in range(3)) for i in range(3))
         Ra = _polar3(H, newton)
         Q = _matmul(Rxyz, Ra)
-        C = [_matvec(Q, ak) for ak in A]  # aligned reference points in the deformed (x, y, z) frame
-        S = _sym_fit2([_lift2(c) for c in C], Y)
-        QT = _transpose(Q)
-        a_scaled = [
-            _matvec(QT, (S[0] * c[0] + S[1] * c[1], S[1] * c[0] + S[2] * c[1], c[2])) for c in C
-        ]
-        return a_scaled, Ra, S
+        X = []  # lifted aligned reference points R_xyz R_a a_k
+        for ak, l2 in zip(A, length2, strict=True):
+            cz = _dot(Q[2], ak)
+            n2 = l2 - cz * cz
+            pos = n2 > 0
+            ratio = jnp.where(pos, jnp.sqrt(jnp.where(pos, l2, 1.0) / jnp.where(pos, n2, 1.0)), 1.0)
+            X.append((_dot(Q[0], ak) * ratio, _dot(Q[1], ak) * ratio))
+        S = _sym_fit2(X, Y)
+        # next M = Q^T S* Q = I + sum_uv (S* - I)_uv q_u q_v^T over the rows q_0, q_1 of Q
+        D = ((S[0] - 1.0, S[1]), (S[1], S[2] - 1.0))
+        M = tuple(
+            tuple(
+                (1.0 if i == j else 0.0) + sum(D[u][v] * Q[u][i] * Q[v][j] for u in range(2) for v in range(2))
+                for j in range(3)
+            )
+            for i in range(3)
+        )
+        return M, Ra, S
 
-    zero = jnp.zeros_like(A[0][0])
-    init = (A, tuple(tuple(zero for _ in range(3)) for _ in range(3)), (zero, zero, zero))
+    one, zero = jnp.ones_like(A[0][0]), jnp.zeros_like(A[0][0])
+    eye = tuple(tuple(one if i == j else zero for j in range(3)) for i in range(3))
     # rolled (see _polar3): the first pass is Kabsch on the reference points, later ones (Eq. 9)
     # on Q^T S* Q a_k with Q = R_xyz R_a
-    _, Ra, S = lax.fori_loop(0, 1 + realignments, one_pass, init)
+    _, Ra, S = lax.fori_loop(0, 1 + realignments, one_pass, (eye, eye, (zero, zero, zero)))
     # in-plane rotation between the frames: R2 = polar(Bt^T Ra B)
     Ra_e1, Ra_e2 = _matvec(Ra, e1), _matvec(Ra, e2)
     m00, m01, m10, m11 = _dot(f1, Ra_e1), _dot(f1, Ra_e2), _dot(f2, Ra_e1), _dot(f2, Ra_e2)

@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ._chunks import map_chunked
 from ._field import StrainField, strain_from_F
 from ._linalg import safe_sqrt
 from ._paper import _cross, _dot, paper_F
@@ -136,21 +137,40 @@ def _F_from_points(p, q, pt, qt, B, Bt, method):
     return paper_F(a, b, B, Bt)
 
 
+def _flat_chunked(fn, batch, *arrays):
+    """`fn` over the leading `batch` shape of `arrays`, flattened and run in chunks."""
+    flat = [x.reshape((-1,) + x.shape[len(batch):]) for x in arrays]
+    out = map_chunked(fn, *flat)
+    return jax.tree.map(lambda y: y.reshape(batch + y.shape[1:]), out)
+
+
 @eqx.filter_jit
 def _strain(reference, deformed, st, method: str, radius, samples: int) -> StrainField:
     st = jnp.asarray(st, dtype=jnp.result_type(float))
+    batch = st.shape[:-1]
     if method == "analytic":
-        Jf = reference.jacobian(st)
-        Jg = deformed.jacobian(st)
-        F, B, Bt = analytic_F(Jf, Jg)
-        return strain_from_F(F, B, Bt)
-    p, q, pt, qt, B, Bt = _sample(reference, deformed, st, radius, samples)
-    return strain_from_F(_F_from_points(p, q, pt, qt, B, Bt, method), B, Bt)
+
+        def fn(st):
+            F, B, Bt = analytic_F(reference.jacobian(st), deformed.jacobian(st))
+            return strain_from_F(F, B, Bt)
+
+        return _flat_chunked(fn, batch, st)
+
+    def fn(st, r):
+        p, q, pt, qt, B, Bt = _sample(reference, deformed, st, r, samples)
+        return strain_from_F(_F_from_points(p, q, pt, qt, B, Bt, method), B, Bt)
+
+    if radius is None:
+        return _flat_chunked(lambda st: fn(st, None), batch, st)
+    return _flat_chunked(fn, batch, st, jnp.broadcast_to(jnp.asarray(radius, st.dtype), batch))
 
 
 @eqx.filter_jit
 def _strain_from_points(p, q, pt, qt, B, Bt, method):
-    return strain_from_F(_F_from_points(p, q, pt, qt, B, Bt, method), B, Bt)
+    def fn(p, q, pt, qt, B, Bt):
+        return strain_from_F(_F_from_points(p, q, pt, qt, B, Bt, method), B, Bt)
+
+    return _flat_chunked(fn, p.shape[:-1], p, q, pt, qt, B, Bt)
 
 
 def _check_pair(reference, deformed):

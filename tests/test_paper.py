@@ -136,3 +136,22 @@ def test_paper_and_neighbors_differ_by_order_radius_squared():
             d.append(float(jnp.abs(fp.E1 - fn.E1).max() + jnp.abs(fp.E2 - fn.E2).max()))
         slope = np.polyfit(np.log(radii), np.log(d), 1)[0]
         assert 1.7 < slope < 2.3, (d, slope)
+
+
+def test_polar_newton_converges_to_svd_rotation_at_stretch_ratio_12(precision):
+    """The default Newton count gives the SVD rotation to rounding for stretch ratios up to 12."""
+    from jaxstrain._paper import NEWTON, _polar3
+
+    rng = np.random.default_rng(3)
+    n = 2000
+    dtype = np.float32 if precision == "float32" else np.float64
+    R = _random_frames(rng, n)
+    R = np.concatenate([R, np.cross(R[:, :, 0], R[:, :, 1])[:, :, None]], -1)
+    V = np.concatenate([_random_frames(rng, n), np.zeros((n, 3, 1))], -1)
+    V[:, :, 2] = np.cross(V[:, :, 0], V[:, :, 1])
+    sig = np.exp(rng.uniform(np.log(1 / 3.46), np.log(3.46), size=(n, 3)))
+    H = (R @ (V * sig[:, None, :]) @ np.swapaxes(V, 1, 2)).astype(dtype)
+    Ht = tuple(tuple(jnp.asarray(H[:, i, j]) for j in range(3)) for i in range(3))
+    got = jax.jit(lambda H: _polar3(H, NEWTON[np.dtype(dtype).itemsize]))(Ht)
+    got = np.stack([np.stack([np.asarray(got[i][j]) for j in range(3)], -1) for i in range(3)], -2)
+    assert np.abs(got - R).max() < tol(precision, 1e-6, 1e-13)

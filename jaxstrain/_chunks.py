@@ -1,0 +1,41 @@
+"""Evaluate a pointwise function over a large batch in cache-sized chunks.
+
+XLA CPU materialises every unfused intermediate as a full-batch array. For the
+sampled strain evaluators that is hundreds of arrays per point batch; at 10^6
+points each lives in main memory, and the evaluators became memory bound
+(measured: `paper` 0.44 M points/s on one core unchunked, 1.85 M/s in chunks of
+2048). `map_chunked` runs the function on chunks with `lax.map`, so the
+intermediates of one chunk stay in cache.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+CHUNK = 2048  # points per chunk (measured best of 1024..32768 for the paper evaluator, one core)
+
+
+def map_chunked(fn, *arrays, chunk: int | None = None):
+    """`fn(*arrays)` for arrays sharing a leading batch axis of length N, computed chunk by chunk.
+
+    `fn` must act pointwise along the leading axis (row i of the result depends
+    only on row i of the inputs). Batches of at most `2 * chunk` rows run in one
+    call. Larger ones are padded to a whole number of chunks by repeating the
+    last row (so the padding is valid input), mapped with `lax.map`, and the
+    padding is dropped. Differentiable and jit/vmap friendly.
+    """
+    chunk = CHUNK if chunk is None else chunk
+    n = arrays[0].shape[0]
+    if n <= 2 * chunk:
+        return fn(*arrays)
+    m = -(-n // chunk)
+    pad = m * chunk - n
+
+    def split(x):
+        x = jnp.concatenate([x, jnp.broadcast_to(x[-1:], (pad,) + x.shape[1:])]) if pad else x
+        return x.reshape((m, chunk) + x.shape[1:])
+
+    out = lax.map(lambda xs: fn(*xs), tuple(split(x) for x in arrays))
+    return jax.tree.map(lambda y: y.reshape((m * chunk,) + y.shape[2:])[:n], out)

@@ -1,0 +1,53 @@
+"""Chunked evaluation: the same values and gradients as one call, for batches that do not divide."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxstrain as js
+from jaxstrain import shapes
+from jaxstrain._chunks import map_chunked
+
+
+def _fn(x, y):
+    return {"sum": jnp.sin(x[:, 0]) * y, "outer": x[:, :, None] * y[:, None, None]}
+
+
+@pytest.mark.parametrize("n", [1, 8, 9, 23, 64])
+def test_map_chunked_equals_one_call(n):
+    rng = np.random.default_rng(n)
+    x, y = jnp.asarray(rng.normal(size=(n, 3))), jnp.asarray(rng.normal(size=n))
+    got, want = map_chunked(_fn, x, y, chunk=4), _fn(x, y)
+    for k in want:
+        assert got[k].shape == want[k].shape
+        np.testing.assert_allclose(got[k], want[k], rtol=1e-6)
+
+
+def test_map_chunked_gradient_ignores_padding():
+    x = jnp.linspace(0.0, 1.0, 27).reshape(9, 3)
+    y = jnp.arange(9.0)
+
+    def loss(x, chunk):
+        return jnp.sum(map_chunked(_fn, x, y, chunk=chunk)["sum"] ** 2)
+
+    np.testing.assert_allclose(jax.grad(loss)(x, 2), jax.grad(loss)(x, 100), rtol=1e-6)
+
+
+@pytest.mark.parametrize("method", ["analytic", "neighbors", "paper"])
+def test_strain_in_chunks_equals_strain_in_one_call(method, monkeypatch):
+    """A batch larger than two chunks (with a remainder) gives the values of one call."""
+    import jaxstrain._chunks as chunks
+
+    ref = shapes.cylinder(1.0, 2.0)
+    dfm = shapes.skewed(shapes.cylinder(1.2, 1.8), 0.08, 0.05)
+    rng = np.random.default_rng(0)
+    st = jnp.asarray(np.stack([rng.uniform(0, 1, 77), rng.uniform(0.05, 0.95, 77)], -1).reshape(7, 11, 2))
+    radius = jnp.asarray(rng.uniform(0.01, 0.02, (7, 11)))
+    whole = js.strain(ref, dfm, st, method, radius=radius)
+    monkeypatch.setattr(chunks, "CHUNK", 16)
+    jax.clear_caches()
+    parts = js.strain(ref, dfm, st, method, radius=radius)
+    jax.clear_caches()
+    for name in ("F", "E1", "E2", "dir1_def", "frame_def"):
+        np.testing.assert_allclose(getattr(parts, name), getattr(whole, name), rtol=1e-5, atol=1e-6)
