@@ -56,6 +56,7 @@ MAX_ITERATIONS = 1
 STALLED = 2  # no step without a fold could be found
 NONFINITE = 3
 STAGNATED = 4  # accepted: the strain variation stopped improving; the least-variation map
+DIVERGED = 5  # the strain variation grew far above its best: the iteration is not a descent
 ACCEPTED = (SUCCESS, STAGNATED)
 
 
@@ -68,13 +69,29 @@ def combine_codes(first, second, xp=jnp):
 
 STAGNATION_PATIENCE = 60  # iterations without ...
 STAGNATION_GAIN = 1e-3  # ... a 0.1% improvement of the best strain variation: converged
+# Divergence: the strain variation above DIVERGENCE_FACTOR times its best and above its start.
+# Converging runs stay below 1.4x their best (measured: paper cylinder 1.19, Fig. 8 1.11, bent
+# and twisted tube 1.38, outflow tract 1.05); a grid that does not resolve the surface (the heart
+# frames' two-valve strip: 3 of 160 cells hold half the area) passes 3x within ~8 iterations and
+# then folds, and large real deformations on a sound grid (heart end-diastole -> end-systole)
+# halve the variation in 2-3 iterations and then drift up. No step length helps (the fixed-point
+# direction raises the variation for every alpha), so stop and return the least-variation map:
+# STAGNATED (accepted, as the stagnation stop would) when the variation had improved on its
+# start by STAGNATION_GAIN, else DIVERGED.
+DIVERGENCE_FACTOR = 3.0
 RESULT_MESSAGES = {
     SUCCESS: "converged",
     MAX_ITERATIONS: "the maximum number of iterations was reached before the energy settled",
-    STALLED: "no step without a fold-over could be found (step halved to nothing)",
-    NONFINITE: "the strain energy became NaN or inf",
+    STALLED: "no step without a fold-over could be found (step halved to nothing); the map "
+    "with the least strain variation is returned",
+    NONFINITE: "the strain energy became NaN or inf; the map with the least strain variation "
+    "is returned",
     STAGNATED: "converged: the strain variation stopped improving (no 0.1% gain in 60 "
-    "iterations); the map with the least variation is returned (not an exact fixed point)",
+    "iterations, or it grew back to 3x its best); the map with the least variation is returned "
+    "(not an exact fixed point)",
+    DIVERGED: "diverged: the strain variation grew to 3x its start without improving on it "
+    "(the iteration is not a descent; typically the grid does not resolve the surfaces: check "
+    "that no few cells of the parameter domain hold most of the area); the start map is returned",
 }
 
 
@@ -473,19 +490,33 @@ def advance(state: State, phi, f, loc, converged, finite, min_area, cg_steps, co
     best_variation = jnp.where(improved, loc.variation, state.best_variation)
     since_best = jnp.where(improved, 0, state.since_best + 1)
     best_phi = jnp.where(improved, phi, state.best_phi)
-    stagnated = (since_best >= STAGNATION_PATIENCE) & ~converged
-    stop = converged | stagnated | ~finite | ~step_ok
+    # (NaN at k = 0: the comparisons are False)
+    start = state.hist_variation[0]
+    blown = (
+        (loc.variation > DIVERGENCE_FACTOR * state.best_variation)
+        & (loc.variation > start)
+        & ~converged
+    )
+    gained = state.best_variation < (1.0 - STAGNATION_GAIN) * start
+    stagnated = ((since_best >= STAGNATION_PATIENCE) | (blown & gained)) & ~converged
+    diverged = blown & ~gained
+    stop = converged | stagnated | ~finite | ~step_ok | diverged
     code = jnp.where(
         converged,
         SUCCESS,
         jnp.where(
             stagnated,
             STAGNATED,
-            jnp.where(~finite, NONFINITE, jnp.where(~step_ok, STALLED, MAX_ITERATIONS)),
+            jnp.where(
+                ~finite,
+                NONFINITE,
+                jnp.where(diverged, DIVERGED, jnp.where(~step_ok, STALLED, MAX_ITERATIONS)),
+            ),
         ),
     )
-    # on stagnation the map with the least variation seen is the result
-    new_phi = jnp.where(stop, jnp.where(stagnated, best_phi, phi), new_phi)
+    # on stagnation, divergence, a fold or NaN the map with the least variation seen is the result
+    keep_best = stagnated | diverged | ~finite | ~step_ok
+    new_phi = jnp.where(stop, jnp.where(keep_best, best_phi, phi), new_phi)
     idx = jnp.minimum(k, config.max_iterations - 1)
     return State(
         phi=new_phi,

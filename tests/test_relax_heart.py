@@ -1,0 +1,168 @@
+"""Relaxation on the real heart frames (`jaxstrain/data/heart-bivme`, LV endocardium).
+
+Why the example's construction diverges and what converges (notes: heart-diagnosis.md): the LV
+endocardium is an annulus whose two loops are the mitral and the aortic valve rings, side by side
+at the base. Its harmonic strip parameterisation squeezes the whole apical pouch into ~0.2% of
+the parameter domain (3 of 160 cells of a 16x10 grid hold half the area), so the relaxation grid
+does not resolve the surface and even the exact self-map diverges. Made into a tube along the long
+axis (aortic loop capped, a small apical cap cut out) the same frames parameterise evenly and relax.
+"""
+
+from __future__ import annotations
+
+import functools
+from importlib.resources import files
+
+import jax.numpy as jnp
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse import csgraph
+
+import jaxstrain
+from jaxstrain import GridSurface, MeshSurface, ParametricSurface, shapes
+from jaxstrain._grid import cell_areas, parameter_grid, wrap_delta
+from jaxstrain._param import _boundary_ears, mesh_topology
+from jaxstrain._relax_core import ACCEPTED, DIVERGED, STALLED, geometry, local_step
+
+GRID = (16, 11)
+SAMPLES = (48, 25)
+APEX_RADIUS = 10.0  # mm, geodesic radius of the apical cap cut out
+
+
+@functools.cache
+def _frames(names=("000", "004")):
+    folder = files("jaxstrain") / "data" / "heart-bivme"
+    return [
+        tuple(np.asarray(a) for a in jaxstrain.read_mesh(folder / f"patient1_LV_ENDOCARDIAL_{n}.obj"))
+        for n in names
+    ]
+
+
+def _edge_graph(V, F):
+    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    G = sp.coo_matrix((np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1), (E[:, 0], E[:, 1])), shape=(len(V),) * 2)
+    G = G.tocsr()
+    return G.maximum(G.T)
+
+
+def _compact(F, n):
+    used = np.unique(F)
+    remap = -np.ones(n, np.int64)
+    remap[used] = np.arange(len(used))
+    return used, remap[F]
+
+
+def long_axis_tube(V0, F):
+    """Frame 000's mesh as a tube along the LV long axis: the aortic (shorter) loop capped by a
+    fan to its centroid, the faces within `APEX_RADIUS` (geodesic) of the vertex farthest from
+    the mitral ring removed (and any boundary ears after that).
+
+    **Returns:** `(prepare, F_tube)`: `prepare(V)` maps any frame's vertices (same connectivity)
+    to the tube's vertices.
+    """
+    V0 = np.asarray(V0, float)
+    loops = mesh_topology(V0, F).loops
+    length = [np.linalg.norm(np.roll(V0[lp], -1, 0) - V0[lp], axis=1).sum() for lp in loops]
+    aortic, mitral = loops[int(np.argmin(length))], loops[int(np.argmax(length))]
+    nv = len(V0)
+    fan = np.stack([aortic[::-1], np.roll(aortic[::-1], -1), np.full(len(aortic), nv)], 1)
+    Fc = np.vstack([F, fan])
+
+    def capped(V):
+        V = np.asarray(V, float)
+        return np.vstack([V, V[aortic].mean(0)])
+
+    Vc = capped(V0)
+    G = _edge_graph(Vc, Fc)
+    apex = int(np.argmax(csgraph.dijkstra(G, indices=mitral, min_only=True)))
+    near = csgraph.dijkstra(G, indices=[apex], min_only=True) < APEX_RADIUS
+    Fk = Fc[near[Fc].sum(1) < 2]
+    for _ in range(10):
+        used, Fl = _compact(Fk, nv + 1)
+        ears = _boundary_ears(Fk, [used[lp] for lp in mesh_topology(Vc[used], Fl).loops])
+        if not ears.size:
+            break
+        Fk = np.delete(Fk, ears, axis=0)
+    used, Fl = _compact(Fk, nv + 1)
+    return (lambda V: capped(V)[used]), Fl
+
+
+@functools.cache
+def heart_surfaces(kind: str):
+    """GridSurfaces (SAMPLES) of frames 000 and 004 sharing frame 000's strip uv: `"two-valve"`
+    (the example's construction) or `"long-axis"` (`long_axis_tube`)."""
+    (V0, F), (V4, _) = _frames()
+    if kind == "two-valve":
+        prepare, Ft = (lambda V: np.asarray(V, float)), F
+    else:
+        prepare, Ft = long_axis_tube(V0, F)
+    uv = np.asarray(MeshSurface(prepare(V0), Ft).uv)
+    return tuple(
+        GridSurface.from_surface(MeshSurface(prepare(V), Ft, uv=uv, periodic_s=True), SAMPLES) for V in (V0, V4)
+    ), (prepare(V0), Ft, uv)
+
+
+def _area_shares(V, F, uv, ns=16, nt=10):
+    """Share of the 3D surface area in each cell of an ns x nt partition of the strip (by face centroid)."""
+    a = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    tri = uv[F].copy()
+    tri[:, 1:, 0] = tri[:, :1, 0] + (tri[:, 1:, 0] - tri[:, :1, 0] + 0.5) % 1.0 - 0.5
+    c = tri.mean(1)
+    c[:, 0] %= 1.0
+    H, _, _ = np.histogram2d(c[:, 0], c[:, 1], bins=[ns, nt], range=[[0, 1], [0, 1]], weights=a)
+    return H / a.sum()
+
+
+def _self_skewed(ref):
+    skew = shapes.skew(0.03, 0.02, True)
+    return ParametricSurface(lambda st: ref(ref.wrap(skew(st))), periodic_s=True)
+
+
+def _variation(ref, dfm, phi):
+    st = parameter_grid(*GRID, True)
+    return float(local_step(geometry(ref, st, True), dfm, phi).variation)
+
+
+def test_two_valve_strip_crowds_the_apex_into_a_few_cells():
+    _, two = heart_surfaces("two-valve")
+    _, tube = heart_surfaces("long-axis")
+    H2, Ht = _area_shares(*two), _area_shares(*tube)
+    assert H2.max() > 0.25  # measured 30.5% of the surface in one of 160 cells
+    assert np.searchsorted(np.cumsum(np.sort(H2.ravel())[::-1]), 0.5) + 1 <= 5  # measured 3 cells
+    assert Ht.max() < 0.05  # measured 2.4%
+    assert np.searchsorted(np.cumsum(np.sort(Ht.ravel())[::-1]), 0.5) + 1 >= 30  # measured 47
+
+
+def test_heart_self_map_recovered_on_long_axis_tube():
+    """frame 000 against itself through a skew that is the identity on both rings: the exact
+    answer has zero strain (measured: result 0 in 43 iterations, energy 6.8e-3 -> 1e-11)."""
+    (ref, _), _ = heart_surfaces("long-axis")
+    r = jaxstrain.relax(ref, _self_skewed(ref), grid=GRID)
+    assert r.result == 0
+    assert float(jnp.mean(r.strain_before.energy)) > 1e-3
+    assert float(jnp.max(r.strain_after.energy)) < 1e-6
+
+
+def test_heart_000_to_004_converges_on_long_axis_tube():
+    """The real pair (measured: accepted, variation 1.35e-3 -> 6.4e-4); on the two-valve strip the
+    same pair only rose (1.06e-3 -> 7e-3 and a fold)."""
+    (ref, dfm), _ = heart_surfaces("long-axis")
+    r = jaxstrain.relax(ref, dfm, grid=GRID, throw=False)
+    assert r.result in ACCEPTED, r.message
+    v = np.asarray(r.history.variation)
+    returned = _variation(ref, dfm, r.st + wrap_delta(r.phi - r.st, True))
+    assert returned < 0.6 * v[0]
+    assert float(jnp.min(cell_areas(r.st + wrap_delta(r.phi - r.st, True), True))) > 0
+
+
+def test_two_valve_strip_self_map_stops_with_the_least_variation_map():
+    """Where the grid does not resolve the surface the iteration is not a descent: it stops
+    (diverged or a fold) and returns the map with the least variation, not the blown-up one."""
+    (ref, _), _ = heart_surfaces("two-valve")
+    dfm = _self_skewed(ref)
+    r = jaxstrain.relax(ref, dfm, grid=GRID, throw=False)
+    assert r.result in (DIVERGED, STALLED) and not r.converged
+    v = np.asarray(r.history.variation)
+    assert v.max() > 2 * v[0]  # it did rise
+    returned = _variation(ref, dfm, r.st + wrap_delta(r.phi - r.st, True))
+    assert returned <= v.min() * (1 + 1e-3)
