@@ -7,7 +7,6 @@ from ._field import StrainField as StrainField
 from ._field import strain_from_F as strain_from_F
 from ._grid import parameter_grid as parameter_grid
 from ._gridsurface import GridSurface as GridSurface
-from ._implicit import relaxed_energy as relaxed_energy
 from ._io import read_mesh as read_mesh
 from ._io import write_mesh as write_mesh
 from ._io import write_strain as write_strain
@@ -16,7 +15,6 @@ from ._mesh_strain import face_to_vertex as face_to_vertex
 from ._mesh_strain import mesh_principal_strains as mesh_principal_strains
 from ._mesh_strain import mesh_strain as mesh_strain
 from ._mesh_strain import mesh_strain_unchecked as mesh_strain_unchecked
-from ._param import parameterize as parameterize
 from ._relax import RelaxHistory as RelaxHistory
 from ._relax import RelaxResult as RelaxResult
 from ._relax import relax as relax
@@ -33,6 +31,24 @@ from ._transfer import MeshCorrespondence as MeshCorrespondence
 from ._transfer import transfer_correspondence as transfer_correspondence
 
 __version__ = "0.1.0"
+
+# Imported on first use: optimistix/lineax (relaxed_energy) and libigl/SciPy (parameterize)
+# add about 0.35 s to `import jaxstrain` and most programs need neither.
+_LAZY = {"relaxed_energy": "._implicit", "parameterize": "._param"}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(_LAZY[name], __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
 
 from . import _cache  # noqa: E402
 

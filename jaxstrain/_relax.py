@@ -5,10 +5,12 @@ from __future__ import annotations
 import functools
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
+from ._compile import fast_jit
 from ._field import StrainField
 from ._grid import bilinear, parameter_grid, prolongate, wrap_delta
 from ._relax_core import (
@@ -17,7 +19,6 @@ from ._relax_core import (
     SUCCESS,
     Constraints,
     RelaxConfig,
-    _relax_jit,
     _relax_level,
     combine_codes,
     geometry,
@@ -27,7 +28,6 @@ from ._relax_core import (
     local_step,
     min_cell_area,
 )
-from ._relax_gradient import _relax_gradient_jit
 from ._surface import AbstractSurface
 
 BOUNDARIES = ("slide", "fixed", "slide-free")
@@ -256,22 +256,36 @@ def make_constraints(
     )
 
 
-@eqx.filter_jit
-def _grid_strain(reference, deformed, phi, periodic_s: bool):
+def _before_after(reference, deformed, phi, periodic_s: bool):
+    """Grid strain of the identity map and of `phi` (one vmapped evaluation), the reference
+    grid points and the deformed points `deformed(phi)`."""
     st = parameter_grid(phi.shape[0], phi.shape[1], periodic_s, dtype=phi.dtype)
     geo = geometry(reference, st, periodic_s)
-    field = grid_strain_field(geo, local_step(geo, deformed, phi))
-    return field, geo.P, deformed(deformed.wrap(phi))
+    fields = jax.vmap(lambda x: grid_strain_field(geo, local_step(geo, deformed, x)))(jnp.stack([st, phi]))
+    before, after = (jax.tree.map(lambda y, i=i: y[i], fields) for i in range(2))
+    return before, after, geo.P, deformed(deformed.wrap(phi))
 
 
-@eqx.filter_jit
+_before_after_jit = fast_jit(_before_after)
+_relax_level_jit = fast_jit(_relax_level)
+
+
+@fast_jit
+def _relax_and_measure(reference, deformed, phi0, cons, config):
+    """The last level and `_before_after` as one program: one compile instead of two (the
+    separate strain program added 0.8 s to a first run)."""
+    phi, stats = _relax_level(reference, deformed, phi0, cons, config)
+    return phi, stats, _before_after(reference, deformed, phi, config.periodic_s)
+
+
+@fast_jit
 def _setup(reference, deformed, cons, config):
     st = parameter_grid(config.ns, config.nt, config.periodic_s)
     geo = geometry(reference, st, config.periodic_s)
     return geo, deformed(deformed.wrap(cons.feat_st)), min_cell_area(geo, config)
 
 
-@eqx.filter_jit
+@fast_jit
 def _step(state, geo, deformed, cons, feat_points, min_area, config):
     return iterate(state, geo, deformed, cons, feat_points, min_area, config)
 
@@ -409,7 +423,7 @@ def relax(
     feats = _check_features(features, periodic)
 
     dtype = jnp.result_type(float)
-    phi, st_prev = None, None
+    phi, st_prev, measured = None, None, None
     energies, variations, level_idx, iterations, codes = [], [], [], [], []
     bar = None
     if progress:
@@ -431,9 +445,13 @@ def relax(
                 memory=memory, tikhonov=tikhonov,
             )
             if solver == "gradient":  # optimistix global step (_relax_gradient.py)
+                from ._relax_gradient import _relax_gradient_jit  # imports optimistix (slow)
+
                 phi, stats = _relax_gradient_jit(reference, deformed, phi0, cons, config)
+            elif bar is None and lev == len(sizes) - 1:
+                phi, stats, measured = _relax_and_measure(reference, deformed, phi0, cons, config)
             elif bar is None:
-                phi, stats = _relax_jit(reference, deformed, phi0, cons, config)
+                phi, stats = _relax_level_jit(reference, deformed, phi0, cons, config)
             else:
                 phi, stats = _run_level_with_progress(reference, deformed, phi0, cons, config, bar)
             k = int(stats["iterations"])
@@ -454,7 +472,9 @@ def relax(
             f"relax did not converge: {RESULT_MESSAGES[code]} (iterations per level {iterations}, "
             f"max_iterations={max_iterations}, tol={tol}); pass throw=False to get the result anyway"
         )
-    return _assemble(reference, deformed, st, phi, periodic, energies, variations, level_idx, iterations, converged, code)
+    if measured is None:  # progress bar or gradient solver: the last level ran on its own
+        measured = _before_after_jit(reference, deformed, phi, periodic)
+    return _assemble(deformed, st, phi, periodic, measured, energies, variations, level_idx, iterations, converged, code)
 
 
 def _smooth_if_mesh(surface):
@@ -494,9 +514,8 @@ def relax_levels(reference, deformed, cons_levels, configs, dtype):
     return phi, st, code, iterations
 
 
-def _assemble(reference, deformed, st, phi, periodic, energies, variations, level_idx, iterations, converged, code):
-    before, P, _ = _grid_strain(reference, deformed, st, periodic)
-    after, _, Q = _grid_strain(reference, deformed, phi, periodic)
+def _assemble(deformed, st, phi, periodic, measured, energies, variations, level_idx, iterations, converged, code):
+    before, after, P, Q = measured
     phi_out = deformed.wrap(phi)
     history = RelaxHistory(
         energy=jnp.asarray(np.concatenate(energies)),

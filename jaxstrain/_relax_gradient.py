@@ -37,12 +37,12 @@ from __future__ import annotations
 
 import dataclasses
 
-import equinox as eqx
 import jax.numpy as jnp
 import lineax as lx
 import optimistix as optx
 from jax import lax
 
+from ._compile import fast_jit
 from ._relax_core import (
     Constraints,
     Geometry,
@@ -155,4 +155,4 @@ def _relax_gradient_level(reference, deformed, phi0, cons: Constraints, config: 
     return run_level(reference, deformed, phi0, cons, config, step)
 
 
-_relax_gradient_jit = eqx.filter_jit(_relax_gradient_level)
+_relax_gradient_jit = fast_jit(_relax_gradient_level)
