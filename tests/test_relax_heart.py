@@ -87,6 +87,33 @@ def long_axis_tube(V0, F):
     return (lambda V: capped(V)[used]), Fl
 
 
+def merged_base_tube(V0, F, bridge=3.0, apex_radius=15.0):
+    """Frame 000's mesh as a tube along the LV long axis without adding vertices: the faces of
+    the aorto-mitral bridge (where the geodesic distances to the two valve loops sum to less
+    than their minimum plus `bridge` mm) removed, so that both valves form one base loop, and an
+    apical cap (`apex_radius` mm around the vertex farthest from both loops) cut out.
+
+    **Returns:** `(prepare, F_tube)` as `long_axis_tube`.
+    """
+    V0 = np.asarray(V0, float)
+    nv = len(V0)
+    loops = mesh_topology(V0, F).loops
+    G = _edge_graph(V0, F)
+    dA, dB = (csgraph.dijkstra(G, indices=lp, min_only=True) for lp in loops)
+    cut = (dA + dB) < (dA + dB).min() + bridge
+    apex = int(np.argmax(np.minimum(dA, dB)))
+    cut |= csgraph.dijkstra(G, indices=[apex], min_only=True) < apex_radius
+    Fk = F[cut[F].sum(1) < 2]
+    for _ in range(20):
+        used, Fl = _compact(Fk, nv)
+        ears = _boundary_ears(Fk, [used[lp] for lp in mesh_topology(V0[used], Fl).loops])
+        if not ears.size:
+            break
+        Fk = np.delete(Fk, ears, axis=0)
+    used, Fl = _compact(Fk, nv)
+    return (lambda V: np.asarray(V, float)[used]), Fl
+
+
 @functools.cache
 def heart_surfaces(kind: str):
     """GridSurfaces (SAMPLES) of frames 000 and 004 sharing frame 000's strip uv: `"two-valve"`
@@ -166,3 +193,22 @@ def test_two_valve_strip_self_map_stops_with_the_least_variation_map():
     assert v.max() > 2 * v[0]  # it did rise
     returned = _variation(ref, dfm, r.st + wrap_delta(r.phi - r.st, True))
     assert returned <= v.min() * (1 + 1e-3)
+
+
+def test_heart_distance_matrix_all_accepted_on_merged_base_tube():
+    """Frames 000, 004, 008 (end-diastole to end-systole) as merged-base tubes, 24x16: every
+    relaxation is accepted (measured on all 6 frames: 18 converged, 12 stagnated of 30; on the
+    two-valve strip at 16x11: 22 stalled, 8 stagnated at the start map)."""
+    meshes = _frames(("000", "004", "008"))
+    prepare, Ft = merged_base_tube(*meshes[0])
+    assert len(mesh_topology(prepare(meshes[0][0]), Ft).loops) == 2
+    uv = np.asarray(MeshSurface(prepare(meshes[0][0]), Ft).uv)
+    assert _area_shares(prepare(meshes[0][0]), Ft, uv).max() < 0.05  # measured 1.7%
+    grids = [GridSurface.from_surface(MeshSurface(prepare(V), Ft, uv=uv, periodic_s=True), SAMPLES) for V, _ in meshes]
+    D, info = jaxstrain.similarity_matrix(grids, grid=(24, 16), symmetric=True, throw=False, return_info=True)
+    R = np.asarray(info["result"])
+    off = ~np.eye(3, dtype=bool)
+    assert np.isin(R[off], ACCEPTED).all(), R
+    D = np.asarray(D)
+    # end-diastole (000) is farther from end-systole (008) than from 004
+    assert D[0, 2] > 2 * D[0, 1]
