@@ -21,14 +21,15 @@ def map_chunked(fn, *arrays, chunk: int | None = None):
     """`fn(*arrays)` for arrays sharing a leading batch axis of length N, computed chunk by chunk.
 
     `fn` must act pointwise along the leading axis (row i of the result depends
-    only on row i of the inputs). Batches of at most `2 * chunk` rows run in one
-    call. Larger ones are padded to a whole number of chunks by repeating the
+    only on row i of the inputs). Batches of at most `8 * chunk` rows run in one
+    call (below that the loop costs more than the cache misses it saves: measured
+    on 10^4 faces). Larger ones are padded to a whole number of chunks by repeating the
     last row (so the padding is valid input), mapped with `lax.map`, and the
     padding is dropped. Differentiable and jit/vmap friendly.
     """
     chunk = CHUNK if chunk is None else chunk
     n = arrays[0].shape[0]
-    if n <= 2 * chunk:
+    if n <= 8 * chunk:
         return fn(*arrays)
     m = -(-n // chunk)
     pad = m * chunk - n

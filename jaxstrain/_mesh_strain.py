@@ -8,6 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
+from ._chunks import map_chunked
 from ._field import StrainField, strain_from_F
 from ._linalg import normalize, safe_atan2, safe_sqrt
 
@@ -97,14 +98,27 @@ def _principal(E00, E01, E11):
     return mean + r, mean - r, half
 
 
+# Faces per chunk: the 18 coordinate gathers of a chunk stay in cache (XLA CPU does not fuse
+# gathers into their consumers, so unchunked each one writes a #F array to memory; measured on
+# one core at 10^6 faces: 16 -> 44 M faces/s for the principal strains)
+MESH_CHUNK = 4096
+
+
 @jax.jit
 def _mesh_principal(V_ref, V_def, F):
-    E1, E2, _ = _principal(*_edge_green(V_ref, V_def, F))
-    return E1, E2
+    def one(Fc):
+        E1, E2, _ = _principal(*_edge_green(V_ref, V_def, Fc))
+        return E1, E2
+
+    return map_chunked(one, F, chunk=MESH_CHUNK)
 
 
 @jax.jit
 def _mesh_strain(V_ref, V_def, F):
+    return map_chunked(lambda Fc: _mesh_strain_faces(V_ref, V_def, Fc), F, chunk=MESH_CHUNK)
+
+
+def _mesh_strain_faces(V_ref, V_def, F):
     e1, e2, x00, x01, x11 = _triangle_frame(V_ref, F)
     f1, f2, y00, y01, y11 = _triangle_frame(V_def, F)
     # F = Y X^{-1} with X, Y upper triangular (elementwise: faster than batched 2x2 algebra)

@@ -14,8 +14,9 @@ def _fn(x, y):
     return {"sum": jnp.sin(x[:, 0]) * y, "outer": x[:, :, None] * y[:, None, None]}
 
 
-@pytest.mark.parametrize("n", [1, 8, 9, 23, 64])
+@pytest.mark.parametrize("n", [1, 32, 33, 37, 64, 101])
 def test_map_chunked_equals_one_call(n):
+    """Above 8 chunks the batch is split (with padding when it does not divide)."""
     rng = np.random.default_rng(n)
     x, y = jnp.asarray(rng.normal(size=(n, 3))), jnp.asarray(rng.normal(size=n))
     got, want = map_chunked(_fn, x, y, chunk=4), _fn(x, y)
@@ -25,13 +26,13 @@ def test_map_chunked_equals_one_call(n):
 
 
 def test_map_chunked_gradient_ignores_padding():
-    x = jnp.linspace(0.0, 1.0, 27).reshape(9, 3)
-    y = jnp.arange(9.0)
+    x = jnp.linspace(0.0, 1.0, 111).reshape(37, 3)
+    y = jnp.arange(37.0)
 
     def loss(x, chunk):
         return jnp.sum(map_chunked(_fn, x, y, chunk=chunk)["sum"] ** 2)
 
-    np.testing.assert_allclose(jax.grad(loss)(x, 2), jax.grad(loss)(x, 100), rtol=1e-6)
+    np.testing.assert_allclose(jax.grad(loss)(x, 4), jax.grad(loss)(x, 100), rtol=1e-6)
 
 
 @pytest.mark.parametrize("method", ["analytic", "neighbors", "paper"])
@@ -45,9 +46,32 @@ def test_strain_in_chunks_equals_strain_in_one_call(method, monkeypatch):
     st = jnp.asarray(np.stack([rng.uniform(0, 1, 77), rng.uniform(0.05, 0.95, 77)], -1).reshape(7, 11, 2))
     radius = jnp.asarray(rng.uniform(0.01, 0.02, (7, 11)))
     whole = js.strain(ref, dfm, st, method, radius=radius)
-    monkeypatch.setattr(chunks, "CHUNK", 16)
+    monkeypatch.setattr(chunks, "CHUNK", 8)  # 77 points: 10 chunks, 3 padded
     jax.clear_caches()
     parts = js.strain(ref, dfm, st, method, radius=radius)
     jax.clear_caches()
     for name in ("F", "E1", "E2", "dir1_def", "frame_def"):
         np.testing.assert_allclose(getattr(parts, name), getattr(whole, name), rtol=1e-5, atol=1e-6)
+
+
+def test_mesh_strain_in_chunks_equals_one_call(monkeypatch):
+    """Per-face strain split into chunks of faces (with a remainder) gives the same values."""
+    import jaxstrain._mesh_strain as ms
+    from tests.mesh_fixtures import heart
+
+    V0, F = heart(0)
+    V8, _ = heart(8)
+    whole = js.mesh_strain(V0, V8, F)
+    E1, E2 = js.mesh_principal_strains(V0, V8, F)
+    monkeypatch.setattr(ms, "MESH_CHUNK", 37)
+    jax.clear_caches()
+    try:
+        assert F.shape[0] > 8 * 37 and F.shape[0] % 37
+        parts = js.mesh_strain(V0, V8, F)
+        P1, P2 = js.mesh_principal_strains(V0, V8, F)
+    finally:
+        jax.clear_caches()
+    for name in ("F", "E1", "E2", "dir1", "dir2_def", "J"):
+        np.testing.assert_allclose(getattr(parts, name), getattr(whole, name), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(P1, E1, rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(P2, E2, rtol=1e-5, atol=1e-7)
