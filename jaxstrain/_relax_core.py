@@ -449,7 +449,13 @@ def measure(state: State, geo: Geometry, deformed, min_area, config: RelaxConfig
 
 def advance(state: State, phi, f, loc, converged, finite, min_area, cg_steps, config: RelaxConfig):
     """Take the fixed-point step `f` (the global step's displacement): Anderson-accelerated,
-    fold-checked with halving, and record history. Shared by every global-step solver."""
+    fold-checked with halving, and record history. Shared by every global-step solver.
+
+    Stops on: the energy settled (SUCCESS); no 0.1% gain of the best strain variation in
+    STAGNATION_PATIENCE iterations, or the variation back above DIVERGENCE_FACTOR times its best
+    after a gain (STAGNATED); NaN (NONFINITE); the variation above DIVERGENCE_FACTOR times its
+    start without any gain (DIVERGED); no fold-free step (STALLED). Every stop but SUCCESS (and
+    MAX_ITERATIONS) returns the map with the least variation seen."""
     E = loc.energy
     k = state.k
     fnorm = jnp.sqrt(jnp.sum(f * f))
