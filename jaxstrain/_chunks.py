@@ -1,11 +1,11 @@
 """Evaluate a pointwise function over a large batch in cache-sized chunks.
 
 XLA CPU materialises every unfused intermediate as a full-batch array. For the
-sampled strain evaluators that is hundreds of arrays per point batch; at 10^6
-points each lives in main memory, and the evaluators became memory bound
+paper evaluator that is hundreds of arrays per point batch (per-face strain: 18
+gathers); at 10^6 points each lives in main memory, and both became memory bound
 (measured: `paper` 0.44 M points/s on one core unchunked, 1.85 M/s in chunks of
-2048). `map_chunked` runs the function on chunks with `lax.map`, so the
-intermediates of one chunk stay in cache.
+2048; on 2 cores 0.49 -> 1.26 M/s, sampling included). `map_chunked` runs the
+function on chunks with `lax.map`, so the intermediates of one chunk stay in cache.
 """
 
 from __future__ import annotations
@@ -14,7 +14,8 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-CHUNK = 2048  # points per chunk (measured best of 1024..32768 for the paper evaluator, one core)
+CHUNK = 8192  # points per chunk (best of 2048..32768 for the paper evaluator on 2 cores: XLA
+#               still splits a chunk's loops over the threads)
 
 
 def map_chunked(fn, *arrays, chunk: int | None = None):

@@ -99,9 +99,11 @@ def _principal(E00, E01, E11):
 
 
 # Faces per chunk: the 18 coordinate gathers of a chunk stay in cache (XLA CPU does not fuse
-# gathers into their consumers, so unchunked each one writes a #F array to memory; measured on
-# one core at 10^6 faces: 16 -> 44 M faces/s for the principal strains)
-MESH_CHUNK = 4096
+# gathers into their consumers, so unchunked each one writes a #F array to memory). Measured
+# on 2 cores at 10^6 faces, principal strains: 19.6 M faces/s unchunked, 45.8 in chunks of
+# 4096, 59.7 of 32768 (XLA still splits a chunk over the threads); full field 3.9 -> 7.0.
+# Batches up to 8 chunks run unchunked (at 10^5 faces they stay in cache anyway).
+MESH_CHUNK = 32768
 
 
 @jax.jit

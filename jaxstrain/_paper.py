@@ -66,7 +66,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jax import lax
 
-from ._linalg import safe_atan2, safe_sqrt
+from ._linalg import safe_sqrt
 
 REALIGNMENTS = 3
 NEWTON = {4: 4, 8: 5}  # scaled Newton steps by float size: exact to rounding for stretch ratios up to ~12
@@ -221,8 +221,13 @@ def paper_F(a, b, B, Bt, realignments: int = REALIGNMENTS, newton: int | None = 
     # in-plane rotation between the frames: R2 = polar(Bt^T Ra B)
     Ra_e1, Ra_e2 = _matvec(Ra, e1), _matvec(Ra, e2)
     m00, m01, m10, m11 = _dot(f1, Ra_e1), _dot(f1, Ra_e2), _dot(f2, Ra_e1), _dot(f2, Ra_e2)
-    ang = safe_atan2(m10 - m01, m00 + m11)
-    c, s = jnp.cos(ang), jnp.sin(ang)
+    # (cos, sin) of atan2(m10 - m01, m00 + m11) by normalising the vector (atan2, cos and sin
+    # cost 30 ns a point on XLA CPU); angle 0 where it vanishes, finite gradients there
+    x, y = m00 + m11, m10 - m01
+    r = safe_sqrt(x * x + y * y)
+    nz = r > 0
+    inv_r = 1.0 / jnp.where(nz, r, 1.0)
+    c, s = jnp.where(nz, x * inv_r, 1.0), jnp.where(nz, y * inv_r, 0.0)
     F00, F01 = S[0] * c + S[1] * s, -S[0] * s + S[1] * c
     F10, F11 = S[1] * c + S[2] * s, -S[1] * s + S[2] * c
     return jnp.stack([jnp.stack([F00, F01], -1), jnp.stack([F10, F11], -1)], -2)

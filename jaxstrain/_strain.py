@@ -137,8 +137,12 @@ def _F_from_points(p, q, pt, qt, B, Bt, method):
     return paper_F(a, b, B, Bt)
 
 
-def _flat_chunked(fn, batch, *arrays):
-    """`fn` over the leading `batch` shape of `arrays`, flattened and run in chunks."""
+def _flat_chunked(fn, batch, *arrays, chunked: bool = True):
+    """`fn` over the leading `batch` shape of `arrays`, flattened and run in chunks (the paper
+    evaluator only: `analytic` and `neighbors` are compute bound, and in chunks they lose
+    XLA's multi-threading, measured 2x slower on 2 cores at 10^6 points)."""
+    if not chunked:
+        return fn(*arrays)
     flat = [x.reshape((-1,) + x.shape[len(batch):]) for x in arrays]
     out = map_chunked(fn, *flat)
     return jax.tree.map(lambda y: y.reshape(batch + y.shape[1:]), out)
@@ -147,22 +151,19 @@ def _flat_chunked(fn, batch, *arrays):
 @eqx.filter_jit
 def _strain(reference, deformed, st, method: str, radius, samples: int) -> StrainField:
     st = jnp.asarray(st, dtype=jnp.result_type(float))
-    batch = st.shape[:-1]
     if method == "analytic":
-
-        def fn(st):
-            F, B, Bt = analytic_F(reference.jacobian(st), deformed.jacobian(st))
-            return strain_from_F(F, B, Bt)
-
-        return _flat_chunked(fn, batch, st)
+        F, B, Bt = analytic_F(reference.jacobian(st), deformed.jacobian(st))
+        return strain_from_F(F, B, Bt)
 
     def fn(st, r):
         p, q, pt, qt, B, Bt = _sample(reference, deformed, st, r, samples)
         return strain_from_F(_F_from_points(p, q, pt, qt, B, Bt, method), B, Bt)
 
+    batch, chunked = st.shape[:-1], method == "paper"
     if radius is None:
-        return _flat_chunked(lambda st: fn(st, None), batch, st)
-    return _flat_chunked(fn, batch, st, jnp.broadcast_to(jnp.asarray(radius, st.dtype), batch))
+        return _flat_chunked(lambda st: fn(st, None), batch, st, chunked=chunked)
+    radius = jnp.broadcast_to(jnp.asarray(radius, st.dtype), batch)
+    return _flat_chunked(fn, batch, st, radius, chunked=chunked)
 
 
 @eqx.filter_jit
@@ -170,7 +171,7 @@ def _strain_from_points(p, q, pt, qt, B, Bt, method):
     def fn(p, q, pt, qt, B, Bt):
         return strain_from_F(_F_from_points(p, q, pt, qt, B, Bt, method), B, Bt)
 
-    return _flat_chunked(fn, p.shape[:-1], p, q, pt, qt, B, Bt)
+    return _flat_chunked(fn, p.shape[:-1], p, q, pt, qt, B, Bt, chunked=method == "paper")
 
 
 def _check_pair(reference, deformed):

@@ -35,9 +35,10 @@ def test_map_chunked_gradient_ignores_padding():
     np.testing.assert_allclose(jax.grad(loss)(x, 4), jax.grad(loss)(x, 100), rtol=1e-6)
 
 
-@pytest.mark.parametrize("method", ["analytic", "neighbors", "paper"])
-def test_strain_in_chunks_equals_strain_in_one_call(method, monkeypatch):
-    """A batch larger than two chunks (with a remainder) gives the values of one call."""
+def test_paper_strain_in_chunks_equals_strain_in_one_call(monkeypatch):
+    """The paper evaluator over a batch of more than 8 chunks (with a remainder) gives the
+    values of one call, with a per-point radius."""
+    method = "paper"
     import jaxstrain._chunks as chunks
 
     ref = shapes.cylinder(1.0, 2.0)
