@@ -1,20 +1,24 @@
 """Strain-based distance matrices: the left-ventricle endocardium over the cardiac cycle, and a tube family.
 
-Run: `python examples/similarity_heart.py [figure.png]` (about 40 s on 2 CPU cores).
+Run: `python examples/similarity_heart.py [figure.png]` (about 15-40 s on 2 CPU cores).
 
 - Heart: the LV endocardium frames shipped in `jaxstrain/data/heart-bivme`
-  (biv-me, Apache-2.0, same connectivity in every frame). Frame 000's mesh is
-  parameterised once (periodic strip: `s` around, `t` from one boundary loop to the
-  other); every frame reuses those `uv` (vertex i is the same material point) and
-  is sampled onto one `GridSurface`. `D[i, j]` is the symmetric strain distance.
+  (biv-me, Apache-2.0, same connectivity in every frame). Frame 000's mesh is cut
+  into a tube along the long axis (`jaxstrain.ventricle_tube`: both valve rings
+  joined into one base loop, a small apical cap cut out) and parameterised once
+  (periodic strip: `s` around, `t` from base to apex); every frame reuses those
+  `uv` (vertex i is the same material point) and is sampled onto one `GridSurface`.
+  `D[i, j]` is the symmetric strain distance, relaxed on a 24x16 grid.
 - Tubes: cylinders bent more and more (bend radius 16 .. 4 radii), each with a
   different skewed parameterisation: the distance grows with the difference in bend,
   not with the parameterisation.
 
 Entries whose relaxation did not converge are marked with an x: their value is the
-last iterate. Measured: the tube entries converge; on the heart frames the relaxation
-does not settle (almost every pair ends on the fold check or on `max_iterations`), so
-those values are only indicative.
+last iterate. Measured: every entry is accepted (heart: 18 converged, 12 stagnated
+of 30; tubes: 16 converged, 4 stagnated of 20); the heart distances follow the
+cycle (000 -> 008, end-diastole to end-systole, is the largest). Without the cut
+(the two-valve strip) the relaxation diverges on these frames: the strip squeezes
+the apex into a few cells of the domain (`tests/test_relax_heart.py`).
 """
 
 from __future__ import annotations
@@ -32,17 +36,22 @@ import jaxstrain  # noqa: E402
 from jaxstrain import GridSurface, MeshSurface, shapes  # noqa: E402
 
 GRID = (16, 11)
+HEART_GRID = (24, 16)  # 16x11 is too coarse near the apical ring (10 of 30 entries diverge)
 SAMPLES = (48, 25)
 
 
 def heart_frames():
+    """The LV frames as `GridSurface`s on one parameterisation: frame 000 cut into a tube along
+    the long axis (`ventricle_tube`: the aorto-mitral bridge removed so both valves form the
+    base loop, a 15 mm apical cap cut out), its strip uv reused by every frame."""
     folder = files("jaxstrain") / "data" / "heart-bivme"
     paths = sorted(p for p in folder.iterdir() if p.name.startswith("patient1_LV_ENDOCARDIAL_"))
     meshes = [jaxstrain.read_mesh(p) for p in paths]
-    V0, F = meshes[0]
-    uv0 = np.asarray(MeshSurface(V0, F).uv)  # periodic strip, from frame 000
+    V0, F = (np.asarray(x) for x in meshes[0])
+    keep, Ft = jaxstrain.ventricle_tube(V0, F)
+    uv0 = np.asarray(MeshSurface(V0[keep], Ft).uv)  # periodic strip, from frame 000
     grids = [
-        GridSurface.from_surface(MeshSurface(V, F, uv=uv0, periodic_s=True), SAMPLES)
+        GridSurface.from_surface(MeshSurface(np.asarray(V)[keep], Ft, uv=uv0, periodic_s=True), SAMPLES)
         for V, _ in meshes
     ]
     labels = [p.name.rsplit("_", 1)[-1].split(".")[0] for p in paths]
@@ -62,8 +71,8 @@ def show(ax, D, labels, title, result):
     im = ax.imshow(D, cmap="magma")
     ax.set_xticks(range(len(labels)), labels, rotation=45)
     ax.set_yticks(range(len(labels)), labels)
-    # entries whose relaxation did not converge (result 1: max iterations, 2: stalled on a fold;
-    # 0 converged and 4 stagnated -- the least-variation map -- are accepted)
+    # entries whose relaxation did not converge (result 1: max iterations, 2: stalled on a fold,
+    # 5 diverged; 0 converged and 4 stagnated -- the least-variation map -- are accepted)
     bad = np.argwhere((result > 0) & (result != 4))
     ax.plot(bad[:, 1], bad[:, 0], "x", color="tab:cyan", markersize=6, linestyle="none")
     off = int(np.sum(result >= 0))
@@ -74,13 +83,13 @@ def show(ax, D, labels, title, result):
 def main(out="similarity_heart.png"):
     grids, heart_labels = heart_frames()
     kw = dict(grid=GRID, symmetric=True, throw=False, return_info=True, progress=True)
-    D_heart, info_heart = jaxstrain.similarity_matrix(grids, **kw)
+    D_heart, info_heart = jaxstrain.similarity_matrix(grids, **dict(kw, grid=HEART_GRID))
     tubes, tube_labels = tube_family()
     D_tubes, info_tubes = jaxstrain.similarity_matrix(tubes, **kw)
     np.set_printoptions(precision=4, suppress=True)
     print("heart frames", heart_labels)
     print(D_heart)
-    print("result codes (0 converged, 4 stagnated: accepted; 1 max iterations, 2 stalled on fold-over)")
+    print("result codes (0 converged, 4 stagnated: accepted; 1 max iterations, 2 stalled on fold-over, 5 diverged)")
     print(info_heart["result"])
     print("tubes", tube_labels)
     print(D_tubes)

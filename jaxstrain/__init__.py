@@ -29,6 +29,7 @@ from ._surface import TransformedSurface as TransformedSurface
 from ._surface import reparameterize as reparameterize
 from ._transfer import MeshCorrespondence as MeshCorrespondence
 from ._transfer import transfer_correspondence as transfer_correspondence
+from ._ventricle import ventricle_tube as ventricle_tube
 
 __version__ = "0.1.0"
 

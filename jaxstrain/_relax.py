@@ -62,8 +62,10 @@ class RelaxResult(eqx.Module):
     - `iterations`: iterations per level, coarse to fine.
     - `converged`: every level converged (result 0) or stagnated (result 4).
     - `result`: the first failing level's code (1 maximum iterations, 2 stalled on
-      fold-over, 3 non-finite); else 4 if a level stagnated (the strain variation stopped
-      improving: the least-variation map is kept), else 0; `message` explains it.
+      fold-over, 3 non-finite, 5 diverged: the variation grew to 3x its start without
+      improving on it, the start map is returned); else 4 if a level stagnated (the strain
+      variation stopped improving, or grew back to 3x its best: the least-variation map is
+      kept), else 0; `message` explains it.
     - `periodic_s`: whether `s` wraps.
     """
 

@@ -15,7 +15,7 @@ from importlib.resources import files
 
 import jax.numpy as jnp
 import numpy as np
-import scipy.sparse as sp
+import pytest
 from scipy.sparse import csgraph
 
 import jaxstrain
@@ -23,6 +23,7 @@ from jaxstrain import GridSurface, MeshSurface, ParametricSurface, shapes
 from jaxstrain._grid import cell_areas, parameter_grid, wrap_delta
 from jaxstrain._param import _boundary_ears, mesh_topology
 from jaxstrain._relax_core import ACCEPTED, DIVERGED, STALLED, geometry, local_step
+from jaxstrain._ventricle import _compact, _edge_graph
 
 GRID = (16, 11)
 SAMPLES = (48, 25)
@@ -36,20 +37,6 @@ def _frames(names=("000", "004")):
         tuple(np.asarray(a) for a in jaxstrain.read_mesh(folder / f"patient1_LV_ENDOCARDIAL_{n}.obj"))
         for n in names
     ]
-
-
-def _edge_graph(V, F):
-    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    G = sp.coo_matrix((np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1), (E[:, 0], E[:, 1])), shape=(len(V),) * 2)
-    G = G.tocsr()
-    return G.maximum(G.T)
-
-
-def _compact(F, n):
-    used = np.unique(F)
-    remap = -np.ones(n, np.int64)
-    remap[used] = np.arange(len(used))
-    return used, remap[F]
 
 
 def long_axis_tube(V0, F):
@@ -88,30 +75,9 @@ def long_axis_tube(V0, F):
 
 
 def merged_base_tube(V0, F, bridge=3.0, apex_radius=15.0):
-    """Frame 000's mesh as a tube along the LV long axis without adding vertices: the faces of
-    the aorto-mitral bridge (where the geodesic distances to the two valve loops sum to less
-    than their minimum plus `bridge` mm) removed, so that both valves form one base loop, and an
-    apical cap (`apex_radius` mm around the vertex farthest from both loops) cut out.
-
-    **Returns:** `(prepare, F_tube)` as `long_axis_tube`.
-    """
-    V0 = np.asarray(V0, float)
-    nv = len(V0)
-    loops = mesh_topology(V0, F).loops
-    G = _edge_graph(V0, F)
-    dA, dB = (csgraph.dijkstra(G, indices=lp, min_only=True) for lp in loops)
-    cut = (dA + dB) < (dA + dB).min() + bridge
-    apex = int(np.argmax(np.minimum(dA, dB)))
-    cut |= csgraph.dijkstra(G, indices=[apex], min_only=True) < apex_radius
-    Fk = F[cut[F].sum(1) < 2]
-    for _ in range(20):
-        used, Fl = _compact(Fk, nv)
-        ears = _boundary_ears(Fk, [used[lp] for lp in mesh_topology(V0[used], Fl).loops])
-        if not ears.size:
-            break
-        Fk = np.delete(Fk, ears, axis=0)
-    used, Fl = _compact(Fk, nv)
-    return (lambda V: np.asarray(V, float)[used]), Fl
+    """`jaxstrain.ventricle_tube` as `(prepare, F_tube)` like `long_axis_tube`."""
+    keep, Ft = jaxstrain.ventricle_tube(V0, F, bridge=bridge, apex_radius=apex_radius)
+    return (lambda V: np.asarray(V, float)[keep]), Ft
 
 
 @functools.cache
@@ -212,3 +178,33 @@ def test_heart_distance_matrix_all_accepted_on_merged_base_tube():
     D = np.asarray(D)
     # end-diastole (000) is farther from end-systole (008) than from 004
     assert D[0, 2] > 2 * D[0, 1]
+
+
+def test_ventricle_tube_keeps_the_frames_in_correspondence_and_rejects_bad_input():
+    (V0, F), (V4, _) = _frames()
+    keep, Ft = jaxstrain.ventricle_tube(V0, F)
+    assert len(mesh_topology(V0[keep], Ft).loops) == 2
+    assert Ft.max() == len(keep) - 1 and len(Ft) < len(F)
+    # the same vertices of another frame: per-face strain of the tube is the original's on kept faces
+    E1_tube, _ = jaxstrain.mesh_principal_strains(V0[keep], V4[keep], Ft)
+    E1_full, _ = jaxstrain.mesh_principal_strains(V0, V4, F)
+    key = {tuple(sorted(f)): i for i, f in enumerate(F.tolist())}
+    idx = [key[tuple(sorted(keep[f]))] for f in Ft.tolist()]
+    np.testing.assert_allclose(E1_tube, np.asarray(E1_full)[idx], rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="two boundary loops"):
+        jaxstrain.ventricle_tube(*shapes_mesh_disc())
+    with pytest.raises(ValueError, match="apex_radius must be a positive"):
+        jaxstrain.ventricle_tube(V0, F, apex_radius=-1.0)
+    with pytest.raises(ValueError, match="did not leave a tube"):
+        jaxstrain.ventricle_tube(V0, F, apex_radius=1e4)
+
+
+def shapes_mesh_disc():
+    """A triangulated square (one boundary loop)."""
+    n = 5
+    x, y = np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n), indexing="ij")
+    V = np.stack([x.ravel(), y.ravel(), np.zeros(n * n)], -1)
+    i, j = np.meshgrid(np.arange(n - 1), np.arange(n - 1), indexing="ij")
+    a = (i * n + j).ravel()
+    F = np.concatenate([np.stack([a, a + n, a + n + 1], -1), np.stack([a, a + n + 1, a + 1], -1)])
+    return V, F
