@@ -19,7 +19,7 @@ METHODS = ("analytic", "neighbors", "paper")
 
 
 def _one_precision(sizes, precision, repeats, methods=METHODS):
-    from jaxstrain._strain import _strain
+    from jaxstrain._strain import _sample_jit, _strain, _strain_from_points
 
     dtype = np.float32 if precision == "float32" else np.float64
     (ref, dfm), (f, g) = grid_surfaces()
@@ -31,6 +31,13 @@ def _one_precision(sizes, precision, repeats, methods=METHODS):
         for method in methods:
             t = measure(_strain, ref, dfm, st_dev, method, None, 8, repeats=repeats)
             rows.append(row(NAME, f"jaxstrain {method} (jit)", len(st), t,
+                            target=TARGET.get((method, precision)), **kw))
+        # the evaluators alone, on precomputed sample points (2 x 9 surface points per grid
+        # point); `neighbors` here is the cost of reading the points and writing the field
+        pts = jax.block_until_ready(_sample_jit(ref, dfm, st_dev, None, 8))
+        for method in [m for m in methods if m != "analytic"]:
+            t = measure(_strain_from_points, *pts, method, repeats=repeats)
+            rows.append(row(NAME, f"jaxstrain {method} on sample points (strain_from_points)", len(st), t,
                             target=TARGET.get((method, precision)), **kw))
         t = measure(numpy_grid_strain, f, g, st, repeats=repeats)
         err = np.abs(numpy_grid_strain(f, g, st)["E1"]
