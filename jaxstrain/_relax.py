@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import warnings
 
 import equinox as eqx
 import jax
@@ -469,14 +470,46 @@ def relax(
 
     code = int(functools.reduce(lambda a, b: combine_codes(a, b, np), codes, SUCCESS))
     converged = code in ACCEPTED
+    if measured is None:  # progress bar or gradient solver: the last level ran on its own
+        measured = _before_after_jit(reference, deformed, phi, periodic)
+    _warn_if_uneven(measured[2], periodic)
     if throw and not converged:
         raise RuntimeError(
             f"relax did not converge: {RESULT_MESSAGES[code]} (iterations per level {iterations}, "
             f"max_iterations={max_iterations}, tol={tol}); pass throw=False to get the result anyway"
         )
-    if measured is None:  # progress bar or gradient solver: the last level ran on its own
-        measured = _before_after_jit(reference, deformed, phi, periodic)
     return _assemble(deformed, st, phi, periodic, measured, energies, variations, level_idx, iterations, converged, code)
+
+
+UNEVEN_CELL_FACTOR = 20.0  # warn when a grid cell holds this many times its even share of area
+
+
+def surface_area_shares(P: np.ndarray, periodic_s: bool) -> np.ndarray:
+    """Share of the surface area in each grid cell, (ns or ns-1, nt-1), from the grid points
+    `P` (ns, nt, 3) (each cell as two triangles)."""
+    P = np.asarray(P, float)
+    Q = np.concatenate([P, P[:1]], axis=0) if periodic_s else P
+    a, b, c, d = Q[:-1, :-1], Q[1:, :-1], Q[1:, 1:], Q[:-1, 1:]
+    area = 0.5 * (np.linalg.norm(np.cross(b - a, c - a), axis=-1) + np.linalg.norm(np.cross(c - a, d - a), axis=-1))
+    total = area.sum()
+    return area / total if total > 0 else area
+
+
+def _warn_if_uneven(P, periodic_s: bool):
+    """Warn when a few cells of the grid hold most of the reference surface (the relaxation
+    cannot resolve the surface there; measured on the two-valve LV strip: one cell of 16x10
+    held 30 %, and `relax` diverged even on the exact self-map)."""
+    shares = surface_area_shares(P, periodic_s)
+    if shares.size and shares.max() > UNEVEN_CELL_FACTOR / shares.size:
+        i, j = np.unravel_index(int(np.argmax(shares)), shares.shape)
+        warnings.warn(
+            f"the reference parameterisation is very uneven: grid cell ({i}, {j}) holds "
+            f"{100 * shares.max():.1f}% of the surface area ({shares.size * shares.max():.0f}x its even "
+            "share), so the grid does not resolve the surface there and the relaxation may diverge "
+            "(result 5) or stall; use a finer grid or re-parameterise (a two-valve ventricle: "
+            "jaxstrain.ventricle_tube)",
+            stacklevel=3,
+        )
 
 
 def _smooth_if_mesh(surface):

@@ -208,3 +208,25 @@ def shapes_mesh_disc():
     a = (i * n + j).ravel()
     F = np.concatenate([np.stack([a, a + n, a + n + 1], -1), np.stack([a, a + n + 1, a + 1], -1)])
     return V, F
+
+
+def test_relax_warns_when_a_few_cells_hold_most_of_the_area():
+    """The two-valve strip (one 16x11 cell holds ~30% of the LV) warns; the long-axis tube and a
+    cylinder do not."""
+    import warnings
+
+    from jaxstrain._relax import UNEVEN_CELL_FACTOR, surface_area_shares
+
+    ref, _ = heart_surfaces("two-valve")[0]
+    with pytest.warns(UserWarning, match="very uneven"):
+        r = jaxstrain.relax(ref, ref, grid=GRID, max_iterations=3, throw=False)
+    shares = surface_area_shares(r.ref_points, True)
+    assert shares.shape == (16, 10) and abs(shares.sum() - 1) < 1e-6
+    assert shares.max() > 0.15  # measured 0.19 (chords between grid points; 0.3 of the mesh)
+    cyl = shapes.cylinder(1.0, 2.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        r = jaxstrain.relax(cyl, shapes.skewed(cyl, 0.05, 0.03), grid=GRID, throw=False)
+    shares = surface_area_shares(r.ref_points, True)
+    np.testing.assert_allclose(shares, 1 / 160, rtol=1e-4)  # an even grid
+    assert UNEVEN_CELL_FACTOR / shares.size > 0.1  # the threshold sits far above an even share
