@@ -213,3 +213,14 @@ def test_cli_strain_heart_to_folded_copy_is_finite(tmp_path, capsys):
 
     res = json.loads(o)
     assert np.isfinite(res["E1"]["max"]) and np.isfinite(res["J"]["min"])
+
+
+def test_warnings_print_as_one_line_without_the_source(capsys):
+    import warnings
+
+    from jaxstrain._cli import _one_line_warnings
+
+    with _one_line_warnings():
+        warnings.warn("the reference parameterisation is very uneven: cell (1, 2)\nsecond line", stacklevel=1)
+    err = capsys.readouterr().err
+    assert err == "jaxstrain: warning: the reference parameterisation is very uneven: cell (1, 2)\n"
