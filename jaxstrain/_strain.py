@@ -301,6 +301,10 @@ def sample_circle(
     **Returns:** `(p, q, p_def, q_def, frame_ref, frame_def)`: centres (..., 3),
     samples (..., K, 3), deformed centres (..., 3) and samples (..., K, 3),
     and the tangent frames (..., 3, 2) (`e1` along `df/ds`, `e2 = n x e1`).
+
+    **Raises:** `ValueError` as `strain` for bad arguments, and for a degenerate
+    `reference` at a point of `st` (no tangent plane: the circle cannot be laid
+    out there; `equinox.error_if` when traced).
     """
     _check_pair(reference, deformed)
     samples = _check_samples(samples)
@@ -309,7 +313,8 @@ def sample_circle(
         radius = _check_radius(radius)
         _check_broadcast(radius, st)
     st = jnp.asarray(st, dtype=jnp.result_type(float))
-    return _sample_jit(reference, deformed, st, radius, samples)
+    # the circle is laid out with the inverse reference Jacobian: undefined where it is singular
+    return check_regular(reference, st, _sample_jit(reference, deformed, st, radius, samples), "reference")
 
 
 def strain_from_points(

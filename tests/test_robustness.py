@@ -279,6 +279,15 @@ def test_degenerate_reference_is_flagged(method):
         js.strain(_FLAT, shapes.plane_patch(), jnp.array([0.3, 0.5]), method=method)
 
 
+def test_sample_circle_flags_a_degenerate_reference():
+    """The circle is laid out with the inverse reference Jacobian: a pole is a ValueError."""
+    st = jnp.array([[0.2, 0.0], [0.7, 0.5]])
+    with pytest.raises(ValueError, match=r"reference is degenerate.* 1 of 2 points, first at st = \(0.2, 0\)"):
+        js.sample_circle(shapes.sphere(), shapes.ellipsoid(1.1, 1.0, 0.9), st)
+    p, q, *_ = js.sample_circle(shapes.sphere(), shapes.ellipsoid(1.1, 1.0, 0.9), st[1:])
+    assert q.shape == (1, 8, 3) and np.all(np.isfinite(np.asarray(q)))
+
+
 def test_degenerate_reference_at_a_pole_only():
     """Sphere poles (f_s = 0 at t = 0, 1) are flagged; points next to them are regular."""
     st = jnp.array([[0.2, 0.0], [0.2, 0.01], [0.7, 0.5], [0.4, 1.0]])
