@@ -10,6 +10,8 @@ function on chunks with `lax.map`, so the intermediates of one chunk stay in cac
 
 from __future__ import annotations
 
+import os
+
 import jax
 import jax.numpy as jnp
 from jax import lax
@@ -41,3 +43,49 @@ def map_chunked(fn, *arrays, chunk: int | None = None):
 
     out = lax.map(lambda xs: fn(*xs), tuple(split(x) for x in arrays))
     return jax.tree.map(lambda y: y.reshape((m * chunk,) + y.shape[2:])[:n], out)
+
+
+PARALLEL_MIN = 1 << 16  # rows: below this one call (threads do not pay off)
+_pool = None
+
+
+def usable_cores() -> int:
+    """CPU cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def split_over_threads(fn, *arrays, threads: int | None = None):
+    """`fn(*arrays)` for concrete arrays sharing a leading axis, as equal parts run at once.
+
+    A chunked program (`map_chunked`) runs its chunks one after another, and XLA uses
+    little more than one core for each (measured for the paper evaluator on 2 cores:
+    1.45 M points/s in one call, 2.2 M/s as two halves from two Python threads; XLA
+    releases the GIL while it runs). With `threads` (default: the usable cores) of at
+    least 2 and at least `PARALLEL_MIN` rows, the rows are split into that many equal
+    parts (the last padded by repeating the last row, so one program serves all),
+    `fn` runs on each from a thread pool, and the results are concatenated. Under a
+    trace (`jit`, `grad`, `vmap`) or for small batches it is one call of `fn`.
+    """
+    global _pool
+    n = arrays[0].shape[0]
+    t = usable_cores() if threads is None else threads
+    if t < 2 or n < PARALLEL_MIN or any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(arrays)):
+        return fn(*arrays)
+    m = -(-n // t)
+    pad = m * t - n
+    if pad:
+        arrays = tuple(jnp.concatenate([x, jnp.broadcast_to(x[-1:], (pad,) + x.shape[1:])]) for x in arrays)
+
+    def part(x, i):
+        return x[i * m:(i + 1) * m]
+
+    if _pool is None or _pool._max_workers < t:
+        import concurrent.futures
+
+        _pool = concurrent.futures.ThreadPoolExecutor(t, thread_name_prefix="jaxstrain")
+    futures = [_pool.submit(lambda i=i: jax.block_until_ready(fn(*(part(x, i) for x in arrays)))) for i in range(t)]
+    outs = [f.result() for f in futures]
+    return jax.tree.map(lambda *ys: jnp.concatenate(ys)[:n], *outs)

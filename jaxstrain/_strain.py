@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ._chunks import map_chunked
+from ._chunks import map_chunked, split_over_threads
 from ._field import StrainField, strain_from_F
 from ._linalg import safe_sqrt
 from ._paper import _cross, _dot, paper_F
@@ -280,8 +280,25 @@ def strain(
     check_st(st, "st", periodic_s=reference.periodic_s)
     if radius is not None:
         _check_broadcast(radius, st)
-    field = _strain(reference, deformed, st, method, radius, samples)
+    if method == "paper":
+        field = _paper_in_threads(reference, deformed, st, radius, samples)
+    else:
+        field = _strain(reference, deformed, st, method, radius, samples)
     return check_regular(reference, st, field, "reference")  # a collapsing deformed surface is J = 0
+
+
+def _paper_in_threads(reference, deformed, st, radius, samples):
+    """The paper evaluator on a large concrete batch as parts run from threads
+    (`split_over_threads`: its chunked program uses about one core)."""
+    st = jnp.asarray(st, dtype=jnp.result_type(float))
+    batch = st.shape[:-1]
+    flat = [st.reshape(-1, 2)]
+    if radius is not None:
+        flat.append(jnp.broadcast_to(jnp.asarray(radius, st.dtype), batch).reshape(-1))
+    field = split_over_threads(
+        lambda s, r=None: _strain(reference, deformed, s, "paper", r, samples), *flat
+    )
+    return jax.tree.map(lambda y: y.reshape(batch + y.shape[1:]), field)
 
 
 def sample_circle(
@@ -350,4 +367,10 @@ def strain_from_points(
     for name, fr in (("frame_ref", frame_ref), ("frame_def", frame_def)):
         if fr.shape != p.shape[:-1] + (3, 2):
             raise ValueError(f"{name} must have shape {p.shape[:-1] + (3, 2)}, got {fr.shape}")
-    return _strain_from_points(p, q, p_def, q_def, frame_ref, frame_def, method)
+    if method == "neighbors":
+        return _strain_from_points(p, q, p_def, q_def, frame_ref, frame_def, method)
+    batch, K = p.shape[:-1], q.shape[-2]
+    flat = (p.reshape(-1, 3), q.reshape(-1, K, 3), p_def.reshape(-1, 3), q_def.reshape(-1, K, 3),
+            frame_ref.reshape(-1, 3, 2), frame_def.reshape(-1, 3, 2))
+    field = split_over_threads(lambda *x: _strain_from_points(*x, method), *flat)
+    return jax.tree.map(lambda y: y.reshape(batch + y.shape[1:]), field)

@@ -76,3 +76,39 @@ def test_mesh_strain_in_chunks_equals_one_call(monkeypatch):
         np.testing.assert_allclose(getattr(parts, name), getattr(whole, name), rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(P1, E1, rtol=1e-5, atol=1e-7)
     np.testing.assert_allclose(P2, E2, rtol=1e-5, atol=1e-7)
+
+
+@pytest.mark.parametrize("threads", [2, 3])
+def test_split_over_threads_equals_one_call(threads, monkeypatch):
+    import jaxstrain._chunks as chunks
+
+    monkeypatch.setattr(chunks, "PARALLEL_MIN", 8)
+    rng = np.random.default_rng(threads)
+    x, y = jnp.asarray(rng.normal(size=(31, 3))), jnp.asarray(rng.normal(size=31))
+    got, want = chunks.split_over_threads(_fn, x, y, threads=threads), _fn(x, y)
+    for k in want:
+        assert got[k].shape == want[k].shape
+        np.testing.assert_allclose(got[k], want[k], rtol=1e-6)
+    # traced: one call (threads cannot run a trace)
+    traced = jax.jit(lambda x, y: chunks.split_over_threads(_fn, x, y, threads=threads)["sum"])(x, y)
+    np.testing.assert_allclose(traced, want["sum"], rtol=1e-6)
+
+
+def test_paper_strain_and_strain_from_points_in_threads_equal_one_call(monkeypatch):
+    import jaxstrain._chunks as chunks
+
+    ref = shapes.cylinder(1.0, 2.0)
+    dfm = shapes.skewed(shapes.cylinder(1.2, 1.8), 0.08, 0.05)
+    rng = np.random.default_rng(1)
+    st = jnp.asarray(np.stack([rng.uniform(0, 1, 45), rng.uniform(0.05, 0.95, 45)], -1).reshape(5, 9, 2))
+    whole = js.strain(ref, dfm, st, "paper", radius=0.02)
+    pts = js.sample_circle(ref, dfm, st, radius=0.02)
+    whole_pts = js.strain_from_points(*pts, method="paper")
+    monkeypatch.setattr(chunks, "PARALLEL_MIN", 4)
+    monkeypatch.setattr(chunks, "usable_cores", lambda: 2)
+    parts = js.strain(ref, dfm, st, "paper", radius=0.02)
+    parts_pts = js.strain_from_points(*pts, method="paper")
+    for name in ("F", "E1", "E2", "dir1_def", "frame_ref"):
+        assert getattr(parts, name).shape == getattr(whole, name).shape
+        np.testing.assert_allclose(getattr(parts, name), getattr(whole, name), rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(getattr(parts_pts, name), getattr(whole_pts, name), rtol=1e-5, atol=1e-6)
