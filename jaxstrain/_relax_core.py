@@ -79,6 +79,10 @@ STAGNATION_GAIN = 1e-3  # ... a 0.1% improvement of the best strain variation: c
 # STAGNATED (accepted, as the stagnation stop would) when the variation had improved on its
 # start by STAGNATION_GAIN, else DIVERGED.
 DIVERGENCE_FACTOR = 3.0
+# ... and above this absolute level (an RMS deviation of 1e-3 in E1, E2 from the neighbour means):
+# below it the variation is rounding noise of an already uniform strain (measured: a uniformly
+# stretched mesh tube, float64, starts at 7.5e-10 and reads 9.7e-9 one iteration later)
+DIVERGENCE_FLOOR = 1e-6
 RESULT_MESSAGES = {
     SUCCESS: "converged",
     MAX_ITERATIONS: "the maximum number of iterations was reached before the energy settled",
@@ -501,6 +505,7 @@ def advance(state: State, phi, f, loc, converged, finite, min_area, cg_steps, co
     blown = (
         (loc.variation > DIVERGENCE_FACTOR * state.best_variation)
         & (loc.variation > start)
+        & (loc.variation > DIVERGENCE_FLOOR)
         & ~converged
     )
     gained = state.best_variation < (1.0 - STAGNATION_GAIN) * start

@@ -230,3 +230,19 @@ def test_relax_warns_when_a_few_cells_hold_most_of_the_area():
     shares = surface_area_shares(r.ref_points, True)
     np.testing.assert_allclose(shares, 1 / 160, rtol=1e-4)  # an even grid
     assert UNEVEN_CELL_FACTOR / shares.size > 0.1  # the threshold sits far above an even share
+
+
+def test_rounding_noise_of_a_uniform_strain_is_not_divergence():
+    """A uniformly stretched mesh tube starts at variation ~1e-9 (float64) and reads ~1e-8 one
+    iteration later: that is rounding noise, not divergence (DIVERGENCE_FLOOR); it converges."""
+    import jax
+
+    from tests.mesh_fixtures import regular_cylinder, stretch
+
+    with jax.enable_x64(True):
+        V, F, uv = regular_cylinder(16, 7)
+        mesh = MeshSurface(stretch(V, 1.2, 0.9), F, uv=uv, periodic_s=True)
+        r = jaxstrain.relax(shapes.cylinder(1.0, 2.0), mesh.to_grid_surface((16, 7)), grid=(10, 7),
+                            tol=(1e-7, 1e-12), throw=False)
+        assert float(r.history.variation[0]) < 1e-8
+        assert r.result == 0, r.message
