@@ -19,6 +19,7 @@ METHODS = ("analytic", "neighbors", "paper")
 
 
 def _one_precision(sizes, precision, repeats, methods=METHODS):
+    import jaxstrain
     from jaxstrain._strain import _sample_jit, _strain, _strain_from_points
 
     dtype = np.float32 if precision == "float32" else np.float64
@@ -39,6 +40,13 @@ def _one_precision(sizes, precision, repeats, methods=METHODS):
             t = measure(_strain_from_points, *pts, method, repeats=repeats)
             rows.append(row(NAME, f"jaxstrain {method} on sample points (strain_from_points)", len(st), t,
                             target=TARGET.get((method, precision)), **kw))
+        if "paper" in methods:  # the public functions: input checks, and threads for large batches
+            t = measure(jaxstrain.strain_from_points, *pts, "paper", repeats=repeats)
+            rows.append(row(NAME, "jaxstrain.strain_from_points(..., 'paper') (public, threads)", len(st), t,
+                            target=TARGET.get(("paper", precision)), **kw))
+            t = measure(jaxstrain.strain, ref, dfm, st_dev, "paper", repeats=repeats)
+            rows.append(row(NAME, "jaxstrain.strain(..., 'paper') (public: checks, threads)", len(st), t,
+                            target=TARGET.get(("paper", precision)), **kw))
         t = measure(numpy_grid_strain, f, g, st, repeats=repeats)
         err = np.abs(numpy_grid_strain(f, g, st)["E1"]
                      - np.asarray(_strain(ref, dfm, st_dev, "neighbors", None, 8).E1)).max()
