@@ -34,19 +34,24 @@ def map_chunked(fn, *arrays, chunk: int | None = None):
     n = arrays[0].shape[0]
     if n <= 8 * chunk:
         return fn(*arrays)
-    m = -(-n // chunk)
-    pad = m * chunk - n
-
-    def split(x):
-        x = jnp.concatenate([x, jnp.broadcast_to(x[-1:], (pad,) + x.shape[1:])]) if pad else x
-        return x.reshape((m, chunk) + x.shape[1:])
-
-    out = lax.map(lambda xs: fn(*xs), tuple(split(x) for x in arrays))
+    m, padded = _pad_rows(arrays, chunk)
+    out = lax.map(lambda xs: fn(*xs), tuple(x.reshape((m, chunk) + x.shape[1:]) for x in padded))
     return jax.tree.map(lambda y: y.reshape((m * chunk,) + y.shape[2:])[:n], out)
 
 
+def _pad_rows(arrays, size: int):
+    """`(m, padded)`: the arrays' rows padded to `m * size` (the smallest whole number of
+    `size`-row parts) by repeating the last row, so the padding is valid input."""
+    n = arrays[0].shape[0]
+    m = -(-n // size)
+    pad = m * size - n
+    if not pad:
+        return m, tuple(arrays)
+    return m, tuple(jnp.concatenate([x, jnp.broadcast_to(x[-1:], (pad,) + x.shape[1:])]) for x in arrays)
+
+
 PARALLEL_MIN = 1 << 16  # rows: below this one call (threads do not pay off)
-_pool = None
+_pool, _pool_size = None, 0
 
 
 def usable_cores() -> int:
@@ -69,23 +74,20 @@ def split_over_threads(fn, *arrays, threads: int | None = None):
     `fn` runs on each from a thread pool, and the results are concatenated. Under a
     trace (`jit`, `grad`, `vmap`) or for small batches it is one call of `fn`.
     """
-    global _pool
+    global _pool, _pool_size
     n = arrays[0].shape[0]
     t = usable_cores() if threads is None else threads
     if t < 2 or n < PARALLEL_MIN or any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(arrays)):
         return fn(*arrays)
-    m = -(-n // t)
-    pad = m * t - n
-    if pad:
-        arrays = tuple(jnp.concatenate([x, jnp.broadcast_to(x[-1:], (pad,) + x.shape[1:])]) for x in arrays)
-
-    def part(x, i):
-        return x[i * m:(i + 1) * m]
-
-    if _pool is None or _pool._max_workers < t:
+    m, padded = _pad_rows(arrays, -(-n // t))  # m <= t parts of equal length
+    size = padded[0].shape[0] // m
+    if _pool is None or _pool_size < m:
         import concurrent.futures
 
-        _pool = concurrent.futures.ThreadPoolExecutor(t, thread_name_prefix="jaxstrain")
-    futures = [_pool.submit(lambda i=i: jax.block_until_ready(fn(*(part(x, i) for x in arrays)))) for i in range(t)]
+        _pool, _pool_size = concurrent.futures.ThreadPoolExecutor(m, thread_name_prefix="jaxstrain"), m
+    futures = [
+        _pool.submit(lambda i=i: jax.block_until_ready(fn(*(x[i * size:(i + 1) * size] for x in padded))))
+        for i in range(m)
+    ]
     outs = [f.result() for f in futures]
     return jax.tree.map(lambda *ys: jnp.concatenate(ys)[:n], *outs)

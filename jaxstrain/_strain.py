@@ -137,15 +137,16 @@ def _F_from_points(p, q, pt, qt, B, Bt, method):
     return paper_F(a, b, B, Bt)
 
 
-def _flat_chunked(fn, batch, *arrays, chunked: bool = True):
-    """`fn` over the leading `batch` shape of `arrays`, flattened and run in chunks (the paper
-    evaluator only: `analytic` and `neighbors` are compute bound, and in chunks they lose
-    XLA's multi-threading, measured 2x slower on 2 cores at 10^6 points)."""
-    if not chunked:
-        return fn(*arrays)
+def _over_flat_batch(run, fn, batch, *arrays):
+    """`run(fn, *flat)` with the leading `batch` shape of `arrays` flattened to one axis, and
+    that shape restored on the result; `run` is `map_chunked` or `split_over_threads`."""
     flat = [x.reshape((-1,) + x.shape[len(batch):]) for x in arrays]
-    out = map_chunked(fn, *flat)
-    return jax.tree.map(lambda y: y.reshape(batch + y.shape[1:]), out)
+    return jax.tree.map(lambda y: y.reshape(batch + y.shape[1:]), run(fn, *flat))
+
+
+def _batch_radius(radius, st):
+    """`(radius,)` broadcast to the batch shape of `st`, or `()` for the default radius."""
+    return () if radius is None else (jnp.broadcast_to(jnp.asarray(radius, st.dtype), st.shape[:-1]),)
 
 
 @eqx.filter_jit
@@ -155,15 +156,13 @@ def _strain(reference, deformed, st, method: str, radius, samples: int) -> Strai
         F, B, Bt = analytic_F(reference.jacobian(st), deformed.jacobian(st))
         return strain_from_F(F, B, Bt)
 
-    def fn(st, r):
+    def fn(st, r=None):
         p, q, pt, qt, B, Bt = _sample(reference, deformed, st, r, samples)
         return strain_from_F(_F_from_points(p, q, pt, qt, B, Bt, method), B, Bt)
 
-    batch, chunked = st.shape[:-1], method == "paper"
-    if radius is None:
-        return _flat_chunked(lambda st: fn(st, None), batch, st, chunked=chunked)
-    radius = jnp.broadcast_to(jnp.asarray(radius, st.dtype), batch)
-    return _flat_chunked(fn, batch, st, radius, chunked=chunked)
+    if method != "paper":  # compute bound: in chunks they lose XLA's threads (2x slower at 1e6)
+        return fn(st, radius)
+    return _over_flat_batch(map_chunked, fn, st.shape[:-1], st, *_batch_radius(radius, st))
 
 
 @eqx.filter_jit
@@ -171,7 +170,9 @@ def _strain_from_points(p, q, pt, qt, B, Bt, method):
     def fn(p, q, pt, qt, B, Bt):
         return strain_from_F(_F_from_points(p, q, pt, qt, B, Bt, method), B, Bt)
 
-    return _flat_chunked(fn, p.shape[:-1], p, q, pt, qt, B, Bt, chunked=method == "paper")
+    if method != "paper":  # as in `_strain`
+        return fn(p, q, pt, qt, B, Bt)
+    return _over_flat_batch(map_chunked, fn, p.shape[:-1], p, q, pt, qt, B, Bt)
 
 
 def _check_pair(reference, deformed):
@@ -291,14 +292,11 @@ def _paper_in_threads(reference, deformed, st, radius, samples):
     """The paper evaluator on a large concrete batch as parts run from threads
     (`split_over_threads`: its chunked program uses about one core)."""
     st = jnp.asarray(st, dtype=jnp.result_type(float))
-    batch = st.shape[:-1]
-    flat = [st.reshape(-1, 2)]
-    if radius is not None:
-        flat.append(jnp.broadcast_to(jnp.asarray(radius, st.dtype), batch).reshape(-1))
-    field = split_over_threads(
-        lambda s, r=None: _strain(reference, deformed, s, "paper", r, samples), *flat
+    return _over_flat_batch(
+        split_over_threads,
+        lambda s, r=None: _strain(reference, deformed, s, "paper", r, samples),
+        st.shape[:-1], st, *_batch_radius(radius, st),
     )
-    return jax.tree.map(lambda y: y.reshape(batch + y.shape[1:]), field)
 
 
 def sample_circle(
@@ -369,8 +367,7 @@ def strain_from_points(
             raise ValueError(f"{name} must have shape {p.shape[:-1] + (3, 2)}, got {fr.shape}")
     if method == "neighbors":
         return _strain_from_points(p, q, p_def, q_def, frame_ref, frame_def, method)
-    batch, K = p.shape[:-1], q.shape[-2]
-    flat = (p.reshape(-1, 3), q.reshape(-1, K, 3), p_def.reshape(-1, 3), q_def.reshape(-1, K, 3),
-            frame_ref.reshape(-1, 3, 2), frame_def.reshape(-1, 3, 2))
-    field = split_over_threads(lambda *x: _strain_from_points(*x, method), *flat)
-    return jax.tree.map(lambda y: y.reshape(batch + y.shape[1:]), field)
+    return _over_flat_batch(
+        split_over_threads, lambda *x: _strain_from_points(*x, method), p.shape[:-1],
+        p, q, p_def, q_def, frame_ref, frame_def,
+    )
