@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-from functools import partial
-
 import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from ._linalg import safe_atan2, safe_sqrt
+from ._linalg import half_angle, safe_sqrt
 
 
 class StrainField(eqx.Module):
@@ -111,28 +109,29 @@ def strain_from_F(
     half = 0.5 * (g00 - g11)
     r = safe_sqrt(half * half + g01 * g01)
     E1, E2 = mean + r, mean - r
-    theta = 0.5 * safe_atan2(g01, half)
-    c, s = jnp.cos(theta), jnp.sin(theta)
+    c, s = half_angle(g01, half)  # (cos, sin) of the angle of dir1 from e1
 
-    def push(frame, x, y):
-        return [frame[..., i, 0] * x + frame[..., i, 1] * y for i in range(3)]
+    # 3-vectors as broadcasts of (..., 3) columns, not stacks of components: on XLA CPU an
+    # interleaving stack is a slow loop of its own (measured: 50 -> 30-40 ms at 10^6 points)
+    e1, e2 = frame_ref[..., :, 0], frame_ref[..., :, 1]
+    f1, f2 = frame_def[..., :, 0], frame_def[..., :, 1]
 
-    def unit(v):
-        n = safe_sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    def image(x, y):  # the unit vector along frame_def @ (x, y): |frame_def @ v| = |v|
+        n = safe_sqrt(x * x + y * y)
         n = jnp.where(n > 0, n, 1.0)
-        return jnp.stack([x / n for x in v], axis=-1)
+        return f1 * (x / n)[..., None] + f2 * (y / n)[..., None]
 
-    stack = partial(jnp.stack, axis=-1)
+    c3, s3 = c[..., None], s[..., None]
     return StrainField(
         F=F,
-        green=jnp.stack([stack([g00, g01]), stack([g01, g11])], axis=-2),
-        stretches=stack([safe_sqrt(1.0 + 2.0 * E1), safe_sqrt(1.0 + 2.0 * E2)]),
+        green=jnp.stack([g00, g01, g01, g11], axis=-1).reshape(F.shape),
+        stretches=jnp.stack([safe_sqrt(1.0 + 2.0 * E1), safe_sqrt(1.0 + 2.0 * E2)], axis=-1),
         E1=E1,
         E2=E2,
-        dir1=stack(push(frame_ref, c, s)),
-        dir2=stack(push(frame_ref, -s, c)),
-        dir1_def=unit(push(frame_def, f00 * c + f01 * s, f10 * c + f11 * s)),
-        dir2_def=unit(push(frame_def, f01 * c - f00 * s, f11 * c - f10 * s)),
+        dir1=e1 * c3 + e2 * s3,
+        dir2=e2 * c3 - e1 * s3,
+        dir1_def=image(f00 * c + f01 * s, f10 * c + f11 * s),
+        dir2_def=image(f01 * c - f00 * s, f11 * c - f10 * s),
         energy=g00 * g00 + 2.0 * g01 * g01 + g11 * g11,
         J=f00 * f11 - f01 * f10,
         frame_ref=frame_ref,

@@ -34,6 +34,25 @@ def safe_atan2(y, x):
     return jnp.where(zero, 0.0, jnp.arctan2(jnp.where(zero, 0.0, y), jnp.where(zero, 1.0, x)))
 
 
+def half_angle(y, x):
+    """`(cos t, sin t)` with `t = atan2(y, x) / 2` in [-pi/2, pi/2], without trigonometry.
+
+    The unit vector along `(r + x, y)` (`r = |(x, y)|`), or along
+    `(|y|, sign(y) (r - x))` for `x < 0` (the same direction, without the
+    cancellation): two square roots instead of `atan2`, `cos` and `sin`, which on
+    XLA CPU are scalar library calls (measured: they were 90% of the time of
+    `strain_from_F` at 10^6 points). `(1, 0)` at `(0, 0)`, with finite gradients.
+    """
+    r = safe_sqrt(x * x + y * y)
+    right = x >= 0
+    u = jnp.where(right, r + x, jnp.abs(y))
+    v = jnp.where(right, y, jnp.where(y >= 0, r - x, x - r))
+    n = safe_sqrt(u * u + v * v)
+    nz = n > 0
+    inv = 1.0 / jnp.where(nz, n, 1.0)
+    return jnp.where(nz, u * inv, 1.0), jnp.where(nz, v * inv, 0.0)
+
+
 def det2(A):
     """Determinant of (..., 2, 2)."""
     return A[..., 0, 0] * A[..., 1, 1] - A[..., 0, 1] * A[..., 1, 0]
@@ -104,8 +123,7 @@ def sym_eig2(M):
     mean = 0.5 * (a + c)
     half = 0.5 * (a - c)
     r = safe_sqrt(half * half + b * b)
-    theta = 0.5 * safe_atan2(b, half)
-    v1 = jnp.stack([jnp.cos(theta), jnp.sin(theta)], axis=-1)
+    v1 = jnp.stack(half_angle(b, half), axis=-1)
     return mean + r, mean - r, v1
 
 

@@ -10,7 +10,7 @@ from jaxtyping import Array, Float, Int
 
 from ._chunks import map_chunked
 from ._field import StrainField, strain_from_F
-from ._linalg import normalize, safe_atan2, safe_sqrt
+from ._linalg import half_angle, normalize, safe_sqrt
 
 
 def _face_frames(V, F):
@@ -137,8 +137,7 @@ def _mesh_strain_faces(V_ref, V_def, F):
     # precise); selecting only these under `jit` skips the frames entirely.
     E00, E01, E11 = _edge_green(V_ref, V_def, F)
     E1, E2, half = _principal(E00, E01, E11)
-    theta = 0.5 * safe_atan2(E01, half)
-    c, s = jnp.cos(theta), jnp.sin(theta)
+    c, s = half_angle(E01, half)
     dir1 = jnp.stack([e1[i] * c + e2[i] * s for i in range(3)], -1)
     dir2 = jnp.stack([e2[i] * c - e1[i] * s for i in range(3)], -1)
     green = jnp.stack([jnp.stack([E00, E01], -1), jnp.stack([E01, E11], -1)], -2)
