@@ -54,6 +54,25 @@ PARALLEL_MIN = 1 << 16  # rows: below this one call (threads do not pay off)
 _pool, _pool_size = None, 0
 
 
+def _forget_pool():  # a forked child has the pool object but not its threads
+    global _pool, _pool_size
+    _pool, _pool_size = None, 0
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_pool)
+
+
+def thread_pool(size: int):
+    """The library's thread pool, grown to at least `size` threads (created on first use)."""
+    global _pool, _pool_size
+    if _pool is None or _pool_size < size:
+        import concurrent.futures
+
+        _pool, _pool_size = concurrent.futures.ThreadPoolExecutor(size, thread_name_prefix="jaxstrain"), size
+    return _pool
+
+
 def usable_cores() -> int:
     """CPU cores this process may run on."""
     try:
@@ -74,19 +93,15 @@ def split_over_threads(fn, *arrays, threads: int | None = None):
     `fn` runs on each from a thread pool, and the results are concatenated. Under a
     trace (`jit`, `grad`, `vmap`) or for small batches it is one call of `fn`.
     """
-    global _pool, _pool_size
     n = arrays[0].shape[0]
     t = usable_cores() if threads is None else threads
     if t < 2 or n < PARALLEL_MIN or any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(arrays)):
         return fn(*arrays)
     m, padded = _pad_rows(arrays, -(-n // t))  # m <= t parts of equal length
     size = padded[0].shape[0] // m
-    if _pool is None or _pool_size < m:
-        import concurrent.futures
-
-        _pool, _pool_size = concurrent.futures.ThreadPoolExecutor(m, thread_name_prefix="jaxstrain"), m
+    pool = thread_pool(m)
     futures = [
-        _pool.submit(lambda i=i: jax.block_until_ready(fn(*(x[i * size:(i + 1) * size] for x in padded))))
+        pool.submit(lambda i=i: jax.block_until_ready(fn(*(x[i * size:(i + 1) * size] for x in padded))))
         for i in range(m)
     ]
     outs = [f.result() for f in futures]

@@ -14,6 +14,8 @@ from ._chunks import map_chunked, split_over_threads
 from ._field import StrainField, strain_from_F
 from ._linalg import safe_sqrt
 from ._paper import _cross, _dot, paper_F
+from ._paper_kernel import available as _kernel_available
+from ._paper_kernel import host_paper_F
 from ._surface import AbstractSurface, check_regular, check_st
 
 Method = Literal["analytic", "neighbors", "paper"]
@@ -281,11 +283,29 @@ def strain(
     check_st(st, "st", periodic_s=reference.periodic_s)
     if radius is not None:
         _check_broadcast(radius, st)
-    if method == "paper":
-        field = _paper_in_threads(reference, deformed, st, radius, samples)
-    else:
+    if method != "paper":
         field = _strain(reference, deformed, st, method, radius, samples)
+    elif _use_kernel(reference, deformed, st, radius):
+        st = jnp.asarray(st, dtype=jnp.result_type(float))
+        field = _paper_by_kernel(*_sample_jit(reference, deformed, st, radius, samples))
+    else:
+        field = _paper_in_threads(reference, deformed, st, radius, samples)
     return check_regular(reference, st, field, "reference")  # a collapsing deformed surface is J = 0
+
+
+def _use_kernel(*args) -> bool:
+    """The compiled paper loop (`_paper_kernel`) serves concrete inputs; under a trace the JAX
+    formulation runs (differentiable, traceable)."""
+    return _kernel_available() and not any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(args))
+
+
+_strain_from_F_jit = jax.jit(strain_from_F)
+
+
+def _paper_by_kernel(p, q, pt, qt, B, Bt) -> StrainField:
+    """The paper evaluator's `F` from the compiled loop, the field from `strain_from_F`."""
+    F = host_paper_F(*(np.asarray(x) for x in (p, q, pt, qt, B, Bt)))
+    return _strain_from_F_jit(jnp.asarray(F), B, Bt)
 
 
 def _paper_in_threads(reference, deformed, st, radius, samples):
@@ -367,6 +387,8 @@ def strain_from_points(
             raise ValueError(f"{name} must have shape {p.shape[:-1] + (3, 2)}, got {fr.shape}")
     if method == "neighbors":
         return _strain_from_points(p, q, p_def, q_def, frame_ref, frame_def, method)
+    if _use_kernel(p, q, p_def, q_def, frame_ref, frame_def):
+        return _paper_by_kernel(p, q, p_def, q_def, frame_ref, frame_def)
     return _over_flat_batch(
         split_over_threads, lambda *x: _strain_from_points(*x, method), p.shape[:-1],
         p, q, p_def, q_def, frame_ref, frame_def,
