@@ -11,7 +11,7 @@ from benchmarks.numpy_strain import numpy_grid_strain
 from benchmarks.problems import grid_points, grid_surfaces
 
 NAME = "grid_strain"
-TARGET = {("paper", "float32"): 5e6}  # points/s, issue 2
+TARGET = {("paper", "float32"): 5e6}  # points/s, issue 2: the evaluator on given sample points
 FULL = (1_000, 10_000, 100_000, 1_000_000)
 QUICK = (1_000, 10_000)
 TINY = (100,)
@@ -20,6 +20,7 @@ METHODS = ("analytic", "neighbors", "paper")
 
 def _one_precision(sizes, precision, repeats, methods=METHODS):
     import jaxstrain
+    from jaxstrain import _paper_kernel
     from jaxstrain._strain import _sample_jit, _strain, _strain_from_points
 
     dtype = np.float32 if precision == "float32" else np.float64
@@ -29,24 +30,29 @@ def _one_precision(sizes, precision, repeats, methods=METHODS):
         st = grid_points(n, dtype)
         st_dev = jnp.asarray(st)
         kw = {"unit": "points/s", "precision": precision}
-        for method in methods:
-            t = measure(_strain, ref, dfm, st_dev, method, None, 8, repeats=repeats)
-            rows.append(row(NAME, f"jaxstrain {method} (jit)", len(st), t,
-                            target=TARGET.get((method, precision)), **kw))
-        # the evaluators alone, on precomputed sample points (2 x 9 surface points per grid
-        # point); `neighbors` here is the cost of reading the points and writing the field
+        for method in methods:  # one jitted program each; `paper` here is its JAX formulation
+            case = f"jaxstrain {method} (jit)" if method != "paper" else "jaxstrain paper, JAX formulation (jit, as under a trace)"
+            rows.append(row(NAME, case, len(st), measure(_strain, ref, dfm, st_dev, method, None, 8, repeats=repeats), **kw))
+        # the sampling alone: 2 x 9 surface points (and 2 Jacobians) per grid point
+        t = measure(_sample_jit, ref, dfm, st_dev, None, 8, repeats=repeats)
+        rows.append(row(NAME, "sampling alone (sample_circle's program, 2 x 9 surface points)", len(st), t, **kw))
+        # the evaluators alone, on precomputed sample points; `neighbors` here is the cost of
+        # reading the points and writing the field
         pts = jax.block_until_ready(_sample_jit(ref, dfm, st_dev, None, 8))
         for method in [m for m in methods if m != "analytic"]:
-            t = measure(_strain_from_points, *pts, method, repeats=repeats)
-            rows.append(row(NAME, f"jaxstrain {method} on sample points (strain_from_points)", len(st), t,
-                            target=TARGET.get((method, precision)), **kw))
-        if "paper" in methods:  # the public functions: input checks, and threads for large batches
+            case = f"jaxstrain {method} on sample points (strain_from_points)" if method != "paper" else (
+                "jaxstrain paper, JAX formulation, on sample points (jit)")
+            rows.append(row(NAME, case, len(st), measure(_strain_from_points, *pts, method, repeats=repeats), **kw))
+        if "paper" in methods and _paper_kernel.available():  # the public functions: the compiled loop
+            host = [np.asarray(x) for x in pts]
+            t = measure(_paper_kernel.host_paper_F, *host, repeats=repeats)
+            rows.append(row(NAME, "paper compiled loop alone, F only (NumPy in and out)", len(st), t, **kw))
             t = measure(jaxstrain.strain_from_points, *pts, "paper", repeats=repeats)
-            rows.append(row(NAME, "jaxstrain.strain_from_points(..., 'paper') (public, threads)", len(st), t,
-                            target=TARGET.get(("paper", precision)), **kw))
+            rows.append(row(NAME, "jaxstrain.strain_from_points(..., 'paper') (public: compiled loop + field)",
+                            len(st), t, target=TARGET.get(("paper", precision)), **kw))
             t = measure(jaxstrain.strain, ref, dfm, st_dev, "paper", repeats=repeats)
-            rows.append(row(NAME, "jaxstrain.strain(..., 'paper') (public: checks, threads)", len(st), t,
-                            target=TARGET.get(("paper", precision)), **kw))
+            rows.append(row(NAME, "jaxstrain.strain(..., 'paper') (public: checks, sampling, compiled loop)",
+                            len(st), t, **kw))
         t = measure(numpy_grid_strain, f, g, st, repeats=repeats)
         err = np.abs(numpy_grid_strain(f, g, st)["E1"]
                      - np.asarray(_strain(ref, dfm, st_dev, "neighbors", None, 8).E1)).max()

@@ -153,7 +153,8 @@ def test_two_valve_strip_self_map_stops_with_the_least_variation_map():
     (diverged or a fold) and returns the map with the least variation, not the blown-up one."""
     (ref, _), _ = heart_surfaces("two-valve")
     dfm = _self_skewed(ref)
-    r = jaxstrain.relax(ref, dfm, grid=GRID, throw=False)
+    with pytest.warns(UserWarning, match="very uneven"):  # the warning that predicts this
+        r = jaxstrain.relax(ref, dfm, grid=GRID, throw=False)
     assert r.result in (DIVERGED, STALLED) and not r.converged
     v = np.asarray(r.history.variation)
     assert v.max() > 2 * v[0]  # it did rise
