@@ -32,7 +32,8 @@ from ._paper import NEWTON, REALIGNMENTS
 
 _HAS_NUMBA = importlib.util.find_spec("numba") is not None  # a dependency; the fallback is documented
 
-PARALLEL_MIN = 1 << 14  # rows: below this one thread (measured: a thread hand-off costs ~50 us)
+PARALLEL_MIN = 2048  # rows per thread at least (measured, 2 cores: 10^4 rows 2.55 -> 1.53 ms on two;
+#                     1024 rows on two threads 0.13 ms slower than on one)
 
 
 def available() -> bool:
