@@ -1,14 +1,15 @@
 """The paper evaluator (`_paper.paper_F`) as one compiled CPU loop (numba), for speed.
 
-XLA CPU runs `paper_F` as hundreds of separate loops over a batch (one per
-unfused group of its ~4000 scalar operations a point), and the launches and
-the in-cache traffic of those loops, not the arithmetic, set its speed
-(measured: 1.3-1.9 M points/s on 2 cores). Here the same arithmetic, in the
-same order and the input's precision (so the two agree to rounding; tested),
-runs on blocks of `LANES` points in a per-thread scratch array: every step is
-one loop over the block's points that LLVM vectorises, and the block stays in
-L1 cache. Large batches are split over the usable cores (numba releases the
-GIL).
+XLA CPU runs `paper_F` as hundreds of separate loops over a batch (measured: ~620
+loop fusions per chunk of points, one per unfused group of its thousands of scalar
+operations a point), and the launches and the in-cache traffic of those loops, not
+the arithmetic, set its speed (1.3-1.9 M points/s on 2 cores). Here the same
+arithmetic in the input's precision (one difference of order: the normalisation
+against under/overflow is applied to the moments and sums instead of the edges),
+so the two agree to rounding (tested), runs on blocks of `LANES` points in a
+per-thread scratch array: every step is one loop over the block's points that
+LLVM vectorises, and the block stays in cache. Large batches are split over the
+usable cores (numba releases the GIL).
 
 The loops are in `_paper_loops` (numba, imported and compiled on first use; cached on
 disk after). It serves concrete arrays only (`host_paper_F`: NumPy in, NumPy out): under a

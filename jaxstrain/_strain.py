@@ -253,7 +253,11 @@ def strain(
           circle of `radius` around each point, mapped through the
           parameterisation; error `O(radius^2)`;
         - `"paper"`: the paper's iterated Kabsch alignment and symmetric fit
-          (Eq. 6–9) on the same samples; error `O(radius^2)`.
+          (Eq. 6–9) on the same samples; error `O(radius^2)`. On concrete
+          inputs its `F` comes from a compiled CPU loop (numba, all cores);
+          under `jit`/`grad`/`vmap` from the JAX formulation (the same values
+          to rounding; differentiable). `JAXSTRAIN_PAPER_KERNEL=jax` in the
+          environment uses the JAX formulation everywhere.
     - `radius`: circle radius in the surface's 3D units (`neighbors`, `paper`):
       a number or an array broadcasting to `st.shape[:-1]`; may be traced
       (then checked with `equinox.error_if`); default 1% of the local length
@@ -370,7 +374,8 @@ def strain_from_points(
     `F` maps reference to deformed; `E1 >= E2`.
 
     **Returns:** a `StrainField` of batch shape `p.shape[:-1]`. Traceable and
-    differentiable (no input checks beyond shapes).
+    differentiable (no input checks beyond shapes); `"paper"` on concrete inputs
+    runs the compiled loop, as in `strain`.
     """
     if method not in ("neighbors", "paper"):
         raise ValueError(f"method must be 'neighbors' or 'paper', got {method!r}")
