@@ -289,18 +289,21 @@ def strain(
         _check_broadcast(radius, st)
     if method != "paper":
         field = _strain(reference, deformed, st, method, radius, samples)
-    elif _use_kernel(reference, deformed, st, radius):
+    elif _kernel_available():
         st = jnp.asarray(st, dtype=jnp.result_type(float))
-        field = _paper_by_kernel(*_sample_jit(reference, deformed, st, radius, samples))
+        # traced values may hide in a surface's function (a shape parameter it closes over):
+        # the sample points tell whether this runs under a trace
+        pts = _sample_jit(reference, deformed, st, radius, samples)
+        field = _paper_by_kernel(*pts) if _use_kernel(*pts) else _strain_from_points(*pts, "paper")
     else:
         field = _paper_in_threads(reference, deformed, st, radius, samples)
     return check_regular(reference, st, field, "reference")  # a collapsing deformed surface is J = 0
 
 
-def _use_kernel(*args) -> bool:
-    """The compiled paper loop (`_paper_kernel`) serves concrete inputs; under a trace the JAX
-    formulation runs (differentiable, traceable)."""
-    return _kernel_available() and not any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(args))
+def _use_kernel(*arrays) -> bool:
+    """The compiled paper loop (`_paper_kernel`) serves concrete arrays; under a trace (any
+    of `arrays` traced) the JAX formulation runs (differentiable, traceable)."""
+    return _kernel_available() and not any(isinstance(x, jax.core.Tracer) for x in arrays)
 
 
 _strain_from_F_jit = jax.jit(strain_from_F)

@@ -124,3 +124,18 @@ def test_traced_calls_use_jax_and_differentiate(cylinder_pair, monkeypatch):
     assert np.all(np.isfinite(g))
     monkeypatch.undo()
     np.testing.assert_allclose(jitted, js.strain(ref, dfm, st, "paper").E1, atol=2e-5)
+
+
+def test_surface_closing_over_a_traced_parameter_uses_jax():
+    """A shape parameter traced inside a surface's function (not a leaf of the surface) is
+    found from the sample points: jit and grad run the JAX formulation."""
+    st = jnp.array([[0.3, 0.4], [0.6, 0.5], [0.1, 0.8]])
+
+    def energy(R):
+        return jnp.sum(js.strain(shapes.cylinder(1.0, 2.0), shapes.cylinder(R, 2.0), st, "paper").energy)
+
+    eager = energy(1.3)  # concrete: the compiled loop
+    np.testing.assert_allclose(jax.jit(energy)(1.3), eager, rtol=1e-5)
+    g = jax.grad(energy)(1.3)
+    E = (1.3**2 - 1) / 2  # circumferential strain; d(3 E^2)/dR = 6 E R
+    np.testing.assert_allclose(g, 6 * E * 1.3, rtol=1e-3)

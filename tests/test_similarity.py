@@ -7,6 +7,7 @@ import pytest
 import jaxstrain
 from jaxstrain import GridSurface, shapes
 from jaxstrain._grid import parameter_grid
+from jaxstrain._relax_core import DIVERGED, NONFINITE, STALLED
 from jaxstrain._similarity import area_weights, as_grid_surfaces
 
 # one small configuration for the batched tests, so they share one compiled program
@@ -241,6 +242,9 @@ def test_pair_value_does_not_depend_on_its_batch():
     assert info1["result"][0, 1] == 0 and info16["result"][0, 1] == 0
     np.testing.assert_allclose(D16[:2, :2], D1, rtol=1e-3)
     off = ~np.eye(5, dtype=bool)
-    assert np.all(info16["result"][off] <= 1)  # no stall, nothing non-finite
+    # no stall, nothing non-finite, no divergence (converged, stagnated or out of iterations:
+    # which of those a pair ends in moves with rounding, e.g. pair (4, 1) converged before the
+    # trigonometry-free principal directions and stagnates since, at 0.0117 instead of 0.0116)
+    assert not np.isin(info16["result"][off], [STALLED, NONFINITE, DIVERGED]).any(), info16["result"]
     # the distance grows with the difference in bend (row 0: 16 against 10, 7, 5, 4)
     assert np.all(np.diff(D16[0, 1:]) > 0), D16[0]
