@@ -146,35 +146,29 @@ def _over_flat_batch(run, fn, batch, *arrays):
     return jax.tree.map(lambda y: y.reshape(batch + y.shape[1:]), run(fn, *flat))
 
 
-def _batch_radius(radius, st):
-    """`(radius,)` broadcast to the batch shape of `st`, or `()` for the default radius."""
-    return () if radius is None else (jnp.broadcast_to(jnp.asarray(radius, st.dtype), st.shape[:-1]),)
+def _field_from_points(p, q, pt, qt, B, Bt, method):
+    """The JAX evaluators' field from sample points; the paper evaluator's formulation, hundreds
+    of XLA loops a batch, runs in cache-sized chunks (`map_chunked`)."""
+
+    def fn(p, q, pt, qt, B, Bt):
+        return strain_from_F(_F_from_points(p, q, pt, qt, B, Bt, method), B, Bt)
+
+    if method != "paper":  # compute bound: in chunks it loses XLA's threads (2x slower at 1e6)
+        return fn(p, q, pt, qt, B, Bt)
+    return _over_flat_batch(map_chunked, fn, p.shape[:-1], p, q, pt, qt, B, Bt)
+
+
+_strain_from_points = eqx.filter_jit(_field_from_points)
 
 
 @eqx.filter_jit
 def _strain(reference, deformed, st, method: str, radius, samples: int) -> StrainField:
+    """One program: the evaluator at `st` in its JAX formulation (what runs under a trace)."""
     st = jnp.asarray(st, dtype=jnp.result_type(float))
     if method == "analytic":
         F, B, Bt = analytic_F(reference.jacobian(st), deformed.jacobian(st))
         return strain_from_F(F, B, Bt)
-
-    def fn(st, r=None):
-        p, q, pt, qt, B, Bt = _sample(reference, deformed, st, r, samples)
-        return strain_from_F(_F_from_points(p, q, pt, qt, B, Bt, method), B, Bt)
-
-    if method != "paper":  # compute bound: in chunks they lose XLA's threads (2x slower at 1e6)
-        return fn(st, radius)
-    return _over_flat_batch(map_chunked, fn, st.shape[:-1], st, *_batch_radius(radius, st))
-
-
-@eqx.filter_jit
-def _strain_from_points(p, q, pt, qt, B, Bt, method):
-    def fn(p, q, pt, qt, B, Bt):
-        return strain_from_F(_F_from_points(p, q, pt, qt, B, Bt, method), B, Bt)
-
-    if method != "paper":  # as in `_strain`
-        return fn(p, q, pt, qt, B, Bt)
-    return _over_flat_batch(map_chunked, fn, p.shape[:-1], p, q, pt, qt, B, Bt)
+    return _field_from_points(*_sample(reference, deformed, st, radius, samples), method)
 
 
 def _check_pair(reference, deformed):
@@ -289,41 +283,30 @@ def strain(
         _check_broadcast(radius, st)
     if method != "paper":
         field = _strain(reference, deformed, st, method, radius, samples)
-    elif _kernel_available():
+    else:  # sampled first: traced values may hide in a surface's function (a shape parameter
+        # it closes over), and the sample points tell whether this runs under a trace
         st = jnp.asarray(st, dtype=jnp.result_type(float))
-        # traced values may hide in a surface's function (a shape parameter it closes over):
-        # the sample points tell whether this runs under a trace
-        pts = _sample_jit(reference, deformed, st, radius, samples)
-        field = _paper_by_kernel(*pts) if _use_kernel(*pts) else _strain_from_points(*pts, "paper")
-    else:
-        field = _paper_in_threads(reference, deformed, st, radius, samples)
+        field = _paper_field(*_sample_jit(reference, deformed, st, radius, samples))
     return check_regular(reference, st, field, "reference")  # a collapsing deformed surface is J = 0
-
-
-def _use_kernel(*arrays) -> bool:
-    """The compiled paper loop (`_paper_kernel`) serves concrete arrays; under a trace (any
-    of `arrays` traced) the JAX formulation runs (differentiable, traceable)."""
-    return _kernel_available() and not any(isinstance(x, jax.core.Tracer) for x in arrays)
 
 
 _strain_from_F_jit = jax.jit(strain_from_F)
 
 
-def _paper_by_kernel(p, q, pt, qt, B, Bt) -> StrainField:
-    """The paper evaluator's `F` from the compiled loop, the field from `strain_from_F`."""
-    F = host_paper_F(*(np.asarray(x) for x in (p, q, pt, qt, B, Bt)))
-    return _strain_from_F_jit(jnp.asarray(F), B, Bt)
+def _paper_field(p, q, pt, qt, B, Bt) -> StrainField:
+    """The paper evaluator's field from sample points (`strain` and `strain_from_points`).
 
-
-def _paper_in_threads(reference, deformed, st, radius, samples):
-    """The paper evaluator on a large concrete batch as parts run from threads
-    (`split_over_threads`: its chunked program uses about one core)."""
-    st = jnp.asarray(st, dtype=jnp.result_type(float))
-    return _over_flat_batch(
-        split_over_threads,
-        lambda s, r=None: _strain(reference, deformed, s, "paper", r, samples),
-        st.shape[:-1], st, *_batch_radius(radius, st),
-    )
+    Concrete points: `F` from the compiled loop (`_paper_kernel`, all cores), the field
+    from `strain_from_F`. Under a trace (any point array traced), without numba or with
+    `JAXSTRAIN_PAPER_KERNEL=jax`: the JAX formulation, differentiable; a large concrete
+    batch then runs as parts from threads (`split_over_threads`: its chunked program uses
+    about one core).
+    """
+    arrays = (p, q, pt, qt, B, Bt)
+    if _kernel_available() and not any(isinstance(x, jax.core.Tracer) for x in arrays):
+        F = host_paper_F(*(np.asarray(x) for x in arrays))
+        return _strain_from_F_jit(jnp.asarray(F), B, Bt)
+    return _over_flat_batch(split_over_threads, lambda *x: _strain_from_points(*x, "paper"), p.shape[:-1], *arrays)
 
 
 def sample_circle(
@@ -395,9 +378,4 @@ def strain_from_points(
             raise ValueError(f"{name} must have shape {p.shape[:-1] + (3, 2)}, got {fr.shape}")
     if method == "neighbors":
         return _strain_from_points(p, q, p_def, q_def, frame_ref, frame_def, method)
-    if _use_kernel(p, q, p_def, q_def, frame_ref, frame_def):
-        return _paper_by_kernel(p, q, p_def, q_def, frame_ref, frame_def)
-    return _over_flat_batch(
-        split_over_threads, lambda *x: _strain_from_points(*x, method), p.shape[:-1],
-        p, q, p_def, q_def, frame_ref, frame_def,
-    )
+    return _paper_field(p, q, p_def, q_def, frame_ref, frame_def)

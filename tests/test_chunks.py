@@ -97,6 +97,7 @@ def test_split_over_threads_equals_one_call(threads, monkeypatch):
 def test_paper_strain_and_strain_from_points_in_threads_equal_one_call(monkeypatch):
     import jaxstrain._chunks as chunks
 
+    monkeypatch.setenv("JAXSTRAIN_PAPER_KERNEL", "jax")  # the JAX formulation is what splits
     ref = shapes.cylinder(1.0, 2.0)
     dfm = shapes.skewed(shapes.cylinder(1.2, 1.8), 0.08, 0.05)
     rng = np.random.default_rng(1)
