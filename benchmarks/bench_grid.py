@@ -20,8 +20,8 @@ METHODS = ("analytic", "neighbors", "paper")
 
 def _one_precision(sizes, precision, repeats, methods=METHODS):
     import jaxstrain
-    from jaxstrain import _paper_kernel
-    from jaxstrain._strain import _sample_jit, _strain, _strain_from_points
+    from jaxstrain._strain import _paper_kernel as _paper_kernel
+    from jaxstrain._strain._evaluate import _sample_jit, _strain, _strain_from_points
 
     dtype = np.float32 if precision == "float32" else np.float64
     (ref, dfm), (f, g) = grid_surfaces()

@@ -44,7 +44,7 @@ def run(mode: str = "full", repeats: int = 7) -> list[dict]:
     import matplotlib.tri as mtri
 
     import jaxstrain
-    from jaxstrain._locate import locate_points
+    from jaxstrain._mesh._locate import locate_points
 
     faces = {"full": FACES_FULL, "quick": FACES_QUICK, "tiny": (200,)}[mode]
     nq = QUERIES[mode]

@@ -19,7 +19,7 @@ TINY = (200,)
 
 def _one_precision(sizes, precision, repeats):
     import jaxstrain
-    from jaxstrain._mesh_strain import _mesh_principal, _mesh_strain
+    from jaxstrain._strain._mesh_strain import _mesh_principal, _mesh_strain
 
     dtype = np.float32 if precision == "float32" else np.float64
     rows = []

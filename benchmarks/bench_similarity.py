@@ -41,7 +41,7 @@ def tube_family(n: int, seed: int):
 
 def run(mode: str = "full", repeats: int = 3) -> list[dict]:
     import jaxstrain
-    from jaxstrain._similarity import DEFAULT_GRID, as_grid_surfaces
+    from jaxstrain._similarity._pairs import DEFAULT_GRID, as_grid_surfaces
 
     n_ref, n_tgt = PAIRS[mode]
     A = as_grid_surfaces(tube_family(n_ref, 0), DEFAULT_GRID)

@@ -1,6 +1,6 @@
 """A vectorised NumPy + SciPy implementation of the relaxation iteration, the baseline for `jaxstrain.relax`.
 
-The same iteration as ALGORITHM.md §3 and `jaxstrain/_relax_core.py`, written the
+The same iteration as the algorithm notes (docs, Sec. 3) and `jaxstrain/_relax/_core.py`, written the
 way a NumPy user would: per iteration
 
 1. local step: `F_u = (sum_k w y x^T)(sum_k w x x^T)^{-1}` from the 8 neighbour

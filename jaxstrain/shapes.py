@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from ._surface import ParametricSurface, reparameterize
+from ._surfaces._surface import ParametricSurface, reparameterize
 
 TWO_PI = 2.0 * jnp.pi
 
@@ -161,3 +161,20 @@ def skew(amount_s: float = 0.08, amount_t: float = 0.05, periodic_s: bool = True
 def skewed(surface: ParametricSurface, amount_s: float = 0.08, amount_t: float = 0.05) -> ParametricSurface:
     """`surface` reparameterised through `skew(...)`: same shape, wrong correspondence."""
     return reparameterize(surface, skew(amount_s, amount_t, surface.periodic_s))
+
+
+def double_skew(amount_s: float = 0.05, amount_t: float = 0.04):
+    """A smooth periodic reparameterisation that is the identity on the rings `t = 0, 1/2, 1`.
+
+    `phi(s, t) = (s + amount_s sin(2 pi t), t + amount_t sin(2 pi t) sin(2 pi s))`;
+    a bijection of the periodic strip for these amounts (Jacobian determinant
+    >= 1 - 2 pi amount_t - 4 pi^2 amount_s amount_t > 0). Vanishing on the middle
+    ring, it lets Fig. 10 pin that ring at its true correspondence.
+    """
+
+    def phi(st):
+        s, t = st[0], st[1]
+        bump = jnp.sin(2.0 * jnp.pi * t)
+        return jnp.stack([s + amount_s * bump, t + amount_t * bump * jnp.sin(2.0 * jnp.pi * s)])
+
+    return phi

@@ -5,7 +5,7 @@ from importlib.resources import files
 import numpy as np
 from scipy.spatial import Delaunay
 
-from jaxstrain._contours import tube_mesh_from_contours
+from jaxstrain._mesh._contours import tube_mesh_from_contours
 
 HEART = files("jaxstrain") / "data" / "heart-bivme"
 

@@ -1,0 +1,265 @@
+"""The `jaxstrain` command line: `demo`, `strain`, `relax`, `similarity`.
+
+Every subcommand has `--help`, `--json` (machine-readable result on stdout)
+and `--overwrite`; outputs are written atomically and an existing output is
+never replaced without `--overwrite`. Input and usage errors print one line,
+`jaxstrain: error: ...`, on stderr and exit with status 2; anything unexpected
+prints one line too (status 1) and `--debug` shows the traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import sys
+import warnings
+
+from ._commands import cmd_demo, cmd_relax, cmd_similarity, cmd_strain
+from ._common import PROG, one_line
+
+# --------------------------------------------------------------------------- inputs
+
+
+# --------------------------------------------------------------------------- outputs
+
+
+# --------------------------------------------------------------------------- commands
+
+
+# --------------------------------------------------------------------------- parser
+
+
+def _version() -> str:
+    from .. import __version__
+
+    return __version__
+
+
+def build_parser() -> argparse.ArgumentParser:
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--json", action="store_true", help="print a machine-readable JSON result")
+    common.add_argument(
+        "--overwrite", action="store_true", help="replace existing outputs (default: refuse)"
+    )
+    bar = common.add_mutually_exclusive_group()
+    bar.add_argument(
+        "--progress",
+        dest="progress",
+        action="store_true",
+        default=None,
+        help="show progress bars on stderr (default: when stderr is a terminal)",
+    )
+    bar.add_argument(
+        "--no-progress", dest="progress", action="store_false", help="no progress bars"
+    )
+    common.add_argument(
+        "--float64",
+        action="store_true",
+        help="compute in float64 (jax_enable_x64); default float32",
+    )
+    common.add_argument(
+        "--strict",
+        action="store_true",
+        help="exit with status 3 when a relaxation did not converge (default: warn, exit 0)",
+    )
+    common.add_argument(
+        "--debug",
+        action="store_true",
+        default=argparse.SUPPRESS,
+        help="show the full traceback on errors",
+    )
+
+    parser = argparse.ArgumentParser(
+        prog=PROG,
+        description="Mechanical strain between surfaces in 3D, strain-relaxed correspondence "
+        "and strain-based shape similarity. Map direction: reference -> deformed; principal "
+        "Green strains E1 >= E2, dimensionless.",
+    )
+    parser.add_argument("--version", action="version", version=f"{PROG} {_version()}")
+    parser.add_argument("--debug", action="store_true", help="show the full traceback on errors")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser(
+        "demo",
+        parents=[common],
+        help="run the paper's examples and the real heart",
+        description="Reproduce paper Figs. 1, 8, 9, 10, a Fig. 12 analogue and "
+        "the real LV endocardium (000 -> 008) on embedded data; writes PNG figures "
+        "and summary.json.",
+    )
+    p.add_argument(
+        "--out",
+        default="jaxstrain-demo",
+        metavar="DIR",
+        help="output folder (default: ./jaxstrain-demo)",
+    )
+    p.add_argument("--quick", action="store_true", help="smaller grids (a fast smoke run)")
+    p.add_argument(
+        "--parts",
+        nargs="+",
+        metavar="PART",
+        choices=["fig1", "fig8", "fig9", "fig10", "fig12", "heart"],
+        help="run only these parts (fig1 fig8 fig9 fig10 fig12 heart)",
+    )
+    p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser(
+        "strain",
+        parents=[common],
+        help="strain between two meshes",
+        description="Strain of the map REF -> DEF. Same connectivity: exact "
+        "per-face strain (vertex i <-> vertex i). Otherwise both meshes are "
+        "parameterised (disk -> square, tube -> periodic strip) and correspond "
+        "through the parameter domain. Writes per-face and area-weighted "
+        "per-vertex fields E1, E2, energy, J (and per-face stretches, principal "
+        "directions) on the reference mesh.",
+    )
+    p.add_argument("reference", metavar="REF", help="reference mesh (.obj .ply .off .stl)")
+    p.add_argument("deformed", metavar="DEF", help="deformed mesh (.obj .ply .off .stl)")
+    p.add_argument(
+        "-o", "--output", required=True, metavar="OUT", help="output mesh (.ply or .vtk)"
+    )
+    p.add_argument(
+        "--method",
+        choices=["auto", "faces", "domain"],
+        default="auto",
+        help="faces: same connectivity, per face; domain: through the parameter "
+        "domain; auto (default): faces when the connectivity matches",
+    )
+    p.add_argument(
+        "--on",
+        choices=["reference", "deformed"],
+        default="reference",
+        help="which vertex positions the output mesh carries (default: reference)",
+    )
+    p.add_argument("--figure", metavar="PNG", help="also draw E1, E2 into this PNG")
+    p.set_defaults(func=cmd_strain)
+
+    p = sub.add_parser(
+        "relax",
+        parents=[common],
+        help="refine the correspondence by strain relaxation",
+        description="Relax the correspondence REF -> DEF on an NS x NT grid so "
+        "that strain varies smoothly (paper Sec. 5). Writes the refined "
+        "correspondence and strain before/after (.npz arrays, including for every "
+        "reference vertex its corresponding point on DEF: vertex_xyz, vertex_face, "
+        "vertex_bary; or the deformed grid as .ply/.vtk with point fields) and a "
+        "before/after figure.",
+    )
+    p.add_argument("reference", metavar="REF", help="reference mesh")
+    p.add_argument("deformed", metavar="DEF", help="deformed mesh")
+    p.add_argument(
+        "-o", "--output", required=True, metavar="OUT", help="output (.npz, .ply or .vtk)"
+    )
+    p.add_argument(
+        "--grid",
+        nargs=2,
+        type=int,
+        default=[24, 20],
+        metavar=("NS", "NT"),
+        help="grid size (default 24 20)",
+    )
+    p.add_argument("--levels", type=int, default=None, metavar="N", help="hierarchy levels")
+    p.add_argument(
+        "--boundary",
+        choices=["slide", "fixed"],
+        default="slide",
+        help="boundary rows slide along their boundary (default) or stay fixed",
+    )
+    p.add_argument(
+        "--pins",
+        metavar="FILE",
+        help="text file of reference parameter points 's t' (one per line) to pin",
+    )
+    p.add_argument(
+        "--raw-mesh",
+        action="store_true",
+        help="relax on the piecewise-flat meshes themselves (default: on smooth bicubic "
+        "surfaces through samples of each mesh, which the relaxation's linearisation needs)",
+    )
+    p.add_argument("--figure", metavar="PNG", help="figure path (default: OUT with .png)")
+    p.add_argument("--no-figure", action="store_true", help="do not draw the figure")
+    p.set_defaults(func=cmd_relax)
+
+    p = sub.add_parser(
+        "similarity",
+        parents=[common],
+        help="strain-based shape distances",
+        description="Area-weighted mean strain energy after relaxation between "
+        "each pair of shapes (dimensionless; about 0 for a reparameterised copy).",
+    )
+    p.add_argument("shapes", nargs="+", metavar="MESH", help="two or more mesh files")
+    p.add_argument(
+        "--grid",
+        nargs=2,
+        type=int,
+        default=[16, 11],
+        metavar=("NS", "NT"),
+        help="grid size (default 16 11)",
+    )
+    p.add_argument("--csv", metavar="FILE", help="also write the table (or matrix) as CSV")
+    p.add_argument("--matrix", action="store_true", help="print the distance matrix, not pairs")
+    p.add_argument(
+        "--symmetric", action="store_true", help="average both directions (a symmetric matrix)"
+    )
+    p.set_defaults(func=cmd_similarity)
+    return parser
+
+
+@contextlib.contextmanager
+def _one_line_warnings():
+    """Print warnings as one `jaxstrain: warning: ...` line each (no source line, no path)."""
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        print(f"{PROG}: warning: {one_line(message)}", file=sys.stderr)
+
+    previous = warnings.showwarning
+    warnings.showwarning = show
+    try:
+        yield
+    finally:
+        warnings.showwarning = previous
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the exit status.
+
+    0: done; 1: unexpected failure; 2: usage or input error; 3: a relaxation
+    did not converge and `--strict` was given.
+    """
+    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version, usage errors
+        return int(exc.code or 0) if not isinstance(exc.code, str) else 2
+    debug = bool(getattr(args, "debug", False))
+    if args.command is None:
+        parser.print_help(sys.stderr)
+        return 2
+    if getattr(args, "float64", False):
+        import jax
+
+        jax.config.update("jax_enable_x64", True)
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    try:
+        with _one_line_warnings():
+            return int(args.func(args))
+    except (ValueError, OSError) as err:  # InputError, FileExistsError, unreadable files, ...
+        if debug:
+            raise
+        print(f"{PROG}: error: {one_line(err)}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as err:  # noqa: BLE001 - one line, not a traceback
+        if debug:
+            raise
+        print(
+            f"{PROG}: error: unexpected {type(err).__name__}: {one_line(err)} "
+            "(rerun with --debug for the traceback)",
+            file=sys.stderr,
+        )
+        return 1

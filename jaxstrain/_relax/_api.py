@@ -1,0 +1,397 @@
+"""`relax`: refine a correspondence between two surfaces so that strain varies smoothly (paper §5)."""
+
+from __future__ import annotations
+
+import functools
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float, Int
+
+from .._util.compile import fast_jit
+from .._strain._field import StrainField
+from .._surfaces._domain import parameter_grid
+from .._surfaces._surface import AbstractSurface
+from ._core import (
+    SUCCESS,
+    Constraints,
+    _relax_level,
+    geometry,
+    init_state,
+    iterate,
+    local_step,
+    min_cell_area,
+)
+from ._grid import bilinear, prolongate, wrap_delta
+from ._results import ACCEPTED, RESULT_MESSAGES, combine_codes
+from ._setup import (
+    BOUNDARIES,
+    SOLVERS,
+    as_points,
+    check_features,
+    check_grid,
+    check_iteration_options,
+    check_levels,
+    check_tol,
+    level_config,
+    level_sizes,
+    make_constraints,
+    warn_if_uneven,
+)
+from ._steps import grid_strain_field
+
+
+class RelaxHistory(eqx.Module):
+    """Per-iteration record over all levels, coarse to fine.
+
+    - `energy`: mean strain energy `E1^2 + E2^2` over the grid points of that level.
+    - `variation`: mean over grid points of `(E1 - <E1>)^2 + (E2 - <E2>)^2`, `<.>`
+      the mean over the 8 neighbours: what the relaxation removes.
+    - `level`: the level index (0 = coarsest) of each entry.
+    """
+
+    energy: Float[Array, " k"]
+    variation: Float[Array, " k"]
+    level: Int[Array, " k"]
+
+
+class RelaxResult(eqx.Module):
+    """Outcome of `relax`, on the finest grid (ns, nt).
+
+    - `st` (ns, nt, 2): reference grid parameters.
+    - `phi` (ns, nt, 2): refined parameters on the deformed surface (`s` wrapped into
+      [0, 1) on a periodic surface): `reference(st[i, j])` corresponds to `deformed(phi[i, j])`.
+    - `ref_points`, `def_points` (ns, nt, 3): `reference(st)` and `deformed(phi)`.
+    - `strain_before`, `strain_after`: `StrainField` on the grid (8-neighbour
+      least-squares deformation gradient, the measure the relaxation uses) for the
+      initial correspondence (`phi = st`) and the refined one.
+    - `history`: a `RelaxHistory` (energy and variation per iteration).
+    - `iterations`: iterations per level, coarse to fine.
+    - `converged`: every level converged (result 0) or stagnated (result 4).
+    - `result`: the first failing level's code (1 maximum iterations, 2 stalled on
+      fold-over, 3 non-finite, 5 diverged: the variation grew to 3x its start without
+      improving on it, the start map is returned); else 4 if a level stagnated (the strain
+      variation stopped improving, or grew back to 3x its best: the least-variation map is
+      kept), else 0; `message` explains it.
+    - `periodic_s`: whether `s` wraps.
+    """
+
+    st: Float[Array, "ns nt 2"]
+    phi: Float[Array, "ns nt 2"]
+    ref_points: Float[Array, "ns nt 3"]
+    def_points: Float[Array, "ns nt 3"]
+    strain_before: StrainField
+    strain_after: StrainField
+    history: RelaxHistory
+    iterations: tuple[int, ...] = eqx.field(static=True)
+    converged: bool = eqx.field(static=True)
+    result: int = eqx.field(static=True)
+    periodic_s: bool = eqx.field(static=True)
+
+    @property
+    def message(self) -> str:
+        return RESULT_MESSAGES[self.result]
+
+    def map(self, st: Float[Array, "... 2"]) -> Float[Array, "... 2"]:
+        """Carry reference parameters through the refined correspondence.
+
+        Bilinear interpolation of the displacement `phi - st` on the grid (periodic
+        in `s` where the surface is); returns deformed-surface parameters (..., 2)
+        (`s` wrapped into [0, 1) on a periodic surface).
+        """
+        st = jnp.asarray(st, self.phi.dtype)
+        disp = wrap_delta(self.phi - self.st, self.periodic_s)
+        out = st + bilinear(disp, st, self.periodic_s)
+        if self.periodic_s:
+            out = out.at[..., 0].set(jnp.mod(out[..., 0], 1.0))
+        return out
+
+
+# ---------------------------------------------------------------------------------------------
+# validation and setup
+
+
+def _before_after(reference, deformed, phi, periodic_s: bool):
+    """Grid strain of the identity map and of `phi` (one vmapped evaluation), the reference
+    grid points and the deformed points `deformed(phi)`."""
+    st = parameter_grid(phi.shape[0], phi.shape[1], periodic_s, dtype=phi.dtype)
+    geo = geometry(reference, st, periodic_s)
+    fields = jax.vmap(lambda x: grid_strain_field(geo, local_step(geo, deformed, x)))(jnp.stack([st, phi]))
+    before, after = (jax.tree.map(lambda y, i=i: y[i], fields) for i in range(2))
+    return before, after, geo.P, deformed(deformed.wrap(phi))
+
+
+_before_after_jit = fast_jit(_before_after)
+_relax_level_jit = fast_jit(_relax_level)
+
+
+@fast_jit
+def _relax_and_measure(reference, deformed, phi0, cons, config):
+    """The last level and `_before_after` as one program: one compile instead of two
+    (measured cold start at 24x20, 2 cores: median 4.05 s fused, 4.25 s as two programs)."""
+    phi, stats = _relax_level(reference, deformed, phi0, cons, config)
+    return phi, stats, _before_after(reference, deformed, phi, config.periodic_s)
+
+
+@fast_jit
+def _setup(reference, deformed, cons, config):
+    st = parameter_grid(config.ns, config.nt, config.periodic_s)
+    geo = geometry(reference, st, config.periodic_s)
+    return geo, deformed(deformed.wrap(cons.feat_st)), min_cell_area(geo, config)
+
+
+@fast_jit
+def _step(state, geo, deformed, cons, feat_points, min_area, config):
+    return iterate(state, geo, deformed, cons, feat_points, min_area, config)
+
+
+def _run_level_with_progress(reference, deformed, phi0, cons, config, bar):
+    geo, feat_points, min_area = _setup(reference, deformed, cons, config)
+    state = init_state(phi0, config)
+    while int(state.k) < config.max_iterations and not bool(state.done):
+        state = _step(state, geo, deformed, cons, feat_points, min_area, config)
+        bar.update(1)
+        bar.set_postfix(energy=f"{float(state.energy_prev):.4g}", level=f"{config.ns}x{config.nt}")
+    stats = dict(
+        iterations=state.k, result=state.code, energy=state.hist_energy, variation=state.hist_variation
+    )
+    return state.phi, stats
+
+
+def relax(
+    reference: AbstractSurface,
+    deformed: AbstractSurface,
+    grid: tuple[int, int] = (32, 32),
+    levels: int = 1,
+    boundary: str = "slide",
+    pins: Float[Array, "k 2"] | None = None,
+    features: tuple | None = None,
+    solver: str = "linear",
+    tol: float | tuple[float, float] = (1e-6, 1e-12),
+    max_iterations: int = 500,
+    progress: bool = False,
+    throw: bool = True,
+    *,
+    memory: int = 5,
+    tikhonov: float = 1e-3,
+    smooth_meshes: bool = True,
+) -> RelaxResult:
+    """Refine the correspondence from `reference` to `deformed` so that strain varies smoothly.
+
+    Paper §5 (the algorithm notes in the docs, Sec. 3). The initial correspondence is the identity in
+    parameter space, `reference(st) <-> deformed(st)`; the relaxation moves the
+    deformed parameters `phi` of a grid so that the strain at every grid point
+    approaches the average of its neighbours' (principal strains averaged,
+    principal direction by PCA), which spreads strain evenly — "minimise the change
+    in strain", not the strain: a uniform deformation (including a uniform twist
+    between free ends) is a fixed point and stays.
+
+    One iteration: local step (8-neighbour least-squares `F`, edges projected onto
+    the tangent frames), filter, global step (sparse linear least squares in the
+    parameter displacements, 2 unknowns per grid point, solved matrix-free by
+    block-Jacobi PCG on the normal equations with a small Tikhonov term
+    `tikhonov * mean-diagonal * |Jg d|^2` that damps the near-null rotation of
+    sliding rings), then a fold-over-checked update.
+
+    **Acceleration:** the plain fixed point diffuses strain one neighbourhood per
+    iteration (hundreds of iterations). The update is type-II Anderson
+    acceleration with `memory` (default 5) on the fixed-point residual `d`,
+    `phi_{k+1} = phi_k + d_k - (dPhi + dD) gamma`, safeguarded: the memory is
+    emptied when `|d|` grows more than 2x, and whenever the accelerated grid folds
+    or leaves D the plain step `phi + alpha d` (alpha halved until fold-free)
+    is taken instead. Measured on the paper's 24x20 cylinder (stretched 1.2
+    radially, 0.9 axially, seen through a skew, rings sliding, float32): 5e-3
+    strain uniformity after 18 iterations, stop at the default tolerance after
+    about 34 (max error 1e-4); the plain iteration was still 3e-2 from uniform
+    after 400. `memory=0` gives the plain iteration. Harder cases (bent and
+    twisted tube, outflow-tract-like tube) take 150–200 iterations to meet the
+    energy tolerance, most of the variation drop happening in the first 20.
+
+    **Arguments:**
+
+    - `reference`, `deformed`: `AbstractSurface`s (`ParametricSurface`, `MeshSurface`) on
+      the same parameter domain (both periodic in `s` or neither).
+    - `grid`: `(ns, nt)` points, each >= 3. Periodic: `s_i = i/ns`; else `s_i = i/(ns-1)`;
+      `t_j = j/(nt-1)`.
+    - `levels`: number of grid levels, coarse to fine, each halving the cells; the
+      coarse solution's `phi - id` is prolongated bilinearly to the next level.
+    - `boundary`: `"slide"` (rows `t = 0, 1` keep `t`; non-periodic columns `s = 0, 1`
+      keep `s`; on a periodic surface each boundary ring also keeps its *mean*
+      rotation, i.e. the mean `s`-shift of its free points is 0), `"slide-free"`
+      (the same without the mean-rotation constraint: the paper's literal sliding) or
+      `"fixed"` (boundary grid points do not move). Why the default holds the ring
+      rotation: a rigid rotation of a tube is strain-free and a uniform twist between
+      free rings is a fixed point of the relaxation (uniform strain), so with
+      free rings these directions are neutral and the iteration drifts along them
+      (measured on the bent and twisted cylinder, paper Fig. 9: the mean energy grew
+      from 0.086 to 6 in 100 accelerated iterations, 0.086 to 0.117 in 100 plain
+      ones, by adding twist).
+    - `pins`: reference parameter points (k, 2), snapped to the nearest grid point,
+      which keep `phi = st` (paper Fig. 10).
+    - `features`: `(st_ref (k,2), st_def (k,2), weight)`: the grid point nearest to
+      `st_ref` is attracted to `deformed(st_def)` by a weighted row
+      `sqrt(weight) (g(phi_u + d_u) - deformed(st_def))` (3D, the units of the edge rows).
+    - `solver`: `"linear"` (the paper's implicit linear solve) or `"gradient"` (the same
+      frozen-target least squares minimised by optimistix Gauss–Newton with matrix-free
+      LSMR; see Differentiability in the docs; no progress bar).
+    - `tol`: `rtol` or `(rtol, atol)`: stop a level when the change of the mean strain
+      energy between iterations is `<= atol + rtol * energy`.
+    - `max_iterations`: per level.
+    - `progress`: show a tqdm bar (runs a Python loop of a jitted iteration).
+    - `throw`: raise `RuntimeError` when a level does not converge; otherwise report it
+      in `converged` / `result`.
+    - `memory`: Anderson memory (0 = plain fixed point). `tikhonov`: relative weight of
+      the step damping.
+    - `smooth_meshes`: relax a `MeshSurface` through its smooth bicubic
+      `MeshSurface.to_grid_surface()` (default). A raw mesh is piecewise flat, its
+      Jacobian jumps across edges, and the iteration drifts on it (measured on two
+      triangulations of one cylinder: median strain 0 -> 0.03-0.06 in 200
+      iterations); the smooth surface passes through the mesh's samples. The
+      result's points and strain fields are then those of the smooth surfaces;
+      `phi` is a map of the shared parameter domain either way. `False` relaxes the
+      piecewise-linear surfaces as given.
+
+    **Returns:** a `RelaxResult`.
+    """
+    for name, surf in (("reference", reference), ("deformed", deformed)):
+        if not isinstance(surf, AbstractSurface):
+            raise ValueError(
+                f"{name} must be an AbstractSurface (ParametricSurface or MeshSurface), got {type(surf).__name__}"
+            )
+    if reference.periodic_s != deformed.periodic_s:
+        raise ValueError(
+            "reference and deformed must share the parameter domain: periodic_s is "
+            f"{reference.periodic_s} for reference and {deformed.periodic_s} for deformed"
+        )
+    periodic = bool(reference.periodic_s)
+    if smooth_meshes:
+        reference, deformed = _smooth_if_mesh(reference), _smooth_if_mesh(deformed)
+    ns, nt = check_grid(grid, periodic)
+    sizes = level_sizes(ns, nt, periodic, check_levels(levels))
+    if boundary not in BOUNDARIES:
+        raise ValueError(f"boundary must be one of {BOUNDARIES}, got {boundary!r}")
+    if solver not in SOLVERS:
+        raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
+    rtol, atol = check_tol(tol)
+    check_iteration_options(max_iterations, memory, tikhonov)
+    pins_arr = None if pins is None else as_points(pins, "pins", periodic)
+    feats = check_features(features, periodic)
+
+    dtype = jnp.result_type(float)
+    phi, st_prev, measured = None, None, None
+    energies, variations, level_idx, iterations, codes = [], [], [], [], []
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=max_iterations * len(sizes), desc="relax", unit="it")
+    try:
+        for lev, (ls, lt) in enumerate(sizes):
+            st = parameter_grid(ls, lt, periodic, dtype=dtype)
+            cons = make_constraints(ls, lt, periodic, boundary, pins_arr, feats, dtype)
+            if phi is None:
+                phi0 = st
+            else:
+                phi0 = prolongate(phi, st_prev, st, periodic)
+                # points with both unknowns held (pins, fixed boundary) keep phi = st exactly
+                phi0 = jnp.where(_pinned_points(cons), st, phi0)
+            config = level_config(
+                ls, lt, periodic, boundary, max_iterations=max_iterations, rtol=rtol, atol=atol,
+                memory=memory, tikhonov=tikhonov,
+            )
+            if solver == "gradient":  # optimistix global step (_relax_gradient.py)
+                from ._gradient import _relax_gradient_jit  # imports optimistix (slow)
+
+                phi, stats = _relax_gradient_jit(reference, deformed, phi0, cons, config)
+            elif bar is None and lev == len(sizes) - 1:
+                phi, stats, measured = _relax_and_measure(reference, deformed, phi0, cons, config)
+            elif bar is None:
+                phi, stats = _relax_level_jit(reference, deformed, phi0, cons, config)
+            else:
+                phi, stats = _run_level_with_progress(reference, deformed, phi0, cons, config, bar)
+            k = int(stats["iterations"])
+            iterations.append(k)
+            codes.append(int(stats["result"]))
+            energies.append(np.asarray(stats["energy"])[:k])
+            variations.append(np.asarray(stats["variation"])[:k])
+            level_idx.append(np.full(k, lev))
+            st_prev = st
+    finally:
+        if bar is not None:
+            bar.close()
+
+    code = int(functools.reduce(lambda a, b: combine_codes(a, b, np), codes, SUCCESS))
+    converged = code in ACCEPTED
+    if measured is None:  # progress bar or gradient solver: the last level ran on its own
+        measured = _before_after_jit(reference, deformed, phi, periodic)
+    warn_if_uneven(measured[2], periodic)
+    if throw and not converged:
+        raise RuntimeError(
+            f"relax did not converge: {RESULT_MESSAGES[code]} (iterations per level {iterations}, "
+            f"max_iterations={max_iterations}, tol={tol}); pass throw=False to get the result anyway"
+        )
+    return _assemble(deformed, st, phi, periodic, measured, energies, variations, level_idx, iterations, converged, code)
+
+
+def _smooth_if_mesh(surface):
+    """A `MeshSurface`'s smooth `GridSurface` (see `relax(smooth_meshes=...)`); others unchanged."""
+    from .._mesh._surface import MeshSurface
+
+    return surface.to_grid_surface() if isinstance(surface, MeshSurface) else surface
+
+
+def _pinned_points(cons: Constraints):
+    """(ns, nt, 1) True where both unknowns are held (pins, fixed boundary)."""
+    return jnp.all(cons.mask == 0, axis=-1, keepdims=True)
+
+
+def relax_levels(reference, deformed, cons_levels, configs, dtype):
+    """Every level, coarse to fine, as one pure function (jit/vmap/grad friendly): each level
+    starts from the previous one's `phi - id` prolongated (pins kept). Used by the batched
+    similarity and by `relaxed_energy`; `relax` runs the same levels from Python (progress,
+    per-level histories).
+
+    **Returns:** `(phi, st, code, iterations)` on the finest level: refined parameters and grid
+    (ns, nt, 2), the combined result code (`combine_codes`) and the total iterations.
+    """
+    phi = st_prev = None
+    code = jnp.asarray(SUCCESS)
+    iterations = jnp.asarray(0)
+    for cons, config in zip(cons_levels, configs, strict=True):
+        st = parameter_grid(config.ns, config.nt, config.periodic_s, dtype=dtype)
+        if phi is None:
+            phi0 = st
+        else:
+            phi0 = jnp.where(_pinned_points(cons), st, prolongate(phi, st_prev, st, config.periodic_s))
+        phi, stats = _relax_level(reference, deformed, phi0, cons, config)
+        code = combine_codes(code, stats["result"])
+        iterations = iterations + stats["iterations"]
+        st_prev = st
+    return phi, st, code, iterations
+
+
+def _assemble(deformed, st, phi, periodic, measured, energies, variations, level_idx, iterations, converged, code):
+    before, after, P, Q = measured
+    phi_out = deformed.wrap(phi)
+    history = RelaxHistory(
+        energy=jnp.asarray(np.concatenate(energies)),
+        variation=jnp.asarray(np.concatenate(variations)),
+        level=jnp.asarray(np.concatenate(level_idx)),
+    )
+    return RelaxResult(
+        st=st,
+        phi=phi_out,
+        ref_points=P,
+        def_points=Q,
+        strain_before=before,
+        strain_after=after,
+        history=history,
+        iterations=tuple(iterations),
+        converged=converged,
+        result=code,
+        periodic_s=periodic,
+    )
+
+

@@ -1,0 +1,285 @@
+"""The pure, jittable pieces of strain relaxation (paper §5; the algorithm notes in the docs, Sec. 3).
+
+Everything here works on fixed-shape arrays and takes the surfaces as pytree
+arguments, so one relaxation level is a single `lax.while_loop` that `jax.jit`
+compiles once per static configuration and that `jax.vmap` can batch over
+surface pairs of identical structure.
+
+Per iteration, at the current parameters `phi` (ns, nt, 2) on the deformed surface:
+
+1. local step: `F_u` = least-squares 2x2 map of the 8 neighbour edges, projected
+   onto the reference frame at `u` and onto the deformed frame at `u`
+   (`x_uk = B_u^T (f_v - f_u)`, `y_uk = B~_u^T (g_v - g_u)`); `R_u` its polar rotation;
+2. filter: `<E_i>_u` = mean over the neighbours; `<a_1>_u` = PCA of the neighbours'
+   3D first principal directions projected into `u`'s reference frame;
+   `<U>_u = sum_i sqrt(1 + 2 <E_i>) a_i a_i^T`; target map `T_u = R_u <U>_u`;
+3. global step: least squares in parameter displacements `d` of the residual
+   `r_uk = y_uk(phi + d) - T_u x_uk`, linearised `g(phi + d) ~ g(phi) + Jg d`,
+   with hard constraints (masked unknowns), feature rows and a small Tikhonov term
+   `mu |Jg d|^2`, solved by block-Jacobi PCG on the normal equations;
+4. step `phi + alpha d`, alpha halved until no cell of the grid in D is inverted.
+
+The same edge measure in steps 1 and 3 makes the identity map an exact fixed point.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from . import _anderson as anderson
+from ._grid import (
+    cell_areas,
+    grid_ok,
+)
+from ._results import DIVERGED, MAX_ITERATIONS, NONFINITE, STAGNATED, STALLED, SUCCESS
+from ._steps import Constraints, Geometry, RelaxConfig, geometry, global_step, local_step
+
+STAGNATION_PATIENCE = 60  # iterations without ...
+STAGNATION_GAIN = 1e-3  # ... a 0.1% improvement of the best strain variation: converged
+# Divergence: the strain variation above DIVERGENCE_FACTOR times its best and above its start.
+# Converging runs stay below 1.4x their best (measured: paper cylinder 1.19, Fig. 8 1.11, bent
+# and twisted tube 1.38, outflow tract 1.05); a grid that does not resolve the surface (the heart
+# frames' two-valve strip: 3 of 160 cells hold half the area) passes 3x within ~8 iterations and
+# then folds, and large real deformations on a sound grid (heart end-diastole -> end-systole)
+# halve the variation in 2-3 iterations and then drift up. No step length helps (the fixed-point
+# direction raises the variation for every alpha), so stop and return the least-variation map:
+# STAGNATED (accepted, as the stagnation stop would) when the variation had improved on its
+# start by STAGNATION_GAIN, else DIVERGED.
+DIVERGENCE_FACTOR = 3.0
+# ... and above this absolute level (an RMS deviation of 1e-3 in E1, E2 from the neighbour means):
+# below it the variation is rounding noise of an already uniform strain (measured: a uniformly
+# stretched mesh tube, float64, starts at 7.5e-10 and reads 9.7e-9 one iteration later)
+DIVERGENCE_FLOOR = 1e-6
+
+
+class State(eqx.Module):
+    phi: jax.Array
+    mem: anderson.AndersonMemory
+    x_prev: jax.Array
+    f_prev: jax.Array
+    fnorm_prev: jax.Array
+    energy_prev: jax.Array
+    k: jax.Array
+    done: jax.Array
+    code: jax.Array
+    hist_energy: jax.Array
+    hist_variation: jax.Array
+    cg_steps: jax.Array
+    halvings: jax.Array
+    best_variation: jax.Array
+    since_best: jax.Array
+    best_phi: jax.Array
+
+
+def init_state(phi0, config: RelaxConfig) -> State:
+    dtype = phi0.dtype
+    nanv = jnp.full((config.max_iterations,), jnp.nan, dtype)
+    return State(
+        phi=phi0,
+        mem=anderson.empty(config.memory, phi0),
+        x_prev=phi0,
+        f_prev=jnp.zeros_like(phi0),
+        fnorm_prev=jnp.asarray(jnp.inf, dtype),
+        energy_prev=jnp.asarray(jnp.inf, dtype),
+        k=jnp.asarray(0),
+        done=jnp.asarray(False),
+        code=jnp.asarray(MAX_ITERATIONS),
+        hist_energy=nanv,
+        hist_variation=nanv,
+        cg_steps=jnp.asarray(0),
+        halvings=jnp.asarray(0),
+        best_variation=jnp.asarray(jnp.inf, dtype),
+        since_best=jnp.asarray(0),
+        best_phi=phi0,
+    )
+
+
+def _safe_step(phi, d, periodic_s, min_area, max_halvings):
+    """`phi + alpha d` with alpha halved until the grid is fold-free and in D. Returns (phi_new, n_halvings, ok)."""
+
+    def cond(c):
+        alpha, n, ok = c
+        return (~ok) & (n < max_halvings)
+
+    def body(c):
+        alpha, n, _ = c
+        alpha = 0.5 * alpha
+        return alpha, n + 1, grid_ok(phi + alpha * d, periodic_s, min_area)
+
+    one = jnp.asarray(1.0, phi.dtype)
+    alpha, n, ok = lax.while_loop(cond, body, (one, jnp.asarray(0), grid_ok(phi + d, periodic_s, min_area)))
+    alpha = jnp.where(ok, alpha, 0.0)
+    return phi + alpha * d, n, ok
+
+
+def iterate(state: State, geo: Geometry, deformed, cons: Constraints, feat_points, min_area, config: RelaxConfig):
+    """One relaxation iteration (local step, filter, global step, accelerated and fold-checked update)."""
+    phi, min_area, loc, converged, finite = measure(state, geo, deformed, min_area, config)
+    d, cg_steps = global_step(geo, loc, cons, feat_points, config)
+    return advance(state, phi, d, loc, converged, finite, min_area, cg_steps, config)
+
+
+def measure(state: State, geo: Geometry, deformed, min_area, config: RelaxConfig):
+    """Local step at the current map and the stopping test: `(phi, min_area, loc, converged, finite)`."""
+    phi = state.phi
+    # a step may not shrink any cell below half the current smallest one (nor below the floor)
+    min_area = jnp.minimum(min_area, 0.5 * jnp.min(cell_areas(phi, config.periodic_s)))
+    loc = local_step(geo, deformed, phi)
+    E = loc.energy
+    dE = jnp.abs(E - state.energy_prev)
+    converged = (state.k > 0) & (dE <= config.atol + config.rtol * jnp.abs(E))
+    return phi, min_area, loc, converged, jnp.isfinite(E)
+
+
+def advance(state: State, phi, f, loc, converged, finite, min_area, cg_steps, config: RelaxConfig):
+    """Take the fixed-point step `f` (the global step's displacement): Anderson-accelerated,
+    fold-checked with halving, and record history. Shared by every global-step solver.
+
+    Stops on: the energy settled (SUCCESS); no 0.1% gain of the best strain variation in
+    STAGNATION_PATIENCE iterations, or the variation back above DIVERGENCE_FACTOR times its best
+    after a gain (STAGNATED); NaN (NONFINITE); the variation above DIVERGENCE_FACTOR times its
+    start without any gain (DIVERGED); no fold-free step (STALLED). Every stop but SUCCESS (and
+    MAX_ITERATIONS) returns the map with the least variation seen."""
+    E = loc.energy
+    k = state.k
+    fnorm = jnp.sqrt(jnp.sum(f * f))
+    d = f
+
+    mem = state.mem
+    if config.memory > 0:
+        have_prev = k > 0
+        grew = fnorm > config.restart_growth * state.fnorm_prev
+        mem_pushed = anderson.push(mem, phi - state.x_prev, f - state.f_prev)
+        mem = jax.tree_util.tree_map(
+            lambda a, b: jnp.where(have_prev, a, b), mem_pushed, mem
+        )
+        mem = jax.tree_util.tree_map(lambda a, b: jnp.where(grew, a, b), anderson.restart(mem), mem)
+        cand = anderson.step(mem, phi, f)
+        cand_ok = grid_ok(cand, config.periodic_s, min_area)
+        plain, n_half, plain_ok = _safe_step(phi, d, config.periodic_s, min_area, config.max_halvings)
+        new_phi = jnp.where(cand_ok, cand, plain)
+        mem = jax.tree_util.tree_map(lambda a, b: jnp.where(cand_ok, a, b), mem, anderson.restart(mem))
+        step_ok = cand_ok | plain_ok
+        n_half = jnp.where(cand_ok, 0, n_half)
+    else:
+        new_phi, n_half, step_ok = _safe_step(phi, d, config.periodic_s, min_area, config.max_halvings)
+
+    # Also converged: the fixed-point step at rounding level (RMS below 4 eps in parameter
+    # units) while the energy has settled to 100 rtol. In float32 the energy can keep
+    # drifting by ~5e-5 relative per iteration there, so the energy test alone may never
+    # fire, and the extra iterations only accumulate rounding (measured: a solve then broke
+    # down and threw the map away). A small step alone is no test: slow contraction.
+    small = fnorm <= 4 * jnp.finfo(f.dtype).eps * np.sqrt(f.size)
+    settled = jnp.abs(E - state.energy_prev) <= config.atol + 100 * config.rtol * jnp.abs(E)
+    converged = converged | (small & settled)
+    # Stagnation: the strain variation (what the relaxation reduces) has not improved by
+    # STAGNATION_GAIN on its best in STAGNATION_PATIENCE iterations. Hard cases (tapering or
+    # bent tubes) otherwise drift for hundreds of iterations along near-neutral directions
+    # with the energy wandering by a few percent and no further gain in uniformity.
+    improved = loc.variation < (1.0 - STAGNATION_GAIN) * state.best_variation
+    best_variation = jnp.where(improved, loc.variation, state.best_variation)
+    since_best = jnp.where(improved, 0, state.since_best + 1)
+    best_phi = jnp.where(improved, phi, state.best_phi)
+    # (NaN at k = 0: the comparisons are False)
+    start = state.hist_variation[0]
+    blown = (
+        (loc.variation > DIVERGENCE_FACTOR * state.best_variation)
+        & (loc.variation > start)
+        & (loc.variation > DIVERGENCE_FLOOR)
+        & ~converged
+    )
+    gained = state.best_variation < (1.0 - STAGNATION_GAIN) * start
+    stagnated = ((since_best >= STAGNATION_PATIENCE) | (blown & gained)) & ~converged
+    diverged = blown & ~gained
+    stop = converged | stagnated | ~finite | ~step_ok | diverged
+    code = jnp.where(
+        converged,
+        SUCCESS,
+        jnp.where(
+            stagnated,
+            STAGNATED,
+            jnp.where(
+                ~finite,
+                NONFINITE,
+                jnp.where(diverged, DIVERGED, jnp.where(~step_ok, STALLED, MAX_ITERATIONS)),
+            ),
+        ),
+    )
+    # on stagnation, divergence, a fold or NaN the map with the least variation seen is the result
+    keep_best = stagnated | diverged | ~finite | ~step_ok
+    new_phi = jnp.where(stop, jnp.where(keep_best, best_phi, phi), new_phi)
+    idx = jnp.minimum(k, config.max_iterations - 1)
+    return State(
+        phi=new_phi,
+        mem=mem,
+        x_prev=phi,
+        f_prev=f,
+        fnorm_prev=fnorm,
+        energy_prev=E,
+        k=k + 1,
+        done=stop,
+        code=code,
+        hist_energy=state.hist_energy.at[idx].set(E),
+        hist_variation=state.hist_variation.at[idx].set(loc.variation),
+        cg_steps=state.cg_steps + cg_steps,
+        halvings=state.halvings + n_half,
+        best_variation=best_variation,
+        since_best=since_best,
+        best_phi=best_phi,
+    )
+
+
+def min_cell_area(geo: Geometry, config: RelaxConfig):
+    ns, nt = config.ns, config.nt
+    cell = (1.0 / (ns if config.periodic_s else ns - 1)) * (1.0 / (nt - 1))
+    return jnp.asarray(config.min_area_fraction * 0.5 * cell, geo.P.dtype)
+
+
+def run_level(reference, deformed, phi0, cons: Constraints, config: RelaxConfig, step=None):
+    """One relaxation level as a pure function: a `lax.while_loop` with fixed shapes.
+
+    **Arguments:** surfaces (pytrees), `phi0` (ns, nt, 2) start, `cons` from
+    `make_constraints`, `config` a static `RelaxConfig`, `step` the iteration
+    `step(state, geo, deformed, cons, feat_points, min_area, config) -> state`
+    (default `iterate`, the linear global step).
+
+    **Returns:** `(phi, stats)`, `stats` a dict of arrays: `iterations`, `result`
+    (code), `energy`/`variation` histories (NaN-padded to `max_iterations`),
+    `cg_steps`, `halvings`.
+    """
+    from .._surfaces._domain import parameter_grid
+
+    step = iterate if step is None else step
+    st = parameter_grid(config.ns, config.nt, config.periodic_s, dtype=phi0.dtype)
+    geo = geometry(reference, st, config.periodic_s)
+    feat_points = deformed(deformed.wrap(cons.feat_st))
+    min_area = min_cell_area(geo, config)
+
+    def cond(s):
+        return (~s.done) & (s.k < config.max_iterations)
+
+    def body(s):
+        return step(s, geo, deformed, cons, feat_points, min_area, config)
+
+    final = lax.while_loop(cond, body, init_state(phi0, config))
+    stats = dict(
+        iterations=final.k,
+        result=final.code,
+        energy=final.hist_energy,
+        variation=final.hist_variation,
+        cg_steps=final.cg_steps,
+        halvings=final.halvings,
+    )
+    return final.phi, stats
+
+
+def _relax_level(reference, deformed, phi0, cons: Constraints, config: RelaxConfig):
+    """`run_level` with the linear global step (see there)."""
+    return run_level(reference, deformed, phi0, cons, config)
+
+
+_relax_jit = eqx.filter_jit(_relax_level)

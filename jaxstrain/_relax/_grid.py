@@ -1,0 +1,153 @@
+"""The relaxation grid on the parameter domain `D = [0,1]^2`: points, neighbours, folds, interpolation.
+
+Conventions (paper §5): a grid of `ns x nt` points, index `(i, j)`;
+a surface periodic in `s` has `s_i = i / ns` (no duplicate seam column),
+otherwise `s_i = i / (ns - 1)`; always `t_j = j / (nt - 1)`. Parameter maps
+`phi` on the grid are kept *unwrapped* in `s` (continuous across the seam);
+wrap them with `surface.wrap` before evaluating a surface.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+# The 8 grid neighbours (di, dj), in a fixed order.
+OFFSETS = np.array(
+    [(-1, -1), (0, -1), (1, -1), (-1, 0), (1, 0), (-1, 1), (0, 1), (1, 1)], dtype=np.int32
+)
+
+
+def neighbour_weights(ns: int, nt: int, periodic_s: bool) -> np.ndarray:
+    """(ns, nt, 8) weights: 1 where the neighbour `OFFSETS[k]` exists, 0 across a non-periodic border."""
+    i = np.arange(ns)[:, None, None] + OFFSETS[None, None, :, 0]
+    j = np.arange(nt)[None, :, None] + OFFSETS[None, None, :, 1]
+    ok = (j >= 0) & (j < nt)
+    if not periodic_s:
+        ok = ok & (i >= 0) & (i < ns)
+    return np.broadcast_to(ok, (ns, nt, 8)).astype(np.float64)
+
+
+def _wrap_pad(a):
+    """Pad the first two axes by one cell on each side with wrapped values (roll semantics)."""
+    a = jnp.concatenate([a[-1:], a, a[:1]], axis=0)
+    return jnp.concatenate([a[:, -1:], a, a[:, :1]], axis=1)
+
+
+def _slice(padded, di: int, dj: int, ns: int, nt: int):
+    return padded[1 + di : 1 + di + ns, 1 + dj : 1 + dj + nt]
+
+
+def shift(a, di: int, dj: int):
+    """`a[i + di, j + dj]` on the first two axes (|di|, |dj| <= 1), wrapping; callers mask
+    non-periodic wraps. Implemented by padding and slicing (much faster than `jnp.roll` on CPU)."""
+    return _slice(_wrap_pad(a), di, dj, a.shape[0], a.shape[1])
+
+
+def neighbours(a):
+    """Stack the 8 neighbour values: (ns, nt, ...) -> (ns, nt, 8, ...)."""
+    p = _wrap_pad(a)
+    ns, nt = a.shape[:2]
+    return jnp.stack([_slice(p, int(di), int(dj), ns, nt) for di, dj in OFFSETS], axis=2)
+
+
+def with_neighbours(a):
+    """Centre and 8 neighbours: (ns, nt, ...) -> (ns, nt, 9, ...), centre first."""
+    p = _wrap_pad(a)
+    ns, nt = a.shape[:2]
+    return jnp.stack([a] + [_slice(p, int(di), int(dj), ns, nt) for di, dj in OFFSETS], axis=2)
+
+
+def scatter_neighbours(b):
+    """Transpose of `neighbours`: (ns, nt, 8, ...) -> (ns, nt, ...), `out[u + k] += b[u, k]`."""
+    out = None
+    for k, (di, dj) in enumerate(OFFSETS):
+        term = shift(b[:, :, k], -int(di), -int(dj))
+        out = term if out is None else out + term
+    return out
+
+
+def unwrapped_cells(phi, periodic_s: bool):
+    """Corners of every grid cell in D, the periodic seam unwrapped.
+
+    **Returns:** `(p00, p10, p11, p01)`, each (ns or ns-1, nt-1, 2).
+    """
+    if periodic_s:
+        nxt = jnp.roll(phi, -1, axis=0)
+        nxt = nxt.at[-1, :, 0].add(1.0)
+        p00, p10 = phi[:, :-1], nxt[:, :-1]
+        p01, p11 = phi[:, 1:], nxt[:, 1:]
+    else:
+        p00, p10 = phi[:-1, :-1], phi[1:, :-1]
+        p01, p11 = phi[:-1, 1:], phi[1:, 1:]
+    return p00, p10, p11, p01
+
+
+def _cross2(a, b):
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
+def cell_areas(phi, periodic_s: bool):
+    """Signed areas (..., 4) of the 4 corner triangles of every cell (both diagonal splits) in D.
+
+    All four are positive exactly when the cell is a convex, non-inverted quad.
+    """
+    p00, p10, p11, p01 = unwrapped_cells(phi, periodic_s)
+    return jnp.stack(
+        [
+            _cross2(p10 - p00, p01 - p00),
+            _cross2(p11 - p10, p00 - p10),
+            _cross2(p01 - p11, p10 - p11),
+            _cross2(p00 - p01, p11 - p01),
+        ],
+        axis=-1,
+    )
+
+
+def grid_ok(phi, periodic_s: bool, min_area, eps=1e-6):
+    """`True` when no cell is inverted (every corner triangle area > `min_area`) and `phi` lies in D."""
+    areas = cell_areas(phi, periodic_s)
+    t = phi[..., 1]
+    inside = jnp.all((t >= -eps) & (t <= 1 + eps))
+    if not periodic_s:
+        s = phi[..., 0]
+        inside = inside & jnp.all((s >= -eps) & (s <= 1 + eps))
+    return jnp.all(areas > min_area) & inside
+
+
+def bilinear(values, st, periodic_s: bool):
+    """Bilinear interpolation of grid values (ns, nt, ...) at parameter points st (..., 2).
+
+    Periodic in `s` when `periodic_s` (the seam cell joins column ns-1 to column 0).
+    """
+    ns, nt = values.shape[:2]
+    s, t = st[..., 0], st[..., 1]
+    if periodic_s:
+        x = jnp.mod(s, 1.0) * ns
+        i0 = jnp.clip(jnp.floor(x).astype(jnp.int32), 0, ns - 1)
+        i1 = jnp.mod(i0 + 1, ns)
+    else:
+        x = jnp.clip(s, 0.0, 1.0) * (ns - 1)
+        i0 = jnp.clip(jnp.floor(x).astype(jnp.int32), 0, ns - 2)
+        i1 = i0 + 1
+    y = jnp.clip(t, 0.0, 1.0) * (nt - 1)
+    j0 = jnp.clip(jnp.floor(y).astype(jnp.int32), 0, nt - 2)
+    j1 = j0 + 1
+    fx = (x - i0)[(...,) + (None,) * (values.ndim - 2)]
+    fy = (y - j0)[(...,) + (None,) * (values.ndim - 2)]
+    v00, v10 = values[i0, j0], values[i1, j0]
+    v01, v11 = values[i0, j1], values[i1, j1]
+    return (1 - fx) * (1 - fy) * v00 + fx * (1 - fy) * v10 + (1 - fx) * fy * v01 + fx * fy * v11
+
+
+def wrap_delta(d, periodic_s: bool):
+    """Differences in D with the `s` part taken into [-1/2, 1/2) on a periodic domain."""
+    if not periodic_s:
+        return d
+    return d.at[..., 0].set(jnp.mod(d[..., 0] + 0.5, 1.0) - 0.5)
+
+
+def prolongate(phi_coarse, st_coarse, st_fine, periodic_s: bool):
+    """Carry `phi - id` from a coarse grid to a finer one (bilinear, periodic in s where needed)."""
+    disp = wrap_delta(phi_coarse - st_coarse, periodic_s)
+    return st_fine + bilinear(disp, st_fine, periodic_s)

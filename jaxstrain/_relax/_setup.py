@@ -1,0 +1,201 @@
+"""Argument checks and per-level set-up of `relax` (grids, tolerances, constraints), shared by
+the similarity stage."""
+
+from __future__ import annotations
+
+import warnings
+
+import jax.numpy as jnp
+import numpy as np
+
+from ._steps import Constraints, RelaxConfig
+
+BOUNDARIES = ("slide", "fixed", "slide-free")
+
+
+SOLVERS = ("linear", "gradient")
+
+
+def check_grid(grid, periodic_s: bool = False):
+    """`(ns, nt)` from `grid`, each an integer >= 3 (ns >= 4 when `periodic_s`), else `ValueError`."""
+    try:
+        ns, nt = grid
+    except (TypeError, ValueError):
+        raise ValueError(f"grid must be a pair (ns, nt) of integers >= 3, got {grid!r}") from None
+    for name, n in (("ns", ns), ("nt", nt)):
+        if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 3:
+            raise ValueError(f"grid: {name} must be an integer >= 3, got {n!r} (grid={grid!r})")
+    if periodic_s and ns < 4:
+        raise ValueError(f"grid: ns must be >= 4 on a periodic surface, got {ns}")
+    return int(ns), int(nt)
+
+
+def check_levels(levels) -> int:
+    if not isinstance(levels, (int, np.integer)) or isinstance(levels, bool) or levels < 1:
+        raise ValueError(f"levels must be an integer >= 1, got {levels!r}")
+    return int(levels)
+
+
+def check_iteration_options(max_iterations, memory, tikhonov):
+    """`ValueError` naming `max_iterations` (integer >= 1), `memory` (integer >= 0) or
+    `tikhonov` (finite, >= 0) when one is out of range."""
+    if not isinstance(max_iterations, (int, np.integer)) or isinstance(max_iterations, bool) or max_iterations < 1:
+        raise ValueError(f"max_iterations must be an integer >= 1, got {max_iterations!r}")
+    if not isinstance(memory, (int, np.integer)) or memory < 0:
+        raise ValueError(f"memory must be an integer >= 0, got {memory!r}")
+    if not (np.isfinite(tikhonov) and tikhonov >= 0):
+        raise ValueError(f"tikhonov must be finite and >= 0, got {tikhonov!r}")
+
+
+def level_config(ls, lt, periodic_s, boundary, *, max_iterations, rtol, atol, memory, tikhonov):
+    """The static `RelaxConfig` of one `ls` x `lt` level for `relax`'s options (also used by the
+    batched similarity and `relaxed_energy`): `boundary="slide"` on a tube holds each ring's
+    mean rotation."""
+    return RelaxConfig(
+        ls,
+        lt,
+        periodic_s,
+        max_iterations=int(max_iterations),
+        rtol=rtol,
+        atol=atol,
+        memory=int(memory),
+        tikhonov=float(tikhonov),
+        keep_ring_rotation=periodic_s and boundary == "slide",
+    )
+
+
+def level_sizes(ns: int, nt: int, periodic_s: bool, levels: int) -> list[tuple[int, int]]:
+    """Grid sizes from coarse to fine: each coarser level halves the cells (`levels` >= 1)."""
+    sizes = [(ns, nt)]
+    for _ in range(levels - 1):
+        cs, ct = sizes[0]
+        cs = cs // 2 if periodic_s else (cs - 1) // 2 + 1
+        ct = (ct - 1) // 2 + 1
+        if cs < (4 if periodic_s else 3) or ct < 3:
+            raise ValueError(
+                f"levels={levels} is too many for grid ({ns}, {nt}): level {len(sizes)} "
+                f"would be ({cs}, {ct}); at most {len(sizes)} levels fit"
+            )
+        sizes.insert(0, (cs, ct))
+    return sizes
+
+
+def as_points(x, name: str, periodic_s: bool) -> np.ndarray:
+    arr = np.asarray(x, dtype=np.float64)
+    if arr.ndim == 1 and arr.shape == (2,):
+        arr = arr[None]
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        raise ValueError(f"{name} must have shape (k, 2), got {np.shape(x)}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} contains NaN or inf")
+    lo = arr[:, 1:] if periodic_s else arr
+    if arr.size and (lo.min() < -1e-9 or lo.max() > 1 + 1e-9):
+        raise ValueError(
+            f"{name} must lie in the parameter domain [0,1]^2, got values from {lo.min():.6g} to {lo.max():.6g}"
+        )
+    return arr
+
+
+def check_features(features, periodic_s: bool):
+    if features is None:
+        return None
+    try:
+        st_ref, st_def, weight = features
+    except (TypeError, ValueError):
+        raise ValueError(
+            "features must be a triple (st_ref (k,2), st_def (k,2), weight scalar or (k,))"
+        ) from None
+    a = as_points(st_ref, "features[0] (st_ref)", periodic_s)
+    b = as_points(st_def, "features[1] (st_def)", periodic_s)
+    if a.shape != b.shape:
+        raise ValueError(f"features: st_ref and st_def must have the same shape, got {a.shape} and {b.shape}")
+    w = np.broadcast_to(np.asarray(weight, dtype=np.float64), (a.shape[0],)).copy()
+    if not np.all(np.isfinite(w)) or np.any(w < 0):
+        raise ValueError(f"features[2] (weight) must be finite and >= 0, got {weight!r}")
+    return a, b, w
+
+
+def check_tol(tol):
+    if isinstance(tol, (int, float)):
+        rtol, atol = float(tol), 1e-12
+    else:
+        try:
+            rtol, atol = (float(v) for v in tol)
+        except (TypeError, ValueError):
+            raise ValueError(f"tol must be rtol or (rtol, atol), got {tol!r}") from None
+    if not (np.isfinite(rtol) and np.isfinite(atol)) or rtol < 0 or atol < 0:
+        raise ValueError(f"tol must be non-negative and finite, got {tol!r}")
+    return rtol, atol
+
+
+def _snap(points: np.ndarray, ns: int, nt: int, periodic_s: bool) -> np.ndarray:
+    """Flat indices of the grid points nearest to parameter points (k, 2)."""
+    if periodic_s:
+        i = np.mod(np.rint(np.mod(points[:, 0], 1.0) * ns), ns).astype(np.int64)
+    else:
+        i = np.rint(points[:, 0] * (ns - 1)).astype(np.int64)
+    j = np.rint(points[:, 1] * (nt - 1)).astype(np.int64)
+    return i * nt + j
+
+
+def make_constraints(
+    ns: int, nt: int, periodic_s: bool, boundary: str = "slide", pins=None, features=None, dtype=None
+) -> Constraints:
+    """Constraint arrays for one grid: boundary sliding or fixed, hard pins, feature rows."""
+    dtype = jnp.result_type(float) if dtype is None else dtype
+    mask = np.ones((ns, nt, 2))
+    if boundary not in BOUNDARIES:
+        raise ValueError(f"boundary must be one of {BOUNDARIES}, got {boundary!r}")
+    if boundary == "fixed":
+        mask[:, [0, -1], :] = 0
+        if not periodic_s:
+            mask[[0, -1], :, :] = 0
+    else:
+        mask[:, [0, -1], 1] = 0
+        if not periodic_s:
+            mask[[0, -1], :, 0] = 0
+    if pins is not None and len(pins):
+        idx = _snap(np.asarray(pins), ns, nt, periodic_s)
+        mask.reshape(-1, 2)[idx] = 0
+    if features is not None and len(features[0]):
+        fi = _snap(features[0], ns, nt, periodic_s)
+        fst, fw = features[1], features[2]
+    else:
+        fi, fst, fw = np.zeros((0,), np.int64), np.zeros((0, 2)), np.zeros((0,))
+    return Constraints(
+        mask=jnp.asarray(mask, dtype),
+        feat_index=jnp.asarray(fi, jnp.int32),
+        feat_st=jnp.asarray(fst, dtype),
+        feat_weight=jnp.asarray(fw, dtype),
+    )
+
+
+UNEVEN_CELL_FACTOR = 20.0  # warn when a grid cell holds this many times its even share of area
+
+
+def surface_area_shares(P: np.ndarray, periodic_s: bool) -> np.ndarray:
+    """Share of the surface area in each grid cell, (ns or ns-1, nt-1), from the grid points
+    `P` (ns, nt, 3) (each cell as two triangles)."""
+    P = np.asarray(P, float)
+    Q = np.concatenate([P, P[:1]], axis=0) if periodic_s else P
+    a, b, c, d = Q[:-1, :-1], Q[1:, :-1], Q[1:, 1:], Q[:-1, 1:]
+    area = 0.5 * (np.linalg.norm(np.cross(b - a, c - a), axis=-1) + np.linalg.norm(np.cross(c - a, d - a), axis=-1))
+    total = area.sum()
+    return area / total if total > 0 else area
+
+
+def warn_if_uneven(P, periodic_s: bool):
+    """Warn when a few cells of the grid hold most of the reference surface (the relaxation
+    cannot resolve the surface there; measured on the two-valve LV strip: one cell of 16x10
+    held 30 %, and `relax` diverged even on the exact self-map)."""
+    shares = surface_area_shares(P, periodic_s)
+    if shares.size and shares.max() > UNEVEN_CELL_FACTOR / shares.size:
+        i, j = np.unravel_index(int(np.argmax(shares)), shares.shape)
+        warnings.warn(
+            f"the reference parameterisation is very uneven: grid cell ({i}, {j}) holds "
+            f"{100 * shares.max():.1f}% of the surface area ({shares.size * shares.max():.0f}x its even "
+            "share), so the grid does not resolve the surface there and the relaxation may diverge "
+            "(result 5) or stall; use a finer grid or re-parameterise (a two-valve ventricle: "
+            "jaxstrain.ventricle_tube)",
+            stacklevel=3,
+        )

@@ -1,0 +1,255 @@
+"""Strain-based shape similarity: the strain left after relaxation, one pair or many (paper §6)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from jaxtyping import Array, Float
+
+from .._relax._api import relax
+from .._relax._results import ACCEPTED, RESULT_MESSAGES, combine_codes
+from .._relax._setup import (
+    check_grid,
+)
+from .._surfaces._gridsurface import GridSurface
+from .._surfaces._surface import AbstractSurface
+from ._plan import (
+    DEFAULT_GRID,
+    DEFAULT_MAX_ITERATIONS,
+    DEFAULT_TOL,
+    _weighted_energy,
+    area_weights,
+    make_plan,
+)
+
+
+def similarity(
+    a: AbstractSurface,
+    b: AbstractSurface,
+    grid: tuple[int, int] = DEFAULT_GRID,
+    symmetric: bool = False,
+    **relax_kwargs,
+) -> Float[Array, ""]:
+    """Strain-based distance between two shapes: the area-weighted mean strain energy after relaxation.
+
+    `relax(a, b, grid=grid, ...)` refines the correspondence from `a` (the
+    reference) to `b` (the deformed shape) so that strain varies smoothly; the
+    distance is the mean over `a`'s area of the strain energy
+    `W = E1^2 + E2^2 = ||E||_F^2` left on the grid,
+    `sum_u A_u W_u / sum_u A_u` (`A_u` the reference area of grid point `u`).
+    With `symmetric=True` it is the mean of the directions `a -> b` and `b -> a`.
+
+    **Units:** dimensionless (Green–Lagrange strain squared). A uniform scale by
+    `k` gives `2 ((k^2 - 1) / 2)^2`; 0.01 is roughly 7% uniform stretch.
+
+    **What it measures, and its limits:**
+
+    - about 0 for a reparameterised copy of the same shape (the relaxation
+      removes strain that only the parameterisation caused), increasing with
+      the deformation; not a metric (no triangle inequality; not symmetric
+      unless `symmetric=True`); invariant to rigid motions, not to scale.
+    - the relaxation minimises the *change* in strain, not the strain: a
+      uniform strain is a fixed point and counts in full, and so does a twist
+      between free ends (it relaxes to a uniform twist, not to zero).
+    - correspondence goes through the parameter domain: both shapes must
+      share its topology (both tubes `periodic_s=True`, or both disks) and
+      roughly its layout (which boundary is `t = 0`, where `s = 0` starts);
+      a shape parameterised the other way round looks far away.
+    - the value depends on the grid (strain from 8 grid neighbours) and on
+      how far the relaxation converged (`tol`, `max_iterations`).
+
+    **Arguments:**
+
+    - `a`, `b`: surfaces on the same parameter domain (`ParametricSurface`,
+      `MeshSurface`, `GridSurface`, ...).
+    - `grid`: relaxation grid `(ns, nt)` (default 16 x 11).
+    - `symmetric`: average both directions.
+    - `relax_kwargs`: passed to `relax` (`levels`, `boundary`, `pins`, `tol`
+      (default here `(1e-5, 1e-12)`), `max_iterations` (default here 100), `memory`,
+      `tikhonov`, `throw`, `progress`, ...).
+
+    **Returns:** a scalar array (dimensionless, >= 0).
+    """
+    d = _one_way(a, b, grid, relax_kwargs)
+    if symmetric:
+        d = 0.5 * (d + _one_way(b, a, grid, relax_kwargs))
+    return d
+
+
+def _one_way(a, b, grid, relax_kwargs):
+    kwargs = {"tol": DEFAULT_TOL, "max_iterations": DEFAULT_MAX_ITERATIONS, **relax_kwargs}
+    res = relax(a, b, grid=grid, **kwargs)
+    return _weighted_energy(res.strain_after, area_weights(a, res.st))
+
+
+# ---------------------------------------------------------------------------------------------
+# many pairs: one jittable, vmappable function of a (reference, deformed) pair of GridSurfaces
+
+
+# ---------------------------------------------------------------------------------------------
+# similarity_matrix
+
+
+def as_grid_surfaces(shapes, grid=DEFAULT_GRID, samples=None, name: str = "shapes") -> GridSurface:
+    """Stack shapes into one batched `GridSurface` (points (n, ms, mt, 3)) on a common grid.
+
+    A batched `GridSurface` is returned as it is; `GridSurface`s that share a
+    grid shape are stacked as they are (unless `samples` asks for another);
+    other surfaces are sampled with `GridSurface.from_surface(surface, samples)`,
+    `samples` defaulting to twice as fine as `grid` (its points included).
+    """
+    if isinstance(shapes, GridSurface):
+        if shapes.points.ndim != 4:
+            raise ValueError(
+                f"{name}: a GridSurface passed alone must be a batch, points (n, ms, mt, 3); "
+                f"got {shapes.points.shape} (pass a list for one shape)"
+            )
+        return shapes
+    if isinstance(shapes, AbstractSurface) or not isinstance(shapes, Sequence) or not len(shapes):
+        raise ValueError(
+            f"{name} must be a non-empty sequence of surfaces or a stacked GridSurface, got {type(shapes).__name__}"
+        )
+    for k, s in enumerate(shapes):
+        if not isinstance(s, AbstractSurface):
+            raise ValueError(
+                f"{name}[{k}] must be a surface (AbstractSurface), got {type(s).__name__}"
+            )
+    kinds = {bool(s.periodic_s) for s in shapes}
+    if len(kinds) > 1:
+        tubes = [k for k, s in enumerate(shapes) if s.periodic_s]
+        raise ValueError(
+            f"{name} must all share the parameter domain: periodic_s is True only for {name}{tubes}"
+        )
+    periodic = kinds.pop()
+    shapes_ = {s.shape for s in shapes if isinstance(s, GridSurface)}
+    ready = all(isinstance(s, GridSurface) for s in shapes) and len(shapes_) == 1
+    if ready and (samples is None or tuple(samples) == shapes_.pop()):
+        return GridSurface.stack(shapes)
+    samples = _default_samples(grid, periodic) if samples is None else samples
+    return GridSurface.stack([GridSurface.from_surface(s, samples) for s in shapes])
+
+
+def _default_samples(grid, periodic_s: bool):
+    ns, nt = check_grid(grid)
+    return (2 * ns if periodic_s else 2 * ns - 1, 2 * nt - 1)
+
+
+def similarity_matrix(
+    shapes: Sequence[AbstractSurface] | GridSurface,
+    targets: Sequence[AbstractSurface] | GridSurface | None = None,
+    grid: tuple[int, int] = DEFAULT_GRID,
+    symmetric: bool = False,
+    *,
+    samples: tuple[int, int] | None = None,
+    chunk_size: int | None = None,
+    progress: bool = False,
+    client=None,
+    devices=None,
+    throw: bool = True,
+    return_info: bool = False,
+    **relax_kwargs,
+):
+    """Distances `similarity(shapes[i], shapes[j])` for all pairs (or against `targets`), batched.
+
+    All shapes are put on one grid of samples as `GridSurface`s, so every pair
+    has the same structure: the relaxation of a chunk of pairs is one jitted,
+    `jax.vmap`ped computation. Chunks run one after another on this machine
+    (sharded over its JAX devices when there are several) or, with `client=`,
+    spread over a Dask cluster (one task per chunk; results identical to the
+    local path, bit for bit, on workers with the same hardware and JAX).
+
+    **Arguments:**
+
+    - `shapes`: n surfaces on one parameter domain, or a stacked `GridSurface`
+      (points (n, ms, mt, 3)).
+    - `targets`: m surfaces (or a stacked `GridSurface`). Then `D[i, j]` compares
+      `shapes[i]` (reference) with `targets[j]`; otherwise all ordered pairs
+      `i != j` of `shapes` (the diagonal is 0, not computed).
+    - `grid`: relaxation grid (default 16 x 11).
+    - `symmetric`: average both directions (the matrix of all pairs is then symmetric).
+    - `samples`: grid `(ms, mt)` the shapes are sampled on when they are not already
+      `GridSurface`s of one shape (default: twice as fine as `grid`, containing its points).
+    - `chunk_size`: pairs per jitted batch (default 16 on CPU, 256 on accelerators);
+      the last chunk is padded, so every chunk compiles to the same program.
+    - `progress`: tqdm progress bar over pairs.
+    - `client`: a `dask.distributed.Client`: chunks become tasks on its workers
+      (`jaxstrain` must be importable there).
+    - `devices`: JAX devices to shard each chunk over (default: all local devices
+      of the default backend).
+    - `throw`: raise `RuntimeError` when a relaxation did not converge (after all
+      pairs are computed); otherwise return the values anyway.
+    - `return_info`: also return a dict with per-entry `result` codes and `iterations`
+      (-1 on the diagonal).
+    - `relax_kwargs`: `levels`, `boundary`, `pins`, `tol` (default `(1e-5, 1e-12)`),
+      `max_iterations` (default 100), `memory`, `tikhonov`, as for `relax`.
+
+    **Returns:** `D` (n, n) or (n, m) NumPy array, dimensionless (see `similarity`);
+    `(D, info)` with `return_info=True`.
+    """
+    from ._distributed import run_pairs
+
+    for key in ("features", "solver", "progress"):
+        if key in relax_kwargs:
+            raise ValueError(f"similarity_matrix does not take {key}=")
+    A = as_grid_surfaces(shapes, grid, samples, "shapes")
+    B = A if targets is None else as_grid_surfaces(targets, grid, samples, "targets")
+    if A.periodic_s != B.periodic_s:
+        raise ValueError("shapes and targets must share the parameter domain (periodic_s differs)")
+    if A.points.shape[1:] != B.points.shape[1:]:
+        raise ValueError(
+            f"shapes and targets must be on one sample grid, got {A.points.shape[1:3]} and {B.points.shape[1:3]}"
+        )
+    n, m = A.points.shape[0], B.points.shape[0]
+    plan, cons = make_plan(grid, A.periodic_s, **relax_kwargs)
+    if targets is None:
+        pool = np.asarray(A.points)
+        ii, jj = np.nonzero(~np.eye(n, dtype=bool))
+        ref_idx, def_idx = ii, jj
+    else:
+        pool = np.concatenate([np.asarray(A.points), np.asarray(B.points)])
+        ii, jj = (x.ravel() for x in np.meshgrid(np.arange(n), np.arange(m), indexing="ij"))
+        ref_idx, def_idx = ii, n + jj
+        if symmetric:  # the reverse direction targets[j] -> shapes[i] too
+            ref_idx, def_idx = (
+                np.concatenate([ref_idx, def_idx]),
+                np.concatenate([def_idx, ref_idx]),
+            )
+    dist, code, its = run_pairs(
+        pool,
+        ref_idx,
+        def_idx,
+        cons,
+        plan,
+        chunk_size=chunk_size,
+        progress=progress,
+        client=client,
+        devices=devices,
+    )
+    k = len(ii)
+
+    def matrices(d, c, it):
+        D = np.zeros((n, m))
+        R = np.full((n, m), -1, dtype=np.int64)
+        IT = np.full((n, m), -1, dtype=np.int64)
+        D[ii, jj], R[ii, jj], IT[ii, jj] = d, c, it
+        return D, R, IT
+
+    D, R, IT = matrices(dist[:k], code[:k], its[:k])
+    if symmetric:
+        D2, R2, IT2 = (D.T, R.T, IT.T) if targets is None else matrices(dist[k:], code[k:], its[k:])
+        off = R >= 0
+        D = 0.5 * (D + D2)
+        R = np.where(off, combine_codes(R, R2, np), R)
+        IT = np.where(off, IT + IT2, -1)
+    failed = np.argwhere((R >= 0) & ~np.isin(R, ACCEPTED))
+    if throw and len(failed):
+        i, j = failed[0]
+        raise RuntimeError(
+            f"similarity_matrix: {len(failed)} of {int(np.sum(R >= 0))} entries did not converge "
+            f"(first at [{i}, {j}]: {RESULT_MESSAGES[int(R[i, j])]}); "
+            "raise max_iterations or pass throw=False to get the values anyway"
+        )
+    if return_info:
+        return D, {"result": R, "iterations": IT}
+    return D

@@ -1,0 +1,134 @@
+"""The per-pair program of the similarity stage: area weights, `PairPlan`, `pair_distance`.
+
+`_pairs` (the public `similarity`/`similarity_matrix`) and `_distributed` (batches on
+devices and Dask workers) both build on it, so neither imports the other's internals.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from .._relax._api import relax, relax_levels
+from .._relax._setup import (
+    BOUNDARIES,
+    as_points,
+    check_grid,
+    check_iteration_options,
+    check_levels,
+    check_tol,
+    level_config,
+    level_sizes,
+    make_constraints,
+)
+from .._relax._steps import RelaxConfig, geometry, local_step
+from .._surfaces._gridsurface import GridSurface
+from .._surfaces._surface import AbstractSurface
+
+DEFAULT_GRID = (16, 11)
+
+
+# relaxation settings for distances (looser than `relax`'s: the energy settles well before phi)
+DEFAULT_TOL = (1e-5, 1e-12)
+
+
+DEFAULT_MAX_ITERATIONS = 100
+
+
+def area_weights(reference: AbstractSurface, st: Float[Array, "ns nt 2"]) -> Float[Array, "ns nt"]:
+    """Surface area each grid point stands for: `|f_s x f_t|` times its parameter cell (trapezoid rule).
+
+    Periodic in `s`: every column gets `1/ns`; otherwise the end columns get half
+    of `1/(ns-1)`; the rows `t = 0, 1` likewise get half of `1/(nt-1)`.
+    """
+    J = reference.jacobian(st)
+    return _area_weights_from_jacobian(J, reference.periodic_s)
+
+
+def _area_weights_from_jacobian(J, periodic_s: bool):
+    ns, nt = J.shape[:2]
+    dA = jnp.linalg.norm(jnp.cross(J[..., 0], J[..., 1]), axis=-1)
+    ws = np.full(ns, 1.0 / ns) if periodic_s else _trapezoid(ns)
+    wt = _trapezoid(nt)
+    return dA * jnp.asarray(np.outer(ws, wt), dA.dtype)
+
+
+def _trapezoid(n: int) -> np.ndarray:
+    w = np.full(n, 1.0 / (n - 1))
+    w[[0, -1]] *= 0.5
+    return w
+
+
+def _weighted_energy(field, weights):
+    return jnp.sum(weights * field.energy) / jnp.sum(weights)
+
+
+@dataclasses.dataclass(frozen=True)
+class PairPlan:
+    """Static settings of the batched pair distance (hashable; one compilation per value)."""
+
+    configs: tuple[RelaxConfig, ...]  # one per level, coarse to fine
+
+
+def pair_distance(reference: GridSurface, deformed: GridSurface, cons: tuple, plan: PairPlan):
+    """One direction of `similarity` as a pure function (jit and vmap over pairs).
+
+    **Returns:** `(distance, result, iterations)`: the area-weighted mean strain
+    energy on the finest grid, the first non-success level code (0 if all
+    converged), and the total iterations over the levels.
+    """
+    phi, st, code, iterations = relax_levels(reference, deformed, cons, plan.configs, reference.points.dtype)
+    periodic = plan.configs[-1].periodic_s
+    geo = geometry(reference, st, periodic)
+    energy = energy_from_F(local_step(geo, deformed, phi).F)
+    weights = _area_weights_from_jacobian(reference.jacobian(st), periodic)
+    return jnp.sum(weights * energy) / jnp.sum(weights), code, iterations
+
+
+def energy_from_F(F):
+    """`E1^2 + E2^2 = ||E||_F^2`, `E = (F^T F - I) / 2`, for (..., 2, 2) deformation gradients."""
+    E = 0.5 * (jnp.einsum("...ki,...kj->...ij", F, F) - jnp.eye(2, dtype=F.dtype))
+    return jnp.sum(E * E, axis=(-2, -1))
+
+
+def make_plan(
+    grid,
+    periodic_s: bool,
+    levels: int = 1,
+    boundary: str = "slide",
+    pins=None,
+    tol=DEFAULT_TOL,
+    max_iterations: int = DEFAULT_MAX_ITERATIONS,
+    memory: int | None = None,
+    tikhonov: float | None = None,
+    dtype=None,
+):
+    """Validated `(PairPlan, constraints per level)` for `pair_distance` (the `relax` options).
+
+    `memory` and `tikhonov` default to `relax`'s defaults.
+    """
+    defaults = inspect.signature(relax).parameters
+    memory = defaults["memory"].default if memory is None else memory
+    tikhonov = defaults["tikhonov"].default if tikhonov is None else tikhonov
+    ns, nt = check_grid(grid, periodic_s)
+    levels = check_levels(levels)
+    if boundary not in BOUNDARIES:
+        raise ValueError(f"boundary must be one of {BOUNDARIES}, got {boundary!r}")
+    rtol, atol = check_tol(tol)
+    check_iteration_options(max_iterations, memory, tikhonov)
+    pins = None if pins is None else as_points(pins, "pins", periodic_s)
+    dtype = jnp.result_type(float) if dtype is None else dtype
+    configs, cons = [], []
+    for ls, lt in level_sizes(ns, nt, periodic_s, levels):
+        cons.append(make_constraints(ls, lt, periodic_s, boundary, pins, None, dtype))
+        configs.append(
+            level_config(
+                ls, lt, periodic_s, boundary, max_iterations=max_iterations, rtol=rtol, atol=atol,
+                memory=memory, tikhonov=tikhonov,
+            )
+        )
+    return PairPlan(tuple(configs)), tuple(cons)

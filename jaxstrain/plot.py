@@ -1,0 +1,291 @@
+"""Figures: strain fields on the 3D surface and on the parameter domain (matplotlib, Agg).
+
+Conventions in every figure: principal Green strains `E1 >= E2` are
+dimensionless and drawn with a diverging colormap centred at 0 (red =
+stretch, blue = compression); the strain energy `E1^2 + E2^2` with a
+sequential one starting at 0. The 3D view shows the *deformed* surface at the
+corresponding points, so the drawn grid is the correspondence itself.
+"""
+
+from __future__ import annotations
+
+import os
+
+import matplotlib
+
+if os.environ.get("MPLBACKEND") is None:
+    matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.colors import LightSource, Normalize  # noqa: E402
+from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
+
+DIVERGING = "RdBu_r"
+SEQUENTIAL = "viridis"
+
+LABELS = {
+    "E1": "E1 (Green strain, dimensionless)",
+    "E2": "E2 (Green strain, dimensionless)",
+    "energy": "strain energy E1² + E2² (dimensionless)",
+    "J": "area ratio J = λ1 λ2 (dimensionless)",
+}
+
+
+def field_norm(*arrays, kind: str, percentile: float = 100.0) -> Normalize:
+    """A colour normalisation shared by several arrays.
+
+    `kind="diverging"`: symmetric about 0 (`[-m, m]`, `m` the largest
+    magnitude, or its `percentile`); `kind="sequential"`: `[0, m]`. A field
+    that is all zero gets a tiny range so the colour bar still draws.
+    """
+    finite = [np.asarray(a, float)[np.isfinite(a)] for a in arrays]
+    values = np.concatenate([f.ravel() for f in finite]) if finite else np.zeros(1)
+    m = float(np.percentile(np.abs(values), percentile)) if values.size else 0.0
+    m = m if m > 0 else 1e-12
+    if kind == "diverging":
+        return Normalize(-m, m)
+    if kind == "sequential":
+        return Normalize(0.0, m)
+    raise ValueError(f"kind must be 'diverging' or 'sequential', got {kind!r}")
+
+
+def grid_quads(points, periodic_s: bool) -> np.ndarray:
+    """Quads (#quads, 4, 3) of a grid of points (ns, nt, 3); the seam is closed if periodic."""
+    P = np.asarray(points, float)
+    if periodic_s:
+        P = np.concatenate([P, P[:1]], axis=0)
+    a, b = P[:-1, :-1], P[1:, :-1]
+    c, d = P[1:, 1:], P[:-1, 1:]
+    return np.stack([a, b, c, d], axis=2).reshape(-1, 4, 3)
+
+
+def grid_cell_values(values, periodic_s: bool) -> np.ndarray:
+    """Per-cell means (#quads,) of per-node values (ns, nt), matching `grid_quads`."""
+    v = np.asarray(values, float)
+    if periodic_s:
+        v = np.concatenate([v, v[:1]], axis=0)
+    return (0.25 * (v[:-1, :-1] + v[1:, :-1] + v[1:, 1:] + v[:-1, 1:])).reshape(-1)
+
+
+def _set_equal_3d(ax, pts):
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    centre, half = 0.5 * (lo + hi), 0.5 * float(np.max(hi - lo)) or 1.0
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_zlim(centre[2] - half, centre[2] + half)
+    ax.set_box_aspect((1, 1, 1))
+
+
+def plot_polys_3d(ax, polys, face_values, norm, cmap, *, edges: bool = True, view=(20, -60)):
+    """Draw polygons (#P, k, 3) coloured per face; returns the collection (a mappable)."""
+    polys = np.asarray(polys, float)
+    cmap = plt.get_cmap(cmap)
+    colors = cmap(norm(np.asarray(face_values, float)))
+    edge = np.broadcast_to(np.array([0.0, 0.0, 0.0, 0.3]), colors.shape) if edges else colors
+    coll = Poly3DCollection(
+        polys,
+        facecolors=colors,
+        edgecolors=edge,
+        linewidths=0.25 if edges else 0.1,
+        shade=True,
+        lightsource=LightSource(azdeg=300, altdeg=35),
+    )
+    ax.add_collection3d(coll)
+    _set_equal_3d(ax, polys.reshape(-1, 3))
+    ax.view_init(*view)
+    ax.set_axis_off()
+    mappable = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
+    mappable.set_array(np.asarray(face_values, float))
+    return mappable
+
+
+def plot_domain(ax, st, values, norm, cmap, *, phi=None, periodic_s: bool = False):
+    """Per-node `values` (ns, nt) on the parameter domain, optionally with the map `phi` as a grid.
+
+    `st` (ns, nt, 2) are the grid parameters; `phi` (ns, nt, 2) the
+    corresponding deformed parameters, drawn as grid lines (the paper's
+    lower-half panels).
+    """
+    st = np.asarray(st, float)
+    v = np.asarray(values, float)
+    if periodic_s:  # close the seam: the column s = 1 repeats s = 0
+        st = np.concatenate([st, st[:1] + np.array([1.0, 0.0])], axis=0)
+        v = np.concatenate([v, v[:1]], axis=0)
+    mesh = ax.pcolormesh(st[..., 0], st[..., 1], v, norm=norm, cmap=cmap, shading="gouraud")
+    if phi is not None:
+        p = np.array(phi, float)
+        if periodic_s:  # unwrap s relative to the grid, then close the seam
+            base = st[:-1, :, 0]
+            p[..., 0] = base + (p[..., 0] - base + 0.5) % 1.0 - 0.5
+            p = np.concatenate([p, p[:1] + np.array([1.0, 0.0])], axis=0)
+        kw = dict(color="k", lw=0.3, alpha=0.6)
+        for i in range(p.shape[0]):
+            ax.plot(p[i, :, 0], p[i, :, 1], **kw)
+        for j in range(p.shape[1]):
+            ax.plot(p[:, j, 0], p[:, j, 1], **kw)
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    ax.set_aspect("equal")
+    ax.set_xlabel("s")
+    ax.set_ylabel("t")
+    return mesh
+
+
+def colorbar(fig, mappable, ax, label: str):
+    """A labelled colour bar beside `ax`."""
+    cb = fig.colorbar(mappable, ax=ax, shrink=0.7, pad=0.04)
+    cb.set_label(label, fontsize=8)
+    cb.ax.tick_params(labelsize=7)
+    return cb
+
+
+def relax_figure(
+    st,
+    points_before,
+    points_after,
+    fields_before: dict,
+    fields_after: dict,
+    *,
+    phi_before=None,
+    phi_after=None,
+    periodic_s: bool = False,
+    title: str = "",
+):
+    """Strain before and after relaxation: 3D energy, and E1, E2 on the parameter domain.
+
+    **Arguments:**
+
+    - `st` (ns, nt, 2): reference grid parameters.
+    - `points_before`, `points_after` (ns, nt, 3): corresponding deformed points.
+    - `fields_before`, `fields_after`: dicts with per-node `"E1"`, `"E2"`,
+      `"energy"` (ns, nt).
+    - `phi_before`, `phi_after` (ns, nt, 2): correspondence in the parameter
+      domain, drawn as grid lines over the energy map.
+
+    **Returns:** the matplotlib `Figure` (2 rows: before, after).
+    """
+    fig = plt.figure(figsize=(15, 7.2))
+    norms = {
+        "energy": field_norm(fields_before["energy"], fields_after["energy"], kind="sequential"),
+        "E1": field_norm(fields_before["E1"], fields_after["E1"], kind="diverging"),
+        "E2": field_norm(fields_before["E2"], fields_after["E2"], kind="diverging"),
+    }
+    cmaps = {"energy": SEQUENTIAL, "E1": DIVERGING, "E2": DIVERGING}
+    rows = [
+        ("before", points_before, fields_before, phi_before),
+        ("after", points_after, fields_after, phi_after),
+    ]
+    for r, (name, pts, fields, phi) in enumerate(rows):
+        ax = fig.add_subplot(2, 4, 4 * r + 1, projection="3d")
+        m = plot_polys_3d(
+            ax,
+            grid_quads(pts, periodic_s),
+            grid_cell_values(fields["energy"], periodic_s),
+            norms["energy"],
+            cmaps["energy"],
+        )
+        ax.set_title(f"{name}: deformed surface", fontsize=9)
+        colorbar(fig, m, ax, LABELS["energy"])
+        for c, key in enumerate(["energy", "E1", "E2"]):
+            ax = fig.add_subplot(2, 4, 4 * r + 2 + c)
+            m = plot_domain(
+                ax,
+                st,
+                fields[key],
+                norms[key],
+                cmaps[key],
+                phi=phi if key == "energy" else None,
+                periodic_s=periodic_s,
+            )
+            sub = " and map φ" if key == "energy" and phi is not None else ""
+            ax.set_title(f"{name}: {key}{sub} on (s, t)", fontsize=9)
+            colorbar(fig, m, ax, LABELS[key])
+    if title:
+        fig.suptitle(title, fontsize=11)
+    fig.tight_layout()
+    return fig
+
+
+def surface_strain_figure(
+    st, points, fields: dict, *, periodic_s: bool = False, title: str = "", view=(35, -60)
+):
+    """E1 and E2 on a 3D grid surface (top) and on the parameter domain (bottom)."""
+    fig = plt.figure(figsize=(10, 8))
+    for c, key in enumerate(["E1", "E2"]):
+        norm = field_norm(fields["E1"], fields["E2"], kind="diverging")
+        ax = fig.add_subplot(2, 2, 1 + c, projection="3d")
+        m = plot_polys_3d(
+            ax,
+            grid_quads(points, periodic_s),
+            grid_cell_values(fields[key], periodic_s),
+            norm,
+            DIVERGING,
+            edges=False,
+            view=view,
+        )
+        ax.set_title(f"{key} on the deformed surface", fontsize=9)
+        colorbar(fig, m, ax, LABELS[key])
+        ax = fig.add_subplot(2, 2, 3 + c)
+        m = plot_domain(ax, st, fields[key], norm, DIVERGING, periodic_s=periodic_s)
+        ax.set_title(f"{key} on the parameter domain", fontsize=9)
+        colorbar(fig, m, ax, LABELS[key])
+    if title:
+        fig.suptitle(title, fontsize=11)
+    fig.tight_layout()
+    return fig
+
+
+def mesh_strain_figure(
+    V, F, fields: dict, *, uv=None, title: str = "", view=(15, -60), surface: str = "deformed"
+):
+    """Per-face E1, E2 on a triangle mesh (top) and, given `uv`, on the parameter domain (bottom).
+
+    `V` (#V, 3) are the vertices drawn (named by `surface`), `F` (#F, 3)
+    the triangles, `fields` per-face `"E1"`, `"E2"` (#F,). `uv` (#V, 2) are
+    parameter coordinates; triangles crossing a periodic seam are skipped in
+    the parameter-domain view.
+    """
+    V = np.asarray(V, float)
+    F = np.asarray(F)
+    rows = 2 if uv is not None else 1
+    fig = plt.figure(figsize=(10, 4.6 * rows))
+    norm = field_norm(fields["E1"], fields["E2"], kind="diverging", percentile=99.0)
+    for c, key in enumerate(["E1", "E2"]):
+        ax = fig.add_subplot(rows, 2, 1 + c, projection="3d")
+        m = plot_polys_3d(ax, V[F], fields[key], norm, DIVERGING, edges=False, view=view)
+        ax.set_title(f"{key} per face ({surface} mesh)", fontsize=9)
+        colorbar(fig, m, ax, LABELS[key])
+        if uv is not None:
+            uv = np.asarray(uv, float)
+            span = np.ptp(uv[F][..., 0], axis=1)
+            keep = span < 0.5
+            ax = fig.add_subplot(rows, 2, 3 + c)
+            m = ax.tripcolor(
+                uv[:, 0],
+                uv[:, 1],
+                F[keep],
+                facecolors=np.asarray(fields[key])[keep],
+                norm=norm,
+                cmap=DIVERGING,
+            )
+            ax.set_xlim(0, 1)
+            ax.set_ylim(0, 1)
+            ax.set_aspect("equal")
+            ax.set_xlabel("s")
+            ax.set_ylabel("t")
+            ax.set_title(f"{key} on the parameter domain", fontsize=9)
+            colorbar(fig, m, ax, LABELS[key])
+    if title:
+        fig.suptitle(title, fontsize=11)
+    fig.tight_layout()
+    return fig
+
+
+def save_figure(fig, path, *, dpi: int = 110) -> None:
+    """Save `fig` as PNG at `path` (atomically: temp file then rename) and close it."""
+    from ._util.atomic import atomic_path
+
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=dpi, format="png")
+    plt.close(fig)

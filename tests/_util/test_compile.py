@@ -1,0 +1,44 @@
+"""Start-up cost: light import (heavy optional dependencies on first use), compiler options."""
+
+import subprocess
+import sys
+
+import jax.numpy as jnp
+import numpy as np
+
+import jaxstrain
+from jaxstrain._util import compile as _compile
+
+
+def test_import_leaves_optimistix_lineax_igl_scipy_for_first_use():
+    code = (
+        "import sys, jaxstrain; heavy = [m for m in ('optimistix', 'lineax', 'igl', 'scipy') if m in sys.modules];"
+        "print(heavy); assert not heavy;"
+        "jaxstrain.parameterize; assert 'igl' in sys.modules;"
+        "from jaxstrain import relaxed_energy; assert 'optimistix' in sys.modules"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env={"JAXSTRAIN_COMPILATION_CACHE": "0", "PATH": ""})
+    assert out.returncode == 0, out.stdout + out.stderr
+
+
+def test_lazy_names_are_public():
+    assert {"relaxed_energy", "parameterize"} <= set(dir(jaxstrain))
+    assert callable(jaxstrain.relaxed_energy) and callable(jaxstrain.parameterize)
+
+
+def test_fast_compile_options_fall_back_to_none_when_jaxlib_lacks_them(monkeypatch):
+    assert _compile.fast_compile_options() in ({}, _compile.FAST_COMPILE)
+    monkeypatch.setattr(_compile, "FAST_COMPILE", {"xla_no_such_option_anywhere": True})
+    _compile.fast_compile_options.cache_clear()
+    try:
+        assert _compile.fast_compile_options() == {}
+    finally:
+        monkeypatch.undo()
+        _compile.fast_compile_options.cache_clear()
+
+
+def test_fast_jit_gives_the_same_values():
+    f = _compile.fast_jit(lambda x: jnp.sin(x) * 2.0)
+    x = jnp.linspace(0.0, 1.0, 5)
+    np.testing.assert_allclose(f(x), jnp.sin(x) * 2.0, rtol=1e-6)

@@ -1,0 +1,171 @@
+"""`jaxstrain demo`: figures and summary numbers (quick mode; the full demo is timed in the report)."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from jaxstrain._cli._demo import FIGURES, NEEDS_RELAX, PARTS, SUMMARY, relax_available, run_demo
+from jaxstrain._cli._main import main
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+FAST_PARTS = ("fig1", "fig8", "heart")  # every code path: analytic, relax + figure, meshes
+
+
+@pytest.fixture(scope="module")
+def quick_demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo")
+    return out, run_demo(out, quick=True, parts=FAST_PARTS)
+
+
+@pytest.fixture(scope="module")
+def quick_demo_all(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo_all")
+    return out, run_demo(out, quick=True)
+
+
+def _check_parts(out, summary, parts):
+    done, skipped = set(summary["parts"]), set(summary["skipped"])
+    assert done | skipped == set(parts) and not done & skipped
+    assert skipped <= NEEDS_RELAX and (not skipped or not relax_available())
+    for key in done:
+        path = out / FIGURES[key]
+        assert path.read_bytes()[:8] == PNG
+        assert summary["parts"][key]["figures"] == [str(path)]
+    on_disk = json.loads((out / SUMMARY).read_text())
+    assert on_disk["parts"].keys() == summary["parts"].keys()
+
+
+def test_parts_run_or_are_explained(quick_demo):
+    _check_parts(*quick_demo, FAST_PARTS)
+
+
+def test_fig1_star_sphere_values(quick_demo):
+    fig1 = quick_demo[1]["parts"]["fig1"]
+    # on the equator at a ridge (radius 1.2) and a crease (0.8) the surface is
+    # locally a scaled sphere: both principal strains (k^2 - 1) / 2
+    for where, k in (("equator_ridge", 1.2), ("equator_crease", 0.8)):
+        for e in ("E1", "E2"):
+            assert fig1[where][e] == pytest.approx((k**2 - 1) / 2, abs=2e-3)
+    assert fig1["E1"]["max"] > 0 > fig1["E2"]["min"]  # stretch and compression both present
+
+
+def test_heart_numbers(quick_demo):
+    heart = quick_demo[1]["parts"]["heart"]
+    assert heart["faces"] == 3072
+    # area-weighted mean J equals the total area ratio (frame 8 / frame 0, data README: 0.593)
+    assert heart["area_weighted_mean_J"] == pytest.approx(heart["total_area_ratio"], rel=1e-5)
+    assert heart["total_area_ratio"] == pytest.approx(0.593, abs=1e-3)
+    assert heart["E2"]["median"] < 0 and heart["fraction_faces_E2_negative"] > 0.9
+
+
+@pytest.mark.skipif(not relax_available(), reason="needs jaxstrain.relax")
+def test_fig8_relaxes_to_identity(quick_demo):
+    fig8 = quick_demo[1]["parts"]["fig8"]
+    assert fig8["energy_after"]["max"] < 1e-3 * fig8["energy_before"]["max"]
+    assert fig8["max_point_error_over_radius"] < 1e-3
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not relax_available(), reason="needs jaxstrain.relax")
+def test_all_parts_quick(quick_demo_all):
+    _check_parts(*quick_demo_all, PARTS)
+    parts = quick_demo_all[1]["parts"]
+    for key in ("fig9", "fig10", "fig12"):
+        assert parts[key]["variation_ratio_before_over_after"] > 1.0
+    assert parts["fig9"]["mean_energy_outer"] > parts["fig9"]["mean_energy_inner"]
+    assert parts["fig10"]["pinned_ring_max_parameter_motion"] < 1e-6
+
+
+def test_refuses_to_overwrite(quick_demo, capsys):
+    out, _ = quick_demo
+    before = (out / SUMMARY).read_bytes()
+    code = main(["demo", "--out", str(out), "--quick", "--parts", "fig1"])
+    err = capsys.readouterr().err
+    assert code == 2 and "--overwrite" in err and err.count("\n") == 1
+    assert (out / SUMMARY).read_bytes() == before
+
+
+def test_cli_demo_json(tmp_path, capsys):
+    out = tmp_path / "d"
+    code = main(["demo", "--out", str(out), "--quick", "--parts", "heart", "--json"])
+    stdout = capsys.readouterr().out
+    assert code == 0
+    summary = json.loads(stdout)
+    assert summary["parts"]["heart"]["faces"] == 3072
+    assert np.isfinite(summary["seconds"])
+    assert (out / FIGURES["heart"]).exists() and (out / SUMMARY).exists()
+
+
+def test_out_must_be_a_folder(tmp_path, capsys):
+    f = tmp_path / "file"
+    f.write_text("x")
+    assert main(["demo", "--out", str(f), "--parts", "fig1"]) == 2
+    assert "folder" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------- README
+
+
+README = Path(__file__).resolve().parents[2] / "README.md"
+
+
+def _code_blocks(text: str, lang: str) -> list[str]:
+    return re.findall(rf"```{lang}\n(.*?)```", text, re.S)
+
+
+def test_readme_quickstart_and_example():
+    text = README.read_text(encoding="utf-8")
+    quick = text.split("## Quickstart", 1)[1].split("\n## ", 1)[0]
+    blocks = [b.strip() for b in _code_blocks(quick, "bash")]
+    assert blocks[:2] == [
+        'pip install -e ".[test]" && jaxstrain demo',
+        'pip install -e ".[test]" && pytest',
+    ]
+    example = _code_blocks(text.split("## Python example", 1)[1], "python")[0]
+    assert len(example.strip().splitlines()) <= 15
+    assert (README.parent / "docs" / "heart_lv_strain.png").read_bytes()[:8] == PNG
+    assert "jax_enable_x64" in text and "reference -> deformed" in text
+
+
+@pytest.mark.slow
+def test_readme_python_example_runs():
+    example = _code_blocks(
+        README.read_text(encoding="utf-8").split("## Python example", 1)[1], "python"
+    )[0]
+    namespace: dict = {}
+    exec(compile(example, "README example", "exec"), namespace)  # noqa: S102
+    after = namespace["result"].strain_after
+    assert float(after.E1.mean()) == pytest.approx((1.2**2 - 1) / 2, abs=5e-3)
+    assert float(after.E2.mean()) == pytest.approx((0.9**2 - 1) / 2, abs=5e-3)
+
+
+def test_progress_bar_and_float64(tmp_path, capsys):
+    code = main(["demo", "--out", str(tmp_path / "p"), "--quick", "--parts", "heart", "--progress"])
+    err = capsys.readouterr().err
+    assert code == 0 and "jaxstrain demo" in err  # tqdm bar on stderr
+    import jax
+
+    try:
+        code = main(
+            [
+                "demo",
+                "--out",
+                str(tmp_path / "f"),
+                "--quick",
+                "--parts",
+                "heart",
+                "--float64",
+                "--json",
+            ]
+        )
+        assert code == 0
+        assert json.loads(capsys.readouterr().out)["dtype"] == "float64"
+    finally:
+        jax.config.update("jax_enable_x64", False)

@@ -1,0 +1,93 @@
+"""Correspondence transfer from the reference mesh's vertices to the deformed mesh."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxstrain import MeshSurface
+from jaxstrain._mesh._transfer import transfer_correspondence
+from tests.mesh_fixtures import jittered_cylinder, regular_cylinder, stretch
+
+
+@pytest.fixture(scope="module")
+def meshes():
+    Va, Fa, uva = regular_cylinder(24, 7)
+    Vb, Fb, uvb = jittered_cylinder(19, 6, seed=2)
+    return MeshSurface(Va, Fa, uva, periodic_s=True), MeshSurface(Vb, Fb, uvb, periodic_s=True)
+
+
+def test_identity_on_the_same_mesh_is_exact(meshes):
+    a, _ = meshes
+    c = transfer_correspondence(a, a)
+    np.testing.assert_allclose(np.asarray(c.xyz), np.asarray(a.V), atol=1e-5)
+    assert np.all(np.asarray(c.inside))
+
+
+def test_other_triangulation_and_stretch(meshes):
+    a, b = meshes
+    bs = b.with_vertices(stretch(np.asarray(b.V)))
+    c = transfer_correspondence(a, bs)
+    # the points lie on the stretched cylinder near the stretched reference vertices
+    target = stretch(np.asarray(a.V))
+    x = np.asarray(c.xyz)
+    np.testing.assert_allclose(x[:, 2], target[:, 2], atol=1e-5)  # z is linear in t: exact
+    # inscribed polygon: radius between the chord midpoints' and the vertices' (1.2)
+    uvb = np.asarray(b.uv)
+    ds = np.abs(
+        np.mod(
+            uvb[np.asarray(b.F)][:, :, 0] - np.roll(uvb[np.asarray(b.F)][:, :, 0], 1, 1) + 0.5, 1
+        )
+        - 0.5
+    )
+    r = np.linalg.norm(x[:, :2], axis=1)
+    assert np.all(r <= 1.2 + 1e-5) and np.all(r >= 1.2 * np.cos(np.pi * ds.max()) - 1e-5)
+    ang = np.angle((x[:, 0] + 1j * x[:, 1]) / (target[:, 0] + 1j * target[:, 1]))
+    assert np.abs(ang).max() < 0.02  # chord points vs linear-in-s angle: O(ds^3)
+    # bookkeeping: face/bary reproduce xyz, bary sums to 1
+    V, F = np.asarray(bs.V), np.asarray(bs.F)
+    rebuilt = np.einsum("vk,vkd->vd", np.asarray(c.bary), V[F[np.asarray(c.face)]])
+    np.testing.assert_allclose(rebuilt, np.asarray(c.xyz), atol=1e-5)
+    np.testing.assert_allclose(np.asarray(c.bary).sum(1), 1.0, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(c.displacement(a)), np.asarray(c.xyz) - np.asarray(a.V))
+
+
+def test_map_rotates_and_result_objects_accepted(meshes):
+    a, _ = meshes
+
+    def quarter_turn(st):
+        return st + jnp.array([0.25, 0.0])
+
+    c = transfer_correspondence(a, a, quarter_turn)
+    V = np.asarray(a.V)
+    rotated = np.stack([-V[:, 1], V[:, 0], V[:, 2]], 1)
+    np.testing.assert_allclose(np.asarray(c.xyz), rotated, atol=1e-5)
+    assert float(np.asarray(c.st)[:, 0].max()) < 1.0  # wrapped
+
+    class Result:  # stands in for RelaxResult: anything with .map
+        map = staticmethod(quarter_turn)
+
+    c2 = transfer_correspondence(a, a, Result())
+    np.testing.assert_allclose(np.asarray(c2.xyz), np.asarray(c.xyz))
+
+
+def test_outside_is_flagged(meshes):
+    a, _ = meshes
+    c = transfer_correspondence(a, a, lambda st: st + jnp.array([0.0, 0.1]))
+    t = np.asarray(a.uv)[:, 1]
+    np.testing.assert_array_equal(np.asarray(c.inside), t + 0.1 <= 1 + 1e-6)
+
+
+def test_errors(meshes):
+    a, b = meshes
+    with pytest.raises(ValueError, match="MeshSurfaces"):
+        transfer_correspondence(a, "b")
+    with pytest.raises(ValueError, match="callable"):
+        transfer_correspondence(a, b, 3)
+    with pytest.raises(ValueError, match=r"\(N, 2\)"):
+        transfer_correspondence(a, b, lambda st: st[:, :1])
+    with pytest.raises(ValueError, match="NaN"):
+        transfer_correspondence(a, b, lambda st: st * jnp.nan)
+    uv = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    flat = MeshSurface(np.c_[uv, np.zeros(4)], np.array([[0, 1, 2], [0, 2, 3]]), uv)
+    with pytest.raises(ValueError, match="periodic_s"):
+        transfer_correspondence(flat, b)
