@@ -1,7 +1,7 @@
 """jaxstrain: mechanical strain between surfaces in 3D, strain-relaxed correspondence, shape similarity."""
 
 from importlib.metadata import PackageNotFoundError as _NotFound  # noqa: E402
-from typing import TYPE_CHECKING  # noqa: E402
+from typing import TYPE_CHECKING as _TYPE_CHECKING  # noqa: E402
 from importlib.metadata import version as _version  # noqa: E402
 
 from . import shapes as shapes
@@ -47,7 +47,7 @@ except _NotFound:  # pragma: no cover - running from a source tree that is not i
 _LAZY = {"relaxed_energy": "._similarity._implicit", "parameterize": "._mesh._param"}
 _LAZY_MODULES = {"plot": ".plot"}
 
-if TYPE_CHECKING:  # imported on first use at run time (__getattr__); seen by type checkers and the docs
+if _TYPE_CHECKING:  # imported on first use at run time (__getattr__); seen by type checkers and the docs
     from . import plot as plot
     from ._mesh._param import parameterize as parameterize
     from ._similarity._implicit import relaxed_energy as relaxed_energy

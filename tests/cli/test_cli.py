@@ -161,7 +161,7 @@ def test_bad_output_format(tmp_path, capsys):
 
 
 def test_unexpected_error_one_line_and_debug(monkeypatch, tmp_path, capsys):
-    import jaxstrain._cli._main as cli
+    import jaxstrain._cli._commands as cli
 
     def boom(*args, **kwargs):
         raise RuntimeError("kaboom")

@@ -116,7 +116,7 @@ def test_cli_strain_keeps_existing_output(files, tmp_path, capsys):
 
 def test_cli_failure_during_write_leaves_nothing(files, tmp_path, capsys, monkeypatch):
     """An error (or interrupt) while writing removes the temporary file and leaves no output."""
-    import jaxstrain._cli._main as cli
+    import jaxstrain._cli._commands as cli
 
     def boom(*args, **kwargs):
         raise KeyboardInterrupt
