@@ -1,11 +1,10 @@
 """jaxstrain: mechanical strain between surfaces in 3D, strain-relaxed correspondence, shape similarity."""
 
 from importlib.metadata import PackageNotFoundError as _NotFound  # noqa: E402
-from typing import TYPE_CHECKING as _TYPE_CHECKING  # noqa: E402
 from importlib.metadata import version as _version  # noqa: E402
+from typing import TYPE_CHECKING as _TYPE_CHECKING  # noqa: E402
 
 from . import shapes as shapes
-from ._util.cache import enable_compilation_cache as enable_compilation_cache
 from ._mesh import MeshCorrespondence as MeshCorrespondence
 from ._mesh import MeshSurface as MeshSurface
 from ._mesh import face_to_vertex as face_to_vertex
@@ -35,6 +34,7 @@ from ._surfaces import ParametricSurface as ParametricSurface
 from ._surfaces import TransformedSurface as TransformedSurface
 from ._surfaces import parameter_grid as parameter_grid
 from ._surfaces import reparameterize as reparameterize
+from ._util.cache import enable_compilation_cache as enable_compilation_cache
 
 try:
     __version__ = _version("jaxstrain")  # one source of truth: pyproject.toml

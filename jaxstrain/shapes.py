@@ -8,13 +8,17 @@ whatever the dimensions are given in.
 from __future__ import annotations
 
 import jax.numpy as jnp
+from jaxtyping import ArrayLike, Float
 
 from ._surfaces._surface import ParametricSurface, reparameterize
+
+# a shape parameter: a number, or a 0-d (possibly traced) array, so that jax.grad can take its derivative
+Scalar = float | Float[ArrayLike, ""]
 
 TWO_PI = 2.0 * jnp.pi
 
 
-def plane_patch(width: float = 1.0, height: float = 1.0) -> ParametricSurface:
+def plane_patch(width: Scalar = 1.0, height: Scalar = 1.0) -> ParametricSurface:
     """Flat rectangle `(width * s, height * t, 0)`."""
 
     def fn(st):
@@ -23,7 +27,7 @@ def plane_patch(width: float = 1.0, height: float = 1.0) -> ParametricSurface:
     return ParametricSurface(fn)
 
 
-def cylinder(radius: float = 1.0, length: float = 2.0) -> ParametricSurface:
+def cylinder(radius: Scalar = 1.0, length: Scalar = 2.0) -> ParametricSurface:
     """Open cylinder about z: `(R cos 2 pi s, R sin 2 pi s, L t)`, periodic in `s`.
 
     A cylinder stretched by `a` radially and `b` axially is `cylinder(a*R, b*L)`.
@@ -36,7 +40,7 @@ def cylinder(radius: float = 1.0, length: float = 2.0) -> ParametricSurface:
     return ParametricSurface(fn, periodic_s=True)
 
 
-def bent_cylinder(radius: float = 1.0, length: float = 2.0, bend_radius: float = 3.0) -> ParametricSurface:
+def bent_cylinder(radius: Scalar = 1.0, length: Scalar = 2.0, bend_radius: Scalar = 3.0) -> ParametricSurface:
     """A cylinder of centreline length `length` bent into a torus section of centreline radius `bend_radius`.
 
     The ring at `t = 0` coincides with that of `cylinder(radius, length)`; the
@@ -56,7 +60,7 @@ def bent_cylinder(radius: float = 1.0, length: float = 2.0, bend_radius: float =
     return ParametricSurface(fn, periodic_s=True)
 
 
-def twisted_cylinder(radius: float = 1.0, length: float = 2.0, twist: float = 0.5) -> ParametricSurface:
+def twisted_cylinder(radius: Scalar = 1.0, length: Scalar = 2.0, twist: Scalar = 0.5) -> ParametricSurface:
     """A cylinder whose rings turn by `twist * t` radians: simple shear `gamma = radius * twist / length`."""
 
     def fn(st):
@@ -67,7 +71,7 @@ def twisted_cylinder(radius: float = 1.0, length: float = 2.0, twist: float = 0.
 
 
 def bent_twisted_cylinder(
-    radius: float = 1.0, length: float = 2.0, bend_radius: float = 3.0, twist: float = 0.5
+    radius: Scalar = 1.0, length: Scalar = 2.0, bend_radius: Scalar = 3.0, twist: Scalar = 0.5
 ) -> ParametricSurface:
     """Paper Fig. 9: the cylinder twisted by `twist` radians end to end, then bent."""
     bent = bent_cylinder(radius, length, bend_radius).fn
@@ -90,12 +94,12 @@ def _sphere_point(st, axes):
     )
 
 
-def sphere(radius: float = 1.0) -> ParametricSurface:
+def sphere(radius: Scalar = 1.0) -> ParametricSurface:
     """Sphere by longitude `s` (periodic) and colatitude `pi t`. The poles `t = 0, 1` are singular."""
     return ParametricSurface(lambda st: _sphere_point(st, (radius, radius, radius)), periodic_s=True)
 
 
-def ellipsoid(a: float = 1.0, b: float = 1.0, c: float = 1.0) -> ParametricSurface:
+def ellipsoid(a: Scalar = 1.0, b: Scalar = 1.0, c: Scalar = 1.0) -> ParametricSurface:
     """Ellipsoid `diag(a, b, c)` applied to the unit `sphere()`, same parameterisation."""
     return ParametricSurface(lambda st: _sphere_point(st, (a, b, c)), periodic_s=True)
 
@@ -108,7 +112,7 @@ def _patch_point(st, extent, axes):
     return jnp.asarray(axes) * d
 
 
-def sphere_patch(radius: float = 1.0, extent: float = 0.5) -> ParametricSurface:
+def sphere_patch(radius: Scalar = 1.0, extent: Scalar = 0.5) -> ParametricSurface:
     """Cap of the sphere around the north pole (0, 0, radius), regular at the pole.
 
     Central projection of the square `[-extent, extent]^2` at height 1; the pole
@@ -117,12 +121,12 @@ def sphere_patch(radius: float = 1.0, extent: float = 0.5) -> ParametricSurface:
     return ParametricSurface(lambda st: _patch_point(st, extent, (radius, radius, radius)))
 
 
-def ellipsoid_patch(a: float = 1.0, b: float = 1.0, c: float = 1.0, extent: float = 0.5) -> ParametricSurface:
+def ellipsoid_patch(a: Scalar = 1.0, b: Scalar = 1.0, c: Scalar = 1.0, extent: Scalar = 0.5) -> ParametricSurface:
     """`diag(a, b, c)` applied to `sphere_patch(1, extent)`: the pole region of an ellipsoid."""
     return ParametricSurface(lambda st: _patch_point(st, extent, (a, b, c)))
 
 
-def star_sphere(radius: float = 1.0, amplitude: float = 0.2, lobes: int = 6) -> ParametricSurface:
+def star_sphere(radius: Scalar = 1.0, amplitude: Scalar = 0.2, lobes: int = 6) -> ParametricSurface:
     """Paper Fig. 1: sphere with radius `R (1 + amplitude cos(lobes * lon) sin^2(colat))`.
 
     Alternating radial expansion (ridges) and compression (creases) around the
@@ -139,7 +143,7 @@ def star_sphere(radius: float = 1.0, amplitude: float = 0.2, lobes: int = 6) -> 
     return ParametricSurface(fn, periodic_s=True)
 
 
-def skew(amount_s: float = 0.08, amount_t: float = 0.05, periodic_s: bool = True):
+def skew(amount_s: Scalar = 0.08, amount_t: Scalar = 0.05, periodic_s: bool = True):
     """A smooth reparameterisation `phi` of `[0,1]^2` that is the identity on the rings `t = 0, 1`.
 
     `phi(s, t) = (s + amount_s sin(pi t) [sin(2 pi s) if not periodic],
@@ -158,12 +162,12 @@ def skew(amount_s: float = 0.08, amount_t: float = 0.05, periodic_s: bool = True
     return phi
 
 
-def skewed(surface: ParametricSurface, amount_s: float = 0.08, amount_t: float = 0.05) -> ParametricSurface:
+def skewed(surface: ParametricSurface, amount_s: Scalar = 0.08, amount_t: Scalar = 0.05) -> ParametricSurface:
     """`surface` reparameterised through `skew(...)`: same shape, wrong correspondence."""
     return reparameterize(surface, skew(amount_s, amount_t, surface.periodic_s))
 
 
-def double_skew(amount_s: float = 0.05, amount_t: float = 0.04):
+def double_skew(amount_s: Scalar = 0.05, amount_t: Scalar = 0.04):
     """A smooth periodic reparameterisation that is the identity on the rings `t = 0, 1/2, 1`.
 
     `phi(s, t) = (s + amount_s sin(2 pi t), t + amount_t sin(2 pi t) sin(2 pi s))`;

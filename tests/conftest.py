@@ -25,3 +25,26 @@ def precision(request):
 def tol(precision, f32, f64):
     """Pick a tolerance by precision."""
     return f32 if precision == "float32" else f64
+
+
+def pytest_configure(config):
+    config.addinivalue_line(
+        "markers",
+        "bad_shapes: passes arrays of wrong shape or dtype on purpose to test the library's own "
+        "message, so the jaxtyping checker (on for every other test) is off for it",
+    )
+
+
+@pytest.fixture(autouse=True)
+def _shape_checks(request):
+    """The jaxtyping hook checks every annotated shape; `bad_shapes` tests turn it off."""
+    if request.node.get_closest_marker("bad_shapes") is None:
+        yield
+        return
+    import jaxtyping
+
+    jaxtyping.config.update("jaxtyping_disable", True)
+    try:
+        yield
+    finally:
+        jaxtyping.config.update("jaxtyping_disable", False)

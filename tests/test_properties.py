@@ -38,7 +38,7 @@ def _moved_strain(matrix_ref, offset_ref, matrix_def, offset_def, st_):
     ref = js.TransformedSurface(BASE, matrix_ref, offset_ref)
     dfm = js.TransformedSurface(TARGET, matrix_def, offset_def)
     out = {
-        m: js._strain._strain(ref, dfm, st_, m, None, 8) for m in ("analytic", "neighbors", "paper")
+        m: js._strain._evaluate._strain(ref, dfm, st_, m, None, 8) for m in ("analytic", "neighbors", "paper")
     }
     return {m: (f.E1, f.E2, f.green, f.J) for m, f in out.items()}
 
@@ -84,7 +84,7 @@ def test_uniform_scale_values(k, rotvec):
     def run(matrix):
         dfm = js.TransformedSurface(BASE, matrix)
         return {
-            m: js._strain._strain(BASE, dfm, ST, m, None, 8)
+            m: js._strain._evaluate._strain(BASE, dfm, ST, m, None, 8)
             for m in ("analytic", "neighbors", "paper")
         }
 

@@ -87,6 +87,7 @@ def test_mesh_strain_mirror_is_per_face_rigid():
     np.testing.assert_allclose(f.energy, 0.0, atol=1e-10)
 
 
+@pytest.mark.bad_shapes
 def test_face_to_vertex_checks():
     with pytest.raises(ValueError, match="leading dimension"):
         js.face_to_vertex(np.ones(3), V0, F0)
@@ -98,6 +99,7 @@ def test_face_to_vertex_checks():
 
 
 # --------------------------------------------------------------------------- surfaces
+@pytest.mark.bad_shapes
 def test_parametric_surface_checks():
     with pytest.raises(ValueError, match="shape \\(3,\\)"):
         js.ParametricSurface(lambda st: st)
@@ -114,11 +116,13 @@ def test_parametric_surface_checks():
         (np.array([[["a"] * 3] * 3] * 3), "numeric"),
     ],
 )
+@pytest.mark.bad_shapes
 def test_grid_surface_bad_points(points, words):
     with pytest.raises(ValueError, match=words):
         js.GridSurface(points)
 
 
+@pytest.mark.bad_shapes
 def test_mesh_surface_bad_uv_and_topology():
     with pytest.raises(ValueError, match="flipped"):
         uv = V0[:, :2].copy()
@@ -177,6 +181,7 @@ CYL = shapes.cylinder()
         (dict(reference=1), "reference must be"),
     ],
 )
+@pytest.mark.bad_shapes
 def test_strain_bad_input(kwargs, words):
     args = dict(reference=CYL, deformed=CYL, st=jnp.array([0.2, 0.5]))
     args.update(kwargs)
@@ -243,7 +248,7 @@ def _near_singular_energy(eps):
     st = jnp.array([0.4, 0.6])
     ref = shapes.plane_patch()
     J = js.ParametricSurface(lambda p: jnp.array([p[0], eps * p[1], 0.0])).jacobian(st)
-    F, B, Bt = js._strain.analytic_F(ref.jacobian(st), J)
+    F, B, Bt = js._strain._evaluate.analytic_F(ref.jacobian(st), J)
     return js.strain_from_F(F, B, Bt).energy
 
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from jaxtyping import Array, Float
+from jaxtyping import ArrayLike, Float
 
 from ._surface import MeshSurface
 
@@ -83,7 +83,7 @@ def tube_mesh_from_contours(contours, n_points: int | None = None):
 
 
 def tube_from_contours(
-    contours: Float[Array, "n_rings n_pts 3"] | list, n_points: int | None = None, **kwargs
+    contours: Float[ArrayLike, "n_rings n_pts 3"] | list, n_points: int | None = None, **kwargs
 ) -> MeshSurface:
     """A periodic `MeshSurface` through stacked closed contours, the sampling as correspondence.
 

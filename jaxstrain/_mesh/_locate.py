@@ -20,7 +20,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Bool, Float, Int
+from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 INSIDE_TOL = 1e-6  # distance in parameter units below which a point counts as covered
 TARGET_BUCKET = 16  # buckets holding more candidates are split into a sub-grid
@@ -66,7 +66,7 @@ class TriangleGrid(eqx.Module):
         """Candidates tested per query `K` (the fullest leaf's count)."""
         return self.slots.shape[-1]
 
-    def locate(self, st: Float[Array, " 2"]):
+    def locate(self, st: Float[ArrayLike, " 2"]):
         """Locate ONE point `st` (2,): `(triangle, bary (3,), inside)`; see the module docstring."""
         tri, bary, inside = locate_flat(self, jnp.asarray(st)[None, :])
         return tri[0], bary[0], inside[0]
@@ -253,7 +253,7 @@ def build_grid(
 
 
 def locate_points(
-    grid: TriangleGrid, st: Float[Array, "... 2"]
+    grid: TriangleGrid, st: Float[ArrayLike, "... 2"]
 ) -> tuple[Int[Array, "..."], Float[Array, "... 3"], Bool[Array, "..."]]:
     """Locate points of any batch shape (jitted): triangle index, barycentric coordinates, inside flag.
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import equinox as eqx
 import jax.numpy as jnp
-from jaxtyping import Array, Float, Int
+from jaxtyping import Array, ArrayLike, Float, Int
 
 from ._checks import check_mesh
 
@@ -23,7 +23,7 @@ def _face_to_vertex(values, V, F):
 
 
 def face_to_vertex(
-    values: Float[Array, "nf ..."], V: Float[Array, "nv 3"], F: Int[Array, "nf 3"]
+    values: Float[ArrayLike, "nf ..."], V: Float[ArrayLike, "nv 3"], F: Int[ArrayLike, "nf 3"]
 ) -> Float[Array, "nv ..."]:
     """Area-weighted average of per-face values at the vertices.
 

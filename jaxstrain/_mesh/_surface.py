@@ -6,7 +6,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Bool, Float, Int
+from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from .._surfaces._domain import grid_points
 from .._surfaces._surface import AbstractSurface
@@ -53,9 +53,9 @@ class MeshSurface(AbstractSurface):
 
     def __init__(
         self,
-        V: Float[Array, "nv 3"],
-        F: Int[Array, "nf 3"],
-        uv: Float[Array, "nv 2"] | None = None,
+        V: Float[ArrayLike, "nv 3"],
+        F: Int[ArrayLike, "nf 3"] | Int[ArrayLike, "nf 4"],
+        uv: Float[ArrayLike, "nv 2"] | None = None,
         periodic_s: bool | None = None,
         *,
         resolution: int | None = None,
@@ -96,11 +96,11 @@ class MeshSurface(AbstractSurface):
         return _evaluate(self, jnp.asarray(st)[None], False, True)["jacobian"][0]
 
     # -- batched, jitted (eager vmap of the location would dispatch op by op) --
-    def __call__(self, st: Float[Array, "... 2"]) -> Float[Array, "... 3"]:
+    def __call__(self, st: Float[ArrayLike, "... 2"]) -> Float[Array, "... 3"]:
         """Points `f(st)`, shape `st.shape[:-1] + (3,)`."""
         return _points(self, jnp.asarray(st))
 
-    def jacobian(self, st: Float[Array, "... 2"]) -> Float[Array, "... 3 2"]:
+    def jacobian(self, st: Float[ArrayLike, "... 2"]) -> Float[Array, "... 3 2"]:
         """Jacobians `[df/ds, df/dt]` (constant per triangle), shape (..., 3, 2)."""
         return _jacobians(self, jnp.asarray(st))
 
@@ -110,7 +110,7 @@ class MeshSurface(AbstractSurface):
 
     # -- public -------------------------------------------------------------
     def locate(
-        self, st: Float[Array, "... 2"]
+        self, st: Float[ArrayLike, "... 2"]
     ) -> tuple[Int[Array, "..."], Float[Array, "... 3"], Bool[Array, "..."]]:
         """Where parameter points fall on the mesh.
 
@@ -159,7 +159,7 @@ class MeshSurface(AbstractSurface):
         """Number of triangles."""
         return self.F.shape[-2]
 
-    def with_vertices(self, V: Float[Array, "nv 3"]) -> MeshSurface:
+    def with_vertices(self, V: Float[ArrayLike, "nv 3"]) -> MeshSurface:
         """The same connectivity and UV (so the same correspondence) with new vertex positions.
 
         Cheap (the location grid is reused) and traceable: use it for frames of

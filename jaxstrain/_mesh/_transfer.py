@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import equinox as eqx
 import jax.numpy as jnp
@@ -36,7 +37,7 @@ class MeshCorrespondence(eqx.Module):
 
 
 def transfer_correspondence(
-    reference: MeshSurface, deformed: MeshSurface, phi: Callable | None = None
+    reference: MeshSurface, deformed: MeshSurface, phi: Callable | Any | None = None
 ) -> MeshCorrespondence:
     """Points on `deformed` corresponding to the vertices of `reference`, through `phi` on D.
 

@@ -8,12 +8,12 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float, Int
+from jaxtyping import Array, ArrayLike, Float, Int
 
-from .._util.compile import fast_jit
 from .._strain._field import StrainField
 from .._surfaces._domain import parameter_grid
 from .._surfaces._surface import AbstractSurface
+from .._util.compile import fast_jit
 from ._core import (
     SUCCESS,
     Constraints,
@@ -94,7 +94,7 @@ class RelaxResult(eqx.Module):
     def message(self) -> str:
         return RESULT_MESSAGES[self.result]
 
-    def map(self, st: Float[Array, "... 2"]) -> Float[Array, "... 2"]:
+    def map(self, st: Float[ArrayLike, "... 2"]) -> Float[Array, "... 2"]:
         """Carry reference parameters through the refined correspondence.
 
         Bilinear interpolation of the displacement `phi - st` on the grid (periodic
@@ -166,7 +166,7 @@ def relax(
     grid: tuple[int, int] = (32, 32),
     levels: int = 1,
     boundary: str = "slide",
-    pins: Float[Array, "k 2"] | None = None,
+    pins: Float[ArrayLike, "k 2"] | None = None,
     features: tuple | None = None,
     solver: str = "linear",
     tol: float | tuple[float, float] = (1e-6, 1e-12),

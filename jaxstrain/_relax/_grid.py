@@ -38,7 +38,7 @@ def _slice(padded, di: int, dj: int, ns: int, nt: int):
     return padded[1 + di : 1 + di + ns, 1 + dj : 1 + dj + nt]
 
 
-def shift(a, di: int, dj: int):
+def shift(a, di: int | np.integer, dj: int | np.integer):
     """`a[i + di, j + dj]` on the first two axes (|di|, |dj| <= 1), wrapping; callers mask
     non-periodic wraps. Implemented by padding and slicing (much faster than `jnp.roll` on CPU)."""
     return _slice(_wrap_pad(a), di, dj, a.shape[0], a.shape[1])

@@ -7,6 +7,7 @@ import warnings
 
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import ArrayLike, Float
 
 from ._steps import Constraints, RelaxConfig
 
@@ -173,7 +174,7 @@ def make_constraints(
 UNEVEN_CELL_FACTOR = 20.0  # warn when a grid cell holds this many times its even share of area
 
 
-def surface_area_shares(P: np.ndarray, periodic_s: bool) -> np.ndarray:
+def surface_area_shares(P: Float[ArrayLike, "ns nt 3"], periodic_s: bool) -> np.ndarray:
     """Share of the surface area in each grid cell, (ns or ns-1, nt-1), from the grid points
     `P` (ns, nt, 3) (each cell as two triangles)."""
     P = np.asarray(P, float)

@@ -62,7 +62,7 @@ import lineax as lx
 import numpy as np
 import optimistix as optx
 from jax import lax
-from jaxtyping import Array, Float
+from jaxtyping import Array, ArrayLike, Float
 
 from .._relax._api import relax_levels
 from .._relax._core import SUCCESS, RelaxConfig, geometry, local_step
@@ -222,7 +222,7 @@ def relaxed_energy(
     grid: tuple[int, int] = (16, 11),
     levels: int = 1,
     boundary: str = "slide",
-    pins: Float[Array, "k 2"] | None = None,
+    pins: Float[ArrayLike, "k 2"] | None = None,
     features: tuple | None = None,
     tol: float | tuple[float, float] = (1e-7, 1e-12),
     max_iterations: int = 200,

@@ -11,7 +11,7 @@ import inspect
 
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
+from jaxtyping import Array, ArrayLike, Float
 
 from .._relax._api import relax, relax_levels
 from .._relax._setup import (
@@ -39,7 +39,7 @@ DEFAULT_TOL = (1e-5, 1e-12)
 DEFAULT_MAX_ITERATIONS = 100
 
 
-def area_weights(reference: AbstractSurface, st: Float[Array, "ns nt 2"]) -> Float[Array, "ns nt"]:
+def area_weights(reference: AbstractSurface, st: Float[ArrayLike, "ns nt 2"]) -> Float[Array, "ns nt"]:
     """Surface area each grid point stands for: `|f_s x f_t|` times its parameter cell (trapezoid rule).
 
     Periodic in `s`: every column gets `1/ns`; otherwise the end columns get half

@@ -8,11 +8,11 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
+from jaxtyping import ArrayLike, Float
 
+from .._surfaces._surface import AbstractSurface, check_regular, check_st
 from .._util.chunks import map_chunked, split_over_threads
 from .._util.linalg import safe_sqrt
-from .._surfaces._surface import AbstractSurface, check_regular, check_st
 from ._field import StrainField, strain_from_F
 from ._paper import _cross, _dot, paper_F
 from ._paper_kernel import available as _kernel_available
@@ -223,9 +223,9 @@ def _check_radius(radius):
 def strain(
     reference: AbstractSurface,
     deformed: AbstractSurface,
-    st: Float[Array, "... 2"],
+    st: Float[ArrayLike, "... 2"],
     method: Method = "analytic",
-    radius: float | None = None,
+    radius: float | Float[ArrayLike, "..."] | None = None,
     samples: int = 8,
 ) -> StrainField:
     """Strain of the map from `reference` to `deformed` at parameter points `st`.
@@ -312,8 +312,8 @@ def _paper_field(p, q, pt, qt, B, Bt) -> StrainField:
 def sample_circle(
     reference: AbstractSurface,
     deformed: AbstractSurface,
-    st: Float[Array, "... 2"],
-    radius: float | Float[Array, "..."] | None = None,
+    st: Float[ArrayLike, "... 2"],
+    radius: float | Float[ArrayLike, "..."] | None = None,
     samples: int = 8,
 ):
     """The sample points `neighbors` and `paper` use, for reuse with `strain_from_points`.
@@ -343,12 +343,12 @@ def sample_circle(
 
 
 def strain_from_points(
-    p: Float[Array, "... 3"],
-    q: Float[Array, "... K 3"],
-    p_def: Float[Array, "... 3"],
-    q_def: Float[Array, "... K 3"],
-    frame_ref: Float[Array, "... 3 2"],
-    frame_def: Float[Array, "... 3 2"],
+    p: Float[ArrayLike, "... 3"],
+    q: Float[ArrayLike, "... K 3"],
+    p_def: Float[ArrayLike, "... 3"],
+    q_def: Float[ArrayLike, "... K 3"],
+    frame_ref: Float[ArrayLike, "... 3 2"],
+    frame_def: Float[ArrayLike, "... 3 2"],
     method: Literal["neighbors", "paper"] = "neighbors",
 ) -> StrainField:
     """Strain from precomputed sample points (e.g. grid neighbours during relaxation).

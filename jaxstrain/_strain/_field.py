@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import equinox as eqx
 import jax.numpy as jnp
-from jaxtyping import Array, Float
+from jaxtyping import Array, ArrayLike, Float
 
 from .._util.linalg import half_angle, safe_sqrt
 
@@ -79,9 +79,9 @@ _FIELDS = (
 
 
 def strain_from_F(
-    F: Float[Array, "... 2 2"],
-    frame_ref: Float[Array, "... 3 2"],
-    frame_def: Float[Array, "... 3 2"],
+    F: Float[ArrayLike, "... 2 2"],
+    frame_ref: Float[ArrayLike, "... 3 2"],
+    frame_def: Float[ArrayLike, "... 3 2"],
 ) -> StrainField:
     """Build a `StrainField` from deformation gradients in the given frames.
 

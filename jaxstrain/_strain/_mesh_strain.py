@@ -6,11 +6,11 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float, Int
+from jaxtyping import Array, ArrayLike, Float, Real
 
+from .._mesh._checks import check_mesh
 from .._util.chunks import map_chunked
 from .._util.linalg import half_angle, normalize, safe_sqrt
-from .._mesh._checks import check_mesh
 from ._field import StrainField, strain_from_F
 
 
@@ -160,9 +160,9 @@ def _mesh_strain_faces(V_ref, V_def, F):
 
 
 def mesh_strain(
-    V_ref: Float[Array, "nv 3"],
-    V_def: Float[Array, "nv 3"],
-    F: Int[Array, "nf 3"],
+    V_ref: Float[ArrayLike, "nv 3"],
+    V_def: Float[ArrayLike, "nv 3"],
+    F: Real[ArrayLike, "nf 3"],
 ) -> StrainField:
     """Exact per-face strain of the piecewise-linear map between two meshes.
 
@@ -198,9 +198,9 @@ def _checked(V_ref, V_def, F):
 
 
 def mesh_principal_strains(
-    V_ref: Float[Array, "nv 3"],
-    V_def: Float[Array, "nv 3"],
-    F: Int[Array, "nf 3"],
+    V_ref: Float[ArrayLike, "nv 3"],
+    V_def: Float[ArrayLike, "nv 3"],
+    F: Real[ArrayLike, "nf 3"],
 ) -> tuple[Float[Array, " nf"], Float[Array, " nf"]]:
     """Only the principal Green strains `(E1, E2)` per face, `E1 >= E2`.
 

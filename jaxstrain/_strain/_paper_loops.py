@@ -3,6 +3,8 @@ importing numba takes a few tenths of a second and loads SciPy."""
 
 from __future__ import annotations
 
+from typing import no_type_check
+
 import numba
 import numpy as np
 
@@ -21,23 +23,27 @@ _jit = numba.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")
 
 
 @numba.njit(inline="always")
+@no_type_check  # compiled by numba: no runtime type checks (jaxtyping's test hook skips it)
 def _get3(W, row, ln):
     """Rows `row, row + 1, row + 2` of the scratch at lane `ln` (inlined: constant rows)."""
     return W[row * LANES + ln], W[(row + 1) * LANES + ln], W[(row + 2) * LANES + ln]
 
 
 @numba.njit(inline="always")
+@no_type_check  # compiled by numba: no runtime type checks (jaxtyping's test hook skips it)
 def _get9(W, row, ln):
     """A 3x3 matrix stored row-major in rows `row .. row + 8` at lane `ln`, as 9 values."""
     return _get3(W, row, ln) + _get3(W, row + 3, ln) + _get3(W, row + 6, ln)
 
 
 @numba.njit(inline="always")
+@no_type_check  # compiled by numba: no runtime type checks (jaxtyping's test hook skips it)
 def _set3(W, row, ln, a, b, c):
     W[row * LANES + ln], W[(row + 1) * LANES + ln], W[(row + 2) * LANES + ln] = a, b, c
 
 
 @_jit
+@no_type_check  # compiled by numba: no runtime type checks (jaxtyping's test hook skips it)
 def _load(i0, n, p, q, pt, qt, B, Bt, W, one, zero, invK):
     """Frames and normals; the edges, their moments and the lifted deformed edges.
 
@@ -109,6 +115,7 @@ def _load(i0, n, p, q, pt, qt, B, Bt, W, one, zero, invK):
 
 
 @_jit
+@no_type_check  # compiled by numba: no runtime type checks (jaxtyping's test hook skips it)
 def _cross_covariance(n, W, one, half):
     """R <- H = P M^T / w + nt n^T with w = tr(M A0 M^T) / 2."""
     for ln in range(n):
@@ -141,6 +148,7 @@ def _cross_covariance(n, W, one, half):
 
 
 @_jit
+@no_type_check  # compiled by numba: no runtime type checks (jaxtyping's test hook skips it)
 def _newton_step(n, W, one, half):
     """R <- (z R + R^{-T} / z) / 2, Frobenius-scaled (`_paper._polar3`)."""
     for ln in range(n):
@@ -162,6 +170,7 @@ def _newton_step(n, W, one, half):
 
 
 @_jit
+@no_type_check  # compiled by numba: no runtime type checks (jaxtyping's test hook skips it)
 def _fit(n, K, W, one, zero):
     """Q = R_xyz R; the symmetric fit S of the lifted aligned reference edges to Y; M = Q^T S* Q."""
     Y = _A + 3 * K
@@ -215,6 +224,7 @@ def _fit(n, K, W, one, zero):
 
 
 @_jit
+@no_type_check  # compiled by numba: no runtime type checks (jaxtyping's test hook skips it)
 def _store(i0, n, W, out, one, zero):
     """F = S R2 with R2 the in-plane part of R between the frames (normalised vector)."""
     for ln in range(n):
@@ -242,6 +252,7 @@ def _store(i0, n, W, out, one, zero):
 
 
 @_jit
+@no_type_check  # compiled by numba: no runtime type checks (jaxtyping's test hook skips it)
 def _paper_F_rows(p, q, pt, qt, B, Bt, realignments, newton, out, start, stop, one, half, zero, invK):
     """`out[start:stop]` block by block (see the module docstring for the method)."""
     K = q.shape[1]

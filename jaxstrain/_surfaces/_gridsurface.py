@@ -8,7 +8,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
+from jaxtyping import Array, ArrayLike, Float
 
 from ._domain import grid_points
 from ._surface import AbstractSurface
@@ -159,7 +159,7 @@ class GridSurface(AbstractSurface):
     points: Float[Array, "ms mt 3"]
     periodic_s: bool = eqx.field(static=True)
 
-    def __init__(self, points: Float[Array, "ms mt 3"], periodic_s: bool = False):
+    def __init__(self, points: Float[ArrayLike, "ms mt 3"], periodic_s: bool = False):
         self.periodic_s = bool(periodic_s)
         if not isinstance(points, jax.core.Tracer):
             arr = np.asarray(points)
@@ -230,11 +230,11 @@ class GridSurface(AbstractSurface):
     def _jacobian(self, st):
         return _evaluate(self.points, jnp.asarray(st), self.periodic_s, "jacobian")
 
-    def __call__(self, st: Float[Array, "... 2"]) -> Float[Array, "... 3"]:
+    def __call__(self, st: Float[ArrayLike, "... 2"]) -> Float[Array, "... 3"]:
         """Points `f(st)`, shape `st.shape[:-1] + (3,)`."""
         return _evaluate(self.points, jnp.asarray(st), self.periodic_s, "point")
 
-    def jacobian(self, st: Float[Array, "... 2"]) -> Float[Array, "... 3 2"]:
+    def jacobian(self, st: Float[ArrayLike, "... 2"]) -> Float[Array, "... 3 2"]:
         """Jacobians `[df/ds, df/dt]`, shape (..., 3, 2)."""
         return _evaluate(self.points, jnp.asarray(st), self.periodic_s, "jacobian")
 

@@ -8,7 +8,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
+from jaxtyping import Array, ArrayLike, Float
 
 from .._util.linalg import normalize
 
@@ -22,7 +22,7 @@ def batched(fn, x, core_ndim: int = 1):
     return jax.tree_util.tree_map(lambda o: o.reshape(batch + o.shape[1:]), out)
 
 
-def frame_from_jacobian(J: Float[Array, "... 3 2"]) -> Float[Array, "... 3 2"]:
+def frame_from_jacobian(J: Float[ArrayLike, "... 3 2"]) -> Float[Array, "... 3 2"]:
     """Orthonormal tangent frame `(e1, e2)` from a surface Jacobian `[df/ds, df/dt]`.
 
     `e1 = df/ds / |df/ds|`, `n = normalize(df/ds x df/dt)`, `e2 = n x e1`.
@@ -34,7 +34,7 @@ def frame_from_jacobian(J: Float[Array, "... 3 2"]) -> Float[Array, "... 3 2"]:
     return jnp.stack([e1, e2], axis=-1)
 
 
-def normal_from_jacobian(J: Float[Array, "... 3 2"]) -> Float[Array, "... 3"]:
+def normal_from_jacobian(J: Float[ArrayLike, "... 3 2"]) -> Float[Array, "... 3"]:
     """Unit normal `normalize(df/ds x df/dt)`."""
     return normalize(jnp.cross(J[..., 0], J[..., 1]))
 
@@ -55,18 +55,18 @@ class AbstractSurface(eqx.Module):
     def _jacobian(self, st):
         raise NotImplementedError
 
-    def wrap(self, st: Float[Array, "... 2"]) -> Float[Array, "... 2"]:
+    def wrap(self, st: Float[ArrayLike, "... 2"]) -> Float[Array, "... 2"]:
         """Take `s` modulo 1 on a periodic surface; otherwise return `st` unchanged."""
         st = jnp.asarray(st)
         if not self.periodic_s:
             return st
         return st.at[..., 0].set(jnp.mod(st[..., 0], 1.0))
 
-    def __call__(self, st: Float[Array, "... 2"]) -> Float[Array, "... 3"]:
+    def __call__(self, st: Float[ArrayLike, "... 2"]) -> Float[Array, "... 3"]:
         """Points `f(st)`, shape `st.shape[:-1] + (3,)`."""
         return batched(self._point, st)
 
-    def jacobian(self, st: Float[Array, "... 2"]) -> Float[Array, "... 3 2"]:
+    def jacobian(self, st: Float[ArrayLike, "... 2"]) -> Float[Array, "... 3 2"]:
         """Jacobians `[df/ds, df/dt]`, shape (..., 3, 2)."""
         return batched(self._jacobian, st)
 
@@ -74,11 +74,11 @@ class AbstractSurface(eqx.Module):
         """`(f(st), Jf(st))` in one pass."""
         return batched(lambda x: (self._point(x), self._jacobian(x)), st)
 
-    def normal(self, st: Float[Array, "... 2"]) -> Float[Array, "... 3"]:
+    def normal(self, st: Float[ArrayLike, "... 2"]) -> Float[Array, "... 3"]:
         """Unit normals `normalize(f_s x f_t)`, shape (..., 3)."""
         return normal_from_jacobian(self.jacobian(st))
 
-    def frame(self, st: Float[Array, "... 2"]) -> Float[Array, "... 3 2"]:
+    def frame(self, st: Float[ArrayLike, "... 2"]) -> Float[Array, "... 3 2"]:
         """Orthonormal tangent frames, columns `e1` (along df/ds) and `e2 = n x e1`, (..., 3, 2)."""
         return frame_from_jacobian(self.jacobian(st))
 
@@ -160,7 +160,7 @@ def check_st(st, name: str = "st", *, periodic_s: bool = False) -> np.ndarray | 
     return st
 
 
-def degenerate_points(J: Float[Array, "... 3 2"]) -> jax.Array:
+def degenerate_points(J: Float[ArrayLike, "... 3 2"]) -> jax.Array:
     """`True` where a Jacobian `[f_s, f_t]` has no tangent plane (rank below 2 to rounding) or is not finite.
 
     Degenerate means `|f_s x f_t| <= 64 eps (|f_s|^2 + |f_t|^2) / 2`, `eps` the

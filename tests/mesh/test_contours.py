@@ -67,6 +67,7 @@ def test_list_input_resampling_and_repeated_point():
     np.testing.assert_allclose(np.asarray(tube(jnp.array([0.0, 0.0]))), C[0][0], atol=1e-6)
 
 
+@pytest.mark.bad_shapes
 def test_bad_contours():
     C = _cylinder_contours(n_rings=4, n_pts=12)
     with pytest.raises(ValueError, match="at least 2 rings"):

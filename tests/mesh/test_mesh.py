@@ -178,6 +178,7 @@ def test_heart_parameter_domain_strain_agrees_with_mesh_strain():
 
 
 # -- bad input ---------------------------------------------------------------------
+@pytest.mark.bad_shapes
 def test_bad_uv(cylinders):
     V, F, uv = jittered_cylinder(12, 5)
     with pytest.raises(ValueError, match=r"uv must have shape \(#V, 2\)"):

@@ -77,6 +77,7 @@ def test_outside_is_flagged(meshes):
     np.testing.assert_array_equal(np.asarray(c.inside), t + 0.1 <= 1 + 1e-6)
 
 
+@pytest.mark.bad_shapes
 def test_errors(meshes):
     a, b = meshes
     with pytest.raises(ValueError, match="MeshSurfaces"):

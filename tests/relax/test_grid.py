@@ -27,6 +27,7 @@ def test_grid_convention_periodic_and_open():
     np.testing.assert_allclose(st[:, 0, 0], [0, 0.25, 0.5, 0.75, 1.0])
 
 
+@pytest.mark.bad_shapes
 @pytest.mark.parametrize("bad", [2, 0, 2.5, True])
 def test_grid_rejects_small_or_non_integer(bad):
     with pytest.raises(ValueError, match="ns"):

@@ -324,11 +324,13 @@ def test_relax_level_is_jittable_and_vmappable():
         (dict(grid=(8, 6), features=(np.zeros((1, 2)), np.full((1, 2), 2.0), 1.0)), "features"),
     ],
 )
+@pytest.mark.bad_shapes
 def test_bad_input_names_the_argument(kwargs, match):
     with pytest.raises(ValueError, match=match):
         relax(CYL, STRETCHED, **kwargs)
 
 
+@pytest.mark.bad_shapes
 def test_bad_surfaces():
     with pytest.raises(ValueError, match="reference"):
         relax(np.zeros((3, 3)), STRETCHED)

@@ -293,6 +293,7 @@ def test_non_convergence_with_throw_false_returns_the_value():
         (dict(mesh_grid=(1, 1)), "mesh_grid"),
     ],
 )
+@pytest.mark.bad_shapes
 def test_bad_input(kwargs, match):
     args = dict(reference=REF, deformed=shapes.cylinder(1.1, 2.0), grid=GRID)
     args.update(kwargs)

@@ -149,6 +149,7 @@ def test_not_converged_raises_or_reports(family):
 # --- bad input -------------------------------------------------------------------------
 
 
+@pytest.mark.bad_shapes
 def test_bad_input(family):
     patch = shapes.sphere_patch()
     with pytest.raises(ValueError, match="periodic_s"):

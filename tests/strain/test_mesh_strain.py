@@ -144,6 +144,7 @@ def test_gradient_zero_at_identity_and_fd_away():
 # ---------------------------------------------------------------- face_to_vertex
 
 
+@pytest.mark.bad_shapes
 def test_face_to_vertex():
     V, F = _tube()
     nf = F.shape[0]
@@ -170,6 +171,7 @@ def test_face_to_vertex():
 # ---------------------------------------------------------------- bad input
 
 
+@pytest.mark.bad_shapes
 def test_bad_input():
     V, F = _tube()
     Vd = 1.1 * V

@@ -325,6 +325,7 @@ def test_strain_from_points_matches_strain(method):
 # ---------------------------------------------------------------- bad input
 
 
+@pytest.mark.bad_shapes
 def test_bad_surfaces_and_arguments():
     cyl, plane = shapes.cylinder(), shapes.plane_patch()
     st = _pts(3)
@@ -355,6 +356,7 @@ def test_bad_surfaces_and_arguments():
         (np.array([[0.5, 1.2]]), r"\[0,1\]"),
     ],
 )
+@pytest.mark.bad_shapes
 def test_bad_st(st, match):
     with pytest.raises(ValueError, match="st"):
         js.strain(shapes.cylinder(), shapes.cylinder(), st)

@@ -171,11 +171,13 @@ def test_from_surface_keeps_periodicity_and_shape():
         (np.full((4, 4, 3), "a"), False, "numeric"),
     ],
 )
+@pytest.mark.bad_shapes
 def test_bad_points(points, periodic, match):
     with pytest.raises(ValueError, match=match):
         GridSurface(points, periodic_s=periodic)
 
 
+@pytest.mark.bad_shapes
 def test_bad_from_surface():
     with pytest.raises(ValueError, match="surface"):
         GridSurface.from_surface(np.zeros((3, 3, 3)), (4, 4))

@@ -58,6 +58,7 @@ def test_non_traceable_fn_raises():
         js.ParametricSurface(branchy)
 
 
+@pytest.mark.bad_shapes
 def test_bad_fn_output_and_type():
     with pytest.raises(ValueError, match=r"shape \(3,\)"):
         js.ParametricSurface(lambda st: st)
