@@ -58,6 +58,7 @@ def _collapse(V):
         ((V0, V0, np.c_[F0, F0[:, 0]]), "F must have shape"),
     ],
 )
+@pytest.mark.bad_shapes
 def test_mesh_strain_bad_input(args, words):
     with pytest.raises(ValueError, match=words):
         js.mesh_strain(*args)

@@ -34,7 +34,7 @@ def _wrap_pad(a):
     return jnp.concatenate([a[:, -1:], a, a[:, :1]], axis=1)
 
 
-def _slice(padded, di: int, dj: int, ns: int, nt: int):
+def _slice(padded, di: int | np.integer, dj: int | np.integer, ns: int, nt: int):
     return padded[1 + di : 1 + di + ns, 1 + dj : 1 + dj + nt]
 
 
