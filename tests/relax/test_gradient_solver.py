@@ -20,6 +20,7 @@ TIGHT = GradientOptions(gauss_newton_steps=1, lsmr_rtol=1e-12, lsmr_atol=1e-12, 
 
 
 
+@pytest.mark.slow  # 25-80 s on 2 shared cores (durations of a full run)
 @pytest.mark.parametrize(
     ("boundary", "pins"), [("fixed", None), ("slide", None), ("slide-free", [[0.0, 0.5]])]
 )

@@ -181,6 +181,7 @@ def _small_problem(periodic, boundary="slide"):
     return ns, nt, geo, loc, cons, fp, dfm, phi
 
 
+@pytest.mark.slow  # 25-80 s on 2 shared cores (durations of a full run)
 @pytest.mark.parametrize("periodic", [True, False])
 def test_global_step_equals_dense_lstsq(periodic):
     with jax.enable_x64(True):

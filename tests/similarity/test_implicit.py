@@ -232,6 +232,7 @@ def _directional_check(value_and_grad, x, seed, h=1e-4, rtol=2e-4):
     np.testing.assert_allclose(float(dg), float(fd), rtol=rtol)
 
 
+@pytest.mark.slow  # 25-80 s on 2 shared cores (durations of a full run)
 def test_grid_surface_points_gradient_matches_finite_differences(x64):
     points = js.GridSurface.from_surface(shapes.bent_cylinder(1.0, 2.0, 3.0), (12, 8)).points
     _directional_check(_samples_loss(), points, seed=0)

@@ -125,6 +125,7 @@ def _energy(V_ref, F):
     return energy
 
 
+@pytest.mark.slow  # 25-80 s on 2 shared cores (durations of a full run)
 def test_gradient_zero_at_identity_and_fd_away():
     with jax.enable_x64(True):
         V, F = _tube(8, 4)

@@ -106,6 +106,7 @@ def test_realignments_reduce_the_bias_of_anisotropic_samples():
         np.testing.assert_allclose(neighbors_F(*args), F, atol=1e-12)
 
 
+@pytest.mark.slow  # 25-80 s on 2 shared cores (durations of a full run)
 def test_gradient_finite_at_identity():
     with jax.enable_x64(True):
         rng = np.random.default_rng(2)

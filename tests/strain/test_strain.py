@@ -195,6 +195,7 @@ _REF = shapes.star_sphere(1.0, 0.15, 4)
 _ST = _pts(6, 0.2, 0.8, seed=7)
 
 
+@pytest.mark.slow  # 25-80 s on 2 shared cores (durations of a full run)
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     rot=hst.lists(hst.floats(-3.0, 3.0), min_size=3, max_size=3),
