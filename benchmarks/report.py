@@ -98,7 +98,8 @@ def plot(path: Path, rows: list[dict], machine: dict) -> None:
 INTRO = """## Benchmarks
 
 `python -m benchmarks` (or `python benchmarks/run.py`) runs the suite; `--quick` keeps to small
-sizes, `--only NAME` runs one of `mesh_strain`, `grid_strain`, `relax`, `locate`, `similarity`,
+sizes, `--only NAME` runs one of `mesh_strain`, `grid_strain`, `relax`, `locate`, `parameterisation`,
+`similarity`,
 and `--out DIR` (default `benchmarks/results/`, git-ignored) receives `results.json` (machine,
 every timing sample), `results.md` and the scaling plot `scaling.png`. Every figure is the median
 of repeated calls after a warm-up call, synchronised with `block_until_ready`, and measured in
@@ -112,7 +113,7 @@ test at tiny sizes is (`tests/test_benchmarks.py`).
 
 def headline(rows: list[dict]) -> list[dict]:
     """Rows at the largest size of each size sweep, plus every relaxation and similarity row."""
-    sweeps = {"mesh_strain", "grid_strain", "locate", "relax_scaling"}
+    sweeps = {"mesh_strain", "grid_strain", "locate", "relax_scaling", "parameterisation"}
     biggest: dict = {}
     for r in rows:
         if r["benchmark"] in sweeps:

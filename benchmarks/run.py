@@ -20,6 +20,7 @@ BENCHMARKS = {
     "grid_strain": "benchmarks.bench_grid",
     "relax": "benchmarks.bench_relax",
     "locate": "benchmarks.bench_locate",
+    "parameterisation": "benchmarks.bench_param",
     "similarity": "benchmarks.bench_similarity",
 }
 DEFAULT_OUT = Path(__file__).resolve().parent / "results"

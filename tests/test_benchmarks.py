@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from benchmarks import bench_grid, bench_locate, bench_mesh
+from benchmarks import bench_grid, bench_locate, bench_mesh, bench_param
 from benchmarks.numpy_strain import igl_mesh_strain, numpy_mesh_strain
 from benchmarks.problems import RADIAL, tube_mesh
 from benchmarks.run import main, run_suite
@@ -45,6 +45,20 @@ def test_benchmark_rows_are_complete_and_baselines_match(bench):
             assert r["max_abs_diff_E"] < (1e-3 if r["precision"] == "float32" else 1e-8), r
         if "agreement_with_trifinder" in r:  # same triangle as matplotlib for covered points
             assert r["agreement_with_trifinder"] > 0.999, r
+
+
+def test_parameterisation_benchmark_rows():
+    rows = bench_param.run("tiny", repeats=1)  # NumPy/SciPy, float64
+    assert {r["case"] for r in rows} == {
+        "harmonic map (balance=False)",
+        "even map: harmonic + balance_uv",
+    }
+    for r in rows:
+        assert r["median_s"] > 0 and r["cpu_s"] > 0 and (r["baseline"] or r["speedup"])
+        if not r["baseline"]:  # the balanced map is even (the harmonic one is not)
+            assert r["cell_share_max_24x20"] < 4.0 < [b for b in rows if b["baseline"]][0][
+                "cell_share_max_24x20"
+            ], r
 
 
 def test_run_suite_writes_table_json_and_plot(tmp_path):

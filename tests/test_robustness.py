@@ -135,12 +135,22 @@ def test_mesh_surface_bad_uv_and_topology():
         js.MeshSurface(V0, F0, uv=V0[:, :2] * 2)
     with pytest.raises(ValueError, match="uv must have shape"):
         js.MeshSurface(V0, F0, uv=V0[:-1, :2])
-    # duplicate (unreferenced) vertex, non-manifold fin, closed, torus, two components
+    # duplicate (unreferenced) vertex: merged by default, refused with repair="refuse";
+    # non-manifold fin, closed, torus, two components: refused
+    with pytest.raises(ValueError, match=r"needs repair \(merged 1 duplicate vertices"):
+        js.MeshSurface(np.r_[V0, V0[:1]], F0, repair="refuse")
+    with pytest.warns(UserWarning, match="merged 1 duplicate vertices"):
+        assert js.MeshSurface(np.r_[V0, V0[:1]], F0).vertex_map[-1] == 0
     with pytest.raises(ValueError, match="in no face"):
-        js.MeshSurface(np.r_[V0, V0[:1]], F0)
-    fin = np.r_[F0, [[IDX[0, 0], IDX[1, 0], len(V0)]]]
-    with pytest.raises(ValueError, match="F "):
+        js.MeshSurface(np.r_[V0, [[7.0, 7.0, 7.0]]], F0, repair="refuse")
+    a, b = F0[0, 1], F0[0, 2]  # an edge of two faces: a third one makes it non-manifold
+    assert sum(set(f) >= {a, b} for f in F0.tolist()) == 2
+    fin = np.r_[F0, [[a, b, len(V0)]]]
+    with pytest.raises(ValueError, match="F is non-manifold"):
         js.MeshSurface(np.r_[V0, [[0.5, 0.0, 1.0]]], fin)
+    flap = np.r_[F0, [[IDX[0, 0], IDX[1, 0], len(V0)]]]  # on a boundary edge, wound the wrong way
+    with pytest.warns(UserWarning, match="reversed 1 faces"):  # a valid disk once reoriented
+        js.MeshSurface(np.r_[V0, [[0.5, 0.0, 1.0]]], flap)
     ico = trimesh.creation.icosphere(1)
     with pytest.raises(ValueError, match="closed surface"):
         js.MeshSurface(ico.vertices, ico.faces)

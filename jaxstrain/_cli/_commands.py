@@ -1,24 +1,22 @@
-"""The commands: `demo`, `strain`, `relax`, `similarity`."""
+"""The commands `demo` and `strain` (`relax` and `similarity` in `_relax_commands`)."""
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 
 from .._mesh._io import FIELD_FORMATS
-from ._common import (
-    PROG,
-    InputError,
-    check_output_path,
-    emit,
-    field_arrays,
-    one_line,
-    progress_enabled,
-    stats,
+from ._common import InputError, commit, emit, field_arrays, one_line, progress_enabled, stats
+from ._guards import check_precision, common_scale, reserve_output, same_surface_guard, seam_note
+from ._inputs import (
+    compact,
+    load_mesh,
+    mesh_surface,
+    missing_faces_note,
+    warn_unused,
+    write_mesh_fields,
 )
-from ._inputs import load_mesh, load_pins, write_mesh_fields
 
 
 def cmd_demo(args) -> int:
@@ -34,6 +32,7 @@ def cmd_demo(args) -> int:
         progress=progress_enabled(args),
         log=log,
     )
+    commit(args)
     figures = [f for p in summary["parts"].values() for f in p["figures"]]
     lines = [
         f"wrote {len(figures)} figures and {summary['summary_json']} in {summary['seconds']:.1f} s",
@@ -65,52 +64,44 @@ def cmd_strain(args) -> int:
 
     V_ref, F_ref = load_mesh(args.reference)
     V_def, F_def = load_mesh(args.deformed)
-    out = check_output_path(args.output, args.overwrite, FIELD_FORMATS)
+    out = reserve_output(args, args.output, FIELD_FORMATS)
     if args.figure:
-        check_output_path(args.figure, args.overwrite, (".png",))
+        reserve_output(args, args.figure, (".png",), "figure")
+    scale = common_scale([(V_ref, F_ref)])  # as mesh_strain and the domain path scale
+    for path, (V, F) in ((args.reference, (V_ref, F_ref)), (args.deformed, (V_def, F_def))):
+        check_precision(path, V, F, scale)
     same = V_ref.shape == V_def.shape and np.array_equal(F_ref, F_def)
     method = args.method
+    note = seam_note([args.reference, args.deformed], [(V_ref, F_ref), (V_def, F_def)])
     if method == "faces" and not same:
         raise InputError(
             f"{args.reference} and {args.deformed} do not share connectivity "
             f"({V_ref.shape[0]} vs {V_def.shape[0]} vertices, {F_ref.shape[0]} vs "
             f"{F_def.shape[0]} faces); per-face strain needs vertex i of one to be vertex i of "
-            "the other (use --method domain to correspond through the parameter domain)"
+            "the other (use --method domain to correspond through the parameter domain)" + note
         )
     if method == "auto":
         method = "faces" if same else "domain"
-    uv = None
-    if method == "faces":
-        field = mesh_strain(V_ref, V_def, F_ref)
-    else:
-        from .._mesh._surface import MeshSurface
-        from .._strain._evaluate import strain
-        try:
-            ref = MeshSurface(V_ref, F_ref)
-        except ValueError as err:
-            raise InputError(f"{args.reference}: {one_line(err)}") from err
-        try:
-            if same:  # same connectivity: vertex i <-> vertex i, through the reference UV
-                dfm = MeshSurface(V_def, F_def, uv=ref.uv, periodic_s=ref.periodic_s)
-            else:
-                dfm = MeshSurface(V_def, F_def)
-        except ValueError as err:
-            raise InputError(f"{args.deformed}: {one_line(err)}") from err
-        if ref.periodic_s != dfm.periodic_s:
-            raise InputError(
-                f"{args.reference} and {args.deformed} have different topology "
-                f"(tube: {ref.periodic_s} vs {dfm.periodic_s}); no common parameter domain"
-            )
-        uv = np.asarray(ref.uv)
-        st = _face_centroids_uv(uv, F_ref, ref.periodic_s)
-        field = strain(ref, dfm, st)
-    faces = field_arrays(field)
-    vertices = {
-        k: np.asarray(face_to_vertex(faces[k], V_ref, F_ref)) for k in ("E1", "E2", "energy", "J")
-    }
     on_deformed = args.on == "deformed"
     if on_deformed and method != "faces":
         raise InputError("--on deformed needs two meshes with the same connectivity")
+    unused = warn_unused(args.reference, F_ref, len(V_ref))
+    if not same:
+        warn_unused(args.deformed, F_def, len(V_def))
+    uv = None
+    if method == "faces":
+        field = mesh_strain(V_ref, V_def, F_ref)
+        V_fig = V_def
+    else:
+        field, uv, V_fig = _domain_strain(args, (V_ref, F_ref), (V_def, F_def), same, note)
+    faces = field_arrays(field)
+    vertices = {
+        k: np.asarray(face_to_vertex(faces[k], V_ref, F_ref), dtype=float)
+        for k in ("E1", "E2", "energy", "J")
+    }
+    if unused is not None:  # vertices in no face: NaN, so that rows still match the file
+        for v in vertices.values():
+            v[unused] = np.nan
     V_out = V_def if on_deformed else V_ref
     write_mesh_fields(out, V_out, F_ref, vertices, faces, args.overwrite)
     figure = None
@@ -118,8 +109,8 @@ def cmd_strain(args) -> int:
         from ..plot import mesh_strain_figure, save_figure
 
         fig = mesh_strain_figure(
-            V_def if method == "faces" else V_ref,
-            F_ref,
+            V_fig[0] if method != "faces" else V_fig,
+            V_fig[1] if method != "faces" else F_ref,
             faces,
             uv=uv,
             surface="deformed" if method == "faces" else "reference",
@@ -127,6 +118,7 @@ def cmd_strain(args) -> int:
         )
         save_figure(fig, Path(args.figure))
         figure = str(args.figure)
+    commit(args)
     result = {
         "reference": str(args.reference),
         "deformed": str(args.deformed),
@@ -150,201 +142,47 @@ def cmd_strain(args) -> int:
     return 0
 
 
-def _mesh_surfaces(paths) -> list:
-    """`MeshSurface`s of mesh files; meshes sharing the first one's connectivity share its UV.
+def _domain_strain(args, ref_mesh, def_mesh, same: bool, note: str):
+    """Strain at the reference face centroids through the parameter domain.
 
-    Frames of one template (vertex i <-> vertex i) then start from that
-    correspondence instead of from independent parameterisations.
+    The meshes are scaled by one power of 4 (float32 range), vertices in no face are left
+    out of the surfaces (faces keep their numbers), and two copies of one surface must give
+    about zero strain (`same_surface_guard`). Returns `(field, uv, (V, F))`: the field per
+    reference face and the reference's used vertices, faces and UV for the figure.
     """
-    from .._mesh._surface import MeshSurface
-    surfaces, first, first_F = [], None, None
-    for path in paths:
-        V, F = load_mesh(path)
-        try:
-            if first is not None and np.array_equal(F, first_F) and V.shape == first.V.shape:
-                surfaces.append(first.with_vertices(V))
-                continue
-            surface = MeshSurface(V, F)
-        except ValueError as err:
-            raise InputError(f"{path}: {one_line(err)}") from err
-        if first is None:
-            first, first_F = surface, F
-        surfaces.append(surface)
-    return surfaces
+    from .._strain._evaluate import strain
 
-
-def cmd_relax(args) -> int:
-    from .._relax._api import relax
-    ref, dfm = _mesh_surfaces([args.reference, args.deformed])
-    pins = load_pins(args.pins) if args.pins else None
-    out = check_output_path(args.output, args.overwrite, (".npz",) + FIELD_FORMATS)
-    figure = Path(args.figure) if args.figure else out.with_suffix(".png")
-    if not args.no_figure:
-        check_output_path(figure, args.overwrite, (".png",))
+    scale = common_scale([ref_mesh, def_mesh])
+    (Vr, Fr, _), (Vd, Fd, _) = compact(*ref_mesh), compact(*def_mesh)
+    try:
+        ref = mesh_surface(args.reference, Vr * scale, Fr)
+    except ValueError as err:
+        raise InputError(
+            f"{args.reference}: {one_line(err)}{note}{missing_faces_note(ref_mesh[1], len(ref_mesh[0]))}"
+        ) from err
+    try:
+        if same:  # same connectivity: vertex i <-> vertex i, through the reference UV
+            dfm = ref.with_input_vertices(Vd * scale)  # the reference's repair and UV
+        else:
+            dfm = mesh_surface(args.deformed, Vd * scale, Fd)
+    except ValueError as err:
+        raise InputError(
+            f"{args.deformed}: {one_line(err)}{note}{missing_faces_note(def_mesh[1], len(def_mesh[0]))}"
+        ) from err
     if ref.periodic_s != dfm.periodic_s:
         raise InputError(
             f"{args.reference} and {args.deformed} have different topology "
-            f"(tube: {ref.periodic_s} vs {dfm.periodic_s}); no common parameter domain"
+            f"(tube: {ref.periodic_s} vs {dfm.periodic_s}); no common parameter domain{note}"
         )
-    ref_mesh, dfm_mesh = ref, dfm
-    kwargs = {
-        "grid": tuple(args.grid),
-        "boundary": args.boundary,
-        "progress": progress_enabled(args),
-        "throw": False,
-        "smooth_meshes": not args.raw_mesh,  # relax smooth (bicubic) surfaces through the samples
-    }
-    if args.levels is not None:
-        kwargs["levels"] = args.levels
-    if pins is not None:
-        kwargs["pins"] = pins
-    result = relax(ref, dfm, **kwargs)
-    before, after = field_arrays(result.strain_before), field_arrays(result.strain_after)
-    st, phi = np.asarray(result.st), np.asarray(result.phi)
-    arrays = {
-        "st": st,
-        "phi": phi,
-        "ref_points": np.asarray(result.ref_points),
-        "def_points": np.asarray(result.def_points),
-        **{f"{k}_before": v for k, v in before.items()},
-        **{f"{k}_after": v for k, v in after.items()},
-    }
-    if out.suffix.lower() == ".npz":  # the refined correspondence of every reference vertex
-        from .._mesh._transfer import transfer_correspondence
-
-        corr = transfer_correspondence(ref_mesh, dfm_mesh, result.map)
-        for key in ("st", "face", "bary", "xyz", "inside"):
-            arrays[f"vertex_{key}"] = np.asarray(getattr(corr, key))
-    _write_relax_output(out, arrays, ref.periodic_s, args.overwrite)
-    if not args.no_figure:
-        from ..plot import relax_figure, save_figure
-
-        fig = relax_figure(
-            st,
-            np.asarray(dfm(st)),
-            arrays["def_points"],
-            before,
-            after,
-            phi_before=st,
-            phi_after=phi,
-            periodic_s=ref.periodic_s,
-            title=f"{Path(args.reference).name} -> {Path(args.deformed).name}: relaxed",
+    uv = ref.repair.to_input(np.asarray(ref.uv))  # in the numbering of Vr, Fr (repair undone)
+    field = strain(ref, dfm, _face_centroids_uv(uv, Fr, ref.periodic_s))
+    if not same:
+        same_surface_guard(
+            args.reference, args.deformed, (Vr, Fr), (Vd, Fd), (field.E1, field.E2),
+            "per-face strain",
         )
-        save_figure(fig, figure)
-    converged = bool(np.asarray(result.converged))
-    summary = {
-        "reference": str(args.reference),
-        "deformed": str(args.deformed),
-        "grid": list(args.grid),
-        "boundary": args.boundary,
-        "converged": converged,
-        "iterations": np.asarray(result.iterations).tolist(),
-        "energy_before": stats(before["energy"]),
-        "energy_after": stats(after["energy"]),
-        "output": str(out),
-        "figure": None if args.no_figure else str(figure),
-    }
-    lines = [
-        f"relax {args.reference} -> {args.deformed}: grid {args.grid[0]}x{args.grid[1]}, "
-        f"boundary {args.boundary}, {'converged' if converged else 'NOT converged'} "
-        f"after {summary['iterations']} iterations",
-        f"  mean strain energy {summary['energy_before']['mean']:.4g} -> "
-        f"{summary['energy_after']['mean']:.4g}",
-        f"wrote {out}" + ("" if args.no_figure else f" and {figure}"),
-    ]
-    emit(args, summary, lines)
-    if not converged:
-        print(
-            f"{PROG}: warning: the relaxation did not converge (result written anyway)",
-            file=sys.stderr,
-        )
-    return 3 if not converged and args.strict else 0
+    return field, uv, (Vr, Fr)
 
 
-def _grid_triangles(ns: int, nt: int, periodic_s: bool) -> np.ndarray:
-    idx = np.arange(ns * nt).reshape(ns, nt)
-    if periodic_s:
-        idx = np.concatenate([idx, idx[:1]], axis=0)
-    a, b, c, d = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
-    return np.concatenate(
-        [np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)]
-    )
-
-
-def _write_relax_output(out: Path, arrays: dict, periodic_s: bool, overwrite: bool) -> None:
-    if out.suffix.lower() == ".npz":
-        from .._util.atomic import atomic_path
-
-        with atomic_path(out, overwrite) as tmp, open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
-        return
-    ns, nt = arrays["st"].shape[:2]
-    F = _grid_triangles(ns, nt, periodic_s)
-    point = {k: v.reshape((ns * nt,) + v.shape[2:]) for k, v in arrays.items() if k != "def_points"}
-    point = {k: v for k, v in point.items() if k not in ("ref_points",)}
-    write_mesh_fields(out, arrays["def_points"].reshape(-1, 3), F, point, {}, overwrite)
-
-
-def cmd_similarity(args) -> int:
-    from .._similarity._pairs import similarity_matrix
-    if len(args.shapes) < 2:
-        raise InputError("similarity needs at least two mesh files")
-    surfaces = _mesh_surfaces(args.shapes)
-    if args.csv:
-        check_output_path(args.csv, args.overwrite, (".csv",))
-    kinds = {s.periodic_s for s in surfaces}
-    if len(kinds) > 1:
-        tubes = [str(p) for p, s in zip(args.shapes, surfaces, strict=True) if s.periodic_s]
-        raise InputError(f"all shapes must have the same topology; tubes: {tubes}, others are not")
-    kwargs = {"grid": tuple(args.grid), "symmetric": args.symmetric, "throw": False}
-    if progress_enabled(args):
-        kwargs["progress"] = True
-    D, info = similarity_matrix(surfaces, return_info=True, **kwargs)
-    D = np.asarray(D, float)
-    codes = np.asarray(info.get("result", np.zeros_like(D)))
-    off = ~np.eye(len(surfaces), dtype=bool)
-    not_converged = int(np.count_nonzero((codes != 0) & off))
-    names = [str(p) for p in args.shapes]
-    pairs = [
-        {"a": names[i], "b": names[j], "distance": float(D[i, j])}
-        for i in range(len(names))
-        for j in range(len(names))
-        if i != j
-    ]
-    if args.csv:
-        from .._util.atomic import write_text
-
-        if args.matrix:
-            rows = ["," + ",".join(names)] + [
-                names[i] + "," + ",".join(f"{v:.9g}" for v in D[i]) for i in range(len(names))
-            ]
-        else:
-            rows = ["a,b,distance"] + [f"{p['a']},{p['b']},{p['distance']:.9g}" for p in pairs]
-        write_text(args.csv, "\n".join(rows) + "\n", overwrite=args.overwrite)
-    result = {
-        "shapes": names,
-        "grid": list(args.grid),
-        "matrix": D.tolist(),
-        "pairs": pairs,
-        "csv": args.csv,
-        "symmetric": args.symmetric,
-        "not_converged": not_converged,
-        "units": "area-weighted mean strain energy (dimensionless)",
-    }
-    if args.matrix:
-        lines = [f"[{i}] {n}" for i, n in enumerate(names)]
-        lines.append("distance (row: reference, column: deformed; mean strain energy)")
-        lines.append("     " + "".join(f"{f'[{j}]':>11}" for j in range(len(names))))
-        lines += [f"{f'[{i}]':<5}" + "".join(f"{v:11.4g}" for v in D[i]) for i in range(len(names))]
-    else:
-        lines = ["a\tb\tdistance (mean strain energy, dimensionless)"]
-        lines += [f"{p['a']}\t{p['b']}\t{p['distance']:.6g}" for p in pairs]
-    if args.csv:
-        lines.append(f"wrote {args.csv}")
-    emit(args, result, lines)
-    if not_converged:
-        print(
-            f"{PROG}: warning: {not_converged} relaxations did not converge (values reported anyway)",
-            file=sys.stderr,
-        )
-    return 3 if not_converged and args.strict else 0
+from ._relax_commands import cmd_relax as cmd_relax  # noqa: E402
+from ._relax_commands import cmd_similarity as cmd_similarity  # noqa: E402

@@ -2,11 +2,7 @@
 
 from __future__ import annotations
 
-import json
 import sys
-from pathlib import Path
-
-import numpy as np
 
 
 class InputError(ValueError):
@@ -18,29 +14,17 @@ def one_line(err: BaseException) -> str:
     return text[0] if text else type(err).__name__
 
 
-def check_output_path(path, overwrite: bool, suffixes=None) -> Path:
-    from .._util.atomic import check_output
-
-    p = Path(path)
-    if suffixes is not None and p.suffix.lower() not in suffixes:
-        raise InputError(
-            f"{p}: unsupported output format {p.suffix or '(no extension)'!r}; "
-            f"use one of {', '.join(suffixes)}"
-        )
-    try:
-        return check_output(p, overwrite)
-    except FileExistsError as err:
-        raise FileExistsError(f"{p}: output exists; pass --overwrite to replace it") from err
-
-
 def field_arrays(field) -> dict:
+    import numpy as np
+
+    stretches = np.asarray(field.stretches)  # sliced by NumPy (a JAX slice compiles a program)
     return {
         "E1": np.asarray(field.E1),
         "E2": np.asarray(field.E2),
         "energy": np.asarray(field.energy),
         "J": np.asarray(field.J),
-        "stretch1": np.asarray(field.stretches[..., 0]),
-        "stretch2": np.asarray(field.stretches[..., 1]),
+        "stretch1": stretches[..., 0],
+        "stretch2": stretches[..., 1],
         "dir1": np.asarray(field.dir1),
         "dir2": np.asarray(field.dir2),
     }
@@ -48,6 +32,8 @@ def field_arrays(field) -> dict:
 
 def stats(x) -> dict:
     """min, max, mean, median and standard deviation of an array, as floats (for JSON)."""
+    import numpy as np
+
     x = np.asarray(x, float)
     return {
         "min": float(np.min(x)),
@@ -60,7 +46,9 @@ def stats(x) -> dict:
 
 def emit(args, result: dict, lines: list[str]) -> None:
     if args.json:
-        print(json.dumps(result, indent=2))
+        from .._util.atomic import json_text
+
+        print(json_text(result))
     else:
         for line in lines:
             print(line)
@@ -73,3 +61,21 @@ def progress_enabled(args) -> bool:
 
 
 PROG = "jaxstrain"
+
+
+def commit(args) -> None:
+    """Move every output of the command into place (all or none), before reporting them."""
+    args.outputs.commit()
+
+
+def absolute(points, scale: float):
+    """Positions in the input's units (undo the common power-of-4 scale)."""
+    import numpy as np
+
+    return np.asarray(points, dtype=np.float64) / scale
+
+
+def outcome(code) -> str:  # an int or a NumPy integer
+    from .._relax._results import RESULT_MESSAGES
+
+    return f"result {code}: {RESULT_MESSAGES.get(int(code), 'unknown result code')}"

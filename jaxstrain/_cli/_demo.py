@@ -15,7 +15,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 
-from .._util.atomic import check_output, write_json
+from .._util.atomic import reserve, write_json
 from ._parts import FIGURES, part_fig1, part_fig8, part_fig9, part_fig10, part_fig12, part_heart
 
 PARTS = ("fig1", "fig8", "fig9", "fig10", "fig12", "heart")
@@ -89,9 +89,9 @@ def run_demo(
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"{out}: --out must be a folder, but a file of that name exists")
-    for path in outputs(out, parts):
-        check_output(path, overwrite)
-    out.mkdir(parents=True, exist_ok=True)
+    out.mkdir(parents=True, exist_ok=True)  # the one output folder that is created
+    for path in outputs(out, parts):  # checked before anything runs; all or none in the CLI
+        reserve(path, overwrite)
     has_relax = relax_available()
     summary: dict = {
         "out": str(out.resolve()),

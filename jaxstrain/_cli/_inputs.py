@@ -11,12 +11,14 @@ from ._common import InputError, one_line
 
 
 def load_mesh(path) -> tuple[np.ndarray, np.ndarray]:
-    """Read a triangle (or quad) mesh file; return `(V, F)` or raise `InputError` naming the file.
+    """Read a mesh file; return `(V, F)` (triangles) or raise `InputError` naming the file.
 
     Checks: the file exists, is a file, is not empty, parses as a mesh with at
     least one face, has finite vertex coordinates, face indices in range and
-    no zero-area faces. Vertex order is kept (no merging), so vertex `i` of
-    two frames of one template still correspond.
+    no zero-area faces. Vertex `i` is the file's vertex `i` (`read_mesh`: no
+    merging, unreferenced vertices kept, texture seams not split), so vertex `i`
+    of two frames of one template still correspond and per-vertex outputs line
+    up with the input file.
     """
     from .._mesh._checks import check_mesh
 
@@ -32,39 +34,26 @@ def load_mesh(path) -> tuple[np.ndarray, np.ndarray]:
             f"{p}: unsupported mesh format {p.suffix or '(no extension)'!r}; "
             f"use one of {', '.join(READ_FORMATS)}"
         )
-    if p.suffix.lower() in (".obj", ".off"):
-        try:
-            with open(p, encoding="utf-8") as fh:
-                fh.read()
-        except UnicodeDecodeError:
-            raise InputError(
-                f"{p}: not a text {p.suffix.lower()[1:].upper()} file (binary or corrupt content)"
-            ) from None
     try:
         V, F = _read_mesh(p)
     except InputError:
         raise
     except Exception as err:  # noqa: BLE001 - any parser failure is an unreadable file
-        msg = one_line(err)
-        raise InputError(msg if str(p) in msg else f"{p}: cannot read mesh ({msg})") from err
-    if V.ndim != 2 or V.shape[0] == 0:
-        raise InputError(f"{p}: no vertices found (not a mesh file?)")
-    if F.ndim != 2 or F.shape[0] == 0:
-        raise InputError(f"{p}: no faces found (not a mesh file, or a point cloud?)")
-    if not np.all(np.isfinite(V)):
-        bad = np.flatnonzero(~np.all(np.isfinite(V), axis=1))
-        raise InputError(
-            f"{p}: {bad.size} vertices have NaN or inf coordinates (first: {bad[:5].tolist()})"
-        )
-    if F.shape[1] == 4:
-        from .._mesh._checks import triangulate
-
-        F = np.asarray(triangulate(V, F))
+        msg = one_line(err).replace(f"cannot read mesh file {str(p)!r}: ", "")
+        raise InputError(f"{p}: cannot read mesh: {msg}") from err
     try:
-        V, F = check_mesh(V, F, "vertices", "faces")
+        V, F = check_mesh(V, F, "the mesh", "the file")
     except ValueError as err:
         raise InputError(f"{p}: {one_line(err)}") from err
     return V, F
+
+
+def missing_faces_note(F, nv: int) -> str:
+    """For errors about a mesh's shape: a note when many vertices are in no face (truncated?)."""
+    unused = int(np.count_nonzero(~used_vertices(F, nv)))
+    if not unused:
+        return ""
+    return f" ({unused} of {nv} vertices are used by no face: is the file truncated or missing faces?)"
 
 
 def _read_mesh(p: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -72,6 +61,47 @@ def _read_mesh(p: Path) -> tuple[np.ndarray, np.ndarray]:
 
     V, F = read_mesh(p)
     return np.asarray(V, float), np.asarray(F)
+
+
+def used_vertices(F, nv: int) -> np.ndarray:
+    """Boolean (#V,): vertices some face uses."""
+    used = np.zeros(nv, bool)
+    used[np.asarray(F).ravel()] = True
+    return used
+
+
+def compact(V, F) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`(V', F', keep)`: the vertices some face uses, renumbered; `keep` indexes them in `V`."""
+    keep = np.flatnonzero(used_vertices(F, len(V)))
+    new = np.full(len(V), -1, np.int64)
+    new[keep] = np.arange(keep.size)
+    return np.asarray(V)[keep], new[np.asarray(F)], keep
+
+
+def expand(values, keep, nv: int):
+    """Per-vertex `values` of the compacted mesh back on all `nv` vertices (NaN for unused ones)."""
+    values = np.asarray(values)
+    dtype = values.dtype if np.issubdtype(values.dtype, np.floating) else np.float64
+    out = np.full((nv,) + values.shape[1:], np.nan, dtype=dtype)
+    out[keep] = values
+    return out
+
+
+def warn_unused(path, F, nv: int) -> np.ndarray | None:
+    """Warn once when the file has vertices no face uses; returns their indices (or `None`)."""
+    import warnings
+
+    unused = np.flatnonzero(~used_vertices(F, nv))
+    if not unused.size:
+        return None
+    warnings.warn(
+        f"{path}: {unused.size} of {nv} vertices are used by no face (first: "
+        f"{unused[:5].tolist()}); they are kept so that vertex numbers match the file, with "
+        "NaN in every per-vertex output",
+        UserWarning,
+        stacklevel=2,
+    )
+    return unused
 
 
 def load_pins(path) -> np.ndarray:
@@ -110,8 +140,72 @@ def load_pins(path) -> np.ndarray:
     return np.asarray(rows, float)
 
 
+class MeshInputs:
+    """Meshes read for `relax` / `similarity`: the files' `(V, F)`, the `MeshSurface`s (of the
+    vertices some face uses, all scaled by one power of 4 `scale`) and the used vertices."""
+
+    def __init__(self, paths, surfaces, meshes, keeps, scale):
+        self.paths, self.surfaces, self.meshes, self.keeps, self.scale = (
+            paths, surfaces, meshes, keeps, scale,
+        )
+
+
+def mesh_surfaces(paths) -> MeshInputs:
+    """`MeshSurface`s of mesh files; meshes sharing the first one's connectivity share its UV.
+
+    Frames of one template (vertex i <-> vertex i) then start from that
+    correspondence instead of from independent parameterisations.
+    """
+    from ._guards import check_precision, common_scale, seam_note
+
+    meshes = [load_mesh(path) for path in paths]
+    scale = common_scale(meshes)
+    for path, (V, F) in zip(paths, meshes, strict=True):
+        check_precision(path, V, F, scale)
+    note = seam_note(paths, meshes) if len({len(V) for V, _ in meshes}) > 1 else ""
+    surfaces, keeps, first, first_F = [], [], None, None
+    for path, (V, F) in zip(paths, meshes, strict=True):
+        if first is None or not np.array_equal(F, first_F) or V.shape != meshes[0][0].shape:
+            warn_unused(path, F, len(V))
+        Vc, Fc, keep = compact(V, F)
+        keeps.append(keep)
+        try:
+            if first is not None and np.array_equal(F, first_F) and V.shape == meshes[0][0].shape:
+                surfaces.append(first.with_input_vertices(Vc * scale))
+                continue
+            surface = mesh_surface(path, Vc * scale, Fc)
+        except ValueError as err:
+            raise InputError(f"{path}: {one_line(err)}{note}{missing_faces_note(F, len(V))}") from err
+        if first is None:
+            first, first_F = surface, F
+        surfaces.append(surface)
+    kinds = {s.periodic_s for s in surfaces}
+    if len(kinds) > 1:
+        tubes = [str(p) for p, s in zip(paths, surfaces, strict=True) if s.periodic_s]
+        raise InputError(
+            f"all meshes must have the same topology (no common parameter domain); tubes: {tubes}, "
+            f"the others are not{note}"
+        )
+    return MeshInputs(list(paths), surfaces, meshes, keeps, scale)
+
+
 def write_mesh_fields(path: Path, V, F, point_data: dict, cell_data: dict, overwrite: bool) -> None:
     """Write a triangle mesh with per-vertex and per-face fields (PLY, VTK, VTU), atomically."""
     from .._mesh._io import write_mesh
 
     write_mesh(path, V, F, point_data=point_data, cell_data=cell_data, overwrite=overwrite)
+
+
+def mesh_surface(path, V, F):
+    """`MeshSurface(V, F)` (repaired, balanced uv) of a file; its warnings (a repair) name the
+    file. Errors propagate to the caller, which names the file with its own notes."""
+    import warnings
+
+    from .._mesh._surface import MeshSurface
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        surface = MeshSurface(V, F)
+    for w in caught:
+        warnings.warn_explicit(f"{path}: {w.message}", w.category, w.filename, w.lineno)
+    return surface

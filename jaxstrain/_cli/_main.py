@@ -12,22 +12,30 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
+import signal
 import sys
+import threading
 import warnings
 
-from ._commands import cmd_demo, cmd_relax, cmd_similarity, cmd_strain
 from ._common import PROG, one_line
 
-# --------------------------------------------------------------------------- inputs
+# Nothing heavy is imported before `main` runs the command in a worker thread: the main thread
+# only waits for it, so Ctrl-C is seen at once at every stage (imports, reading, XLA compilation,
+# a relaxation running as one XLA program) and ends the run with one line and status 130.
 
 
-# --------------------------------------------------------------------------- outputs
+def _command(name: str):
+    def run(args):
+        from . import _commands
+
+        return getattr(_commands, name)(args)
+
+    return run
 
 
-# --------------------------------------------------------------------------- commands
-
-
-# --------------------------------------------------------------------------- parser
+cmd_demo, cmd_relax, cmd_similarity, cmd_strain = (
+    _command(n) for n in ("cmd_demo", "cmd_relax", "cmd_similarity", "cmd_strain")
+)
 
 
 def _version() -> str:
@@ -222,38 +230,90 @@ def _one_line_warnings():
         warnings.showwarning = previous
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, *, exit_on_interrupt: bool | None = None) -> int:
     """Run the command line; returns the exit status.
 
     0: done; 1: unexpected failure; 2: usage or input error; 3: a relaxation
-    did not converge and `--strict` was given.
+    did not converge and `--strict` was given; 130: interrupted (Ctrl-C), no
+    output written. The command runs in a worker thread while this thread
+    waits, so an interrupt is seen at once. `exit_on_interrupt` (default: when
+    `argv` is `None`, i.e. the console script) ends the process right away
+    with status 130 instead of returning, abandoning the worker.
     """
     parser = build_parser()
+    if exit_on_interrupt is None:
+        exit_on_interrupt = argv is None
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, --version, usage errors
         return int(exc.code or 0) if not isinstance(exc.code, str) else 2
-    debug = bool(getattr(args, "debug", False))
     if args.command is None:
         parser.print_help(sys.stderr)
         return 2
-    if getattr(args, "float64", False):
-        import jax
+    box: dict = {}
 
-        jax.config.update("jax_enable_x64", True)
-    os.environ.setdefault("MPLBACKEND", "Agg")
+    def work():
+        try:
+            box["status"] = _execute(args)
+        except BaseException as err:  # noqa: BLE001 - handed to the main thread
+            box["error"] = err
+
+    worker = threading.Thread(target=work, name="jaxstrain-command", daemon=True)
     try:
-        with _one_line_warnings():
+        worker.start()
+        while worker.is_alive():
+            worker.join(0.05)
+    except KeyboardInterrupt:
+        return _interrupted(exit_on_interrupt)
+    if "error" in box:
+        if isinstance(box["error"], KeyboardInterrupt):
+            return _interrupted(exit_on_interrupt)
+        raise box["error"]  # --debug
+    return box["status"]
+
+
+def _interrupted(exit_now: bool) -> int:
+    """Ctrl-C: remove every temporary output file, print one line, status 130."""
+    if exit_now:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut the cleanup
+    atomic = sys.modules.get("jaxstrain._util.atomic")
+    if atomic is not None:
+        atomic.discard_all()
+    with contextlib.suppress(Exception):
+        sys.stdout.flush()
+    lead = "\n" if sys.stderr.isatty() else ""  # off the line of a progress bar or ^C
+    print(f"{lead}{PROG}: interrupted (no output written)", file=sys.stderr, flush=True)
+    if exit_now:
+        os._exit(130)
+    return 130
+
+
+def _execute(args) -> int:
+    """The command, with errors turned into one line and an exit status (the worker thread)."""
+    debug = bool(getattr(args, "debug", False))
+    try:
+        if getattr(args, "float64", False):
+            import jax
+
+            jax.config.update("jax_enable_x64", True)
+        os.environ.setdefault("MPLBACKEND", "Agg")
+        from .._util import cache
+        from .._util.atomic import OutputSet
+        from .._util.compile import set_one_shot
+
+        set_one_shot()  # each program of a command runs once: compile for compile speed
+        cache._enable_default()
+        with _one_line_warnings(), OutputSet(args.overwrite) as outputs:
+            args.outputs = outputs
             return int(args.func(args))
+    except KeyboardInterrupt:
+        raise
     except (ValueError, OSError) as err:  # InputError, FileExistsError, unreadable files, ...
         if debug:
             raise
         print(f"{PROG}: error: {one_line(err)}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"{PROG}: interrupted", file=sys.stderr)
-        return 130
     except Exception as err:  # noqa: BLE001 - one line, not a traceback
         if debug:
             raise

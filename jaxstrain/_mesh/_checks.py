@@ -2,7 +2,72 @@
 
 from __future__ import annotations
 
+import equinox as eqx
+import jax
+import jax.numpy as jnp
 import numpy as np
+
+
+def is_traced(*xs) -> bool:
+    """Whether any of `xs` (arrays or pytrees) holds a JAX tracer (we are inside `jit`/`grad`/`vmap`)."""
+    return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves(xs))
+
+
+def _as_array(x):
+    """JAX arrays and tracers as they are (no copy to the host); anything else through NumPy."""
+    return x if isinstance(x, (jax.Array, jax.core.Tracer)) else np.asarray(x)
+
+
+def check_mesh_shapes(V, F, name_v: str = "V", name_f: str = "F"):
+    """The checks of `check_mesh` that need no values (shapes, dtypes, emptiness): the same for
+    concrete and traced arrays. Returns `(V, F)` without copying JAX arrays to the host; a concrete
+    floating `F` of whole numbers becomes an integer NumPy array (a traced one is refused)."""
+    V, F = _as_array(V), _as_array(F)
+    if V.ndim != 2 or V.shape[1] != 3:
+        raise ValueError(f"{name_v} must have shape (#V, 3), got {tuple(V.shape)}")
+    if V.shape[0] == 0:
+        raise ValueError(f"{name_v} is empty (0 vertices)")
+    if not np.issubdtype(V.dtype, np.number):
+        raise ValueError(f"{name_v} must be numeric, got dtype {V.dtype}")
+    if F.ndim != 2 or F.shape[1] != 3:
+        raise ValueError(f"{name_f} must have shape (#F, 3), got {tuple(F.shape)}")
+    if F.shape[0] == 0:
+        raise ValueError(f"{name_f} is empty (0 faces)")
+    if not np.issubdtype(F.dtype, np.integer):
+        if isinstance(F, jax.core.Tracer) or not np.issubdtype(F.dtype, np.floating):
+            raise ValueError(f"{name_f} must hold integer vertex indices, got dtype {F.dtype}")
+        F = np.asarray(F)
+        if not np.all(F == np.round(F)):
+            raise ValueError(f"{name_f} must hold integer vertex indices, got dtype {F.dtype}")
+        F = F.astype(np.int64)
+    return V, F
+
+
+def vertex_extent2(V):
+    """Squared largest coordinate extent of `V` (the scale of `check_mesh`'s zero-area test), JAX."""
+    ext = jnp.max(jnp.max(V, axis=0) - jnp.min(V, axis=0))
+    return jnp.maximum(ext, jnp.finfo(V.dtype).tiny) ** 2
+
+
+ZERO_AREA_RTOL = 1e-14  # a face is zero-area when its area <= ZERO_AREA_RTOL * extent^2
+
+
+def raise_or_error_if(value, flags, messages, explain):
+    """Act on the flags of an in-program check (`flags` (k,) bool, `messages` k strings).
+
+    Concrete flags: if one is set, `explain()` (the NumPy checks, which raise a `ValueError`
+    naming the offending entries) runs, and if it does not raise, a `ValueError` with the first
+    set flag's message; otherwise `value` is returned. Traced flags (inside `jit`/`grad`/`vmap`):
+    `value` through `equinox.branched_error_if`, which raises at run time with the first set
+    flag's message.
+    """
+    if isinstance(flags, jax.core.Tracer):
+        return eqx.branched_error_if(value, jnp.any(flags), jnp.argmax(flags), tuple(messages))
+    flags = np.asarray(flags)
+    if flags.any():
+        explain()
+        raise ValueError(messages[int(np.argmax(flags))])
+    return value
 
 
 def check_mesh(V, F, name_v: str = "V", name_f: str = "F", *, allow_degenerate=False):
@@ -20,6 +85,17 @@ def check_mesh(V, F, name_v: str = "V", name_f: str = "F", *, allow_degenerate=F
         raise ValueError(f"{name_v} is empty (0 vertices)")
     if not np.issubdtype(V.dtype, np.number):
         raise ValueError(f"{name_v} must be numeric, got dtype {V.dtype}")
+    if np.issubdtype(V.dtype, np.complexfloating):
+        raise ValueError(f"{name_v} must be real, got complex dtype {V.dtype}")
+    if V.dtype == np.float16:
+        import warnings
+
+        warnings.warn(
+            f"{name_v} is float16 (about 3 significant digits): its rounding alone can give "
+            "strain errors of order 1e-3 to 1e-2; pass float32 or float64 coordinates",
+            UserWarning,
+            stacklevel=3,
+        )
     if not np.all(np.isfinite(V)):
         bad = np.flatnonzero(~np.all(np.isfinite(V), axis=1))
         raise ValueError(f"{name_v} has NaN or inf coordinates at vertices {bad[:5].tolist()}")
@@ -43,7 +119,8 @@ def check_mesh(V, F, name_v: str = "V", name_f: str = "F", *, allow_degenerate=F
         bad = np.flatnonzero(area <= 1e-14 * scale)
         if bad.size:
             raise ValueError(
-                f"{name_v} has {bad.size} zero-area faces of {name_f} (first: {bad[:5].tolist()})"
+                f"{name_v} has {bad.size} zero-area faces (triangles of {name_f} whose corners are "
+                f"collinear or coincide; first: {bad[:5].tolist()})"
             )
     return V, F
 
@@ -57,7 +134,8 @@ def face_areas(V, F) -> np.ndarray:
 
 
 def triangulate(V, F) -> np.ndarray:
-    """Split quads (#F by 4) into two triangles each, along the shorter 3D diagonal.
+    """Split quads (#F by 4) into two triangles each, along the shorter 3D diagonal of
+    those that give two non-degenerate triangles with the quad's orientation.
 
     Triangles (#F by 3) are returned unchanged. The triangles of quad `q` are
     rows `2q` and `2q + 1`, with the quad's orientation.
@@ -71,11 +149,9 @@ def triangulate(V, F) -> np.ndarray:
             raise ValueError(
                 f"F has vertex indices out of range [0, {len(V) - 1}]: min {F.min()}, max {F.max()}"
             )
-        d02 = np.linalg.norm(V[F[:, 0]] - V[F[:, 2]], axis=1)
-        d13 = np.linalg.norm(V[F[:, 1]] - V[F[:, 3]], axis=1)
-        a = np.stack([F[:, [0, 1, 2]], F[:, [0, 2, 3]]], axis=1)
-        b = np.stack([F[:, [0, 1, 3]], F[:, [1, 2, 3]]], axis=1)
-        return np.where((d02 <= d13)[:, None, None], a, b).reshape(-1, 3)
+        from ._polygons import triangulate_quads
+
+        return triangulate_quads(V, F)
     return F
 
 

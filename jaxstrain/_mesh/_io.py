@@ -1,4 +1,4 @@
-"""Mesh files: read OBJ/PLY/OFF/STL (and VTK/VTU) with trimesh/meshio; write PLY/VTK/VTU with fields.
+"""Mesh files: read OBJ/OFF (parsed here), PLY/STL (trimesh), VTK/VTU (meshio); write PLY/VTK/VTU with fields.
 
 Writes are atomic (a temporary file in the target's folder, then a rename or
 hard link) and never replace an existing file unless `overwrite=True`.
@@ -12,6 +12,8 @@ import numpy as np
 
 from .._util.atomic import atomic_output
 from ._checks import triangulate
+from ._polygons import triangulate_faces
+from ._text import MeshFileError, read_obj, read_off
 
 READ_FORMATS = (".obj", ".ply", ".off", ".stl", ".vtk", ".vtu")
 WRITE_FORMATS = (".ply", ".vtk", ".vtu", ".obj", ".off", ".stl")
@@ -25,12 +27,22 @@ def _fail(path, why: str):
 def read_mesh(path) -> tuple[np.ndarray, np.ndarray]:
     """Read a triangle mesh: `(V, F)`, #V by 3 float64 and #F by 3 int64.
 
-    OBJ, PLY, OFF and STL go through `trimesh.load(path, process=False,
-    force="mesh")` (vertex order kept; quads and polygons triangulated; a scene
-    of several objects concatenated); STL stores every triangle's corners
-    separately, so duplicate vertices are merged. VTK/VTU go through meshio
-    (triangles and quads). Raises `ValueError` naming the file when it is
-    missing, empty, unreadable, not a surface mesh or holds NaN/inf coordinates.
+    Vertex `i` is the file's vertex `i` wherever the format numbers vertices:
+
+    - OBJ and OFF are parsed here: vertices no face uses are kept, texture and
+      normal indices (`f 1/1/1 ...`) do not split vertices, an OBJ whose face
+      indices start at 0 (0-based, which OBJ does not allow) is read as 0-based
+      with a warning, and a line that does not parse raises naming its number
+      (and whether the file looks truncated).
+    - PLY through `trimesh` (vertex order kept), STL through `trimesh` with
+      duplicate corners merged (STL stores every triangle's corners separately,
+      so its vertices are numbered in order of first use), VTK/VTU through meshio.
+
+    Polygons are triangulated without degenerate triangles (quads by the
+    diagonal that keeps both triangles non-degenerate, larger polygons by ear
+    clipping), their triangles in the order of the polygons. Raises
+    `ValueError` naming the file when it is missing, empty, unreadable, not a
+    surface mesh or holds NaN/inf coordinates.
     """
     p = Path(path)
     if not p.exists():
@@ -43,10 +55,16 @@ def read_mesh(path) -> tuple[np.ndarray, np.ndarray]:
     if p.stat().st_size == 0:
         _fail(p, "the file is empty")
     try:
-        if ext in (".vtk", ".vtu"):
+        if ext == ".obj":
+            V, F = read_obj(p)
+        elif ext == ".off":
+            V, F = read_off(p)
+        elif ext in (".vtk", ".vtu"):
             V, F = _read_meshio(p)
         else:
             V, F = _read_trimesh(p, ext)
+    except MeshFileError as err:
+        _fail(p, str(err))
     except ValueError as err:
         if str(err).startswith("cannot read mesh file"):
             raise
@@ -56,7 +74,11 @@ def read_mesh(path) -> tuple[np.ndarray, np.ndarray]:
     if V.ndim != 2 or V.shape[1] != 3 or len(V) == 0:
         _fail(p, f"no vertices (got an array of shape {V.shape})")
     if F.ndim != 2 or F.shape[1] != 3 or len(F) == 0:
-        _fail(p, "no triangle faces (a point cloud or line set is not a surface mesh)")
+        _fail(
+            p,
+            f"no faces: the file has {len(V)} vertices but no faces (a point cloud or line "
+            "set is not a surface mesh)",
+        )
     if not np.all(np.isfinite(V)):
         bad = np.flatnonzero(~np.all(np.isfinite(V), axis=1))
         _fail(p, f"NaN or inf coordinates at vertices {bad[:5].tolist()}")
@@ -66,6 +88,12 @@ def read_mesh(path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _read_trimesh(p: Path, ext: str):
+    if ext == ".obj":  # a plain triangle OBJ without importing trimesh (the same arrays)
+        from ._obj import read_plain_obj
+
+        plain = read_plain_obj(p)
+        if plain is not None:
+            return plain
     import trimesh
 
     mesh = trimesh.load(str(p), process=False, force="mesh")
@@ -74,8 +102,26 @@ def _read_trimesh(p: Path, ext: str):
     if ext == ".stl":
         mesh.merge_vertices()
     V = np.asarray(mesh.vertices, dtype=np.float64)
+    polygons = _ply_polygons(mesh) if ext == ".ply" else None
+    if polygons is not None:  # trimesh fans polygons (degenerate triangles) and reorders them
+        return V, triangulate_faces(V, polygons)[0]
     F = np.asarray(mesh.faces, dtype=np.int64)
     return V, F.reshape(-1, 3) if F.size else np.zeros((0, 3), np.int64)
+
+
+def _ply_polygons(mesh):
+    """The PLY file's faces as lists (in file order) when any has more than 3 vertices."""
+    raw = getattr(mesh, "metadata", {}).get("_ply_raw", {}).get("face", {}).get("data", {})
+    for key in ("vertex_indices", "vertex_index"):
+        faces = raw.get(key) if isinstance(raw, dict) else None
+        if faces is None:
+            continue
+        faces = list(faces) if getattr(getattr(faces, "dtype", None), "kind", "") == "O" else np.asarray(faces)
+        if isinstance(faces, np.ndarray):
+            return faces.tolist() if faces.ndim == 2 and faces.shape[1] > 3 else None
+        if any(len(f) > 3 for f in faces):
+            return [np.asarray(f, np.int64).tolist() for f in faces]
+    return None
 
 
 def _read_meshio(p: Path):
@@ -88,10 +134,10 @@ def _read_meshio(p: Path):
     faces = []
     for block in m.cells:
         if block.type == "triangle":
-            faces.append(np.asarray(block.data, np.int64))
-        elif block.type == "quad":
-            faces.append(triangulate(V, np.asarray(block.data, np.int64)))
-    F = np.concatenate(faces) if faces else np.zeros((0, 3), np.int64)
+            faces += np.asarray(block.data, np.int64).tolist()
+        elif block.type == "quad" or block.type.startswith("polygon"):
+            faces += [list(f) for f in np.asarray(block.data, np.int64)]
+    F = triangulate_faces(V, faces)[0] if faces else np.zeros((0, 3), np.int64)
     return V, F
 
 
@@ -145,8 +191,6 @@ def write_mesh(
 
     **Returns:** the path written.
     """
-    import trimesh
-
     from ._checks import check_mesh
 
     p = Path(path)
@@ -173,6 +217,8 @@ def write_mesh(
             )
             mesh.write(tmp, file_format="vtk" if ext == ".vtk" else "vtu")
         else:
+            import trimesh  # here: importing it costs most of a second, and VTK needs none of it
+
             mesh = trimesh.Trimesh(V, F, process=False)
             for key, arr in pdata.items():
                 for name, col in _components(key, arr).items():

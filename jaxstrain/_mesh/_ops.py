@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
-import equinox as eqx
+import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int
 
-from ._checks import check_mesh
+from ._checks import check_mesh, check_mesh_shapes, raise_or_error_if
+
+MESSAGES = ("V has NaN or inf coordinates", "F has vertex indices out of range [0, #V - 1]")
 
 
-@eqx.filter_jit
+@jax.jit
 def _face_to_vertex(values, V, F):
     v0, v1, v2 = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
     area = 0.5 * jnp.linalg.norm(jnp.cross(v1 - v0, v2 - v0), axis=-1)
@@ -19,7 +22,8 @@ def _face_to_vertex(values, V, F):
     for k in range(3):
         num = num.at[F[:, k]].add(w * values)
         den = den.at[F[:, k]].add(w)
-    return num / jnp.where(den > 0, den, 1.0)
+    flags = jnp.stack([~jnp.all(jnp.isfinite(V)), jnp.any((F < 0) | (F >= V.shape[0]))])
+    return num / jnp.where(den > 0, den, 1.0), flags
 
 
 def face_to_vertex(
@@ -33,11 +37,23 @@ def face_to_vertex(
     **Returns:** per-vertex values, leading dimension #V (vertices in no face get 0).
     Note that averaging axial direction vectors is not meaningful; average
     tensors (`green`) and re-derive directions instead.
+
+    **Checks:** shapes and dtypes always (`ValueError`); finite `V` and face
+    indices in `[0, #V)` in the same compiled program as the average (zero-area
+    faces are allowed: they get no weight). A failure raises a `ValueError` on
+    concrete inputs, an `equinox.error_if` under `jax.jit`/`jax.grad`/`jax.vmap`.
+    Works under all three (differentiable with respect to `values` and `V`).
     """
-    V_np, F_np = check_mesh(V, F, "V", "F", allow_degenerate=True)
+    V, F = check_mesh_shapes(V, F, "V", "F")
     values = jnp.asarray(values)
-    if values.shape[:1] != (F_np.shape[0],):
+    if values.shape[:1] != (F.shape[0],):
         raise ValueError(
-            f"values must have leading dimension #F = {F_np.shape[0]}, got shape {values.shape}"
+            f"values must have leading dimension #F = {F.shape[0]}, got shape {values.shape}"
         )
-    return _face_to_vertex(values, jnp.asarray(V_np, values.dtype), jnp.asarray(F_np))
+    if not jnp.issubdtype(values.dtype, jnp.inexact):
+        values = values.astype(jnp.result_type(float))
+    Vj, Fj = jnp.asarray(V, values.dtype), jnp.asarray(F)
+    out, flags = _face_to_vertex(values, Vj, Fj)
+    return raise_or_error_if(
+        out, flags, MESSAGES, lambda: check_mesh(np.asarray(Vj), np.asarray(Fj), "V", "F", allow_degenerate=True)
+    )

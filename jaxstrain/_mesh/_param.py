@@ -135,6 +135,13 @@ def _arc_param(V, loop):
     return np.concatenate([[0.0], np.cumsum(seg)[:-1]]) / seg.sum()
 
 
+def default_corners(V, loop) -> list[int]:
+    """The square's default corners: the boundary vertices nearest 0, 1/4, 1/2, 3/4 of the
+    arc length from `loop[0]`."""
+    p = _arc_param(V, loop)
+    return [int(loop[np.argmin(np.abs(p - q))]) for q in (0.0, 0.25, 0.5, 0.75)]
+
+
 def _signed_area_sign(uv, F, periodic_s):
     from ._checks import signed_areas, unwrap_triangles
 
@@ -294,8 +301,18 @@ def strip_parameterization(V, F, loops, t0_vertex=None, weights: str = "cotan"):
     return uv, (t.min(), t.max())
 
 
+BALANCE_GRID = (24, 20)  # the grid whose largest cell share stops the balancing (CLI default)
+
+
 def parameterize(
-    V, F, *, periodic_s: bool | None = None, corners=None, t0_vertex=None, weights: str = "cotan"
+    V,
+    F,
+    *,
+    periodic_s: bool | None = None,
+    corners=None,
+    t0_vertex=None,
+    weights: str = "cotan",
+    balance: bool = True,
 ) -> tuple[np.ndarray, bool]:
     """Parameter coordinates `uv` (#V by 2) for a disk or annulus triangle mesh.
 
@@ -309,9 +326,18 @@ def parameterize(
     Both solve sparse linear systems with cotangent weights (`weights="cotan"`,
     nearly conformal) and, if that flips any UV triangle, retry with uniform
     (Tutte) weights, which are positive and avoid the flips negative
-    cotangents of obtuse triangles can cause. Raises `ValueError` for other
-    topologies (closed, genus > 0, more loops, several components,
-    non-manifold) and when the result still has flipped triangles.
+    cotangents of obtuse triangles can cause.
+
+    `balance=True` (default) then re-maps the domain onto itself so that equal
+    areas of the surface get near-equal areas of `D` (a fold-free descent of an
+    area-balancing energy with a small conformal term, `_balance.balance_uv`;
+    the boundary stays on the square's sides, corners fixed, or on the strip's
+    rows). The harmonic map of a two-valve ventricle crowds the apex: one cell
+    of a 24x20 grid held 99x its even share, balanced 1.2x (the shipped LV).
+
+    Raises `ValueError` for other topologies (closed, genus > 0, more loops,
+    several components, non-manifold) and when the result still has flipped
+    triangles.
 
     **Returns:** `(uv, periodic_s)`.
     """
@@ -344,16 +370,21 @@ def parameterize(
         tri, face = unwrap_triangles(uv, F, periodic)
         try:
             check_uv_triangles(tri, face, f"the {w}-weight parameterisation")
-            return uv, periodic
         except ValueError as e:
             err = e
+            continue
+        if balance:
+            from ._balance import balance_uv
+
+            uv = balance_uv(V, F, uv, periodic, grid=BALANCE_GRID)
+        return uv, periodic
     ears = _boundary_ears(F, topo.loops)
     if ears.size:
         raise ValueError(
             f"cannot parameterise F: {ears.size} faces have all three vertices on the boundary "
             f"(first {ears[:5].tolist()}); such 'ears' on a straight side of the square (or on one "
-            "loop of the strip) become zero-area UV triangles. Remove them, e.g. "
-            "trimesh.Trimesh(V, F[mask]) plus remove_unreferenced_vertices, or supply uv"
+            "loop of the strip) become zero-area UV triangles. MeshSurface(V, F) splits them "
+            "(repair='auto', the default), as does jaxstrain.repair_mesh; or supply uv"
         ) from None
     raise ValueError(f"{err}; supply uv yourself") from None
 

@@ -10,8 +10,11 @@ from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from .._surfaces._domain import grid_points
 from .._surfaces._surface import AbstractSurface
+from .._util.compile import glue_compile_options
+from .._util.programs import stored_jit
 from ._checks import check_mesh, check_uv, check_uv_triangles, triangulate, unwrap_triangles
 from ._locate import TriangleGrid, build_grid, locate_flat
+from ._repair_report import RepairReport
 
 
 class MeshSurface(AbstractSurface):
@@ -38,11 +41,40 @@ class MeshSurface(AbstractSurface):
     - `periodic_s`: `True` for a tube. With `uv=None`, `None` (default) picks it
       from the topology; with user `uv` it defaults to `False`.
     - `resolution`: buckets per side of the location grid (default ~sqrt(#faces)).
-    - `corners`, `t0_vertex`, `weights`: passed on to `parameterize` when `uv=None`.
+    - `corners`, `t0_vertex`, `weights`: passed on to `parameterize` when `uv=None`
+      (vertex indices of the input).
+    - `balance`: with `uv=None`, `True` (default) re-maps the harmonic map so that
+      equal areas of the surface get near-equal areas of the domain (fold-free, the
+      boundary kept on the domain's boundary; see `parameterize`), which a relaxation
+      grid needs on surfaces whose harmonic map is very uneven (a two-valve ventricle:
+      largest cell of a 24x20 grid 99x its even share -> 1.2x); `False` keeps the
+      harmonic map. `distortion()` reports either.
+    - `repair`: `"auto"` (default) repairs what mesh files often have and a
+      parameterisation cannot take (`repair_mesh`): exact duplicate vertices are merged
+      (and vertices in no face dropped), the face orientation made consistent, and
+      boundary ears (faces with all three vertices on one boundary loop) split at an
+      interior edge's midpoint (new vertices appended); a one-line warning says what was
+      done and `self.repair` (a `RepairReport`) records it. `"refuse"` raises a
+      `ValueError` naming the faces or vertices instead. With a user `uv` only the
+      orientation is repaired (merging or splitting would renumber the vertices `uv`
+      refers to). Vertex `i` of the input is vertex `self.vertex_map[i]` of the mesh
+      (the identity unless vertices were merged or dropped); per-vertex arrays of the
+      mesh map back with `self.repair.to_input(x)`.
 
     Queries outside the UV cover (e.g. `t < 0`, or holes) use the nearest
     candidate triangle with linear extrapolation; `locate` reports them with
     `inside=False`.
+
+    **Coordinates far from the origin:** when the vertices lie far from 0
+    compared with their extent (`max |V| > 16 x extent`, e.g. a stage offset of
+    1e6 on a cell of size 1e4), float32 would round away their differences, so
+    they are centred in float64 first: `origin` (a tuple of 3 floats, else
+    `None`) is then subtracted, and `V`, points `mesh(st)` and `to_grid_surface`
+    are relative to it (strain is unchanged by translation; `relax` and
+    `transfer_correspondence` add `origin` back to the positions they return).
+    A `PrecisionWarning` says when the float type still cannot represent the
+    mesh (edges shorter than about 1e-4 of the coordinates' size in float32, or
+    sizes whose fourth power overflows): enable `jax_enable_x64`.
     """
 
     V: Float[Array, "nv 3"]
@@ -50,6 +82,8 @@ class MeshSurface(AbstractSurface):
     uv: Float[Array, "nv 2"]
     grid: TriangleGrid
     periodic_s: bool = eqx.field(static=True)
+    origin: tuple[float, float, float] | None = eqx.field(static=True)
+    repair: RepairReport = eqx.field(static=True)
 
     def __init__(
         self,
@@ -62,9 +96,14 @@ class MeshSurface(AbstractSurface):
         corners=None,
         t0_vertex: int | None = None,
         weights: str = "cotan",
+        balance: bool = True,
+        repair: str = "auto",
     ):
         F = triangulate(V, F)
-        V_np, F_np = check_mesh(V, F, "V", "F")
+        V_np, F_np, report = _repaired(V, F, repair, uv is not None, corners)
+        V_np, F_np = check_mesh(V_np, F_np, "V", "F")
+        dtype = jnp.result_type(float)
+        V_np, origin = _centred(V_np, F_np, dtype)
         if uv is None:
             from ._param import parameterize
 
@@ -72,21 +111,23 @@ class MeshSurface(AbstractSurface):
                 V_np,
                 F_np,
                 periodic_s=periodic_s,
-                corners=corners,
-                t0_vertex=t0_vertex,
+                corners=report.corners,  # the input's corners (or the default), renumbered
+                t0_vertex=None if t0_vertex is None else _renumber(report, t0_vertex, "t0_vertex"),
                 weights=weights,
+                balance=balance,
             )
         else:
             periodic = bool(periodic_s) if periodic_s is not None else False
             uv_np = check_uv(uv, V_np.shape[0], periodic)
         tri_uv, tri_face = unwrap_triangles(uv_np, F_np, periodic)
         check_uv_triangles(tri_uv, tri_face, "uv" if uv is not None else "computed uv")
-        dtype = jnp.result_type(float)
         self.V = jnp.asarray(V_np, dtype=dtype)
+        self.origin = origin
         self.F = jnp.asarray(F_np, dtype=jnp.int32)
         self.uv = jnp.asarray(uv_np, dtype=dtype)
         self.grid = build_grid(tri_uv, tri_face, resolution)
         self.periodic_s = periodic
+        self.repair = report
 
     # -- single point (the AbstractSurface interface; vmapped by callers) -----
     def _point(self, st):
@@ -98,15 +139,15 @@ class MeshSurface(AbstractSurface):
     # -- batched, jitted (eager vmap of the location would dispatch op by op) --
     def __call__(self, st: Float[ArrayLike, "... 2"]) -> Float[Array, "... 3"]:
         """Points `f(st)`, shape `st.shape[:-1] + (3,)`."""
-        return _points(self, jnp.asarray(st))
+        return _points(self, _check_st(st))
 
     def jacobian(self, st: Float[ArrayLike, "... 2"]) -> Float[Array, "... 3 2"]:
         """Jacobians `[df/ds, df/dt]` (constant per triangle), shape (..., 3, 2)."""
-        return _jacobians(self, jnp.asarray(st))
+        return _jacobians(self, _check_st(st))
 
     def point_and_jacobian(self, st):
         """`(f(st), Jf(st))` in one pass."""
-        return _points_and_jacobians(self, jnp.asarray(st))
+        return _points_and_jacobians(self, _check_st(st))
 
     # -- public -------------------------------------------------------------
     def locate(
@@ -121,7 +162,7 @@ class MeshSurface(AbstractSurface):
         nearest candidate triangle).
         """
 
-        return _locate_batch(self, jnp.asarray(st))
+        return _locate_batch(self, _check_st(st))
 
     def to_grid_surface(self, shape: tuple[int, int] | None = None):
         """A smooth (`C^2`, bicubic) `GridSurface` through samples of this mesh on a parameter grid.
@@ -138,12 +179,22 @@ class MeshSurface(AbstractSurface):
         in 3D.
 
         **Returns:** `GridSurface(points, periodic_s)`.
+
+        One compiled program samples the mesh (and one computes the default
+        shape). Under `jax.jit`/`jax.vmap`/`jax.grad` pass `shape` (the default
+        depends on the mesh's values; `ValueError` otherwise); it is then
+        differentiable with respect to `V` (`GridSurface` skips its value checks
+        on traced points).
         """
         from .._surfaces._gridsurface import GridSurface
 
         if shape is None:
-            J = np.asarray(self.jacobian(np.asarray(self.uv)))
-            ls, lt = np.median(np.linalg.norm(J, axis=-2), axis=0)  # 3D length per unit s, t
+            if isinstance(self.uv, jax.core.Tracer) or isinstance(self.V, jax.core.Tracer):
+                raise ValueError(
+                    "to_grid_surface: under jax.jit/jax.vmap/jax.grad pass shape=(ms, mt) "
+                    "(the default shape depends on the mesh's values)"
+                )
+            ls, lt = (float(x) for x in _uv_lengths(self))  # 3D length per unit s, t
             n = max(len(self.uv) / 2.0, 32.0)
             ms = max(int(round(np.sqrt(n * ls / lt))), 8)
             mt = max(int(round(n / ms)), 4)
@@ -151,13 +202,37 @@ class MeshSurface(AbstractSurface):
         ms, mt = (int(x) for x in shape)
         if ms < 3 or mt < 2:
             raise ValueError(f"shape must be (ms >= 3, mt >= 2), got {shape}")
-        st = grid_points(ms, mt, self.periodic_s)
-        return GridSurface(self(st), periodic_s=self.periodic_s)
+        return GridSurface(_grid_samples(self, ms, mt), periodic_s=self.periodic_s)
 
     @property
     def n_faces(self) -> int:
         """Number of triangles."""
         return self.F.shape[-2]
+
+    @property
+    def vertex_map(self) -> np.ndarray:
+        """(#V_input,) the mesh vertex of each input vertex (`-1`: dropped, in no face)."""
+        return self.repair.vertex_map
+
+    def distortion(self, grid: tuple[int, int] = (24, 20)) -> dict:
+        """Area and angle distortion of the parameterisation (the map `uv -> 3D`, per face).
+
+        With `s1 >= s2` the singular values of a face's Jacobian and `c` the ratio of the
+        total 3D area to the domain's area: area distortion `s1 s2 / c` (1: the face's
+        share of the surface equals its share of `D`), angle distortion `s1 / s2` (1:
+        conformal).
+
+        **Returns:** a dict of floats: `area_max`, `area_min`, `area_p01`, `area_p99`
+        (percentiles weighted by 3D area), `area_log_rms`; `angle_max`, `angle_p99`,
+        `angle_median`, `angle_mean`; `cell_share_max`: the largest cell of a relaxation
+        grid `grid` (`relax`'s convention) as a multiple of its even share, clipped
+        exactly per triangle; `flipped`: faces whose uv orientation is against the majority.
+        """
+        from ._distortion import uv_distortion
+
+        return uv_distortion(
+            np.asarray(self.V), np.asarray(self.F), np.asarray(self.uv), self.periodic_s, grid=grid
+        )
 
     def with_vertices(self, V: Float[ArrayLike, "nv 3"]) -> MeshSurface:
         """The same connectivity and UV (so the same correspondence) with new vertex positions.
@@ -170,7 +245,89 @@ class MeshSurface(AbstractSurface):
             if V_np.shape != tuple(self.V.shape):
                 raise ValueError(f"V must have shape {tuple(self.V.shape)}, got {V_np.shape}")
             check_mesh(V_np, np.asarray(self.F), "V", "F")
+            if self.origin is not None:  # in float64, before the rounding to V's type
+                V = np.asarray(V_np, dtype=np.float64) - np.asarray(self.origin)
+        elif self.origin is not None:
+            V = V - jnp.asarray(self.origin, dtype=V.dtype)
         return eqx.tree_at(lambda m: m.V, self, jnp.asarray(V, dtype=self.V.dtype))
+
+    def with_input_vertices(self, V: Float[ArrayLike, "nv_in 3"]) -> MeshSurface:
+        """`with_vertices` for a frame in the input's numbering (#V_input by 3): the same
+        repair (merged vertices, ear midpoints) applied first, `self.repair.apply(V)`."""
+        return self.with_vertices(self.repair.apply(V))
+
+
+def _repaired(V, F, repair: str, user_uv: bool, corners):
+    """`repair_mesh` as `MeshSurface(repair=...)` asks: `(V, F, report)`."""
+    import warnings
+
+    from ._repair import repair_mesh
+    from ._repair_report import consistently_oriented, identity_report
+
+    if repair not in ("auto", "refuse"):
+        raise ValueError(f"repair must be 'auto' or 'refuse', got {repair!r}")
+    if user_uv:  # only the orientation: uv refers to the input's vertices
+        V2, F2 = check_mesh(V, F, "V", "F", allow_degenerate=True)
+        report = identity_report(len(V2), len(F2))
+        if not consistently_oriented(F2):
+            V2, F2, report = repair_mesh(V, F, ears="keep", merge=False)
+    else:
+        V2, F2, report = repair_mesh(V, F, corners=corners)
+    if report.changed:
+        if repair == "refuse":
+            raise ValueError(
+                f"the mesh needs repair ({report.describe().removeprefix('repaired mesh: ')}); "
+                "pass repair='auto' to repair it"
+            )
+        warnings.warn(report.describe(), stacklevel=_outside_level())
+    return V2, F2, report
+
+
+def _outside_level() -> int:
+    """`stacklevel` of the first frame outside this module and equinox (the user's call)."""
+    import sys
+
+    frame, level = sys._getframe(1), 1
+    while frame is not None and (
+        frame.f_code.co_filename == __file__ or "equinox" in frame.f_code.co_filename
+    ):
+        frame, level = frame.f_back, level + 1
+    return level
+
+
+def _renumber(report, idx, name):
+    """Input vertex indices -> mesh vertex indices."""
+    idx = np.asarray(idx)
+    if (
+        not np.issubdtype(idx.dtype, np.integer)
+        or np.any(idx < 0)
+        or np.any(idx >= len(report.vertex_map))
+    ):
+        raise ValueError(
+            f"{name} must be vertex indices in [0, {len(report.vertex_map) - 1}], got {idx.tolist()}"
+        )
+    out = report.vertex_map[idx]
+    if np.any(out < 0):
+        raise ValueError(f"{name} {idx.tolist()} include vertices in no face")
+    return out.tolist() if out.ndim else int(out)
+
+
+def _centred(V: np.ndarray, F: np.ndarray, dtype):
+    """`(V relative to its origin, origin or None)`; warns when `dtype` cannot represent it."""
+    from .._util.precision import far_origin, warn_if_imprecise
+
+    origin = far_origin(V)
+    if origin.any():
+        V = np.asarray(V, dtype=np.float64) - origin
+    warn_if_imprecise(V, F, dtype, "V", stacklevel=4)
+    return V, (tuple(float(x) for x in origin) if origin.any() else None)
+
+
+def _check_st(st):
+    st = jnp.asarray(st)
+    if st.ndim == 0 or st.shape[-1] != 2:
+        raise ValueError(f"st must have shape (..., 2) (parameter points s, t), got {st.shape}")
+    return st
 
 
 def _evaluate(mesh, st, want_point: bool, want_jacobian: bool):
@@ -198,6 +355,20 @@ def _evaluate(mesh, st, want_point: bool, want_jacobian: bool):
         jt = e1 * inv[:, 1:2] + e2 * inv[:, 3:4]
         out["jacobian"] = jnp.stack([js, jt], axis=-1).reshape(batch + (3, 2))
     return out
+
+
+@stored_jit(compiler_options=glue_compile_options)
+def _uv_lengths(mesh):
+    """Median 3D length per unit `s` and per unit `t` at the vertices (the default grid shape)."""
+    J = _evaluate(mesh, mesh.uv, False, True)["jacobian"]
+    return jnp.median(jnp.linalg.norm(J, axis=-2), axis=0)
+
+
+@stored_jit(compiler_options=glue_compile_options)
+def _grid_samples(mesh, ms: int, mt: int):
+    """The mesh's points on the `ms x mt` parameter grid (the `relax` grid convention)."""
+    st = jnp.asarray(grid_points(ms, mt, mesh.periodic_s), mesh.V.dtype)
+    return _evaluate(mesh, st, True, False)["point"]
 
 
 @eqx.filter_jit

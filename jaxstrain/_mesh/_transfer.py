@@ -10,7 +10,11 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from ._surface import MeshSurface
+from .._util.compile import glue_compile_options
+from .._util.precision import with_origin
+from .._util.programs import stored_jit
+from ._checks import raise_or_error_if
+from ._surface import MeshSurface, _evaluate
 
 
 class MeshCorrespondence(eqx.Module):
@@ -19,10 +23,16 @@ class MeshCorrespondence(eqx.Module):
     Reference vertex `i` (parameter point `reference.uv[i]`) corresponds to the
     deformed-mesh point at parameter `st[i] = phi(reference.uv[i])`, which lies
     in triangle `deformed.F[face[i]]` with barycentric coordinates `bary[i]`
-    (`xyz[i] = bary[i] @ deformed.V[deformed.F[face[i]]]`). `inside[i]` is
+    (`xyz[i] = bary[i] @ deformed.V[deformed.F[face[i]]]`, plus `deformed.origin` if set). `inside[i]` is
     `False` where `st[i]` falls outside the deformed mesh's UV cover (then the
     point is extrapolated linearly from the nearest triangle; `bary` has a
     negative entry).
+
+    With `numbering="input"` (the default of `transfer_correspondence`) row `i` is
+    vertex `i` of the reference as it was given (before `MeshSurface`'s repair;
+    NaN, face `-1`, `inside=False` for input vertices in no face) and `face`/`bary`
+    refer to the deformed mesh's input faces; with `"mesh"` to `reference.V` and
+    `deformed.F`. Without repair both are the same.
     """
 
     st: Float[Array, "nv 2"]
@@ -30,14 +40,24 @@ class MeshCorrespondence(eqx.Module):
     bary: Float[Array, "nv 3"]
     xyz: Float[Array, "nv 3"]
     inside: Bool[Array, " nv"]
+    numbering: str = eqx.field(static=True, default="mesh")
 
     def displacement(self, reference: MeshSurface) -> Float[Array, "nv 3"]:
-        """`xyz - reference.V`: the displacement of each reference vertex."""
-        return self.xyz - reference.V
+        """`xyz - V`: the displacement of each reference vertex (`V` in this correspondence's
+        numbering: `reference.V`, or the input's vertices with `numbering="input"`; both in the
+        input coordinates: the meshes' `origin`s added back)."""
+        V = with_origin(reference.V, reference)
+        if self.numbering == "input":
+            return self.xyz - jnp.asarray(reference.repair.to_input(np.asarray(V)))
+        return self.xyz - V
 
 
 def transfer_correspondence(
-    reference: MeshSurface, deformed: MeshSurface, phi: Callable | Any | None = None
+    reference: MeshSurface,
+    deformed: MeshSurface,
+    phi: Callable | Any | None = None,
+    *,
+    numbering: str = "input",
 ) -> MeshCorrespondence:
     """Points on `deformed` corresponding to the vertices of `reference`, through `phi` on D.
 
@@ -49,10 +69,26 @@ def transfer_correspondence(
       deformed: a callable taking (N, 2) parameter points to (N, 2), e.g.
       `RelaxResult.map` from `relax` (a `RelaxResult` itself is accepted), or
       `None` for the identity (the initial correspondence).
+    - `numbering`: `"input"` (default): one row per vertex of the reference as it was
+      given to `MeshSurface` (its repair, if any, undone: `reference.vertex_map`), faces
+      and barycentric coordinates of the deformed mesh's input faces; `"mesh"`: rows of
+      `reference.V`, faces of `deformed.F`.
+      Where `relax` aligned
+      the meshes, its result's `phi` maps onto the aligned mesh
+      (`RelaxResult.deformed`), which is then used in place of `deformed` (the
+      same vertices and faces); `st` is in its parameters.
 
     **Returns:** a `MeshCorrespondence` (face index, barycentric coordinates,
     xyz, inside flag per reference vertex). Export it for other tools with
     `write_mesh(path, reference.V, reference.F, point_data={"xyz": c.xyz, ...})`.
+
+    **Checks:** the surfaces' types and domains and `phi`'s output shape always
+    (`ValueError`); finite `phi` values in the same compiled program as the
+    transfer (`ValueError` naming the vertices on concrete inputs, an
+    `equinox.error_if` under `jax.jit`/`jax.vmap`/`jax.grad`). One program:
+    works under `jax.jit` and `jax.vmap` (meshes of equal array shapes) and is
+    differentiable with respect to the deformed mesh's vertices and `phi`'s arrays
+    (the face and barycentric coordinates are piecewise constant / linear in them).
     """
     if not isinstance(reference, MeshSurface) or not isinstance(deformed, MeshSurface):
         raise ValueError(
@@ -64,21 +100,60 @@ def transfer_correspondence(
             "reference and deformed must share the parameter domain: periodic_s is "
             f"{reference.periodic_s} and {deformed.periodic_s}"
         )
+    if numbering not in ("input", "mesh"):
+        raise ValueError(f"numbering must be 'input' or 'mesh', got {numbering!r}")
     if phi is not None and not callable(phi):
         if callable(getattr(phi, "map", None)):
             phi = phi.map
         else:
             raise ValueError(f"phi must be callable (st -> st) or None, got {type(phi).__name__}")
+    deformed = _relaxed_surface(deformed, getattr(phi, "__self__", None))
+    st, face, bary, xyz, inside, bad = _transfer(reference, deformed, phi)
+
+    def explain():
+        rows = np.flatnonzero(~np.all(np.isfinite(np.asarray(st)), axis=1))
+        raise ValueError(f"phi gave NaN or inf at reference vertices {rows[:5].tolist()}")
+
+    st, face, bary, xyz, inside = raise_or_error_if(
+        (st, face, bary, xyz, inside), bad[None], ("phi gave NaN or inf at reference vertices",), explain
+    )
+    rep_r, rep_d = reference.repair, deformed.repair
+    if numbering == "mesh" or not (rep_r.changed or rep_d.changed):  # no renumbering to undo
+        return MeshCorrespondence(st=st, face=face, bary=bary, xyz=xyz, inside=inside, numbering=numbering)
+    face, bary = rep_d.to_input_faces(np.asarray(face), np.asarray(bary))
+    out = {"st": st, "face": face, "bary": bary, "xyz": xyz, "inside": inside}
+    fills = {"face": -1, "inside": False}
+    out = {
+        k: jnp.asarray(rep_r.to_input(np.asarray(v), fills.get(k, np.nan))) for k, v in out.items()
+    }
+    return MeshCorrespondence(**out, numbering="input")
+
+
+@stored_jit(compiler_options=glue_compile_options)
+def _transfer(reference, deformed, phi):
+    """The transfer as one program: `phi` at the reference UV, location and interpolation on
+    `deformed`, and whether `phi` gave non-finite points."""
     uv = reference.uv
-    st = uv if phi is None else jnp.asarray(phi(uv), dtype=uv.dtype)
+    st = uv if phi is None else jnp.asarray(phi(uv)).astype(uv.dtype)
     if st.shape != uv.shape:
         raise ValueError(
             f"phi must map (N, 2) points to (N, 2), got {tuple(st.shape)} for {uv.shape}"
         )
-    if not bool(jnp.all(jnp.isfinite(st))):
-        bad = np.flatnonzero(~np.all(np.isfinite(np.asarray(st)), axis=1))
-        raise ValueError(f"phi gave NaN or inf at reference vertices {bad[:5].tolist()}")
+    bad = ~jnp.all(jnp.isfinite(st))
     st = deformed.wrap(st)
-    face, bary, inside = deformed.locate(st)
-    xyz = deformed(st)
-    return MeshCorrespondence(st=st, face=face, bary=bary, xyz=xyz, inside=inside)
+    out = _evaluate(deformed, st, True, False)
+    xyz = with_origin(out["point"], deformed)  # in the input coordinates
+    return st, out["face"], out["bary"], xyz, out["inside"], bad
+
+
+def _relaxed_surface(deformed, result):
+    """The mesh a `RelaxResult`'s `phi` maps onto, where `relax` aligned `deformed` (the same
+    vertices and faces, other uv); else `deformed`."""
+    surface = getattr(result, "deformed", None)
+    if not isinstance(surface, MeshSurface) or surface is deformed:
+        return deformed
+    same = surface.V.shape == deformed.V.shape and surface.F.shape == deformed.F.shape
+    if same and np.array_equal(np.asarray(surface.F), np.asarray(deformed.F)):
+        if np.array_equal(np.asarray(surface.V), np.asarray(deformed.V)):
+            return surface
+    return deformed

@@ -2,7 +2,7 @@
 
 The LV endocardium of a cardiac model (biv-me, shipped in `jaxstrain/data/heart-bivme`) is an
 annulus whose two boundary loops are the mitral and the aortic valve rings, side by side at
-the base. Its harmonic strip parameterisation (`MeshSurface(V, F).uv`) squeezes the whole
+the base. Its harmonic strip parameterisation (`MeshSurface(V, F, balance=False).uv`) squeezes the whole
 apical pouch into ~0.2% of the parameter domain (measured: on a 16x10 partition one cell holds
 30% of the surface, 3 of 160 cells hold half of it), so a relaxation grid cannot resolve it and
 `relax` diverges even on the exact self-map. Removing the narrow aorto-mitral bridge (both

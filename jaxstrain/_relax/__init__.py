@@ -1,6 +1,6 @@
 """Strain relaxation (paper Sec. 5): the grid, local step, filter, global step, solvers, `relax`."""
 
-from ._api import RelaxHistory as RelaxHistory
-from ._api import RelaxResult as RelaxResult
 from ._api import relax as relax
 from ._results import RESULTS as RESULTS
+from ._types import RelaxHistory as RelaxHistory
+from ._types import RelaxResult as RelaxResult

@@ -4,16 +4,15 @@ from __future__ import annotations
 
 import functools
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, ArrayLike, Float, Int
+from jaxtyping import ArrayLike, Float
 
-from .._strain._field import StrainField
 from .._surfaces._domain import parameter_grid
 from .._surfaces._surface import AbstractSurface
 from .._util.compile import fast_jit
+from .._util.precision import with_origin
 from ._core import (
     SUCCESS,
     Constraints,
@@ -24,7 +23,9 @@ from ._core import (
     local_step,
     min_cell_area,
 )
-from ._grid import bilinear, prolongate, wrap_delta
+from ._grid import prolongate
+from ._outcome import assemble
+from ._pair import prepare_pair
 from ._results import ACCEPTED, RESULT_MESSAGES, combine_codes
 from ._setup import (
     BOUNDARIES,
@@ -41,73 +42,7 @@ from ._setup import (
     warn_if_uneven,
 )
 from ._steps import grid_strain_field
-
-
-class RelaxHistory(eqx.Module):
-    """Per-iteration record over all levels, coarse to fine.
-
-    - `energy`: mean strain energy `E1^2 + E2^2` over the grid points of that level.
-    - `variation`: mean over grid points of `(E1 - <E1>)^2 + (E2 - <E2>)^2`, `<.>`
-      the mean over the 8 neighbours: what the relaxation removes.
-    - `level`: the level index (0 = coarsest) of each entry.
-    """
-
-    energy: Float[Array, " k"]
-    variation: Float[Array, " k"]
-    level: Int[Array, " k"]
-
-
-class RelaxResult(eqx.Module):
-    """Outcome of `relax`, on the finest grid (ns, nt).
-
-    - `st` (ns, nt, 2): reference grid parameters.
-    - `phi` (ns, nt, 2): refined parameters on the deformed surface (`s` wrapped into
-      [0, 1) on a periodic surface): `reference(st[i, j])` corresponds to `deformed(phi[i, j])`.
-    - `ref_points`, `def_points` (ns, nt, 3): `reference(st)` and `deformed(phi)`.
-    - `strain_before`, `strain_after`: `StrainField` on the grid (8-neighbour
-      least-squares deformation gradient, the measure the relaxation uses) for the
-      initial correspondence (`phi = st`) and the refined one.
-    - `history`: a `RelaxHistory` (energy and variation per iteration).
-    - `iterations`: iterations per level, coarse to fine.
-    - `converged`: every level converged (result 0) or stagnated (result 4).
-    - `result`: the first failing level's code (1 maximum iterations, 2 stalled on
-      fold-over, 3 non-finite, 5 diverged: the variation grew to 3x its start without
-      improving on it, the start map is returned); else 4 if a level stagnated (the strain
-      variation stopped improving, or grew back to 3x its best: the least-variation map is
-      kept), else 0; `message` explains it.
-    - `periodic_s`: whether `s` wraps.
-    """
-
-    st: Float[Array, "ns nt 2"]
-    phi: Float[Array, "ns nt 2"]
-    ref_points: Float[Array, "ns nt 3"]
-    def_points: Float[Array, "ns nt 3"]
-    strain_before: StrainField
-    strain_after: StrainField
-    history: RelaxHistory
-    iterations: tuple[int, ...] = eqx.field(static=True)
-    converged: bool = eqx.field(static=True)
-    result: int = eqx.field(static=True)
-    periodic_s: bool = eqx.field(static=True)
-
-    @property
-    def message(self) -> str:
-        return RESULT_MESSAGES[self.result]
-
-    def map(self, st: Float[ArrayLike, "... 2"]) -> Float[Array, "... 2"]:
-        """Carry reference parameters through the refined correspondence.
-
-        Bilinear interpolation of the displacement `phi - st` on the grid (periodic
-        in `s` where the surface is); returns deformed-surface parameters (..., 2)
-        (`s` wrapped into [0, 1) on a periodic surface).
-        """
-        st = jnp.asarray(st, self.phi.dtype)
-        disp = wrap_delta(self.phi - self.st, self.periodic_s)
-        out = st + bilinear(disp, st, self.periodic_s)
-        if self.periodic_s:
-            out = out.at[..., 0].set(jnp.mod(out[..., 0], 1.0))
-        return out
-
+from ._types import RelaxResult
 
 # ---------------------------------------------------------------------------------------------
 # validation and setup
@@ -163,8 +98,8 @@ def _run_level_with_progress(reference, deformed, phi0, cons, config, bar):
 def relax(
     reference: AbstractSurface,
     deformed: AbstractSurface,
-    grid: tuple[int, int] = (32, 32),
-    levels: int = 1,
+    grid: tuple[int, int] | None = None,
+    levels: int | None = None,
     boundary: str = "slide",
     pins: Float[ArrayLike, "k 2"] | None = None,
     features: tuple | None = None,
@@ -177,11 +112,14 @@ def relax(
     memory: int = 5,
     tikhonov: float = 1e-3,
     smooth_meshes: bool = True,
+    align: str | None = "auto",
+    landmarks=None,
 ) -> RelaxResult:
     """Refine the correspondence from `reference` to `deformed` so that strain varies smoothly.
 
     Paper §5 (the algorithm notes in the docs, Sec. 3). The initial correspondence is the identity in
-    parameter space, `reference(st) <-> deformed(st)`; the relaxation moves the
+    parameter space, `reference(st) <-> deformed(st)` (two `MeshSurface`s are aligned first, see
+    `align`); the relaxation moves the
     deformed parameters `phi` of a grid so that the strain at every grid point
     approaches the average of its neighbours' (principal strains averaged,
     principal direction by PCA), which spreads strain evenly — "minimise the change
@@ -214,9 +152,14 @@ def relax(
     - `reference`, `deformed`: `AbstractSurface`s (`ParametricSurface`, `MeshSurface`) on
       the same parameter domain (both periodic in `s` or neither).
     - `grid`: `(ns, nt)` points, each >= 3. Periodic: `s_i = i/ns`; else `s_i = i/(ns-1)`;
-      `t_j = j/(nt-1)`.
+      `t_j = j/(nt-1)`. `None` (default): `(32, 32)`, or for two `MeshSurface`s a grid from
+      the reference mesh: about a third as many points as it has vertices (64 to 512), in the
+      proportion of its 3D lengths along `s` and `t` (e.g. 29 x 17 on the LV tube).
     - `levels`: number of grid levels, coarse to fine, each halving the cells; the
-      coarse solution's `phi - id` is prolongated bilinearly to the next level.
+      coarse solution's `phi - id` is prolongated bilinearly to the next level. `None`
+      (default): 2 when an alignment was searched (two independently parameterised meshes,
+      whose aligned start is a few mm off: measured on a re-meshed LV pair, the median error
+      fell from 2.7 mm with one level to 1.9 mm with two), else 1.
     - `boundary`: `"slide"` (rows `t = 0, 1` keep `t`; non-periodic columns `s = 0, 1`
       keep `s`; on a periodic surface each boundary ring also keeps its *mean*
       rotation, i.e. the mean `s`-shift of its free points is 0), `"slide-free"`
@@ -252,6 +195,15 @@ def relax(
       result's points and strain fields are then those of the smooth surfaces;
       `phi` is a map of the shared parameter domain either way. `False` relaxes the
       piecewise-linear surfaces as given.
+    - `align`: `"auto"` (default): two `MeshSurface`s with their own uv are aligned first
+      (`jaxstrain.align`: the rotation, reflection and loop order of a tube's `s`, the boundary
+      placement of a disk; frames with the same faces take the reference's uv), a `UserWarning`
+      when that is ambiguous; `result.alignment` reports it and `phi` is a map onto the aligned
+      mesh (`result.deformed`). `None` keeps the identity on D. Other surfaces are not aligned.
+    - `landmarks`: for two `MeshSurface`s, `(reference vertex, deformed vertex)` pairs (k, 2) or
+      a pair of 3D point arrays ((k, 3), (k, 3)) snapped to each mesh: they fix the alignment
+      and attract each other during the relaxation (feature rows of weight 10, added to
+      `features`). Bad ones raise a `ValueError` naming the landmark.
 
     **Returns:** a `RelaxResult`.
     """
@@ -266,6 +218,12 @@ def relax(
             f"{reference.periodic_s} for reference and {deformed.periodic_s} for deformed"
         )
     periodic = bool(reference.periodic_s)
+    deformed, alignment, features, grid, levels = prepare_pair(
+        reference, deformed, align, landmarks, features, grid, levels
+    )
+    surface = deformed
+    originals = (reference, deformed)  # a far-away MeshSurface's origin is added to its points
+    given_reference = reference  # a MeshSurface gives exact cell shares for the warning
     if smooth_meshes:
         reference, deformed = _smooth_if_mesh(reference), _smooth_if_mesh(deformed)
     ns, nt = check_grid(grid, periodic)
@@ -326,13 +284,17 @@ def relax(
     converged = code in ACCEPTED
     if measured is None:  # progress bar or gradient solver: the last level ran on its own
         measured = _before_after_jit(reference, deformed, phi, periodic)
-    warn_if_uneven(measured[2], periodic)
+    warn_if_uneven(measured[2], periodic, given_reference)
     if throw and not converged:
         raise RuntimeError(
             f"relax did not converge: {RESULT_MESSAGES[code]} (iterations per level {iterations}, "
             f"max_iterations={max_iterations}, tol={tol}); pass throw=False to get the result anyway"
         )
-    return _assemble(deformed, st, phi, periodic, measured, energies, variations, level_idx, iterations, converged, code)
+    measured = measured[:2] + tuple(with_origin(x, s) for x, s in zip(measured[2:], originals, strict=True))
+    return assemble(
+        deformed, st, phi, periodic, measured, energies, variations, level_idx, iterations, converged, code,
+        alignment, surface,
+    )
 
 
 def _smooth_if_mesh(surface):
@@ -370,28 +332,5 @@ def relax_levels(reference, deformed, cons_levels, configs, dtype):
         iterations = iterations + stats["iterations"]
         st_prev = st
     return phi, st, code, iterations
-
-
-def _assemble(deformed, st, phi, periodic, measured, energies, variations, level_idx, iterations, converged, code):
-    before, after, P, Q = measured
-    phi_out = deformed.wrap(phi)
-    history = RelaxHistory(
-        energy=jnp.asarray(np.concatenate(energies)),
-        variation=jnp.asarray(np.concatenate(variations)),
-        level=jnp.asarray(np.concatenate(level_idx)),
-    )
-    return RelaxResult(
-        st=st,
-        phi=phi_out,
-        ref_points=P,
-        def_points=Q,
-        strain_before=before,
-        strain_after=after,
-        history=history,
-        iterations=tuple(iterations),
-        converged=converged,
-        result=code,
-        periodic_s=periodic,
-    )
 
 

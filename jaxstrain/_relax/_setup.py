@@ -185,18 +185,37 @@ def surface_area_shares(P: Float[ArrayLike, "ns nt 3"], periodic_s: bool) -> np.
     return area / total if total > 0 else area
 
 
-def warn_if_uneven(P, periodic_s: bool):
+def reference_area_shares(P, periodic_s: bool, reference=None) -> np.ndarray:
+    """Share of the reference surface in each grid cell: exact (each uv triangle clipped to the
+    cells) when `reference` is a `MeshSurface`, else the chord areas of the grid
+    points `P` (ns, nt, 3) (`surface_area_shares`). The chords of a grid that does not resolve
+    the surface underestimate a crowded cell (measured on the harmonic map of the two-valve LV
+    strip at 24x20: 42.6x by chords, 99.5x exact)."""
+    import jax
+
+    from .._mesh._surface import MeshSurface
+
+    if not isinstance(reference, MeshSurface) or isinstance(reference.V, jax.core.Tracer):
+        return surface_area_shares(P, periodic_s)
+    from .._mesh._distortion import cell_area_shares
+
+    arrays = (np.asarray(reference.V), np.asarray(reference.F), np.asarray(reference.uv))
+    return cell_area_shares(*arrays, periodic_s, np.asarray(P).shape[:2])
+
+
+def warn_if_uneven(P, periodic_s: bool, reference=None):
     """Warn when a few cells of the grid hold most of the reference surface (the relaxation
     cannot resolve the surface there; measured on the two-valve LV strip: one cell of 16x10
-    held 30 %, and `relax` diverged even on the exact self-map)."""
-    shares = surface_area_shares(P, periodic_s)
+    held 30 %, and `relax` diverged even on the exact self-map). `reference`: the surface as
+    given to `relax` (a `MeshSurface`: exact shares, `reference_area_shares`)."""
+    shares = reference_area_shares(P, periodic_s, reference)
     if shares.size and shares.max() > UNEVEN_CELL_FACTOR / shares.size:
         i, j = np.unravel_index(int(np.argmax(shares)), shares.shape)
         warnings.warn(
             f"the reference parameterisation is very uneven: grid cell ({i}, {j}) holds "
             f"{100 * shares.max():.1f}% of the surface area ({shares.size * shares.max():.0f}x its even "
             "share), so the grid does not resolve the surface there and the relaxation may diverge "
-            "(result 5) or stall; use a finer grid or re-parameterise (a two-valve ventricle: "
-            "jaxstrain.ventricle_tube)",
+            "(result 5) or stall; use a finer grid or an even parameterisation (MeshSurface "
+            "balances its computed uv by default: balance=True)",
             stacklevel=3,
         )

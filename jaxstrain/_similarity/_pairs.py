@@ -7,6 +7,9 @@ from collections.abc import Sequence
 import numpy as np
 from jaxtyping import Array, Float
 
+from .._mesh._align import ALIGN_MODES, align_pair
+from .._mesh._landmarks import reverse_landmarks
+from .._mesh._surface import MeshSurface
 from .._relax._api import relax
 from .._relax._results import ACCEPTED, RESULT_MESSAGES, combine_codes
 from .._relax._setup import (
@@ -29,6 +32,9 @@ def similarity(
     b: AbstractSurface,
     grid: tuple[int, int] = DEFAULT_GRID,
     symmetric: bool = False,
+    *,
+    align: str | None = "auto",
+    landmarks=None,
     **relax_kwargs,
 ) -> Float[Array, ""]:
     """Strain-based distance between two shapes: the area-weighted mean strain energy after relaxation.
@@ -55,7 +61,8 @@ def similarity(
     - correspondence goes through the parameter domain: both shapes must
       share its topology (both tubes `periodic_s=True`, or both disks) and
       roughly its layout (which boundary is `t = 0`, where `s = 0` starts);
-      a shape parameterised the other way round looks far away.
+      two `MeshSurface`s are aligned first (`align="auto"`), other shapes
+      parameterised the other way round look far away.
     - the value depends on the grid (strain from 8 grid neighbours) and on
       how far the relaxation converged (`tol`, `max_iterations`).
 
@@ -65,15 +72,18 @@ def similarity(
       `MeshSurface`, `GridSurface`, ...).
     - `grid`: relaxation grid `(ns, nt)` (default 16 x 11).
     - `symmetric`: average both directions.
+    - `align`, `landmarks`: as for `relax` (`"auto"`: two `MeshSurface`s are aligned first;
+      landmarks fix the alignment and attract; with `symmetric` they are reversed for `b -> a`).
     - `relax_kwargs`: passed to `relax` (`levels`, `boundary`, `pins`, `tol`
       (default here `(1e-5, 1e-12)`), `max_iterations` (default here 100), `memory`,
       `tikhonov`, `throw`, `progress`, ...).
 
     **Returns:** a scalar array (dimensionless, >= 0).
     """
-    d = _one_way(a, b, grid, relax_kwargs)
+    kwargs = {"align": align, **relax_kwargs}
+    d = _one_way(a, b, grid, dict(kwargs, landmarks=landmarks))
     if symmetric:
-        d = 0.5 * (d + _one_way(b, a, grid, relax_kwargs))
+        d = 0.5 * (d + _one_way(b, a, grid, dict(kwargs, landmarks=reverse_landmarks(landmarks))))
     return d
 
 
@@ -148,6 +158,7 @@ def similarity_matrix(
     devices=None,
     throw: bool = True,
     return_info: bool = False,
+    align: str | None = "auto",
     **relax_kwargs,
 ):
     """Distances `similarity(shapes[i], shapes[j])` for all pairs (or against `targets`), batched.
@@ -180,7 +191,11 @@ def similarity_matrix(
     - `throw`: raise `RuntimeError` when a relaxation did not converge (after all
       pairs are computed); otherwise return the values anyway.
     - `return_info`: also return a dict with per-entry `result` codes and `iterations`
-      (-1 on the diagonal).
+      (-1 on the diagonal), and `alignment` (each shape's and target's `Alignment` to the
+      first shape, `None` where nothing was aligned).
+    - `align`: `"auto"` (default): when the first shape is a `MeshSurface`, every other
+      `MeshSurface` (shapes and targets) is aligned to it once (`jaxstrain.align`), so that all
+      pairs start from aligned parameterisations; `None`: as given.
     - `relax_kwargs`: `levels`, `boundary`, `pins`, `tol` (default `(1e-5, 1e-12)`),
       `max_iterations` (default 100), `memory`, `tikhonov`, as for `relax`.
 
@@ -189,9 +204,10 @@ def similarity_matrix(
     """
     from ._distributed import run_pairs
 
-    for key in ("features", "solver", "progress"):
+    for key in ("features", "solver", "progress", "landmarks"):
         if key in relax_kwargs:
             raise ValueError(f"similarity_matrix does not take {key}=")
+    shapes, targets, alignments = align_to_first(shapes, targets, align)
     A = as_grid_surfaces(shapes, grid, samples, "shapes")
     B = A if targets is None else as_grid_surfaces(targets, grid, samples, "targets")
     if A.periodic_s != B.periodic_s:
@@ -251,5 +267,33 @@ def similarity_matrix(
             "raise max_iterations or pass throw=False to get the values anyway"
         )
     if return_info:
-        return D, {"result": R, "iterations": IT}
+        return D, {"result": R, "iterations": IT, "alignment": alignments}
     return D
+
+
+def align_to_first(shapes, targets, align):
+    """`shapes` and `targets` with every `MeshSurface` aligned to `shapes[0]` (`align="auto"` and
+    `shapes[0]` a `MeshSurface`), and the alignments (one per shape, then per target; `None`
+    where nothing was aligned)."""
+    if align not in ALIGN_MODES:
+        raise ValueError(f"align must be 'auto' or None, got {align!r}")
+    def listed(g):
+        return isinstance(g, Sequence) and not isinstance(g, AbstractSurface)
+
+    first = shapes[0] if listed(shapes) and len(shapes) else None
+    if align is None or not isinstance(first, MeshSurface):
+        return shapes, targets, None
+    out, alignments = [], []
+    for group in (shapes, targets):
+        if not listed(group):
+            out.append(group)
+            continue
+        aligned = []
+        for k, s in enumerate(group):
+            al = None
+            if not (group is shapes and k == 0) and isinstance(s, MeshSurface) and s.periodic_s == first.periodic_s:
+                s, al = align_pair(first, s, align)
+            aligned.append(s)
+            alignments.append(al)
+        out.append(aligned)
+    return out[0], out[1], alignments

@@ -10,24 +10,22 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import ArrayLike, Float
 
+from .._mesh._align import align_pair
 from .._surfaces._surface import AbstractSurface, check_regular, check_st
 from .._util.chunks import map_chunked, split_over_threads
 from .._util.linalg import safe_sqrt
 from ._field import StrainField, strain_from_F
 from ._paper import _cross, _dot, paper_F
 from ._paper_kernel import available as _kernel_available
-from ._paper_kernel import host_paper_F
+from ._paper_kernel import device_array, host_paper_F
 
 Method = Literal["analytic", "neighbors", "paper"]
 METHODS = ("analytic", "neighbors", "paper")
 
 
 def _frame_parts(J):
-    """Component-wise tangent frame of a Jacobian (..., 3, 2) and `B^T J` (upper triangular).
-
-    Returns `(e1, e2, x00, x01, x11)` with `e1 = f_s/|f_s|`, `e2 = n x e1` as
-    triples of (...) arrays and `B^T J = [[x00, x01], [0, x11]]`.
-    """
+    """Component-wise tangent frame of a Jacobian (..., 3, 2) and `B^T J` (upper triangular):
+    `(e1, e2, x00, x01, x11)`, `e1 = f_s/|f_s|`, `e2 = n x e1`, `B^T J = [[x00, x01], [0, x11]]`."""
     fs = tuple(J[..., i, 0] for i in range(3))
     ft = tuple(J[..., i, 1] for i in range(3))
     x00 = safe_sqrt(_dot(fs, fs))
@@ -227,13 +225,14 @@ def strain(
     method: Method = "analytic",
     radius: float | Float[ArrayLike, "..."] | None = None,
     samples: int = 8,
+    align: str | None = "auto",
 ) -> StrainField:
     """Strain of the map from `reference` to `deformed` at parameter points `st`.
 
     The correspondence is the identity in parameter space: the point
-    `reference(st)` maps to `deformed(st)` (reparameterise `deformed` to use
-    another map). The deformation gradient goes **from the reference to the
-    deformed surface**; principal strains are Green–Lagrange, `E1 >= E2`,
+    `reference(st)` maps to `deformed(st)` (reparameterise `deformed` for another map; two
+    `MeshSurface`s are aligned first, see `align`). The deformation gradient goes **from the
+    reference to the deformed surface**; principal strains are Green–Lagrange, `E1 >= E2`,
     dimensionless, positive in stretch.
 
     **Arguments:**
@@ -257,6 +256,8 @@ def strain(
       (then checked with `equinox.error_if`); default 1% of the local length
       scale `sqrt(|f_s x f_t|)`. Ignored by `analytic`.
     - `samples`: points on the circle (even integer >= 4).
+    - `align`: `"auto"`: two `MeshSurface`s with their own uv are aligned first (`jaxstrain.align`;
+      not when traced); `None`: the identity on D. Align once and pass `None` in loops.
 
     **Returns:** a `StrainField` of batch shape `st.shape[:-1]`: `F` (..., 2, 2)
     in the tangent frames `frame_ref`/`frame_def` (`e1` along `df/ds`,
@@ -273,12 +274,13 @@ def strain(
     of the surfaces, e.g. `TransformedSurface`).
     """
     _check_pair(reference, deformed)
+    deformed = align_pair(reference, deformed, align)[0]
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     if radius is not None:
         radius = _check_radius(radius)
     samples = _check_samples(samples)
-    check_st(st, "st", periodic_s=reference.periodic_s)
+    st = check_st(st, "st", periodic_s=reference.periodic_s)
     if radius is not None:
         _check_broadcast(radius, st)
     if method != "paper":
@@ -290,22 +292,34 @@ def strain(
     return check_regular(reference, st, field, "reference")  # a collapsing deformed surface is J = 0
 
 
-_strain_from_F_jit = jax.jit(strain_from_F)
+@jax.jit
+def _field_parts(F, B, Bt):
+    """`strain_from_F`'s fields except its inputs `F`, `frame_ref`, `frame_def` (returned as
+    they are by `_paper_field`: copying them would be a third of the field's memory)."""
+    d = strain_from_F(F, B, Bt).as_dict()
+    return {k: v for k, v in d.items() if k not in ("F", "frame_ref", "frame_def")}
 
 
 def _paper_field(p, q, pt, qt, B, Bt) -> StrainField:
     """The paper evaluator's field from sample points (`strain` and `strain_from_points`).
 
-    Concrete points: `F` from the compiled loop (`_paper_kernel`, all cores), the field
-    from `strain_from_F`. Under a trace (any point array traced), without numba or with
-    `JAXSTRAIN_PAPER_KERNEL=jax`: the JAX formulation, differentiable; a large concrete
+    Concrete points (JAX or NumPy arrays): `F` from the compiled loop (`_paper_kernel`, all
+    cores), which reads the arrays where they are (a JAX CPU array's NumPy view is free: no
+    copy), and the rest of the field from `strain_from_F` in one jitted program; the field's
+    `F`, `frame_ref` and `frame_def` are the kernel's output and the given frames (device arrays:
+    the same objects; NumPy: one copy). Under a trace (any point array traced), without numba
+    or with `JAXSTRAIN_PAPER_KERNEL=jax`: the JAX formulation, differentiable; a large concrete
     batch then runs as parts from threads (`split_over_threads`: its chunked program uses
     about one core).
     """
     arrays = (p, q, pt, qt, B, Bt)
     if _kernel_available() and not any(isinstance(x, jax.core.Tracer) for x in arrays):
         F = host_paper_F(*(np.asarray(x) for x in arrays))
-        return _strain_from_F_jit(jnp.asarray(F), B, Bt)
+        dtype = jnp.result_type(float)
+        F = device_array(F, dtype)
+        B, Bt = jnp.asarray(B, dtype), jnp.asarray(Bt, dtype)
+        return StrainField(F=F, frame_ref=B, frame_def=Bt, **_field_parts(F, B, Bt))
+    arrays = tuple(jnp.asarray(x) for x in arrays)
     return _over_flat_batch(split_over_threads, lambda *x: _strain_from_points(*x, "paper"), p.shape[:-1], *arrays)
 
 
@@ -333,7 +347,7 @@ def sample_circle(
     """
     _check_pair(reference, deformed)
     samples = _check_samples(samples)
-    check_st(st, "st", periodic_s=reference.periodic_s)
+    st = check_st(st, "st", periodic_s=reference.periodic_s)
     if radius is not None:
         radius = _check_radius(radius)
         _check_broadcast(radius, st)
@@ -365,8 +379,12 @@ def strain_from_points(
     """
     if method not in ("neighbors", "paper"):
         raise ValueError(f"method must be 'neighbors' or 'paper', got {method!r}")
-    p, q, p_def, q_def = (jnp.asarray(x) for x in (p, q, p_def, q_def))
-    frame_ref, frame_def = jnp.asarray(frame_ref), jnp.asarray(frame_def)
+    # shapes only: a NumPy array is not copied to the device here (the compiled paper loop reads
+    # it where it is; the `neighbors` program transfers it)
+    p, q, p_def, q_def, frame_ref, frame_def = (
+        x if hasattr(x, "shape") and hasattr(x, "dtype") else np.asarray(x)
+        for x in (p, q, p_def, q_def, frame_ref, frame_def)
+    )
     if p.shape[-1:] != (3,) or q.shape[:-2] != p.shape[:-1] or q.shape[-1:] != (3,):
         raise ValueError(f"p must be (..., 3) and q (..., K, 3) with the same batch, got {p.shape}, {q.shape}")
     if p_def.shape != p.shape or q_def.shape != q.shape:

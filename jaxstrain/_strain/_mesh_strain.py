@@ -8,20 +8,18 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Real
 
-from .._mesh._checks import check_mesh
+from .._mesh._checks import (
+    ZERO_AREA_RTOL,
+    check_mesh,
+    check_mesh_shapes,
+    raise_or_error_if,
+    vertex_extent2,
+)
 from .._util.chunks import map_chunked
-from .._util.linalg import half_angle, normalize, safe_sqrt
+from .._util.compile import glue_jit
+from .._util.linalg import half_angle, safe_sqrt
+from .._util.precision import prepare_pair
 from ._field import StrainField, strain_from_F
-
-
-def _face_frames(V, F):
-    """Edge vectors (#F, 3, 2) and orthonormal frames (#F, 3, 2) of each triangle."""
-    v0, v1, v2 = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    edges = jnp.stack([v1 - v0, v2 - v0], axis=-1)
-    t1 = normalize(edges[..., 0])
-    n = normalize(jnp.cross(edges[..., 0], edges[..., 1]))
-    t2 = jnp.cross(n, t1)
-    return edges, jnp.stack([t1, t2], axis=-1)
 
 
 def _cross(a, b):
@@ -38,24 +36,28 @@ def _unit(a):
     return tuple(x / n for x in a)
 
 
-def _triangle_frame(V, F):
+def _triangle_frame(u, w):
     """Component-wise frame of each triangle and its edges in that frame.
 
-    Returns `(e1, e2, x00, x01, x11)`: `e1 = unit(v1 - v0)`, `e2 = n x e1` as
-    triples of (#F,) arrays, and the edge matrix `[[x00, x01], [0, x11]]`
-    (columns: `v1 - v0`, `v2 - v0` in the frame; upper triangular by construction).
+    From the edges `u = v1 - v0`, `w = v2 - v0` (component triples, `_corner_edges`), returns
+    `(e1, e2, x00, x01, x11)`: `e1 = unit(u)`, `e2 = n x e1` as triples of (#F,) arrays, and
+    the edge matrix `[[x00, x01], [0, x11]]` (columns: `u`, `w` in the frame; upper
+    triangular by construction).
     """
-    VT = V.T
-    p = [[VT[i][F[:, k]] for i in range(3)] for k in range(3)]
-    u = tuple(p[1][i] - p[0][i] for i in range(3))
-    w = tuple(p[2][i] - p[0][i] for i in range(3))
     e1 = _unit(u)
     n = _unit(_cross(u, w))
     e2 = _cross(n, e1)
     return e1, e2, _dot(e1, u), _dot(e1, w), _dot(e2, w)
 
 
-def _edge_green(V_ref, V_def, F):
+def _corner_edges(V, F):
+    """Edge vectors `v1 - v0`, `v2 - v0` of each face as component lists (3 arrays (#F,) each)."""
+    VT = V.T
+    p = [[VT[i][F[:, k]] for i in range(3)] for k in range(3)]
+    return [p[1][i] - p[0][i] for i in range(3)], [p[2][i] - p[0][i] for i in range(3)]
+
+
+def _edge_green(u, w, U, W):
     """Green strain of each face in its reference frame, from edge Gram matrices.
 
     With `u, w` the reference edges `v1 - v0, v2 - v0` and `U, W` the deformed
@@ -66,15 +68,9 @@ def _edge_green(V_ref, V_def, F):
     and sums, `(U - u).(U + u)` (no `1 - 1` cancellation, so small strains and
     thin triangles keep their relative precision in float32); the area term `|u x w|^2` is a sum of squares (exact for slivers).
 
-    Returns `(E00, E01, E11)`, each (#F,).
+    Returns `(E00, E01, E11)`, each (#F,), from the edge component triples
+    (`_corner_edges` of both meshes).
     """
-    VT, WT = V_ref.T, V_def.T
-    p = [[VT[i][F[:, k]] for i in range(3)] for k in range(3)]
-    q = [[WT[i][F[:, k]] for i in range(3)] for k in range(3)]
-    u = [p[1][i] - p[0][i] for i in range(3)]
-    w = [p[2][i] - p[0][i] for i in range(3)]
-    U = [q[1][i] - q[0][i] for i in range(3)]
-    W = [q[2][i] - q[0][i] for i in range(3)]
     a, b = _dot(u, u), _dot(u, w)
     # U.U - u.u = (U - u).(U + u) etc.: exact where the displacement is small or thin
     du, su = [U[i] - u[i] for i in range(3)], [U[i] + u[i] for i in range(3)]
@@ -90,6 +86,20 @@ def _edge_green(V_ref, V_def, F):
     E01 = 0.5 * (D01 - b * D00 / a) / safe_sqrt(det)
     E11 = 0.5 * ((b * b / a) * D00 - 2.0 * b * D01 + a * D11) / det
     return E00, E01, E11
+
+
+def _face_codes(edges_ref, edges_def, F, nv, limits):
+    """Per-face check bits (uint8): 1 index out of range, 2 zero-area in `V_ref`, 4 in `V_def`.
+
+    Zero-area as `check_mesh`: `area <= ZERO_AREA_RTOL * extent^2`, tested as
+    `|u x w|^2 > (2 ZERO_AREA_RTOL extent^2)^2` in the computation's precision (NaN fails it),
+    on the edges the strain uses (`_corner_edges` of each mesh).
+    """
+    code = jnp.any((F < 0) | (F >= nv), axis=1).astype(jnp.uint8)
+    for bit, (u, w), limit in ((2, edges_ref, limits[0]), (4, edges_def, limits[1])):
+        n = _cross(u, w)
+        code = code | jnp.where(_dot(n, n) > limit, 0, bit).astype(jnp.uint8)
+    return code
 
 
 def _principal(E00, E01, E11):
@@ -109,21 +119,64 @@ MESH_CHUNK = 32768
 
 @jax.jit
 def _mesh_principal(V_ref, V_def, F):
-    def one(Fc):
-        E1, E2, _ = _principal(*_edge_green(V_ref, V_def, Fc))
-        return E1, E2
-
-    return map_chunked(one, F, chunk=MESH_CHUNK)
+    return map_chunked(lambda Fc: _principal_faces(*_both_edges(V_ref, V_def, Fc)), F, chunk=MESH_CHUNK)
 
 
 @jax.jit
 def _mesh_strain(V_ref, V_def, F):
-    return map_chunked(lambda Fc: _mesh_strain_faces(V_ref, V_def, Fc), F, chunk=MESH_CHUNK)
+    return map_chunked(lambda Fc: _mesh_strain_faces(*_both_edges(V_ref, V_def, Fc)), F, chunk=MESH_CHUNK)
 
 
-def _mesh_strain_faces(V_ref, V_def, F):
-    e1, e2, x00, x01, x11 = _triangle_frame(V_ref, F)
-    f1, f2, y00, y01, y11 = _triangle_frame(V_def, F)
+def _both_edges(V_ref, V_def, F):
+    """The edges of both meshes (each coordinate of each corner gathered once: tracing and
+    lowering a gather costs more than the arithmetic around it)."""
+    return _corner_edges(V_ref, F), _corner_edges(V_def, F)
+
+
+def _checked_program(per_face):
+    """`(V_ref, V_def, F) -> (per_face(V_ref, V_def, F chunk), flags)`, one jitted program.
+
+    The input checks run in the same program: the face checks (`_face_codes`) in the
+    chunks, next to the strain and on the same gathered corners, and the finiteness of the
+    vertices as two reductions. `flags` (5,): non-finite `V_ref`, face index out of range,
+    zero-area face of `V_ref`, non-finite `V_def`, zero-area face of `V_def` (the order of
+    `check_mesh`'s messages).
+    """
+
+    @glue_jit  # not a stored program: deserialising one imports SciPy (jax's LAPACK set-up)
+    def program(V_ref, V_def, F):
+        nv = V_ref.shape[0]
+        limits = [(2 * ZERO_AREA_RTOL * vertex_extent2(V)) ** 2 for V in (V_ref, V_def)]
+
+        def one(Fc):
+            edges_ref, edges_def = _both_edges(V_ref, V_def, Fc)
+            return per_face(edges_ref, edges_def), _face_codes(edges_ref, edges_def, Fc, nv, limits)
+
+        out, code = map_chunked(one, F, chunk=MESH_CHUNK)
+        flags = jnp.stack(
+            [
+                ~jnp.all(jnp.isfinite(V_ref)),
+                jnp.any(code & 1),
+                jnp.any(code & 2),
+                ~jnp.all(jnp.isfinite(V_def)),
+                jnp.any(code & 4),
+            ]
+        )
+        return out, flags
+
+    return program
+
+
+def _principal_faces(edges_ref, edges_def):
+    E1, E2, _ = _principal(*_edge_green(*edges_ref, *edges_def))
+    return E1, E2
+
+
+
+
+def _mesh_strain_faces(edges_ref, edges_def):
+    e1, e2, x00, x01, x11 = _triangle_frame(*edges_ref)
+    f1, f2, y00, y01, y11 = _triangle_frame(*edges_def)
     # F = Y X^{-1} with X, Y upper triangular (elementwise: faster than batched 2x2 algebra)
     x00 = jnp.where(x00 != 0, x00, 1.0)
     x11 = jnp.where(x11 != 0, x11, 1.0)
@@ -136,7 +189,7 @@ def _mesh_strain_faces(V_ref, V_def, F):
     field = strain_from_F(Fm, B, Bt)
     # Strain values from the edge Gram matrices (same quantities, cheaper and more
     # precise); selecting only these under `jit` skips the frames entirely.
-    E00, E01, E11 = _edge_green(V_ref, V_def, F)
+    E00, E01, E11 = _edge_green(*edges_ref, *edges_def)
     E1, E2, half = _principal(E00, E01, E11)
     c, s = half_angle(E01, half)
     dir1 = jnp.stack([e1[i] * c + e2[i] * s for i in range(3)], -1)
@@ -159,6 +212,58 @@ def _mesh_strain_faces(V_ref, V_def, F):
     )
 
 
+_mesh_strain_checked = _checked_program(_mesh_strain_faces)
+_mesh_principal_checked = _checked_program(_principal_faces)
+
+
+MESSAGES = (  # the flags of `_checked_program`, in order
+    "V_ref has NaN or inf coordinates",
+    "F has vertex indices out of range [0, #V - 1]",
+    "V_ref has zero-area faces of F",
+    "V_def has NaN or inf coordinates",
+    "V_def has zero-area faces of F",
+)
+
+
+def _prepare(V_ref, V_def, F):
+    """Static checks and conversion: `(V_ref, V_def, F)` as JAX arrays (floats in the default precision)."""
+    V_ref, F = check_mesh_shapes(V_ref, F, "V_ref", "F")
+    V_def, _ = check_mesh_shapes(V_def, F, "V_def", "F")
+    if tuple(V_def.shape) != tuple(V_ref.shape):
+        raise ValueError(
+            f"V_ref and V_def must have the same shape (same vertices), got {tuple(V_ref.shape)} "
+            f"and {tuple(V_def.shape)}"
+        )
+    dtype = jnp.dtype(jnp.result_type(float))
+    F_np = np.asarray(F)
+    valid = F_np.size == 0 or (F_np.min() >= 0 and F_np.max() < len(V_ref))  # else: the checks name it
+    if valid and isinstance(V_ref, np.ndarray) and isinstance(V_def, np.ndarray):
+        # far from 0 or of extreme size: centre each / scale both (float64, exact powers of 4)
+        # before rounding to the computation's precision; strain is unchanged
+        V_ref, V_def = prepare_pair(V_ref, V_def, dtype, warn_faces=F_np)
+    return _to_device(V_ref, dtype), _to_device(V_def, dtype), _to_device(F, None)
+
+
+def _to_device(x, dtype):
+    """A JAX array (in `dtype`, or JAX's default integer width); NumPy is converted on the host
+    (a transfer, no conversion program to compile)."""
+    if isinstance(x, np.ndarray):
+        x = x.astype(dtype if dtype is not None else jnp.dtype(jnp.result_type(int)), copy=False)
+    return jnp.asarray(x, dtype=dtype)
+
+
+def _run_checked(program, V_ref, V_def, F):
+    args = _prepare(V_ref, V_def, F)
+    out, flags = program(*args)
+
+    def explain():  # the NumPy checks name the offending vertices and faces
+        F_np = np.asarray(args[2])
+        check_mesh(np.asarray(args[0]), F_np, "V_ref", "F")
+        check_mesh(np.asarray(args[1]), F_np, "V_def", "F")
+
+    return raise_or_error_if(out, flags, MESSAGES, explain)
+
+
 def mesh_strain(
     V_ref: Float[ArrayLike, "nv 3"],
     V_def: Float[ArrayLike, "nv 3"],
@@ -179,22 +284,20 @@ def mesh_strain(
     - `F`: #F by 3 vertex indices (triangles).
 
     **Returns:** a `StrainField` of batch shape (#F,). Use `face_to_vertex` to
-    area-weight any per-face field to the vertices. Differentiable with
-    respect to both vertex arrays (call `mesh_strain_unchecked` inside `jax.grad`).
+    area-weight any per-face field to the vertices.
+
+    **Checks:** shapes and dtypes always (`ValueError`). Values (finite
+    vertices, face indices in `[0, #V)`, no zero-area face in either mesh: area
+    `<= 1e-14 extent^2`, in the computation's precision) are checked in the same
+    compiled program as the strain: on concrete inputs a failure raises a
+    `ValueError` naming the offending entries; under `jax.jit`/`jax.grad`/`jax.vmap`
+    it is an `equinox.error_if` (an error at run time, never silent values).
+
+    Works eagerly and under `jax.jit`, `jax.grad` (with respect to both vertex
+    arrays; finite gradients at the identity and at isotropic strain) and
+    `jax.vmap` (e.g. over frames `V_def` of one template).
     """
-    return _mesh_strain(*_checked(V_ref, V_def, F))
-
-
-def _checked(V_ref, V_def, F):
-    V_ref_np, F_np = check_mesh(V_ref, F, "V_ref", "F")
-    if np.shape(V_def) != V_ref_np.shape and np.ndim(V_def) == 2 and np.shape(V_def)[-1] == 3:
-        raise ValueError(
-            f"V_ref and V_def must have the same shape (same vertices), got {V_ref_np.shape} "
-            f"and {np.shape(V_def)}"
-        )
-    check_mesh(V_def, F_np, "V_def", "F")
-    dtype = jnp.result_type(float)
-    return jnp.asarray(V_ref, dtype=dtype), jnp.asarray(V_def, dtype=dtype), jnp.asarray(F_np)
+    return _run_checked(_mesh_strain_checked, V_ref, V_def, F)
 
 
 def mesh_principal_strains(
@@ -209,18 +312,33 @@ def mesh_principal_strains(
     directions or deformation gradient — for batch runs that need only the
     strain magnitudes (about 4x faster than the full field on CPU; see
     `benchmarks/`). Under your own `jax.jit`, selecting fields of
-    `mesh_strain_unchecked` gives the same saving: XLA drops unused outputs.
+    `mesh_strain` gives the same saving: XLA drops unused outputs.
 
     **Arguments:** `V_ref`, `V_def` #V by 3; `F` #F by 3 (as `mesh_strain`).
 
     **Returns:** `(E1, E2)`, each (#F,), dimensionless.
+
+    **Checks:** shapes and dtypes always (`ValueError`). Values (finite
+    vertices, face indices in `[0, #V)`, no zero-area face in either mesh: area
+    `<= 1e-14 extent^2`, in the computation's precision) are checked in the same
+    compiled program as the strain: on concrete inputs a failure raises a
+    `ValueError` naming the offending entries; under `jax.jit`/`jax.grad`/`jax.vmap`
+    it is an `equinox.error_if` (an error at run time, never silent values).
+
+    Works eagerly and under `jax.jit`, `jax.grad` and `jax.vmap`, as `mesh_strain`.
     """
-    args = _checked(V_ref, V_def, F)
-    return _mesh_principal(*args)
+    return _run_checked(_mesh_principal_checked, V_ref, V_def, F)
 
 
 def mesh_strain_unchecked(V_ref, V_def, F) -> StrainField:
-    """`mesh_strain` without the boundary checks: traceable, for use inside `jax.grad`/`jit`."""
-    return _mesh_strain(V_ref, V_def, F)
+    """Deprecated: `mesh_strain` now works under `jax.jit`/`jax.grad`/`jax.vmap` (its checks
+    become `equinox.error_if` there). This alias runs `mesh_strain` and will be removed."""
+    import warnings
 
-
+    warnings.warn(
+        "jaxstrain.mesh_strain_unchecked is deprecated: mesh_strain works under jax.jit, "
+        "jax.grad and jax.vmap (its checks become equinox.error_if there); use mesh_strain",
+        DeprecationWarning,
+        stacklevel=2,
+    )
+    return mesh_strain(V_ref, V_def, F)

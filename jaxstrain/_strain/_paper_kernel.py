@@ -62,6 +62,33 @@ def _run_rows(arrays, out, newton):
         f.result()
 
 
+ALIGN = 64  # bytes: XLA CPU can use a host buffer in place when it is aligned to this
+
+
+def aligned_empty(shape, dtype) -> np.ndarray:
+    """`np.empty(shape, dtype)` starting on an `ALIGN`-byte boundary."""
+    dtype = np.dtype(dtype)
+    size = int(np.prod(shape)) * dtype.itemsize
+    buf = np.empty(size + ALIGN, np.uint8)
+    off = (-buf.ctypes.data) % ALIGN
+    return buf[off:off + size].view(dtype).reshape(shape)
+
+
+def device_array(x: np.ndarray, dtype):
+    """A JAX array of `x` (a fresh NumPy result of this module, not used again) in `dtype`.
+
+    An aligned array of the right dtype becomes a JAX CPU array in place
+    (`jax.device_put(..., may_alias=True)`: no copy, it keeps `x` alive); anything else
+    is copied.
+    """
+    import jax
+    import jax.numpy as jnp
+
+    if x.dtype == np.dtype(dtype) and x.ctypes.data % ALIGN == 0 and x.flags.c_contiguous:
+        return jax.device_put(x, may_alias=True)
+    return jnp.asarray(x, dtype)
+
+
 def host_paper_F(p, q, pt, qt, B, Bt):
     """`paper_F(q - p, qt - pt, B, Bt)` by the compiled loop: NumPy in, NumPy out.
 
@@ -76,6 +103,6 @@ def host_paper_F(p, q, pt, qt, B, Bt):
         np.ascontiguousarray(np.asarray(x, dtype).reshape((-1,) + tail))
         for x, tail in ((p, (3,)), (q, (K, 3)), (pt, (3,)), (qt, (K, 3)), (B, (3, 2)), (Bt, (3, 2)))
     ]
-    out = np.empty((arrays[0].shape[0], 2, 2), dtype)
+    out = aligned_empty((arrays[0].shape[0], 2, 2), dtype)  # device_array can take it without a copy
     _run_rows(arrays, out, NEWTON.get(np.dtype(dtype).itemsize, 5))
     return out.reshape(batch + (2, 2))

@@ -32,5 +32,6 @@ def parameter_grid(ns: int, nt: int, periodic_s: bool = False, dtype=None) -> Fl
     for name, n in (("ns", ns), ("nt", nt)):
         if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 3:
             raise ValueError(f"grid: {name} must be an integer >= 3, got {n!r}")
-    dtype = jnp.result_type(float) if dtype is None else dtype
-    return jnp.asarray(grid_points(ns, nt, periodic_s), dtype=dtype)
+    dtype = jnp.dtype(jnp.result_type(float) if dtype is None else dtype)
+    # converted by NumPy: a transfer, no conversion program to compile
+    return jnp.asarray(grid_points(ns, nt, periodic_s).astype(dtype), dtype=dtype)

@@ -62,7 +62,8 @@ def _check_spread(points: np.ndarray) -> None:
     scale = max(float(np.abs(points).max()), np.finfo(np.float64).tiny)
     if sv[0] <= _SPREAD_RTOL * scale:
         raise ValueError(
-            f"points are all the same point (extent {sv[0]:.3g}): a constant surface has no tangent plane"
+            f"points are all the same point (extent {sv[0]:.3g}, at most 1e-6 of their magnitude "
+            f"{scale:.3g}): a constant surface has no tangent plane (far from 0, subtract their centre)"
         )
     if sv[1] <= _SPREAD_RTOL * sv[0]:
         raise ValueError(
@@ -76,6 +77,17 @@ def _check_spread(points: np.ndarray) -> None:
                 f"points do not change along {name} (largest step {change:.3g}): the grid is a curve, "
                 f"not a surface (f_{name} = 0)"
             )
+
+
+def _warn_if_imprecise(points: np.ndarray) -> None:
+    """`PrecisionWarning` when rounding the samples to the float type moves them by more than
+    about 1e-3 of the grid spacing (samples far from 0 for their extent: subtract their centre)."""
+    from .._util.precision import warn_if_imprecise
+
+    ms, mt = points.shape[:2]
+    idx = np.arange(ms * mt).reshape(ms, mt)
+    quads = np.stack([idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:]], -1).reshape(-1, 3)
+    warn_if_imprecise(points.reshape(-1, 3), quads, jnp.result_type(float), "points", stacklevel=5)
 
 
 @functools.lru_cache(maxsize=64)
@@ -175,6 +187,7 @@ class GridSurface(AbstractSurface):
         _check_shape(shape[:2], self.periodic_s)
         if not isinstance(points, jax.core.Tracer):
             _check_spread(np.asarray(points, dtype=np.float64))
+            _warn_if_imprecise(np.asarray(points, dtype=np.float64))
         self.points = jnp.asarray(points, dtype=jnp.result_type(float))
 
     @property

@@ -39,6 +39,12 @@ def normal_from_jacobian(J: Float[ArrayLike, "... 3 2"]) -> Float[Array, "... 3"
     return normalize(jnp.cross(J[..., 0], J[..., 1]))
 
 
+@jax.jit
+def _wrap_s(st):
+    """`s` modulo 1 (one program: eagerly, the update would dispatch three)."""
+    return st.at[..., 0].set(jnp.mod(st[..., 0], 1.0))
+
+
 class AbstractSurface(eqx.Module):
     """What the strain evaluators and the relaxation need from a surface.
 
@@ -60,7 +66,7 @@ class AbstractSurface(eqx.Module):
         st = jnp.asarray(st)
         if not self.periodic_s:
             return st
-        return st.at[..., 0].set(jnp.mod(st[..., 0], 1.0))
+        return _wrap_s(st)
 
     def __call__(self, st: Float[ArrayLike, "... 2"]) -> Float[Array, "... 3"]:
         """Points `f(st)`, shape `st.shape[:-1] + (3,)`."""
@@ -136,13 +142,21 @@ def reparameterize(surface: ParametricSurface, phi: Callable) -> ParametricSurfa
 
 
 def check_st(st, name: str = "st", *, periodic_s: bool = False) -> np.ndarray | jax.Array:
-    """Validate parameter points at the API boundary (concrete arrays only).
+    """Validate parameter points at the API boundary.
 
     Raises `ValueError` naming `name` when the last axis is not 2, values are
-    not finite, or (outside a periodic `s`) they lie outside `[0,1]^2`.
+    not finite, or (outside a periodic `s`) they lie outside `[0,1]^2`. Traced
+    `st` (inside `jit`/`grad`/`vmap`): the shape is checked, and the values are
+    returned through `equinox.error_if` (an error at run time); use the result.
     """
     if isinstance(st, jax.core.Tracer):
-        return st
+        if st.ndim < 1 or st.shape[-1] != 2:
+            raise ValueError(f"{name} must have shape (..., 2), got {st.shape}")
+        tol = 1e-6
+        lo = st[..., 1:] if periodic_s else st
+        bad = ~jnp.all(jnp.isfinite(st)) | jnp.any(lo < -tol) | jnp.any(lo > 1 + tol)
+        which = "t" if periodic_s else "st"
+        return eqx.error_if(st, bad, f"{name} must be finite and lie in [0,1]^2 ({which} checked)")
     arr = np.asarray(st)
     if arr.ndim < 1 or arr.shape[-1] != 2:
         raise ValueError(f"{name} must have shape (..., 2), got {arr.shape}")

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import jax
 
+from . import programs
+
 ENV = "JAXSTRAIN_COMPILATION_CACHE"
 _OFF = ("0", "off", "false", "no", "none")
 
@@ -26,10 +28,19 @@ def default_cache_dir() -> Path:
 def enable_compilation_cache(path: str | os.PathLike | None = None) -> Path | None:
     """Keep compiled XLA programs on disk, so later processes skip the compile.
 
+    It also keeps the lowered programs of the relaxation and the mesh sampling in
+    the sibling folder `<path>-programs` (`jax.export`, keyed by the source of
+    jaxstrain, the library versions and the call's shapes and settings), so a new
+    process skips tracing and lowering them as well (most of a warm start).
+
     This sets JAX's own persistent cache (`jax_compilation_cache_dir`), which
     applies to every `jax.jit` in the process, jaxstrain's or not; entries are
-    keyed by the program, the jax version and the device, so a stale entry is
-    never used. Programs that compile in under a second are not stored.
+    keyed by the program (its operations, shapes and dtypes: float32 and float64
+    programs are separate entries), the compile options, the jax version and the
+    device, so a stale entry is never used. Every program is stored, however fast
+    it compiles (`jax_persistent_cache_min_compile_time_secs = 0`; JAX's default
+    of 1 s would leave the dozens of small programs of a command-line run to
+    compile again in every process): a few kB each.
 
     **Arguments:**
 
@@ -45,12 +56,20 @@ def enable_compilation_cache(path: str | os.PathLike | None = None) -> Path | No
     except OSError:
         return None
     jax.config.update("jax_compilation_cache_dir", str(target))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    programs.set_directory(programs_dir(target))
     return target
+
+
+def programs_dir(target: Path) -> Path:
+    """Where the lowered programs (`programs.stored_jit`) of a cache in `target` are kept: a
+    sibling folder (JAX's cache folder holds only its own entries)."""
+    return target.with_name(target.name + "-programs")
 
 
 def _enable_default() -> Path | None:
     """At import: honour `JAXSTRAIN_COMPILATION_CACHE` (`0` = off, else a directory) and never
-    override a cache directory the user configured for JAX."""
+    override a cache directory the user configured for JAX (nor, then, its thresholds)."""
     setting = os.environ.get(ENV, "").strip()
     if setting.lower() in _OFF:
         return None

@@ -30,12 +30,21 @@ def test_lazy_names_are_public():
 def test_fast_compile_options_fall_back_to_none_when_jaxlib_lacks_them(monkeypatch):
     assert _compile.fast_compile_options() in ({}, _compile.FAST_COMPILE)
     monkeypatch.setattr(_compile, "FAST_COMPILE", {"xla_no_such_option_anywhere": True})
-    _compile.fast_compile_options.cache_clear()
+    assert _compile.fast_compile_options() == {}
+
+
+def test_one_shot_mode_adds_the_compile_speed_options(monkeypatch):
+    from jaxstrain._util import mode
+
+    monkeypatch.setattr(mode, "_one_shot", False)
+    assert _compile.glue_compile_options() == {}
+    normal = _compile.fast_compile_options()
+    _compile.set_one_shot()
     try:
-        assert _compile.fast_compile_options() == {}
+        assert _compile.fast_compile_options() == {**normal, **_compile.ONE_SHOT_RELAX}
+        assert _compile.glue_compile_options() == _compile.ONE_SHOT_GLUE
     finally:
-        monkeypatch.undo()
-        _compile.fast_compile_options.cache_clear()
+        _compile.set_one_shot(False)
 
 
 def test_fast_jit_gives_the_same_values():

@@ -209,6 +209,41 @@ def test_strain_through_domain_on_heart(tmp_path, capsys):
         )
 
 
+def _seam_split(path: Path, V, F, vertex: int = 100) -> Path:
+    """`V, F` written with `vertex` split in two (a copy appended, half its faces moved to it),
+    as exporters split meshes along seams: `MeshSurface` merges them back."""
+    F = F.copy()
+    faces = np.flatnonzero((F == vertex).any(axis=1))[::2]
+    F[faces] = np.where(F[faces] == vertex, len(V), F[faces])
+    return _write_obj(path, np.concatenate([V, V[vertex : vertex + 1]]), F)
+
+
+def test_strain_through_domain_on_repaired_files(tmp_path, capsys):
+    """Files with a split vertex: repaired with one warning line naming the file, per-vertex
+    output in the file's numbering, the same strain as the clean pair."""
+    import meshio
+
+    V0, F = load_mesh(HEART0)
+    V8, _ = load_mesh(HEART8)
+    a, b = _seam_split(tmp_path / "a.obj", V0, F), _seam_split(tmp_path / "b.obj", V8, F)
+    out = tmp_path / "dom.vtk"
+    code, stdout, err = _run(["strain", a, b, "-o", out, "--method", "domain", "--json"], capsys)
+    assert code == 0, err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith(f"jaxstrain: warning: {a}: repaired mesh: merged 1")
+    mesh = meshio.read(out)
+    assert mesh.points.shape == (1573, 3) and len(mesh.cell_data["E1"][0]) == 3072
+    clean = tmp_path / "clean.vtk"  # the merged mesh is the clean one: the same per-face strain
+    assert _run(["strain", HEART0, HEART8, "-o", clean, "--method", "domain"], capsys)[0] == 0
+    np.testing.assert_allclose(mesh.cell_data["E1"][0], meshio.read(clean).cell_data["E1"][0])
+    faces = jaxstrain.mesh_strain(V0, V8, F)
+    result = json.loads(stdout)
+    for key in ("E1", "E2"):
+        assert result[key]["median"] == pytest.approx(
+            float(np.median(getattr(faces, key))), abs=1e-3
+        )
+
+
 @pytest.mark.skipif(not hasattr(jaxstrain, "MeshSurface"), reason="needs MeshSurface")
 def test_strain_unsupported_topology_names_file(tmp_path, capsys):
     epi = heart_frame(8, "EPICARDIAL")  # four boundary loops: no common parameter domain
@@ -232,6 +267,21 @@ def test_relax_heart_small(tmp_path, capsys):
     assert data["phi"].shape == (12, 8, 2) and np.all(np.isfinite(data["E1_after"]))
     assert data["vertex_xyz"].shape == (1572, 3) and np.all(np.isfinite(data["vertex_xyz"]))
     assert Path(result["figure"]).read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="issue 16 target not reached: the balanced raw two-valve strip is even in area (24x20 "
+    "cell 1.17x) but relax stops on a fold (result 2; its bridge between the loops needs angle "
+    "distortion ~A/h^2 ~ 110 on any strip); exit 3 under --strict, never a silent exit 0",
+)
+def test_relax_raw_two_valve_lv_strict_converges(tmp_path, capsys):
+    code, _, err = _run(
+        ["relax", HEART0, HEART8, "-o", tmp_path / "r.npz", "--strict", "--no-figure", "--no-progress"],
+        capsys,
+    )
+    assert code == 0, err
 
 
 @pytest.mark.skipif(
@@ -266,12 +316,44 @@ def test_similarity_heart_small(tmp_path, capsys):
 
 @pytest.mark.skipif(not hasattr(jaxstrain, "MeshSurface"), reason="needs MeshSurface")
 def test_frames_of_one_template_share_uv():
-    from jaxstrain._cli._commands import _mesh_surfaces
+    from jaxstrain._cli._inputs import mesh_surfaces
 
-    a, b = _mesh_surfaces([HEART0, HEART8])
+    a, b = mesh_surfaces([HEART0, HEART8]).surfaces
     np.testing.assert_array_equal(np.asarray(a.uv), np.asarray(b.uv))
     V8, _ = load_mesh(HEART8)
     np.testing.assert_allclose(np.asarray(b.V), V8, rtol=1e-6)
+
+
+def test_frames_of_one_repaired_template_share_uv(tmp_path):
+    from jaxstrain._cli._inputs import mesh_surfaces as _mesh_surfaces
+
+    V0, F = load_mesh(HEART0)
+    V8, _ = load_mesh(HEART8)
+    files = [_seam_split(tmp_path / f"{k}.obj", V, F) for k, V in (("a", V0), ("b", V8))]
+    with pytest.warns(UserWarning, match="a.obj: repaired mesh: merged 1"):
+        a, b = _mesh_surfaces(files).surfaces
+    assert a.V.shape == (1572, 3) and a.vertex_map[1572] == 100
+    np.testing.assert_array_equal(np.asarray(a.uv), np.asarray(b.uv))
+    np.testing.assert_allclose(np.asarray(b.V), V8, rtol=1e-6)
+
+
+@pytest.mark.slow
+def test_relax_per_vertex_output_in_the_file_numbering(tmp_path, capsys):
+    V0, F = load_mesh(HEART0)
+    V8, _ = load_mesh(HEART8)
+    a, b = _seam_split(tmp_path / "a.obj", V0, F), _seam_split(tmp_path / "b.obj", V8, F)
+    out = tmp_path / "relax.npz"
+    code, _, err = _run(
+        ["relax", a, b, "-o", out, "--grid", "12", "8", "--no-figure", "--no-progress"], capsys
+    )
+    assert code == 0, err
+    data = np.load(out)
+    xyz, face, bary = data["vertex_xyz"], data["vertex_face"], data["vertex_bary"]
+    assert xyz.shape == (1573, 3) and np.all(np.isfinite(xyz))
+    np.testing.assert_allclose(xyz[1572], xyz[100])
+    Fb = load_mesh(b)[1]  # faces of the deformed file: the points rebuilt from them
+    Vb = load_mesh(b)[0]
+    np.testing.assert_allclose(np.einsum("nk,nkx->nx", bary, Vb[Fb[face]]), xyz, atol=1e-4)
 
 
 # --------------------------------------------------------------------------- installed script

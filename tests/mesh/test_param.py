@@ -141,7 +141,12 @@ def test_boundary_ears_explained():
     cap = trimesh.Trimesh(m.vertices, m.faces[keep], process=False)
     cap.remove_unreferenced_vertices()
     with pytest.raises(ValueError, match="all three vertices on the boundary"):
-        MeshSurface(cap.vertices, cap.faces)
+        parameterize(cap.vertices, cap.faces)  # parameterize does not repair
+    with pytest.raises(ValueError, match=r"the mesh needs repair \(split 16 .* boundary ears"):
+        MeshSurface(cap.vertices, cap.faces, repair="refuse")
+    with pytest.warns(UserWarning, match="split 16 interior edges of 16 boundary ears"):
+        mesh = MeshSurface(cap.vertices, cap.faces)  # repaired by default
+    assert mesh.V.shape[0] == len(cap.vertices) + 16
 
 
 def test_closed_and_genus():
@@ -183,9 +188,16 @@ def test_non_manifold_and_orientation():
     Fp = Fp.copy()
     Fp[3] = Fp[3, ::-1]
     with pytest.raises(ValueError, match="not consistently oriented"):
-        MeshSurface(Vp, Fp)
+        parameterize(Vp, Fp)
+    with pytest.raises(ValueError, match=r"needs repair \(reversed 1 faces .*first \[3\]"):
+        MeshSurface(Vp, Fp, repair="refuse")
+    with pytest.warns(UserWarning, match="reversed 1 faces to a consistent orientation"):
+        assert MeshSurface(Vp, Fp).repair.reversed_faces.tolist() == [3]
+    stray = np.concatenate([Vp, [[5.0, 5, 5]]])
     with pytest.raises(ValueError, match="in no face"):
-        MeshSurface(np.concatenate([Vp, [[5.0, 5, 5]]]), plane_grid(5)[1])
+        parameterize(stray, plane_grid(5)[1])
+    with pytest.raises(ValueError, match="dropped 1 vertices in no face"):
+        MeshSurface(stray, plane_grid(5)[1], repair="refuse")
 
 
 def test_argument_errors():

@@ -6,6 +6,9 @@ at the base. Its harmonic strip parameterisation squeezes the whole apical pouch
 the parameter domain (3 of 160 cells of a 16x10 grid hold half the area), so the relaxation grid
 does not resolve the surface and even the exact self-map diverges. Made into a tube along the long
 axis (aortic loop capped, a small apical cap cut out) the same frames parameterise evenly and relax.
+
+These tests document the *harmonic* strip map (`MeshSurface(..., balance=False)`); the numbers they
+cite were measured on it. `MeshSurface` balances its uv by default (tests/mesh/test_balance.py).
 """
 
 from __future__ import annotations
@@ -90,7 +93,7 @@ def heart_surfaces(kind: str):
         prepare, Ft = (lambda V: np.asarray(V, float)), F
     else:
         prepare, Ft = long_axis_tube(V0, F)
-    uv = np.asarray(MeshSurface(prepare(V0), Ft).uv)
+    uv = np.asarray(MeshSurface(prepare(V0), Ft, balance=False).uv)  # the harmonic map, on purpose
     return tuple(
         GridSurface.from_surface(MeshSurface(prepare(V), Ft, uv=uv, periodic_s=True), SAMPLES) for V in (V0, V4)
     ), (prepare(V0), Ft, uv)
@@ -170,7 +173,7 @@ def test_heart_distance_matrix_all_accepted_on_merged_base_tube():
     meshes = _frames(("000", "004", "008"))
     prepare, Ft = merged_base_tube(*meshes[0])
     assert len(mesh_topology(prepare(meshes[0][0]), Ft).loops) == 2
-    uv = np.asarray(MeshSurface(prepare(meshes[0][0]), Ft).uv)
+    uv = np.asarray(MeshSurface(prepare(meshes[0][0]), Ft, balance=False).uv)  # harmonic, as measured
     assert _area_shares(prepare(meshes[0][0]), Ft, uv).max() < 0.05  # measured 1.7%
     grids = [GridSurface.from_surface(MeshSurface(prepare(V), Ft, uv=uv, periodic_s=True), SAMPLES) for V, _ in meshes]
     D, info = jaxstrain.similarity_matrix(grids, grid=(24, 16), symmetric=True, throw=False, return_info=True)
@@ -232,6 +235,35 @@ def test_relax_warns_when_a_few_cells_hold_most_of_the_area():
     shares = surface_area_shares(r.ref_points, True)
     np.testing.assert_allclose(shares, 1 / 160, rtol=1e-4)  # an even grid
     assert UNEVEN_CELL_FACTOR / shares.size > 0.1  # the threshold sits far above an even share
+
+
+def test_uneven_warning_measures_a_mesh_reference_exactly():
+    """With a MeshSurface reference the warning uses the exact cell shares (uv triangles clipped
+    to the cells; measured on the harmonic two-valve strip at 24x20: 99x, where the chords of the
+    grid points say 43x); the balanced default map (1.2x) does not warn."""
+    import warnings
+
+    from jaxstrain._relax._setup import warn_if_uneven
+
+    (V0, F), _ = _frames()
+    harmonic = MeshSurface(V0, F, balance=False)
+    P = np.asarray(harmonic(parameter_grid(24, 20, True)))
+    with pytest.warns(UserWarning, match=r"very uneven: .*\((99|100)x its even share\)"):
+        warn_if_uneven(P, True, harmonic)
+    with pytest.warns(UserWarning, match=r"very uneven: .*\(4[0-9]x its even share\)"):
+        warn_if_uneven(P, True)  # chords
+    balanced = MeshSurface(V0, F)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        warn_if_uneven(np.asarray(balanced(parameter_grid(24, 20, True))), True, balanced)
+
+
+@pytest.mark.slow
+def test_relax_passes_the_mesh_reference_to_the_warning():
+    (V0, F), _ = _frames()
+    harmonic = MeshSurface(V0, F, balance=False)
+    with pytest.warns(UserWarning, match=r"very uneven: .*\((99|100)x its even share\)"):
+        jaxstrain.relax(harmonic, harmonic, grid=(24, 20), max_iterations=1, throw=False)
 
 
 def test_rounding_noise_of_a_uniform_strain_is_not_divergence():

@@ -9,7 +9,7 @@ import pytest
 
 import jaxstrain as js
 from jaxstrain import shapes
-from jaxstrain._strain import _paper_kernel
+from jaxstrain._strain import _evaluate, _paper_kernel
 from jaxstrain._strain._paper import paper_F
 from tests.conftest import tol
 
@@ -99,7 +99,7 @@ def test_public_functions_use_the_kernel_and_agree_with_jax(cylinder_pair, monke
     st = np.stack(np.meshgrid(np.linspace(0.05, 0.95, 7), np.linspace(0.1, 0.9, 5)), -1)
     calls = []
     real = _paper_kernel.host_paper_F
-    monkeypatch.setattr(js._strain._evaluate, "host_paper_F", lambda *a: calls.append(1) or real(*a))
+    monkeypatch.setattr(_evaluate, "host_paper_F", lambda *a: calls.append(1) or real(*a))
     fast = js.strain(ref, dfm, st, "paper")
     pts = js.sample_circle(ref, dfm, st)
     fast_pts = js.strain_from_points(*pts, method="paper")
@@ -118,7 +118,7 @@ def test_public_functions_use_the_kernel_and_agree_with_jax(cylinder_pair, monke
 def test_traced_calls_use_jax_and_differentiate(cylinder_pair, monkeypatch):
     """Under jit/grad the JAX formulation runs (the kernel is not traceable); same values."""
     ref, dfm = cylinder_pair
-    monkeypatch.setattr(js._strain._evaluate, "host_paper_F", lambda *a: pytest.fail("kernel called under a trace"))
+    monkeypatch.setattr(_evaluate, "host_paper_F", lambda *a: pytest.fail("kernel called under a trace"))
     st = jnp.array([[0.3, 0.4], [0.6, 0.5]])
     jitted = jax.jit(lambda s: js.strain(ref, dfm, s, "paper").E1)(st)
     g = jax.grad(lambda s: jnp.sum(js.strain(ref, dfm, s, "paper").energy))(st)

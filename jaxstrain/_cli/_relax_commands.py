@@ -1,0 +1,271 @@
+"""The commands `relax` and `similarity`."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .._mesh._io import FIELD_FORMATS
+from ._common import (
+    PROG,
+    InputError,
+    absolute,
+    commit,
+    emit,
+    field_arrays,
+    outcome,
+    progress_enabled,
+    stats,
+)
+from ._guards import reserve_output, same_surface_guard
+from ._inputs import MeshInputs, load_pins, mesh_surfaces, write_mesh_fields
+
+
+def cmd_relax(args) -> int:
+    from .._relax._api import relax
+
+    inputs = mesh_surfaces([args.reference, args.deformed])
+    ref, dfm = inputs.surfaces
+    scale = inputs.scale
+    pins = load_pins(args.pins) if args.pins else None
+    out = reserve_output(args, args.output, (".npz",) + FIELD_FORMATS)
+    figure = Path(args.figure) if args.figure else out.with_suffix(".png")
+    if not args.no_figure:
+        reserve_output(args, figure, (".png",), "figure")
+    kwargs = {
+        "grid": tuple(args.grid),
+        "boundary": args.boundary,
+        "progress": progress_enabled(args),
+        "throw": False,
+        "smooth_meshes": not args.raw_mesh,  # relax smooth (bicubic) surfaces through the samples
+    }
+    if args.levels is not None:
+        kwargs["levels"] = args.levels
+    if pins is not None:
+        kwargs["pins"] = pins
+    result = relax(ref, dfm, **kwargs)
+    before, after = field_arrays(result.strain_before), field_arrays(result.strain_after)
+    same_connectivity = np.array_equal(inputs.meshes[0][1], inputs.meshes[1][1]) and (
+        inputs.meshes[0][0].shape == inputs.meshes[1][0].shape
+    )
+    if not same_connectivity:
+        same_surface_guard(
+            args.reference, args.deformed, inputs.meshes[0], inputs.meshes[1],
+            (after["E1"], after["E2"]), "relaxed correspondence",
+        )
+    st, phi = np.asarray(result.st), np.asarray(result.phi)
+    arrays = {
+        "st": st,
+        "phi": phi,
+        "ref_points": absolute(result.ref_points, scale),
+        "def_points": absolute(result.def_points, scale),
+        **{f"{k}_before": v for k, v in before.items()},
+        **{f"{k}_after": v for k, v in after.items()},
+    }
+    if out.suffix.lower() == ".npz":  # the refined correspondence of every reference vertex
+        arrays.update(_vertex_correspondence(inputs, result))
+    _write_relax_output(out, arrays, ref.periodic_s, args.overwrite)
+    if not args.no_figure:
+        from ..plot import relax_figure, save_figure
+
+        origin = np.asarray(dfm.origin if dfm.origin is not None else np.zeros(3))
+        fig = relax_figure(
+            st,
+            absolute(np.asarray(dfm(st), np.float64) + origin, scale),
+            arrays["def_points"],
+            before,
+            after,
+            phi_before=st,
+            phi_after=phi,
+            periodic_s=ref.periodic_s,
+            title=f"{Path(args.reference).name} -> {Path(args.deformed).name}: relaxed",
+        )
+        save_figure(fig, figure)
+    commit(args)
+    converged = bool(np.asarray(result.converged))
+    code = int(result.result)
+    summary = {
+        "reference": str(args.reference),
+        "deformed": str(args.deformed),
+        "grid": list(args.grid),
+        "boundary": args.boundary,
+        "converged": converged,
+        "result": code,
+        "message": result.message,
+        "iterations": np.asarray(result.iterations).tolist(),
+        "energy_before": stats(before["energy"]),
+        "energy_after": stats(after["energy"]),
+        "output": str(out),
+        "figure": None if args.no_figure else str(figure),
+    }
+    lines = [
+        f"relax {args.reference} -> {args.deformed}: grid {args.grid[0]}x{args.grid[1]}, "
+        f"boundary {args.boundary}, {'converged' if converged else 'NOT converged'} "
+        f"after {summary['iterations']} iterations ({outcome(code)})",
+        f"  mean strain energy {summary['energy_before']['mean']:.4g} -> "
+        f"{summary['energy_after']['mean']:.4g}",
+        f"wrote {out}" + ("" if args.no_figure else f" and {figure}"),
+    ]
+    emit(args, summary, lines)
+    if not converged:
+        print(
+            f"{PROG}: warning: the relaxation did not converge ({outcome(code)}); "
+            "the result was written anyway",
+            file=sys.stderr,
+        )
+    return 3 if not converged and args.strict else 0
+
+
+def _vertex_correspondence(inputs: MeshInputs, result) -> dict:
+    """`vertex_*` arrays for every vertex of the reference file (NaN, -1, False for vertices in
+    no face), positions in the input's units."""
+    from .._mesh._transfer import transfer_correspondence
+
+    ref, dfm = inputs.surfaces
+    corr = transfer_correspondence(ref, dfm, result.map)
+    nv, keep = len(inputs.meshes[0][0]), inputs.keeps[0]
+    out = {}
+    for key in ("st", "face", "bary", "xyz", "inside"):
+        value = np.asarray(getattr(corr, key))
+        if key == "xyz":
+            value = absolute(value, inputs.scale)
+        fill = {"face": -1, "inside": False}.get(key, np.nan)
+        dtype = value.dtype if key in ("face", "inside") else np.float64
+        full = np.full((nv,) + value.shape[1:], fill, dtype=dtype)
+        full[keep] = value
+        out[f"vertex_{key}"] = full
+    return out
+
+
+def _grid_triangles(ns: int, nt: int, periodic_s: bool) -> np.ndarray:
+    idx = np.arange(ns * nt).reshape(ns, nt)
+    if periodic_s:
+        idx = np.concatenate([idx, idx[:1]], axis=0)
+    a, b, c, d = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
+    return np.concatenate(
+        [np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)]
+    )
+
+
+def _write_relax_output(out: Path, arrays: dict, periodic_s: bool, overwrite: bool) -> None:
+    if out.suffix.lower() == ".npz":
+        from .._util.atomic import atomic_path
+
+        with atomic_path(out, overwrite) as tmp, open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
+        return
+    ns, nt = arrays["st"].shape[:2]
+    F = _grid_triangles(ns, nt, periodic_s)
+    point = {k: v.reshape((ns * nt,) + v.shape[2:]) for k, v in arrays.items() if k != "def_points"}
+    point = {k: v for k, v in point.items() if k not in ("ref_points",)}
+    write_mesh_fields(out, arrays["def_points"].reshape(-1, 3), F, point, {}, overwrite)
+
+
+def cmd_similarity(args) -> int:
+    from .._relax._results import ACCEPTED
+    from .._similarity._pairs import similarity_matrix
+
+    if len(args.shapes) < 2:
+        raise InputError("similarity needs at least two mesh files")
+    inputs = mesh_surfaces(args.shapes)
+    surfaces = inputs.surfaces
+    if args.csv:
+        reserve_output(args, args.csv, (".csv",), "CSV table")
+    kwargs = {"grid": tuple(args.grid), "symmetric": args.symmetric, "throw": False}
+    if progress_enabled(args):
+        kwargs["progress"] = True
+    D, info = similarity_matrix(surfaces, return_info=True, **kwargs)
+    D = np.asarray(D, float)
+    codes = np.asarray(info.get("result", np.zeros_like(D))).astype(int)
+    off = ~np.eye(len(surfaces), dtype=bool)
+    failed = off & ~np.isin(codes, [int(c) for c in ACCEPTED])
+    not_converged = int(np.count_nonzero(failed))
+    names = [str(p) for p in args.shapes]
+    _similarity_guard(inputs, D, names)
+    pairs = [
+        {
+            "a": names[i],
+            "b": names[j],
+            "distance": float(D[i, j]),
+            "result": int(codes[i, j]),
+            **({"message": outcome(codes[i, j])} if failed[i, j] else {}),
+        }
+        for i in range(len(names))
+        for j in range(len(names))
+        if i != j
+    ]
+    if args.csv:
+        _write_csv(args, names, D, pairs)
+    commit(args)
+    result = {
+        "shapes": names,
+        "grid": list(args.grid),
+        "matrix": D.tolist(),
+        "pairs": pairs,
+        "csv": args.csv,
+        "symmetric": args.symmetric,
+        "not_converged": not_converged,
+        "units": "area-weighted mean strain energy (dimensionless)",
+    }
+    if args.matrix:
+        lines = [f"[{i}] {n}" for i, n in enumerate(names)]
+        lines.append("distance (row: reference, column: deformed; mean strain energy)")
+        lines.append("     " + "".join(f"{f'[{j}]':>11}" for j in range(len(names))))
+        lines += [f"{f'[{i}]':<5}" + "".join(f"{v:11.4g}" for v in D[i]) for i in range(len(names))]
+    else:
+        lines = ["a\tb\tdistance (mean strain energy, dimensionless)"]
+        lines += [f"{p['a']}\t{p['b']}\t{p['distance']:.6g}" for p in pairs]
+    if args.csv:
+        lines.append(f"wrote {args.csv}")
+    emit(args, result, lines)
+    if not_converged:
+        why = "; ".join(
+            f"{p['a']} -> {p['b']}: {p['message']}" for p in pairs if "message" in p
+        )
+        print(
+            f"{PROG}: warning: {not_converged} relaxations did not converge (values reported "
+            f"anyway): {why}",
+            file=sys.stderr,
+        )
+    return 3 if not_converged and args.strict else 0
+
+
+def _similarity_guard(inputs: MeshInputs, D, names) -> None:
+    """Refuse a distance far from 0 between two files that are one surface (`same_surface_guard`)."""
+    from ._guards import SAME_SURFACE_STRAIN
+
+    n = len(names)
+    for i in range(n):
+        for j in range(n):
+            if i == j or not np.isfinite(D[i, j]) or D[i, j] <= SAME_SURFACE_STRAIN**2:
+                continue
+            (Vi, Fi), (Vj, Fj) = inputs.meshes[i], inputs.meshes[j]
+            if Vi.shape == Vj.shape and np.array_equal(Fi, Fj):
+                continue
+            # the mean energy E1^2 + E2^2 stands in for the strains' size
+            same_surface_guard(
+                names[i], names[j], inputs.meshes[i], inputs.meshes[j],
+                (np.sqrt(np.full(1, D[i, j])),), "similarity distance (mean strain energy)",
+            )
+
+
+def _write_csv(args, names, D, pairs) -> None:
+    """The table (or matrix) through the csv module: file names with commas or quotes are quoted."""
+    import csv
+    import io
+
+    from .._util.atomic import write_text
+
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    if args.matrix:
+        writer.writerow([""] + names)
+        for i, name in enumerate(names):
+            writer.writerow([name] + [f"{v:.9g}" for v in D[i]])
+    else:
+        writer.writerow(["a", "b", "distance"])
+        for p in pairs:
+            writer.writerow([p["a"], p["b"], f"{p['distance']:.9g}"])
+    write_text(args.csv, buf.getvalue(), overwrite=args.overwrite, newline="")

@@ -1,0 +1,37 @@
+"""How `relax` assembles its `RelaxResult` (with its `RelaxHistory`)."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from ._types import RelaxHistory, RelaxResult
+
+
+def assemble(deformed, st, phi, periodic, measured, energies, variations, level_idx, iterations, converged, code,
+             alignment=None, surface=None):
+    """The `RelaxResult` of a finished run (`surface`: the deformed surface `phi` maps onto)."""
+    before, after, P, Q = measured
+    phi_out = deformed.wrap(phi)
+    history = RelaxHistory(
+        energy=jnp.asarray(np.concatenate(energies)),
+        variation=jnp.asarray(np.concatenate(variations)),
+        level=jnp.asarray(np.concatenate(level_idx)),
+    )
+    return RelaxResult(
+        st=st,
+        phi=phi_out,
+        ref_points=P,
+        def_points=Q,
+        strain_before=before,
+        strain_after=after,
+        history=history,
+        iterations=tuple(iterations),
+        converged=converged,
+        result=code,
+        periodic_s=periodic,
+        alignment=alignment,
+        deformed=surface,
+    )
+
+

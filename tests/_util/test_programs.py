@@ -1,0 +1,132 @@
+"""The store of lowered programs: the same results as the plain jit, a file per key that a new
+wrapper (a new process) loads instead of tracing, no storing of what has no stable key."""
+
+import subprocess
+import sys
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxstrain as js
+from jaxstrain import shapes
+from jaxstrain._util import programs
+
+pytestmark = pytest.mark.skipif(not programs._can_serialise(), reason="flatbuffers not installed")
+
+
+def _field(surface, st, scale):
+    """A jaxstrain-like program: a Module argument, a static dict, a Module-free output tree."""
+    return {"p": surface(st) * scale["k"], "j": surface.jacobian(st)}, jnp.sum(st)
+
+
+@pytest.fixture
+def store(tmp_path, monkeypatch):
+    monkeypatch.setattr(programs, "_DIR", tmp_path)
+    return tmp_path
+
+
+def _args():
+    g = js.GridSurface.from_surface(shapes.cylinder(1.0, 2.0), (12, 8))
+    st = jnp.asarray(np.random.default_rng(0).random((5, 2)), jnp.float32)
+    return g, st, {"k": jnp.float32(2.0)}
+
+
+def _equal(a, b):
+    return jax.tree.structure(a) == jax.tree.structure(b) and all(
+        bool(jnp.array_equal(x, y)) and x.dtype == y.dtype for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True)
+    )
+
+
+def test_same_result_and_a_new_wrapper_loads_the_file(store, monkeypatch):
+    args = _args()
+    want = eqx.filter_jit(_field)(*args)
+    got = programs.stored_jit(_field)(*args)
+    assert _equal(got, want)
+    files = list(store.iterdir())
+    assert len(files) == 1 and files[0].suffix == ".jxp"
+    monkeypatch.setattr(programs, "_export", lambda *a: pytest.fail("traced again"))
+    assert _equal(programs.stored_jit(_field)(*args), want)
+
+
+def test_a_different_shape_or_static_value_is_another_program(store):
+    f = programs.stored_jit(_field)
+    g, st, scale = _args()
+    f(g, st, scale)
+    f(g, st[:3], scale)  # another shape
+    f(js.GridSurface(g.points, periodic_s=False), st, scale)  # another static field
+    assert len(list(store.iterdir())) == 3
+
+
+def test_statics_without_a_stable_value_are_not_stored(store):
+    ps = shapes.cylinder(1.0, 2.0)  # a ParametricSurface: its function is static
+    st = _args()[1]
+    out = programs.stored_jit(_field)(ps, st, {"k": jnp.float32(1.0)})
+    assert _equal(out, eqx.filter_jit(_field)(ps, st, {"k": jnp.float32(1.0)}))
+    assert not list(store.iterdir())
+    with pytest.raises(programs._NotStorable):
+        programs._plain(lambda x: x)
+    with pytest.raises(programs._NotStorable):
+        programs._plain(np.ones(3))
+
+
+def test_a_damaged_file_is_rebuilt(store):
+    args = _args()
+    want = programs.stored_jit(_field)(*args)
+    (path,) = store.iterdir()
+    path.write_bytes(b"not a program")
+    assert _equal(programs.stored_jit(_field)(*args), want)
+    assert path.read_bytes().startswith(programs.FORMAT)
+
+
+def test_under_a_trace_and_without_a_store_it_is_the_plain_function(monkeypatch):
+    args = _args()
+    f = programs.stored_jit(_field)
+    want = eqx.filter_jit(_field)(*args)
+    traced = jax.jit(lambda st: f(args[0], st, args[2]))(args[1])  # inlined: fused with its caller
+    assert jax.tree.structure(traced) == jax.tree.structure(want)
+    for x, y in zip(jax.tree.leaves(traced), jax.tree.leaves(want), strict=True):
+        np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-5)
+    monkeypatch.setattr(programs, "_DIR", None)
+    assert _equal(f(*args), want)
+
+
+def test_a_bound_method_of_a_library_module_is_keyed_by_name(store):
+    r = js.GridSurface.from_surface(shapes.cylinder(1.0, 2.0), (12, 6))
+    d = js.GridSurface.from_surface(shapes.twisted_cylinder(1.1, 2.0, 0.2), (12, 6))
+    res = js.relax(r, d, grid=(8, 5), max_iterations=3, throw=False)
+    apply = programs.stored_jit(lambda m, st: m(st), name="apply")
+    st = jnp.full((4, 2), 0.5, jnp.float32)
+    assert _equal(apply(res.map, st), res.map(st))
+    assert len([p for p in store.iterdir() if p.name.startswith("apply-")]) == 1
+
+
+def test_a_closure_without_a_name_is_not_stored(store):
+    """Closures of one name may close over different functions: the key would not tell them apart."""
+    for k in (2.0, 3.0):
+        f = programs.stored_jit(lambda x, k=k: x * k)
+        assert float(f(jnp.float32(1.0))) == k
+    assert not list(store.iterdir())
+
+
+def test_a_second_process_does_not_trace(tmp_path):
+    """Two processes on one cache: the second loads the relaxation program (no export)."""
+    code = (
+        "import jaxstrain as js, jax.numpy as jnp; from jaxstrain import shapes;"
+        "from jaxstrain._util import programs;"
+        "orig = programs._export;"
+        "programs._export = lambda *a: (print('EXPORT', flush=True), orig(*a))[1];"
+        "r = js.GridSurface.from_surface(shapes.cylinder(1.0, 2.0), (12, 6));"
+        "d = js.GridSurface.from_surface(shapes.twisted_cylinder(1.1, 2.0, 0.2), (12, 6));"
+        "res = js.relax(r, d, grid=(8, 5), max_iterations=3, throw=False);"
+        "print('PHI', float(jnp.sum(res.phi)))"
+    )
+    env = {"XDG_CACHE_HOME": str(tmp_path), "JAX_PLATFORMS": "cpu", "PATH": "", "PYTHONPATH": ":".join(sys.path)}
+    runs = [subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
+            for _ in range(2)]
+    for r in runs:
+        assert r.returncode == 0, r.stderr
+    assert "EXPORT" in runs[0].stdout and "EXPORT" not in runs[1].stdout
+    assert runs[0].stdout.split("PHI")[1] == runs[1].stdout.split("PHI")[1]
