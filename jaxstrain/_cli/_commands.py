@@ -7,6 +7,14 @@ from pathlib import Path
 import numpy as np
 
 from .._mesh._io import FIELD_FORMATS
+from ._align import (
+    align_meshes,
+    alignment_line,
+    describe,
+    in_surface_units,
+    landmark_error,
+    read_landmarks,
+)
 from ._common import InputError, commit, emit, field_arrays, one_line, progress_enabled, stats
 from ._guards import check_precision, common_scale, reserve_output, same_surface_guard, seam_note
 from ._inputs import (
@@ -88,12 +96,18 @@ def cmd_strain(args) -> int:
     unused = warn_unused(args.reference, F_ref, len(V_ref))
     if not same:
         warn_unused(args.deformed, F_def, len(V_def))
-    uv = None
+    uv, alignment = None, None
     if method == "faces":
+        if getattr(args, "landmarks", None):
+            raise InputError(
+                "--landmarks needs --method domain (per-face strain pairs vertex i with vertex i)"
+            )
         field = mesh_strain(V_ref, V_def, F_ref)
         V_fig = V_def
     else:
-        field, uv, V_fig = _domain_strain(args, (V_ref, F_ref), (V_def, F_def), same, note)
+        field, uv, V_fig, alignment = _domain_strain(
+            args, (V_ref, F_ref), (V_def, F_def), same, note
+        )
     faces = field_arrays(field)
     vertices = {
         k: np.asarray(face_to_vertex(faces[k], V_ref, F_ref), dtype=float)
@@ -123,6 +137,7 @@ def cmd_strain(args) -> int:
         "reference": str(args.reference),
         "deformed": str(args.deformed),
         "method": method,
+        "alignment": describe(alignment),
         "faces": int(F_ref.shape[0]),
         "output": str(out),
         "figure": figure,
@@ -136,6 +151,7 @@ def cmd_strain(args) -> int:
         f"  E1 median {result['E1']['median']:.4g} [{result['E1']['min']:.4g}, "
         f"{result['E1']['max']:.4g}]; E2 median {result['E2']['median']:.4g} "
         f"[{result['E2']['min']:.4g}, {result['E2']['max']:.4g}] (Green strain, dimensionless)",
+        *alignment_line(alignment),
         f"wrote {out}" + (f" and {figure}" if figure else ""),
     ]
     emit(args, result, lines)
@@ -147,13 +163,14 @@ def _domain_strain(args, ref_mesh, def_mesh, same: bool, note: str):
 
     The meshes are scaled by one power of 4 (float32 range), vertices in no face are left
     out of the surfaces (faces keep their numbers), and two copies of one surface must give
-    about zero strain (`same_surface_guard`). Returns `(field, uv, (V, F))`: the field per
-    reference face and the reference's used vertices, faces and UV for the figure.
+    about zero strain (`same_surface_guard`). `--align`/`--landmarks` align the deformed mesh
+    first. Returns `(field, uv, (V, F), alignment)`: the field per reference face, the
+    reference's used vertices, faces and UV for the figure, and the `Alignment` (or `None`).
     """
     from .._strain._evaluate import strain
 
     scale = common_scale([ref_mesh, def_mesh])
-    (Vr, Fr, _), (Vd, Fd, _) = compact(*ref_mesh), compact(*def_mesh)
+    (Vr, Fr, keep_r), (Vd, Fd, keep_d) = compact(*ref_mesh), compact(*def_mesh)
     try:
         ref = mesh_surface(args.reference, Vr * scale, Fr)
     except ValueError as err:
@@ -174,14 +191,26 @@ def _domain_strain(args, ref_mesh, def_mesh, same: bool, note: str):
             f"{args.reference} and {args.deformed} have different topology "
             f"(tube: {ref.periodic_s} vs {dfm.periodic_s}); no common parameter domain{note}"
         )
+    landmarks, lines = read_landmarks(args)
+    try:
+        landmarks = in_surface_units(
+            landmarks, (keep_r, keep_d), (len(ref_mesh[0]), len(def_mesh[0])), scale
+        )
+    except ValueError as err:
+        raise landmark_error(err, args.landmarks, lines) from err
+    dfm, alignment = align_meshes(args, ref, dfm, landmarks, lines)
     uv = ref.repair.to_input(np.asarray(ref.uv))  # in the numbering of Vr, Fr (repair undone)
-    field = strain(ref, dfm, _face_centroids_uv(uv, Fr, ref.periodic_s))
+    field = strain(ref, dfm, _face_centroids_uv(uv, Fr, ref.periodic_s), align=None)
     if not same:
         same_surface_guard(
-            args.reference, args.deformed, (Vr, Fr), (Vd, Fd), (field.E1, field.E2),
+            args.reference,
+            args.deformed,
+            (Vr, Fr),
+            (Vd, Fd),
+            (field.E1, field.E2),
             "per-face strain",
         )
-    return field, uv, (Vr, Fr)
+    return field, uv, (Vr, Fr), alignment
 
 
 from ._relax_commands import cmd_relax as cmd_relax  # noqa: E402

@@ -38,6 +38,26 @@ cmd_demo, cmd_relax, cmd_similarity, cmd_strain = (
 )
 
 
+def _add_align_arguments(p) -> None:
+    """`--align` and `--landmarks` on a subcommand's parser (read in `_align`)."""
+    p.add_argument(
+        "--align",
+        choices=["auto", "none"],
+        default="auto",
+        help="auto (default): align the parameterisations of two meshes with their own uv "
+        "(tube: rotation, reflection, loop order; disk: boundary placement; the same faces: "
+        "vertex i <-> vertex i); none: the identity on the parameter domain as computed",
+    )
+    p.add_argument(
+        "--landmarks",
+        metavar="FILE",
+        help="text file of landmark pairs, one per line: 'i j' (reference vertex, deformed "
+        "vertex, 0-based, in the files' numbering) or 'x y z x y z' (a reference point and a "
+        "deformed point, snapped to each mesh); they fix the alignment and attract each other "
+        "during relaxation",
+    )
+
+
 def _version() -> str:
     from .. import __version__
 
@@ -142,6 +162,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="which vertex positions the output mesh carries (default: reference)",
     )
     p.add_argument("--figure", metavar="PNG", help="also draw E1, E2 into this PNG")
+    _add_align_arguments(p)
     p.set_defaults(func=cmd_strain)
 
     p = sub.add_parser(
@@ -164,11 +185,18 @@ def build_parser() -> argparse.ArgumentParser:
         "--grid",
         nargs=2,
         type=int,
-        default=[24, 20],
+        default=None,
         metavar=("NS", "NT"),
-        help="grid size (default 24 20)",
+        help="grid size (default: from the meshes, about a third as many points as REF has "
+        "vertices, 64 to 512, in the proportion of its lengths along s and t)",
     )
-    p.add_argument("--levels", type=int, default=None, metavar="N", help="hierarchy levels")
+    p.add_argument(
+        "--levels",
+        type=int,
+        default=None,
+        metavar="N",
+        help="hierarchy levels (default: 2 after a searched alignment, else 1)",
+    )
     p.add_argument(
         "--boundary",
         choices=["slide", "fixed"],
@@ -188,6 +216,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--figure", metavar="PNG", help="figure path (default: OUT with .png)")
     p.add_argument("--no-figure", action="store_true", help="do not draw the figure")
+    _add_align_arguments(p)
     p.set_defaults(func=cmd_relax)
 
     p = sub.add_parser(
@@ -211,6 +240,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--symmetric", action="store_true", help="average both directions (a symmetric matrix)"
     )
+    _add_align_arguments(p)
     p.set_defaults(func=cmd_similarity)
     return parser
 

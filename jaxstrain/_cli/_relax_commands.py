@@ -8,6 +8,15 @@ from pathlib import Path
 import numpy as np
 
 from .._mesh._io import FIELD_FORMATS
+from ._align import (
+    align_meshes,
+    align_mode,
+    alignment_line,
+    describe,
+    in_surface_units,
+    landmark_error,
+    read_landmarks,
+)
 from ._common import (
     PROG,
     InputError,
@@ -30,12 +39,15 @@ def cmd_relax(args) -> int:
     ref, dfm = inputs.surfaces
     scale = inputs.scale
     pins = load_pins(args.pins) if args.pins else None
+    landmarks, lines = _landmarks(args, inputs)
     out = reserve_output(args, args.output, (".npz",) + FIELD_FORMATS)
     figure = Path(args.figure) if args.figure else out.with_suffix(".png")
     if not args.no_figure:
         reserve_output(args, figure, (".png",), "figure")
     kwargs = {
-        "grid": tuple(args.grid),
+        "align": align_mode(args),
+        "landmarks": landmarks,
+        "grid": None if args.grid is None else tuple(args.grid),
         "boundary": args.boundary,
         "progress": progress_enabled(args),
         "throw": False,
@@ -45,15 +57,26 @@ def cmd_relax(args) -> int:
         kwargs["levels"] = args.levels
     if pins is not None:
         kwargs["pins"] = pins
-    result = relax(ref, dfm, **kwargs)
+    try:
+        result = relax(ref, dfm, **kwargs)
+    except ValueError as err:
+        if landmarks is not None and "landmark" in str(err):
+            raise landmark_error(err, args.landmarks, lines) from err
+        raise
+    alignment, dfm = result.alignment, result.deformed  # phi maps onto the aligned mesh
+    grid = [int(n) for n in np.shape(result.st)[:2]]
     before, after = field_arrays(result.strain_before), field_arrays(result.strain_after)
     same_connectivity = np.array_equal(inputs.meshes[0][1], inputs.meshes[1][1]) and (
         inputs.meshes[0][0].shape == inputs.meshes[1][0].shape
     )
     if not same_connectivity:
         same_surface_guard(
-            args.reference, args.deformed, inputs.meshes[0], inputs.meshes[1],
-            (after["E1"], after["E2"]), "relaxed correspondence",
+            args.reference,
+            args.deformed,
+            inputs.meshes[0],
+            inputs.meshes[1],
+            (after["E1"], after["E2"]),
+            "relaxed correspondence",
         )
     st, phi = np.asarray(result.st), np.asarray(result.phi)
     arrays = {
@@ -65,7 +88,7 @@ def cmd_relax(args) -> int:
         **{f"{k}_after": v for k, v in after.items()},
     }
     if out.suffix.lower() == ".npz":  # the refined correspondence of every reference vertex
-        arrays.update(_vertex_correspondence(inputs, result))
+        arrays.update(_vertex_correspondence(inputs, ref, dfm, result))
     _write_relax_output(out, arrays, ref.periodic_s, args.overwrite)
     if not args.no_figure:
         from ..plot import relax_figure, save_figure
@@ -89,8 +112,11 @@ def cmd_relax(args) -> int:
     summary = {
         "reference": str(args.reference),
         "deformed": str(args.deformed),
-        "grid": list(args.grid),
+        "grid": grid,
         "boundary": args.boundary,
+        "levels": int(len(np.atleast_1d(result.iterations))),
+        "alignment": describe(alignment),
+        "landmarks": 0 if landmarks is None else len(lines),
         "converged": converged,
         "result": code,
         "message": result.message,
@@ -101,11 +127,12 @@ def cmd_relax(args) -> int:
         "figure": None if args.no_figure else str(figure),
     }
     lines = [
-        f"relax {args.reference} -> {args.deformed}: grid {args.grid[0]}x{args.grid[1]}, "
+        f"relax {args.reference} -> {args.deformed}: grid {grid[0]}x{grid[1]}, "
         f"boundary {args.boundary}, {'converged' if converged else 'NOT converged'} "
         f"after {summary['iterations']} iterations ({outcome(code)})",
         f"  mean strain energy {summary['energy_before']['mean']:.4g} -> "
         f"{summary['energy_after']['mean']:.4g}",
+        *alignment_line(alignment),
         f"wrote {out}" + ("" if args.no_figure else f" and {figure}"),
     ]
     emit(args, summary, lines)
@@ -118,12 +145,23 @@ def cmd_relax(args) -> int:
     return 3 if not converged and args.strict else 0
 
 
-def _vertex_correspondence(inputs: MeshInputs, result) -> dict:
+def _landmarks(args, inputs: MeshInputs):
+    """`(landmarks, lines)` of `--landmarks` in the units and numbering of `inputs.surfaces`."""
+    landmarks, lines = read_landmarks(args)
+    try:
+        landmarks = in_surface_units(
+            landmarks, inputs.keeps[:2], [len(V) for V, _ in inputs.meshes[:2]], inputs.scale
+        )
+    except ValueError as err:
+        raise landmark_error(err, args.landmarks, lines) from err
+    return landmarks, lines
+
+
+def _vertex_correspondence(inputs: MeshInputs, ref, dfm, result) -> dict:
     """`vertex_*` arrays for every vertex of the reference file (NaN, -1, False for vertices in
-    no face), positions in the input's units."""
+    no face), positions in the input's units; `dfm`: the (aligned) deformed surface."""
     from .._mesh._transfer import transfer_correspondence
 
-    ref, dfm = inputs.surfaces
     corr = transfer_correspondence(ref, dfm, result.map)
     nv, keep = len(inputs.meshes[0][0]), inputs.keeps[0]
     out = {}
@@ -173,10 +211,28 @@ def cmd_similarity(args) -> int:
     surfaces = inputs.surfaces
     if args.csv:
         reserve_output(args, args.csv, (".csv",), "CSV table")
-    kwargs = {"grid": tuple(args.grid), "symmetric": args.symmetric, "throw": False}
+    kwargs = {
+        "grid": tuple(args.grid),
+        "symmetric": args.symmetric,
+        "throw": False,
+        "align": align_mode(args),
+    }
     if progress_enabled(args):
         kwargs["progress"] = True
+    fixed = None
+    if getattr(args, "landmarks", None):  # they fix the alignment of the second shape to the first
+        if len(surfaces) != 2:
+            raise InputError(
+                f"--landmarks needs exactly two shapes (pairs between them), got {len(surfaces)}"
+            )
+        landmarks, lines = _landmarks(args, inputs)
+        surfaces = list(surfaces)
+        surfaces[1], fixed = align_meshes(args, surfaces[0], surfaces[1], landmarks, lines)
+        kwargs["align"] = None
     D, info = similarity_matrix(surfaces, return_info=True, **kwargs)
+    alignments = info.get("alignment") or [None] * len(surfaces)
+    if fixed is not None:
+        alignments = [None, fixed]
     D = np.asarray(D, float)
     codes = np.asarray(info.get("result", np.zeros_like(D))).astype(int)
     off = ~np.eye(len(surfaces), dtype=bool)
@@ -206,6 +262,7 @@ def cmd_similarity(args) -> int:
         "pairs": pairs,
         "csv": args.csv,
         "symmetric": args.symmetric,
+        "alignment": [describe(a) for a in alignments],
         "not_converged": not_converged,
         "units": "area-weighted mean strain energy (dimensionless)",
     }
@@ -221,9 +278,7 @@ def cmd_similarity(args) -> int:
         lines.append(f"wrote {args.csv}")
     emit(args, result, lines)
     if not_converged:
-        why = "; ".join(
-            f"{p['a']} -> {p['b']}: {p['message']}" for p in pairs if "message" in p
-        )
+        why = "; ".join(f"{p['a']} -> {p['b']}: {p['message']}" for p in pairs if "message" in p)
         print(
             f"{PROG}: warning: {not_converged} relaxations did not converge (values reported "
             f"anyway): {why}",
@@ -246,8 +301,12 @@ def _similarity_guard(inputs: MeshInputs, D, names) -> None:
                 continue
             # the mean energy E1^2 + E2^2 stands in for the strains' size
             same_surface_guard(
-                names[i], names[j], inputs.meshes[i], inputs.meshes[j],
-                (np.sqrt(np.full(1, D[i, j])),), "similarity distance (mean strain energy)",
+                names[i],
+                names[j],
+                inputs.meshes[i],
+                inputs.meshes[j],
+                (np.sqrt(np.full(1, D[i, j])),),
+                "similarity distance (mean strain energy)",
             )
 
 

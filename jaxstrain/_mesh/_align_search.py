@@ -31,6 +31,12 @@ LANDMARK_TOL = 0.25
 # triangulations of one circular cylinder with material uv scored 0.0058 as given against 0.0056
 # for the best (sampling noise, 2e-4).
 KEEP_OWN_UV = (1e-3, 3e-4)
+# With landmarks, the transform fitted to them is polished by the criterion within this distance
+# (turns of s, or of the boundary) where that is clearly better (more than the KEEP_OWN_UV
+# margin) and still fits every landmark: landmarks choose the candidate, the surfaces fix it
+# precisely. Measured on the analytic cylinder with 3 true vertex pairs (nearest vertices): the
+# landmark fit alone was 0.012 turns off the criterion's minimum (about 2 mm).
+LANDMARK_POLISH = 1.0 / 16
 
 
 def _local_minima(curve):
@@ -98,6 +104,17 @@ def _fields(shift, refl, swap, score, runner_up, runner, ambiguous, lm, lm_max, 
     )
 
 
+def _polish(objective, x0, score0, fits):
+    """The criterion's minimum within +-`LANDMARK_POLISH` of the landmark fit `x0` where it is
+    clearly better and `fits(x)` (every landmark within `LANDMARK_TOL`), else `x0`.
+    **Returns:** `(x, score)`."""
+    xs = x0 + LANDMARK_POLISH * np.linspace(-1, 1, 33)
+    x, val = _refine(objective, xs[int(np.argmin(objective(xs)))], LANDMARK_POLISH / 16)
+    if not _keep(score0, val) and fits(x):
+        return x, val
+    return float(np.mod(x0, 1.0)), score0
+
+
 def _keep(own, score):
     rel, tol = KEEP_OWN_UV
     return bool(np.isfinite(own) and own <= score * (1.0 + rel) + tol)
@@ -105,6 +122,15 @@ def _keep(own, score):
 
 # ---------------------------------------------------------------------------------------------
 # tube
+
+
+def _tube_mismatch(lm: Landmarks, uv_def, refl, swap, shift):
+    """Each landmark's distance in D from its partner (k,) under one tube transform."""
+    q = interp_uv(uv_def, lm.def_vertices, lm.def_bary, True)
+    p = lm.st_ref
+    ps = -p[:, 0] if refl else p[:, 0]
+    pt = 1.0 - p[:, 1] if swap else p[:, 1]
+    return np.hypot(circ(ps + shift - q[:, 0]), pt - q[:, 1])
 
 
 def _tube_landmark_fit(lm: Landmarks, uv_def, refl, swap):
@@ -155,7 +181,10 @@ def align_tube(reference, deformed, lm: Landmarks | None, criterion):
         scores = sc.evaluate(trans, criterion)
         best = min(ok, key=lambda k: scores[k])
         shift, refl, swap = trans[best]
-        score = float(scores[best])
+        objective = lambda xs: sc.evaluate([(x, refl, swap) for x in xs], criterion)  # noqa: E731
+        mismatch = lambda x: _tube_mismatch(lm, uv, refl, swap, x)  # noqa: E731
+        shift, score = _polish(objective, shift, float(scores[best]), lambda x: mismatch(x).max() <= LANDMARK_TOL)
+        worst[best] = float(mismatch(shift).max())
         # the runner-up: another class that fits the landmarks, else the best of the others
         others = [k for k in ok if k != best] or [k for k in range(4) if k != best]
         second = min(others, key=lambda k: scores[k])
@@ -231,6 +260,10 @@ def align_disk(reference, deformed, lm: Landmarks | None, criterion, n_scan=64):
         scores = [float(sc.score(np.array([fits[k][0]]), fits[k][1], criterion)[0]) for k in range(2)]
         best = min(ok, key=lambda k: scores[k])
         theta, refl, score = fits[best][0], fits[best][1], scores[best]
+        mismatch = lambda x: _disk_mismatch(sc, lm, np.array([x]), refl)[0]  # noqa: E731
+        theta, score = _polish(lambda th: sc.score(th, refl, criterion), theta, score,
+                               lambda x: mismatch(x).max() <= LANDMARK_TOL)
+        worst[best] = float(mismatch(theta).max())
         r_score, runner = scores[1 - best], (fits[1 - best][0], fits[1 - best][1], False)
         lm_max = worst[best]
     uv = sc.uv(np.array([theta]), refl)[0]

@@ -56,7 +56,12 @@ def snap_points(mesh, points, name: str = "point"):
     P = np.asarray(points, dtype=np.float64)
     bad = np.flatnonzero(~np.all(np.isfinite(P), axis=1))
     if bad.size:
-        raise ValueError(f"landmark {int(bad[0])}: the {name} has NaN or inf ({P[bad[0]].tolist()})")
+        raise ValueError(
+            f"landmark {int(bad[0])}: the {name} has NaN or inf ({P[bad[0]].tolist()})"
+        )
+    origin = getattr(mesh, "origin", None)
+    if origin is not None:  # the points are in the input's coordinates, V relative to `origin`
+        P = P - np.asarray(origin, np.float64)
     d2, face, C = igl.point_mesh_squared_distance(P, V, F)
     diag = float(np.linalg.norm(V.max(0) - V.min(0)))
     dist = np.sqrt(np.maximum(np.asarray(d2, float), 0.0))
@@ -123,16 +128,40 @@ def parse_landmarks(reference, deformed, landmarks) -> Landmarks | None:
             raise ValueError(f"landmark {int(bad[0])} has NaN or inf: {L[bad[0]].tolist()}")
         frac = np.flatnonzero(np.any(L != np.round(L), axis=1))
         if frac.size:
-            raise ValueError(f"landmark {int(frac[0])}: vertex indices must be integers, got {L[frac[0]].tolist()}")
+            raise ValueError(
+                f"landmark {int(frac[0])}: vertex indices must be integers, got {L[frac[0]].tolist()}"
+            )
         L = L.astype(np.int64)
-    sizes = (("reference", int(reference.V.shape[0])), ("deformed", int(deformed.V.shape[0])))
-    for col, (who, n) in enumerate(sizes):
+    L = L.copy()
+    for col, (who, mesh) in enumerate((("reference", reference), ("deformed", deformed))):
+        # indices are in the numbering of the vertices given to MeshSurface (before any repair)
+        vmap = _input_vertex_map(mesh)
+        n = len(vmap)
         bad = np.flatnonzero((L[:, col] < 0) | (L[:, col] >= n))
         if bad.size:
             k = int(bad[0])
-            raise ValueError(f"landmark {k}: {who} vertex {int(L[k, col])} is out of range [0, {n - 1}]")
+            raise ValueError(
+                f"landmark {k}: {who} vertex {int(L[k, col])} is out of range [0, {n - 1}]"
+            )
+        mapped = vmap[L[:, col]]
+        bad = np.flatnonzero(mapped < 0)
+        if bad.size:
+            k = int(bad[0])
+            raise ValueError(
+                f"landmark {k}: {who} vertex {int(L[k, col])} is in no face of its mesh"
+            )
+        L[:, col] = mapped
     st_ref = np.asarray(reference.uv, np.float64)[L[:, 0]]
     return Landmarks(st_ref, np.repeat(L[:, 1:2], 3, axis=1), np.tile([1.0, 0.0, 0.0], (len(L), 1)))
+
+
+def _input_vertex_map(mesh) -> np.ndarray:
+    """(#V_input,) the mesh vertex of each vertex given to `MeshSurface` (`-1`: dropped)."""
+    repair = getattr(mesh, "repair", None)
+    vmap = None if repair is None else np.asarray(repair.vertex_map, np.int64)
+    if vmap is None or not vmap.size:
+        return np.arange(int(mesh.V.shape[0]))
+    return vmap
 
 
 def reverse_landmarks(landmarks):
