@@ -22,6 +22,7 @@ BENCHMARKS = {
     "locate": "benchmarks.bench_locate",
     "parameterisation": "benchmarks.bench_param",
     "similarity": "benchmarks.bench_similarity",
+    "align": "benchmarks.bench_align",
 }
 DEFAULT_OUT = Path(__file__).resolve().parent / "results"
 

@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from benchmarks import bench_grid, bench_locate, bench_mesh, bench_param
+from benchmarks import bench_align, bench_grid, bench_locate, bench_mesh, bench_param
 from benchmarks.numpy_strain import igl_mesh_strain, numpy_mesh_strain
 from benchmarks.problems import RADIAL, tube_mesh
 from benchmarks.run import main, run_suite
@@ -32,7 +32,7 @@ def test_tube_mesh_baseline_has_the_analytic_hoop_strain():
     assert np.median(E1) > 0.5 * (RADIAL**2 - 1) - 1e-3
 
 
-@pytest.mark.parametrize("bench", [bench_mesh, bench_grid, bench_locate])
+@pytest.mark.parametrize("bench", [bench_mesh, bench_grid, bench_locate, bench_align])
 def test_benchmark_rows_are_complete_and_baselines_match(bench):
     if hasattr(bench, "unavailable") and bench.unavailable():
         pytest.skip(bench.unavailable())

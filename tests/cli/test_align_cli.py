@@ -63,7 +63,7 @@ def test_relax_aligns_by_default_and_not_with_align_none(pair, tmp_path, capsys)
     assert _relaxed_error(c, out) < 2.5  # mm (measured 1.8; closest point 4.1)
     out2 = tmp_path / "none.npz"
     code, stdout, err = _run(
-        ["relax", ref, dfm, "-o", out2, "--json", "--no-figure", "--align", "none", "--levels", "2"], capsys
+        ["relax", ref, dfm, "-o", out2, "--json", "--no-figure", "--align", "none", "--grid", "16", "9"], capsys
     )
     assert code in (0, 3), err
     summary = json.loads(stdout)

@@ -384,3 +384,118 @@ def test_alignment_record():
     assert d["domain"] == "tube" and d["gap"] == pytest.approx(0.5) and d["describe"] == al.describe()
     with pytest.raises(ValueError, match="only for a tube"):
         dataclasses.replace(al, domain="disk").transform(np.zeros((1, 2)))
+
+
+# ---------------------------------------------------------------------------------------------
+# default calls: relax, strain, similarity (issue 16's targets)
+
+
+def _default_relax(ref, dfm, **kw):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # an uneven-cell warning on the patch is expected
+        return jaxstrain.relax(ref, dfm, **kw)
+
+
+@pytest.mark.parametrize(
+    "kind", ["lv_tube", pytest.param("lv_disk", marks=pytest.mark.slow), pytest.param("cylinder", marks=pytest.mark.slow)]
+)
+def test_default_relax_meets_the_issue_target(kind, request):
+    """Issue 16: a re-meshed, permuted, moved pair with default calls: median error <= 2.5 mm
+    and <= 0.6 x the closest-point baseline. Measured (2 levels on the grid from the meshes):
+    LV tube 1.29 mm (closest point 4.28), LV patch 1.01 (3.12), cylinder 1.81 (4.14)."""
+    from tests.align_cases import closest_point_error
+
+    c, ref, dfm = request.getfixturevalue(kind)
+    res = _default_relax(ref, dfm)
+    assert res.converged and res.alignment is not None and res.alignment.domain in ("tube", "disk")
+    assert len(res.iterations) == 2  # two levels after a searched alignment
+    assert res.deformed is not dfm and np.array_equal(np.asarray(res.deformed.F), np.asarray(dfm.F))
+    e, closest = median_error(c, ref, dfm, res), closest_point_error(c)  # dfm: res.deformed is used
+    assert e <= 2.5 and e <= 0.6 * closest, (e, closest)
+
+
+def test_relax_align_none_keeps_the_identity(cylinder):
+    c, ref, dfm = cylinder
+    res = _default_relax(ref, dfm, align=None, levels=1)
+    assert res.alignment is None and res.deformed is dfm
+    assert median_error(c, ref, dfm, res) > 20.0  # the rings keep their rotation: half a tube off
+
+
+def test_relax_landmarks_attract_and_features_follow_the_alignment(cylinder):
+    """Landmarks become feature rows: each pulls its grid point to its partner; features the
+    caller gives in the deformed mesh's own uv are carried to the aligned uv."""
+    from jaxstrain._relax._setup import _snap
+
+    c, ref, dfm = cylinder
+    pairs = true_pairs(c, np.array([200, 700]))
+    grid = (16, 9)
+    res = _default_relax(ref, dfm, grid=grid, levels=1, landmarks=pairs)
+    assert res.alignment.n_landmarks == 2
+    feats = landmark_features(ref, res.deformed, pairs, grid=grid)
+    got = np.asarray(res.def_points).reshape(-1, 3)[_snap(feats[0], *grid, True)]
+    want = np.asarray(res.deformed.to_grid_surface()(feats[1]))
+    assert np.max(np.linalg.norm(got - want, axis=1)) < 1.0  # mm (radius 25 mm)
+    # the same attraction passed as features in the deformed mesh's own uv
+    own = np.asarray(dfm.uv)[pairs[:, 1]]
+    st_ref = feats[0]
+    res2 = _default_relax(ref, dfm, grid=grid, levels=1, features=(st_ref, own, 10.0))
+    got2 = np.asarray(res2.def_points).reshape(-1, 3)[_snap(st_ref, *grid, True)]
+    target = np.asarray(dfm.V)[pairs[:, 1]]
+    assert np.max(np.linalg.norm(got2 - target, axis=1)) < 3.0  # partner vertices, not a rotated point
+
+
+def test_landmarks_need_meshes_and_valid_modes(cylinder):
+    _, ref, dfm = cylinder
+    grid_ref = ref.to_grid_surface()
+    with pytest.raises(ValueError, match="landmarks need two MeshSurfaces"):
+        jaxstrain.relax(grid_ref, dfm.to_grid_surface(), landmarks=[[0, 1]])
+    with pytest.raises(ValueError, match="align must be 'auto' or None"):
+        jaxstrain.relax(ref, dfm, align="yes")
+    with pytest.raises(ValueError, match="landmark 0: deformed vertex 99999"):
+        jaxstrain.relax(ref, dfm, align=None, landmarks=[[0, 99999]])
+
+
+def test_strain_aligns_two_meshes_by_default(cylinder):
+    c, ref, dfm = cylinder
+    aligned, _ = align(ref, dfm)
+    st = np.asarray(ref.uv)[::7]
+    auto = jaxstrain.strain(ref, dfm, st)
+    manual = jaxstrain.strain(ref, aligned, st, align=None)
+    np.testing.assert_allclose(np.asarray(auto.E1), np.asarray(manual.E1), rtol=1e-6, atol=1e-7)
+    none = jaxstrain.strain(ref, dfm, st, align=None)
+    assert not np.allclose(np.asarray(none.E1), np.asarray(auto.E1), atol=1e-3)
+
+
+def test_similarity_matrix_aligns_every_mesh_to_the_first(cylinder, round_cylinder):
+    from jaxstrain._similarity._pairs import align_to_first
+
+    c, ref, dfm = cylinder
+    shapes, targets, als = align_to_first([ref, dfm], [dfm, ref.to_grid_surface()], "auto")
+    assert shapes[0] is ref and als[0] is None and als[1].domain == "tube"
+    assert als[2].domain == "tube" and als[3] is None and targets[1] is not None
+    np.testing.assert_array_equal(np.asarray(shapes[1].uv), np.asarray(align(ref, dfm)[0].uv))
+    assert align_to_first([ref, dfm], None, None) == ([ref, dfm], None, None)
+    with pytest.raises(ValueError, match="align must be"):
+        align_to_first([ref, dfm], None, "none")
+
+
+@pytest.mark.slow
+def test_similarity_and_matrix_align_by_default(cylinder):
+    c, ref, dfm = cylinder
+    kw = dict(grid=(12, 7), levels=1, throw=False)
+    d_auto = float(jaxstrain.similarity(ref, dfm, **kw))
+    d_none = float(jaxstrain.similarity(ref, dfm, align=None, **kw))
+    aligned, _ = align(ref, dfm)
+    d_manual = float(jaxstrain.similarity(ref, aligned, align=None, **kw))
+    assert d_auto == pytest.approx(d_manual, rel=1e-6) and d_auto < d_none
+    D, info = jaxstrain.similarity_matrix([ref, dfm], return_info=True, **kw)
+    assert info["alignment"][0] is None and info["alignment"][1].domain == "tube"
+    D0 = jaxstrain.similarity_matrix([ref, aligned], align=None, **kw)
+    np.testing.assert_allclose(D, D0, rtol=1e-6, atol=1e-9)
+    assert D[0, 1] == pytest.approx(d_auto, rel=5e-2)  # the batched path (its own sampling)
+    with pytest.raises(ValueError, match="does not take landmarks="):
+        jaxstrain.similarity_matrix([ref, dfm], landmarks=[[0, 1]])
+    # symmetric similarity with landmarks: reversed for b -> a
+    pairs = true_pairs(c, np.array([5, 300, 700]))
+    d_sym = float(jaxstrain.similarity(ref, dfm, symmetric=True, landmarks=pairs, **kw))
+    assert np.isfinite(d_sym) and d_sym > 0
