@@ -117,8 +117,20 @@ def _warn_ambiguous(al: Alignment):
         f"score within {100 * al.gap:.1f}% (threshold {100 * AMBIGUOUS_GAP:.0f}%), e.g. because the "
         "shape is (nearly) symmetric; pass landmarks=[(reference vertex, deformed vertex), ...] "
         "(two or more, spread out) to settle it",
-        stacklevel=3,
+        stacklevel=_caller_level(),
     )
+
+
+def _caller_level() -> int:
+    """`stacklevel` of the first caller outside the package (`relax`, `strain`, ... call `align`)."""
+    import os
+    import sys
+
+    package = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    frame, level = sys._getframe(1), 1  # the caller of this function: `_warn_ambiguous`
+    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(package + os.sep):
+        frame, level = frame.f_back, level + 1
+    return level
 
 
 def _check_pair(reference, deformed):
