@@ -12,7 +12,8 @@ from benchmarks.problems import grid_points, grid_surfaces
 
 NAME = "grid_strain"
 TARGET = {("paper", "float32"): 5e6}  # points/s, issue 2: the evaluator on given sample points
-FULL = (1_000, 10_000, 100_000, 1_000_000)
+FULL = (1_000, 10_000, 100_000, 200_000, 1_000_000)
+PAPER_TARGET_SIZES = (200_000, 1_000_000)  # issue 18: >= 5 M points/s at both, device or NumPy arrays
 QUICK = (1_000, 10_000)
 TINY = (100,)
 METHODS = ("analytic", "neighbors", "paper")
@@ -44,12 +45,19 @@ def _one_precision(sizes, precision, repeats, methods=METHODS):
                 "jaxstrain paper, JAX formulation, on sample points (jit)")
             rows.append(row(NAME, case, len(st), measure(_strain_from_points, *pts, method, repeats=repeats), **kw))
         if "paper" in methods and _paper_kernel.available():  # the public functions: the compiled loop
-            host = [np.asarray(x) for x in pts]
+            # what a user calls: the points from the public sample_circle, as device arrays and
+            # as NumPy arrays (np.array copies: not views of the device arrays)
+            user = jax.block_until_ready(jaxstrain.sample_circle(ref, dfm, st_dev))
+            host = [np.array(x) for x in user]
             t = measure(_paper_kernel.host_paper_F, *host, repeats=repeats)
             rows.append(row(NAME, "paper compiled loop alone, F only (NumPy in and out)", len(st), t, **kw))
-            t = measure(jaxstrain.strain_from_points, *pts, "paper", repeats=repeats)
-            rows.append(row(NAME, "jaxstrain.strain_from_points(..., 'paper') (public: compiled loop + field)",
-                            len(st), t, target=TARGET.get(("paper", precision)), **kw))
+            goal = TARGET.get(("paper", precision)) if n in PAPER_TARGET_SIZES else None
+            t = measure(jaxstrain.strain_from_points, *user, "paper", repeats=repeats)
+            rows.append(row(NAME, "jaxstrain.strain_from_points(..., 'paper') (public, device arrays from sample_circle)",
+                            len(st), t, target=goal, **kw))
+            t = measure(jaxstrain.strain_from_points, *host, "paper", repeats=repeats)
+            rows.append(row(NAME, "jaxstrain.strain_from_points(..., 'paper') (public, NumPy arrays)",
+                            len(st), t, target=goal, **kw))
             t = measure(jaxstrain.strain, ref, dfm, st_dev, "paper", repeats=repeats)
             rows.append(row(NAME, "jaxstrain.strain(..., 'paper') (public: checks, sampling, compiled loop)",
                             len(st), t, **kw))

@@ -11,7 +11,10 @@ from benchmarks.numpy_strain import igl_mesh_strain, numpy_mesh_strain
 from benchmarks.problems import tube_mesh
 
 NAME = "mesh_strain"
-TARGET = {"float32": 30e6}  # faces/s, issue 2
+TARGET = {"float32": 30e6}  # faces/s, issue 2 (the kernel)
+# issue 18: the public, checked calls at 10^6 faces, float32 (NumPy in: within 1.5x of these)
+PUBLIC_TARGET = {"principal": 20e6, "full": 6e6}
+NUMPY_FACTOR = 1.5
 FULL = (1_000, 10_000, 100_000, 1_000_000)
 QUICK = (1_000, 10_000)
 TINY = (200,)
@@ -35,8 +38,16 @@ def _one_precision(sizes, precision, repeats):
         t = measure(_mesh_strain, *dev, repeats=repeats)
         rows.append(row(NAME, "jaxstrain full StrainField, 38 values/face (jit, device arrays)",
                         nf, t, **kw))
-        t = measure(jaxstrain.mesh_strain, V_ref, V_def, F, repeats=repeats)
-        rows.append(row(NAME, "jaxstrain.mesh_strain (checked, NumPy in)", nf, t, **kw))
+        # what a user calls: the public functions, checks included (in the same program)
+        big = nf >= 500_000 and precision == "float32"
+        for fn, what in ((jaxstrain.mesh_principal_strains, "principal"), (jaxstrain.mesh_strain, "full")):
+            goal = PUBLIC_TARGET[what] if big else None
+            t = measure(fn, *dev, repeats=repeats)
+            rows.append(row(NAME, f"jaxstrain.{fn.__name__} (public, checked, device arrays)", nf, t,
+                            target=goal, **kw))
+            t = measure(fn, V_ref, V_def, F, repeats=repeats)
+            rows.append(row(NAME, f"jaxstrain.{fn.__name__} (public, checked, NumPy arrays)", nf, t,
+                            target=goal / NUMPY_FACTOR if goal else None, **kw))
         t = measure(numpy_mesh_strain, V_ref, V_def, F, repeats=repeats)
         ref = numpy_mesh_strain(V_ref, V_def, F)
         got = _mesh_strain(*dev)

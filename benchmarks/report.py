@@ -28,6 +28,7 @@ DETAILS = (  # (key, label, format) shown in the table's details column when pre
     ("build_s", "build", "{:.3g} s"),
     ("cluster_startup_s", "cluster start", "{:.3g} s"),
     ("max_abs_diff_vs_local", "max dev. from local D", "{:.1e}"),
+    ("cpu_s", "CPU (user + system)", "{:.3g} s"),
 )
 
 

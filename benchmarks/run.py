@@ -23,6 +23,7 @@ BENCHMARKS = {
     "parameterisation": "benchmarks.bench_param",
     "similarity": "benchmarks.bench_similarity",
     "align": "benchmarks.bench_align",
+    "cli": "benchmarks.bench_cli",
 }
 DEFAULT_OUT = Path(__file__).resolve().parent / "results"
 

@@ -110,6 +110,10 @@ _cache_enabled = False
 def __getattr__(name):
     import importlib
 
+    if name == "mesh_strain_unchecked":  # deprecated (warns when called): not in dir() or the docs
+        from ._strain._mesh_strain import mesh_strain_unchecked
+
+        return mesh_strain_unchecked
     if name in _LAZY:
         _enable_cache()
         value = getattr(importlib.import_module(_LAZY[name], __name__), name)

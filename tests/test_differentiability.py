@@ -124,7 +124,7 @@ def _tube_mesh(ns=10, nt=5, radius=1.0, length=2.0):
 
 @jax.jit
 def _mesh_quantities(V_ref, V_def, F):
-    return _quantities(js.mesh_strain_unchecked(V_ref, V_def, F))
+    return _quantities(js.mesh_strain(V_ref, V_def, F))
 
 
 def _mesh_states(dtype):

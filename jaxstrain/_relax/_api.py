@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -12,6 +13,7 @@ from jaxtyping import ArrayLike, Float
 from .._surfaces._domain import parameter_grid
 from .._surfaces._surface import AbstractSurface
 from .._util.compile import fast_jit
+from .._util.mode import in_trace
 from .._util.precision import with_origin
 from ._core import (
     SUCCESS,
@@ -224,8 +226,11 @@ def relax(
     surface = deformed
     originals = (reference, deformed)  # a far-away MeshSurface's origin is added to its points
     given_reference = reference  # a MeshSurface gives exact cell shares for the warning
+    traced = in_trace()
+    if traced and progress:
+        raise ValueError("progress=True needs concrete inputs (not under jax.jit/jax.vmap)")
     if smooth_meshes:
-        reference, deformed = _smooth_if_mesh(reference), _smooth_if_mesh(deformed)
+        reference, deformed = _smooth_if_mesh(reference, traced), _smooth_if_mesh(deformed, traced)
     ns, nt = check_grid(grid, periodic)
     sizes = level_sizes(ns, nt, periodic, check_levels(levels))
     if boundary not in BOUNDARIES:
@@ -238,6 +243,10 @@ def relax(
     feats = check_features(features, periodic)
 
     dtype = jnp.result_type(float)
+    if traced:
+        return _relax_traced(reference, deformed, sizes, periodic, boundary, pins_arr, feats, solver, throw, dict(
+            max_iterations=max_iterations, rtol=rtol, atol=atol, memory=memory, tikhonov=tikhonov),
+            (alignment, surface))
     phi, st_prev, measured = None, None, None
     energies, variations, level_idx, iterations, codes = [], [], [], [], []
     bar = None
@@ -297,11 +306,57 @@ def relax(
     )
 
 
-def _smooth_if_mesh(surface):
+def _smooth_if_mesh(surface, traced: bool = False):
     """A `MeshSurface`'s smooth `GridSurface` (see `relax(smooth_meshes=...)`); others unchanged."""
     from .._mesh._surface import MeshSurface
 
-    return surface.to_grid_surface() if isinstance(surface, MeshSurface) else surface
+    if not isinstance(surface, MeshSurface):
+        return surface
+    if traced:  # its default grid shape depends on the mesh's values
+        raise ValueError(
+            "relax under jax.jit/jax.vmap with a MeshSurface: pass mesh.to_grid_surface(shape) "
+            "(or smooth_meshes=False)"
+        )
+    return surface.to_grid_surface()
+
+
+def _relax_traced(reference, deformed, sizes, periodic, boundary, pins, feats, solver, throw, options, aligned):
+    """`relax` under a trace (`jax.jit`, `jax.vmap`): every level inside the caller's program.
+
+    Iterations, result code and `converged` are arrays; the history holds every level's full
+    `max_iterations` entries (NaN after the level stopped); no warning about an uneven grid
+    (it needs values); `throw` becomes an `equinox.error_if`. `aligned`: `(alignment, the
+    deformed surface phi maps onto)` for the result.
+    """
+    dtype = jnp.result_type(float)
+    phi = st_prev = None
+    code = jnp.asarray(SUCCESS)
+    energies, variations, levels, iterations = [], [], [], []
+    for lev, (ls, lt) in enumerate(sizes):
+        st = parameter_grid(ls, lt, periodic, dtype=dtype)
+        cons = make_constraints(ls, lt, periodic, boundary, pins, feats, dtype)
+        phi0 = st if phi is None else jnp.where(_pinned_points(cons), st, prolongate(phi, st_prev, st, periodic))
+        config = level_config(ls, lt, periodic, boundary, **options)
+        if solver == "gradient":
+            from ._gradient import _relax_gradient_jit
+
+            phi, stats = _relax_gradient_jit(reference, deformed, phi0, cons, config)
+        else:
+            phi, stats = _relax_level(reference, deformed, phi0, cons, config)
+        code = combine_codes(code, stats["result"])
+        iterations.append(stats["iterations"])
+        energies.append(stats["energy"])
+        variations.append(stats["variation"])
+        levels.append(jnp.full(stats["energy"].shape, lev))
+        st_prev = st
+    measured = _before_after(reference, deformed, phi, periodic)
+    converged = jnp.any(jnp.stack([code == c for c in ACCEPTED]))
+    result = assemble(
+        deformed, st, phi, periodic, measured, energies, variations, levels, iterations, converged, code, *aligned
+    )
+    if throw:
+        result = eqx.error_if(result, ~converged, "relax did not converge (pass throw=False to get the result anyway)")
+    return result
 
 
 def _pinned_points(cons: Constraints):

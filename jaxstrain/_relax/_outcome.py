@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import jax.numpy as jnp
-import numpy as np
 
 from ._types import RelaxHistory, RelaxResult
 
@@ -14,9 +13,9 @@ def assemble(deformed, st, phi, periodic, measured, energies, variations, level_
     before, after, P, Q = measured
     phi_out = deformed.wrap(phi)
     history = RelaxHistory(
-        energy=jnp.asarray(np.concatenate(energies)),
-        variation=jnp.asarray(np.concatenate(variations)),
-        level=jnp.asarray(np.concatenate(level_idx)),
+        energy=jnp.concatenate([jnp.asarray(x) for x in energies]),
+        variation=jnp.concatenate([jnp.asarray(x) for x in variations]),
+        level=jnp.concatenate([jnp.asarray(x) for x in level_idx]),
     )
     return RelaxResult(
         st=st,

@@ -39,7 +39,8 @@ class RelaxResult(eqx.Module):
       least-squares deformation gradient, the measure the relaxation uses) for the
       initial correspondence (`phi = st`) and the refined one.
     - `history`: a `RelaxHistory` (energy and variation per iteration).
-    - `iterations`: iterations per level, coarse to fine.
+    - `iterations`: iterations per level, coarse to fine (Python ints; under
+      `jax.jit`/`jax.vmap` arrays, as are `converged` and `result`).
     - `converged`: every level converged (result 0) or stagnated (result 4).
     - `result`: the first failing level's code (1 maximum iterations, 2 stalled on
       fold-over, 3 non-finite, 5 diverged: the variation grew to 3x its start without
@@ -62,16 +63,18 @@ class RelaxResult(eqx.Module):
     strain_before: StrainField
     strain_after: StrainField
     history: RelaxHistory
-    iterations: tuple[int, ...] = eqx.field(static=True)
-    converged: bool = eqx.field(static=True)
-    result: int = eqx.field(static=True)
+    iterations: tuple[int, ...]
+    converged: bool
+    result: int
     periodic_s: bool = eqx.field(static=True)
     alignment: object = eqx.field(static=True, default=None)
     deformed: object = None
 
     @property
     def message(self) -> str:
-        return RESULT_MESSAGES[self.result]
+        if isinstance(self.result, jax.core.Tracer):
+            return "result code known only when the traced computation runs"
+        return RESULT_MESSAGES[int(self.result)]
 
     def map(self, st: Float[ArrayLike, "... 2"]) -> Float[Array, "... 2"]:
         """Carry reference parameters through the refined correspondence.

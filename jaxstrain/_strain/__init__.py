@@ -8,4 +8,3 @@ from ._field import strain_from_F as strain_from_F
 from ._io import write_strain as write_strain
 from ._mesh_strain import mesh_principal_strains as mesh_principal_strains
 from ._mesh_strain import mesh_strain as mesh_strain
-from ._mesh_strain import mesh_strain_unchecked as mesh_strain_unchecked

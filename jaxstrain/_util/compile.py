@@ -15,7 +15,7 @@ import functools
 
 import jax
 
-from .mode import one_shot, set_one_shot  # noqa: F401 - set_one_shot re-exported
+from .mode import in_trace, one_shot, set_one_shot  # noqa: F401 - set_one_shot re-exported
 from .programs import stored_jit
 
 FAST_COMPILE = {"xla_cpu_use_fusion_emitters": False}
@@ -69,7 +69,7 @@ def glue_jit(fn):
 
     @functools.wraps(fn)
     def wrapper(*args):
-        if not one_shot() or any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(args)):
+        if not one_shot() or in_trace() or any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(args)):
             return plain(*args)
         if "jit" not in quick:
             quick["jit"] = jax.jit(fn, compiler_options=glue_compile_options() or None)

@@ -16,3 +16,14 @@ def set_one_shot(on: bool = True) -> None:
 def one_shot() -> bool:
     """Whether `set_one_shot` is on."""
     return _one_shot
+
+
+def in_trace() -> bool:
+    """Whether this runs inside a JAX trace (`jit`, `vmap`, `grad`), even when no argument is a
+    tracer (a traced value can hide in a closure, e.g. a `ParametricSurface`'s function)."""
+    try:
+        from jax._src import core
+
+        return not core.trace_state_clean()
+    except (ImportError, AttributeError):  # a JAX without it: look at the arguments instead
+        return False

@@ -44,7 +44,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .mode import one_shot
+from .mode import in_trace, one_shot
 
 FORMAT = b"jaxstrain-program-1\n"
 _DIR: Path | None = None  # set by cache.enable_compilation_cache (the library's own cache)
@@ -291,7 +291,7 @@ def stored_jit(
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         leaves_all = jax.tree.leaves((args, kwargs))
-        if any(isinstance(x, jax.core.Tracer) for x in leaves_all):
+        if in_trace() or any(isinstance(x, jax.core.Tracer) for x in leaves_all):
             return inline(*args, **kwargs)
         if (
             _DIR is None

@@ -120,7 +120,7 @@ def test_lv_endocardium_float32():
 
 def _energy(V_ref, F):
     def energy(V_def):
-        return jnp.sum(js.mesh_strain_unchecked(V_ref, V_def, F).energy)
+        return jnp.sum(js.mesh_strain(V_ref, V_def, F).energy)
 
     return energy
 
@@ -138,7 +138,7 @@ def test_gradient_zero_at_identity_and_fd_away():
         Vd = jnp.asarray(_deform(V, 1))
         check_grads(_energy(Vj, Fj), (Vd,), order=1, modes=["rev"], atol=1e-6, rtol=1e-5)
         # gradients of the directions are finite at the identity too
-        gd = jax.grad(lambda X: jnp.sum(js.mesh_strain_unchecked(Vj, X, Fj).dir1_def))(Vj)
+        gd = jax.grad(lambda X: jnp.sum(js.mesh_strain(Vj, X, Fj).dir1_def))(Vj)
         assert np.all(np.isfinite(gd))
 
 

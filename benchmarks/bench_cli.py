@@ -1,0 +1,97 @@
+"""Wall time of the command line on two real 3072-face LV frames, as a user runs it.
+
+Each row is `python -m jaxstrain ...` in a fresh process, timed from outside
+(interpreter start to exit), with jaxstrain's caches (compiled XLA programs and
+stored lowered programs) in a temporary `XDG_CACHE_HOME`: "empty cache" starts
+from an empty folder every run, "warm cache" reuses one that a first, untimed
+run filled. The floor row is `python -c "import jax.numpy"` on the same machine:
+every command pays it.
+
+The pair is frames 000 -> 004 of the bundled left-ventricle endocardium
+(`relax` converges on it with the default 24 x 20 grid; 000 -> 008 on the raw
+two-valve mesh may not yet).
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from benchmarks._timing import row
+
+NAME = "cli"
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT / "jaxstrain" / "data" / "heart-bivme"
+PAIR = ("patient1_LV_ENDOCARDIAL_000.obj", "patient1_LV_ENDOCARDIAL_004.obj")
+TARGET_S = {("relax", "warm"): 3.0, ("relax", "empty"): 8.0, ("strain", "warm"): 2.0}  # issue 18
+
+
+def _env(cache: str) -> dict:
+    env = {k: v for k, v in os.environ.items() if k not in ("JAX_COMPILATION_CACHE_DIR", "JAXSTRAIN_COMPILATION_CACHE")}
+    env["XDG_CACHE_HOME"] = cache
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    env["MPLBACKEND"] = "Agg"
+    return env
+
+
+def _command(cmd: str, out_dir: str) -> list[str]:
+    a, b = (str(DATA / name) for name in PAIR)
+    if cmd == "relax":
+        return [sys.executable, "-m", "jaxstrain", "relax", a, b, "-o", f"{out_dir}/r.npz", "--no-figure", "--overwrite"]
+    if cmd == "strain":
+        return [sys.executable, "-m", "jaxstrain", "strain", a, b, "-o", f"{out_dir}/s.vtk", "--overwrite"]
+    return [sys.executable, "-c", "import jax.numpy"]
+
+
+def _once(args: list[str], env: dict) -> tuple[float, float]:
+    """(wall, user + system CPU of the child) seconds of one run."""
+    before = os.times()
+    t0 = time.perf_counter()
+    out = subprocess.run(args, env=env, capture_output=True, text=True, cwd=ROOT, timeout=600)
+    wall = time.perf_counter() - t0
+    after = os.times()
+    if out.returncode != 0:
+        raise RuntimeError(f"{' '.join(args[2:4])} failed ({out.returncode}):\n{out.stderr[-2000:]}")
+    cpu = (after.children_user - before.children_user) + (after.children_system - before.children_system)
+    return wall, cpu
+
+
+def _timed(cmd: str, cache_mode: str, repeats: int) -> tuple[list[float], list[float]]:
+    walls, cpus = [], []
+    with tempfile.TemporaryDirectory(prefix="jaxstrain-bench-cli-") as tmp:
+        warm_cache = os.path.join(tmp, "warm")
+        if cache_mode == "warm":
+            _once(_command(cmd, tmp), _env(warm_cache))  # fills the cache, untimed
+        for k in range(repeats):
+            cache = warm_cache if cache_mode == "warm" else os.path.join(tmp, f"empty{k}")
+            wall, cpu = _once(_command(cmd, tmp), _env(cache))
+            walls.append(wall)
+            cpus.append(cpu)
+    return walls, cpus
+
+
+def run(mode: str = "full", repeats: int = 7) -> list[dict]:
+    """Rows: the import floor, `strain` (warm), `relax` (warm and empty cache)."""
+    n = 1 if mode == "tiny" else (2 if mode == "quick" else 3)
+    cases = [("import", "warm"), ("strain", "warm"), ("relax", "warm")]
+    if mode != "tiny":
+        cases += [("strain", "empty"), ("relax", "empty")]
+    rows = []
+    for cmd, cache_mode in cases:
+        walls, cpus = _timed(cmd, cache_mode, n)
+        timing = {"median_s": statistics.median(walls), "min_s": min(walls), "times_s": walls, "warmup_s": 0.0}
+        label = ("python -c 'import jax.numpy' (the floor of every command)" if cmd == "import" else
+                 f"jaxstrain {cmd} LV 000 -> 004, 3072 faces{', --no-figure' if cmd == 'relax' else ''} "
+                 f"({cache_mode} cache)")
+        rows.append(row(NAME, label, 3072, timing, unit="faces/s", baseline=cmd == "import",
+                        target=TARGET_S.get((cmd, cache_mode)), target_kind="max_s", plot=False,
+                        cpu_s=statistics.median(cpus)))
+    floor = rows[0]["median_s"]
+    for r in rows[1:]:
+        r["speedup"] = {"import floor (time ratio)": floor / r["median_s"]}
+    return rows
