@@ -182,17 +182,24 @@ def _grids():
 KW = {"grid": (8, 5), "max_iterations": 8, "throw": False}
 
 
+def _close_phi(a, b, tol=1e-4):
+    """Deformed parameters on the tube: s compared modulo 1 (0 and 1 - eps are one point)."""
+    d = np.asarray(a, float) - np.asarray(b, float)
+    d[..., 0] = (d[..., 0] + 0.5) % 1.0 - 0.5
+    np.testing.assert_allclose(d, 0.0, atol=tol)
+
+
 def test_relax_jit_and_vmap():
     r, d = _grids()
     eager = js.relax(r, d, **KW)
     jitted = jax.jit(lambda p: js.relax(r, js.GridSurface(p, True), **KW))(d.points)
-    _close(jitted.phi, eager.phi, 1e-4)
+    _close_phi(jitted.phi, eager.phi)
     assert int(jitted.iterations[0]) == eager.iterations[0] and int(jitted.result) == eager.result
     assert bool(jitted.converged) == eager.converged and jitted.message == eager.message
     batch = jnp.stack([d.points, r.points])
     out = jax.vmap(lambda p: js.relax(r, js.GridSurface(p, True), **KW).phi)(batch)
-    _close(out[0], eager.phi, 1e-4)
-    _close(out[1], js.relax(r, r, **KW).phi, 1e-4)
+    _close_phi(out[0], eager.phi)
+    _close_phi(out[1], js.relax(r, r, **KW).phi)
 
 
 def test_similarity_jit_vmap_and_grad_through_relaxed_energy():
