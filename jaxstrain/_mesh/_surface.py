@@ -75,6 +75,12 @@ class MeshSurface(AbstractSurface):
     A `PrecisionWarning` says when the float type still cannot represent the
     mesh (edges shorter than about 1e-4 of the coordinates' size in float32, or
     sizes whose fourth power overflows): enable `jax_enable_x64`.
+
+    **Transformations:** the constructor (checks, parameterisation, location grid)
+    needs concrete arrays. The methods (`__call__`, `jacobian`, `point_and_jacobian`,
+    `normal`, `frame`, `locate`, `with_vertices`, `to_grid_surface(shape)`) work under
+    `jax.jit`, `jax.grad` (with respect to `V`) and `jax.vmap`; when traced they check
+    shapes only (`with_vertices` checks the new vertices eagerly when concrete).
     """
 
     V: Float[Array, "nv 3"]

@@ -208,6 +208,16 @@ def relax(
       `features`). Bad ones raise a `ValueError` naming the landmark.
 
     **Returns:** a `RelaxResult`.
+
+    **Under `jax.jit` and `jax.vmap`** (e.g. over a batch of `GridSurface`s) every level
+    runs inside the caller's program: the arguments above are checked at trace time
+    (`pins` and `features` must be concrete), `iterations`, `converged` and `result`
+    are arrays, the history holds each level's full `max_iterations` entries (NaN after
+    the level stopped), there is no warning about an uneven grid, `throw=True` becomes
+    an `equinox.error_if`, `progress=True` is refused and a `MeshSurface` must be passed
+    as `mesh.to_grid_surface(shape)` (its default shape depends on its values). Reverse
+    mode (`jax.grad`) cannot go through the iteration's while loop: differentiate the
+    relaxed energy with `relaxed_energy` (implicit function theorem).
     """
     for name, surf in (("reference", reference), ("deformed", deformed)):
         if not isinstance(surf, AbstractSurface):

@@ -79,6 +79,10 @@ def similarity(
       `tikhonov`, `throw`, `progress`, ...).
 
     **Returns:** a scalar array (dimensionless, >= 0).
+
+    Works under `jax.jit` and `jax.vmap` as `relax` does (what is checked when
+    traced: see `relax`). For gradients use `relaxed_energy`: reverse mode cannot
+    go through the relaxation's while loop.
     """
     kwargs = {"align": align, **relax_kwargs}
     d = _one_way(a, b, grid, dict(kwargs, landmarks=landmarks))

@@ -268,8 +268,10 @@ def strain(
     `periodic_s`, unknown `method`, non-positive/non-finite/mis-shaped `radius`,
     bad `samples`, `st` of the wrong shape, non-finite or outside the domain, or
     a degenerate `reference` at a point of `st` (no tangent plane, `f_s x f_t = 0`:
-    a pole, a collapsed edge; inside `jit`/`grad` the same check is an
-    `equinox.error_if`). A collapsing *deformed* surface is allowed (`J -> 0`).
+    a pole, a collapsed edge). Under `jax.jit`/`jax.grad`/`jax.vmap` the
+    arguments and shapes are checked at trace time, and `st` (finite, in the
+    domain), `radius` and the regularity of the reference by `equinox.error_if`
+    (an error at run time). A collapsing *deformed* surface is allowed (`J -> 0`).
     Jitted and differentiable (with respect to `st`, `radius` and array fields
     of the surfaces, e.g. `TransformedSurface`).
     """
@@ -303,14 +305,11 @@ def _field_parts(F, B, Bt):
 def _paper_field(p, q, pt, qt, B, Bt) -> StrainField:
     """The paper evaluator's field from sample points (`strain` and `strain_from_points`).
 
-    Concrete points (JAX or NumPy arrays): `F` from the compiled loop (`_paper_kernel`, all
-    cores), which reads the arrays where they are (a JAX CPU array's NumPy view is free: no
-    copy), and the rest of the field from `strain_from_F` in one jitted program; the field's
-    `F`, `frame_ref` and `frame_def` are the kernel's output and the given frames (device arrays:
-    the same objects; NumPy: one copy). Under a trace (any point array traced), without numba
-    or with `JAXSTRAIN_PAPER_KERNEL=jax`: the JAX formulation, differentiable; a large concrete
-    batch then runs as parts from threads (`split_over_threads`: its chunked program uses
-    about one core).
+    Concrete points (JAX or NumPy arrays, read in place: a JAX CPU array's NumPy view is
+    free): `F` from the compiled loop (`_paper_kernel`), the rest of the field from
+    `strain_from_F` in one program; `F` and the frames are passed through, not copied. Under
+    a trace, without numba or with `JAXSTRAIN_PAPER_KERNEL=jax`: the JAX formulation (a large
+    concrete batch as parts from threads, `split_over_threads`).
     """
     arrays = (p, q, pt, qt, B, Bt)
     if _kernel_available() and not any(isinstance(x, jax.core.Tracer) for x in arrays):
@@ -343,7 +342,9 @@ def sample_circle(
 
     **Raises:** `ValueError` as `strain` for bad arguments, and for a degenerate
     `reference` at a point of `st` (no tangent plane: the circle cannot be laid
-    out there; `equinox.error_if` when traced).
+    out there). Works under `jax.jit`, `jax.grad` and `jax.vmap`; when traced the
+    arguments and shapes are checked at trace time and the values (`st` finite and
+    in the domain, `radius` positive, a regular reference) by `equinox.error_if`.
     """
     _check_pair(reference, deformed)
     samples = _check_samples(samples)
@@ -373,18 +374,18 @@ def strain_from_points(
     `F` to the edges projected onto the frames; `"paper"` runs Eq. 6–9.
     `F` maps reference to deformed; `E1 >= E2`.
 
-    **Returns:** a `StrainField` of batch shape `p.shape[:-1]`. Traceable and
-    differentiable (no input checks beyond shapes); `"paper"` on concrete inputs
-    runs the compiled loop, as in `strain`.
+    **Returns:** a `StrainField` of batch shape `p.shape[:-1]`. Works eagerly and
+    under `jax.jit`, `jax.grad` and `jax.vmap`; **checked** (eagerly and when
+    traced): the method and the shapes only. `"paper"` on concrete inputs (JAX or
+    NumPy arrays, read in place: no copy to the device and back) runs the compiled
+    loop, as in `strain`; the field's `F`, `frame_ref`, `frame_def` are the loop's
+    output and the given frames.
     """
     if method not in ("neighbors", "paper"):
         raise ValueError(f"method must be 'neighbors' or 'paper', got {method!r}")
-    # shapes only: a NumPy array is not copied to the device here (the compiled paper loop reads
-    # it where it is; the `neighbors` program transfers it)
-    p, q, p_def, q_def, frame_ref, frame_def = (
-        x if hasattr(x, "shape") and hasattr(x, "dtype") else np.asarray(x)
-        for x in (p, q, p_def, q_def, frame_ref, frame_def)
-    )
+    # not copied to the device here: the paper loop reads NumPy in place, `neighbors` transfers
+    arrays = (p, q, p_def, q_def, frame_ref, frame_def)
+    p, q, p_def, q_def, frame_ref, frame_def = (x if hasattr(x, "dtype") else np.asarray(x) for x in arrays)
     if p.shape[-1:] != (3,) or q.shape[:-2] != p.shape[:-1] or q.shape[-1:] != (3,):
         raise ValueError(f"p must be (..., 3) and q (..., K, 3) with the same batch, got {p.shape}, {q.shape}")
     if p_def.shape != p.shape or q_def.shape != q.shape:
