@@ -53,3 +53,19 @@ def test_unwritable_directory_disables_quietly(tmp_path, monkeypatch):
 def test_off_values(monkeypatch, value):
     monkeypatch.setenv(_cache.ENV, value)
     assert _cache._enable_default() is None
+
+
+def test_the_library_cache_keeps_every_program_and_a_programs_folder_beside_it(tmp_path):
+    """A tiny program (far below JAX's 1 s threshold) is stored; a cache the user names keeps its
+    lowered programs in the sibling `<dir>-programs`."""
+    code = (
+        "import jax, jaxstrain; from jaxstrain._util import programs;"
+        "jax.jit(lambda x: x * 5 - 2)(3.0).block_until_ready();"
+        "print('MIN', jax.config.jax_persistent_cache_min_compile_time_secs, 'PROG', programs.directory())"
+    )
+    full = {k: v for k, v in os.environ.items() if k not in ("JAX_COMPILATION_CACHE_DIR", _cache.ENV)}
+    full.update(JAX_PLATFORMS="cpu", **{_cache.ENV: str(tmp_path / "mine")})
+    out = subprocess.run([sys.executable, "-c", code], env=full, capture_output=True, text=True,
+                         timeout=120, check=True).stdout
+    assert "MIN 0.0" in out and f"PROG {tmp_path / 'mine-programs'}" in out
+    assert any((tmp_path / "mine").iterdir())
