@@ -1,8 +1,10 @@
 """The paper's test shapes as `ParametricSurface`s, each with its dimensions as arguments.
 
 Parameter conventions: `st` in `[0,1]^2`. Tubes (cylinders, spheres by
-longitude) are periodic in `s` (around) with `t` along the axis. Units are
-whatever the dimensions are given in.
+longitude) are periodic in `s` (around) with `t` along the axis. `sphere`,
+`ellipsoid` and `star_sphere` also exist on the sphere domain (`domain="sphere"`:
+parameter points are unit 3-vectors `p`, regular everywhere, no poles). Units
+are whatever the dimensions are given in.
 """
 
 from __future__ import annotations
@@ -94,13 +96,28 @@ def _sphere_point(st, axes):
     )
 
 
-def sphere(radius: Scalar = 1.0) -> ParametricSurface:
-    """Sphere by longitude `s` (periodic) and colatitude `pi t`. The poles `t = 0, 1` are singular."""
+def _check_closed_domain(domain):
+    if domain not in ("strip", "sphere"):
+        raise ValueError(f"domain must be 'strip' (by longitude and colatitude) or 'sphere', got {domain!r}")
+
+
+def sphere(radius: Scalar = 1.0, domain: str = "strip") -> ParametricSurface:
+    """Sphere of `radius`.
+
+    `domain="strip"` (default): by longitude `2 pi s` (periodic) and colatitude `pi t`; the
+    poles `t = 0, 1` are singular. `domain="sphere"`: `p -> radius * p` on the unit sphere.
+    """
+    _check_closed_domain(domain)
+    if domain == "sphere":
+        return ParametricSurface(lambda p: radius * p, domain="sphere")
     return ParametricSurface(lambda st: _sphere_point(st, (radius, radius, radius)), periodic_s=True)
 
 
-def ellipsoid(a: Scalar = 1.0, b: Scalar = 1.0, c: Scalar = 1.0) -> ParametricSurface:
-    """Ellipsoid `diag(a, b, c)` applied to the unit `sphere()`, same parameterisation."""
+def ellipsoid(a: Scalar = 1.0, b: Scalar = 1.0, c: Scalar = 1.0, domain: str = "strip") -> ParametricSurface:
+    """Ellipsoid `diag(a, b, c)` applied to the unit `sphere(domain=domain)`, same parameterisation."""
+    _check_closed_domain(domain)
+    if domain == "sphere":
+        return ParametricSurface(lambda p: jnp.stack([a * p[0], b * p[1], c * p[2]]), domain="sphere")
     return ParametricSurface(lambda st: _sphere_point(st, (a, b, c)), periodic_s=True)
 
 
@@ -126,12 +143,25 @@ def ellipsoid_patch(a: Scalar = 1.0, b: Scalar = 1.0, c: Scalar = 1.0, extent: S
     return ParametricSurface(lambda st: _patch_point(st, extent, (a, b, c)))
 
 
-def star_sphere(radius: Scalar = 1.0, amplitude: Scalar = 0.2, lobes: int = 6) -> ParametricSurface:
+def star_sphere(
+    radius: Scalar = 1.0, amplitude: Scalar = 0.2, lobes: int = 6, domain: str = "strip"
+) -> ParametricSurface:
     """Paper Fig. 1: sphere with radius `R (1 + amplitude cos(lobes * lon) sin^2(colat))`.
 
     Alternating radial expansion (ridges) and compression (creases) around the
-    equator, smooth at the poles. Same parameterisation as `sphere()`.
+    equator, smooth at the poles. Same parameterisation as `sphere(domain=domain)`;
+    on the sphere domain the radial factor is written without angles,
+    `cos(lobes lon) sin^2(colat) = T_lobes(x / rho) rho^2` (`rho^2 = x^2 + y^2`,
+    `T_k` the Chebyshev polynomial), so it is traceable at the poles.
     """
+    _check_closed_domain(domain)
+    k = int(lobes)
+    if domain == "sphere":
+
+        def fn_sphere(p):
+            return radius * _star_factor(p, amplitude, k) * p
+
+        return ParametricSurface(fn_sphere, domain="sphere")
 
     def fn(st):
         unit = _sphere_point(st, (1.0, 1.0, 1.0))
@@ -141,6 +171,20 @@ def star_sphere(radius: Scalar = 1.0, amplitude: Scalar = 0.2, lobes: int = 6) -
         return r * unit
 
     return ParametricSurface(fn, periodic_s=True)
+
+
+def _star_factor(p, amplitude: float, lobes: int):
+    """`1 + amplitude cos(lobes lon) sin^2(colat)` at a unit vector `p` (3,), without angles."""
+    rho2 = p[0] * p[0] + p[1] * p[1]
+    pos = rho2 > 1e-30
+    rho = jnp.sqrt(jnp.where(pos, rho2, 1.0))
+    c = jnp.where(pos, p[0] / rho, 1.0)
+    t_prev, t = jnp.ones_like(c), c  # Chebyshev T_0, T_1
+    if lobes == 0:
+        t = t_prev
+    for _ in range(max(lobes - 1, 0)):
+        t_prev, t = t, 2.0 * c * t - t_prev
+    return 1.0 + amplitude * jnp.where(pos, t, 0.0) * rho2
 
 
 def skew(amount_s: Scalar = 0.08, amount_t: Scalar = 0.05, periodic_s: bool = True):

@@ -301,3 +301,13 @@ def sphere_distortion(V, F, X, grid_n: int | None = 8) -> dict:
         out["grid_max_share"] = float(srt[0] * ncell)
         out["grid_half_area_cells"] = float((np.searchsorted(np.cumsum(srt), 0.5) + 1) / ncell)
     return out
+
+
+def has_boundary(F) -> bool:
+    """`True` when some edge of the triangles `F` belongs to one face only (an open mesh)."""
+    F = np.asarray(F, dtype=np.int64)
+    nv = int(F.max()) + 1
+    src, dst = F.ravel(), F[:, [1, 2, 0]].ravel()
+    und = np.minimum(src, dst) * nv + np.maximum(src, dst)
+    _, cnt = np.unique(und, return_counts=True)
+    return bool(np.any(cnt == 1))

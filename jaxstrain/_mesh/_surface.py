@@ -1,4 +1,4 @@
-"""Triangle (or quad) meshes as surfaces on the parameter domain: `MeshSurface`."""
+"""Triangle (or quad) meshes as surfaces on the parameter domain (square, strip or sphere): `MeshSurface`."""
 
 from __future__ import annotations
 
@@ -18,7 +18,11 @@ from ._repair_report import RepairReport
 
 
 class MeshSurface(AbstractSurface):
-    """A triangle mesh as a surface `f: [0,1]^2 -> R^3` through per-vertex UV coordinates.
+    """A triangle mesh as a surface `f: D -> R^3` through per-vertex parameter coordinates.
+
+    `D` (`self.domain`) is the unit square for a disk, the periodic strip for an open tube and
+    the unit sphere for a closed genus-0 mesh (parameter points are then unit 3-vectors and
+    `uv` is #V by 3; the Jacobian is taken in the canonical tangent frame of the sphere).
 
     Evaluating at `st` locates the UV triangle holding `st` (bucket grid, built
     once, usable under `jit`/`vmap`) and interpolates `V` barycentrically; the
@@ -35,14 +39,18 @@ class MeshSurface(AbstractSurface):
     - `F`: #F by 3 triangles, or #F by 4 quads (split into two triangles each,
       along the shorter diagonal; `self.F` holds the triangles).
     - `uv`: #V by 2 parameter coordinates in `[0,1]^2` (`s` any real, taken
-      mod 1, when `periodic_s`). `None` computes them (`parameterize`): one
-      boundary loop -> harmonic map onto the unit square; two loops (a tube) ->
-      periodic strip, `t` from loop 0 to loop 1, `s` around.
+      mod 1, when `periodic_s`), or #V by 3 unit vectors (a bijective map onto the
+      sphere, no flipped triangle). `None` computes them: one boundary loop ->
+      harmonic map onto the unit square; two loops (a tube) -> periodic strip, `t`
+      from loop 0 to loop 1, `s` around (`parameterize`); no boundary (closed,
+      connected, manifold, genus 0) -> the unit sphere, a conformal map balanced
+      to near-equal area (`sphere_parameterization`).
     - `periodic_s`: `True` for a tube. With `uv=None`, `None` (default) picks it
       from the topology; with user `uv` it defaults to `False`.
     - `resolution`: buckets per side of the location grid (default ~sqrt(#faces)).
     - `corners`, `t0_vertex`, `weights`: passed on to `parameterize` when `uv=None`
-      (vertex indices of the input).
+      (vertex indices of the input; `weights` also to the spherical map; `corners` and
+      `t0_vertex` are for open meshes).
     - `balance`: with `uv=None`, `True` (default) re-maps the harmonic map so that
       equal areas of the surface get near-equal areas of the domain (fold-free, the
       boundary kept on the domain's boundary; see `parameterize`), which a relaxation
@@ -86,10 +94,11 @@ class MeshSurface(AbstractSurface):
     V: Float[Array, "nv 3"]
     F: Int[Array, "nf 3"]
     uv: Float[Array, "nv 2"]
-    grid: TriangleGrid
+    grid: TriangleGrid  # a SphereLocator on the sphere
     periodic_s: bool = eqx.field(static=True)
     origin: tuple[float, float, float] | None = eqx.field(static=True)
     repair: RepairReport = eqx.field(static=True)
+    on_sphere: bool = eqx.field(static=True)
 
     def __init__(
         self,
@@ -110,30 +119,45 @@ class MeshSurface(AbstractSurface):
         V_np, F_np = check_mesh(V_np, F_np, "V", "F")
         dtype = jnp.result_type(float)
         V_np, origin = _centred(V_np, F_np, dtype)
-        if uv is None:
-            from ._param import parameterize
+        sphere = _sphere_input(uv, F_np, periodic_s, corners, t0_vertex)
+        if sphere:
+            from ._sphere_surface import check_sphere_map, sphere_locator
 
-            uv_np, periodic = parameterize(
-                V_np,
-                F_np,
-                periodic_s=periodic_s,
-                corners=report.corners,  # the input's corners (or the default), renumbered
-                t0_vertex=None if t0_vertex is None else _renumber(report, t0_vertex, "t0_vertex"),
-                weights=weights,
-                balance=balance,
-            )
+            if uv is None:
+                from ._sphere_param import sphere_parameterization
+
+                X = sphere_parameterization(V_np, F_np, weights=weights)
+            else:
+                X = check_sphere_map(uv, F_np, V_np.shape[0])
+            self.grid = sphere_locator(X, F_np, resolution)
+            self.uv = jnp.asarray(X, dtype=dtype)
+            periodic = False
         else:
-            periodic = bool(periodic_s) if periodic_s is not None else False
-            uv_np = check_uv(uv, V_np.shape[0], periodic)
-        tri_uv, tri_face = unwrap_triangles(uv_np, F_np, periodic)
-        check_uv_triangles(tri_uv, tri_face, "uv" if uv is not None else "computed uv")
+            if uv is None:
+                from ._param import parameterize
+
+                uv_np, periodic = parameterize(
+                    V_np,
+                    F_np,
+                    periodic_s=periodic_s,
+                    corners=report.corners,  # the input's corners (or the default), renumbered
+                    t0_vertex=None if t0_vertex is None else _renumber(report, t0_vertex, "t0_vertex"),
+                    weights=weights,
+                    balance=balance,
+                )
+            else:
+                periodic = bool(periodic_s) if periodic_s is not None else False
+                uv_np = check_uv(uv, V_np.shape[0], periodic)
+            tri_uv, tri_face = unwrap_triangles(uv_np, F_np, periodic)
+            check_uv_triangles(tri_uv, tri_face, "uv" if uv is not None else "computed uv")
+            self.uv = jnp.asarray(uv_np, dtype=dtype)
+            self.grid = build_grid(tri_uv, tri_face, resolution)
         self.V = jnp.asarray(V_np, dtype=dtype)
         self.origin = origin
         self.F = jnp.asarray(F_np, dtype=jnp.int32)
-        self.uv = jnp.asarray(uv_np, dtype=dtype)
-        self.grid = build_grid(tri_uv, tri_face, resolution)
         self.periodic_s = periodic
         self.repair = report
+        self.on_sphere = sphere
 
     # -- single point (the AbstractSurface interface; vmapped by callers) -----
     def _point(self, st):
@@ -157,9 +181,9 @@ class MeshSurface(AbstractSurface):
 
     # -- public -------------------------------------------------------------
     def locate(
-        self, st: Float[ArrayLike, "... 2"]
+        self, st: Float[Array, "... d"]
     ) -> tuple[Int[Array, "..."], Float[Array, "... 3"], Bool[Array, "..."]]:
-        """Where parameter points fall on the mesh.
+        """Where parameter points fall on the mesh (`st` (..., 3) unit vectors on the sphere).
 
         **Returns:** `(face, bary, inside)`: face index into `self.F` (...,),
         barycentric coordinates (..., 3) with respect to `self.F[face]` (they sum
@@ -194,6 +218,11 @@ class MeshSurface(AbstractSurface):
         """
         from .._surfaces._gridsurface import GridSurface
 
+        if self.on_sphere:
+            raise ValueError(
+                "to_grid_surface is for meshes on the square or the strip; this mesh is closed "
+                "(its domain is the sphere)"
+            )
         if shape is None:
             if isinstance(self.uv, jax.core.Tracer) or isinstance(self.V, jax.core.Tracer):
                 raise ValueError(
@@ -336,8 +365,29 @@ def _check_st(st):
     return st
 
 
+def _sphere_input(uv, F, periodic_s, corners, t0_vertex) -> bool:
+    """Whether `MeshSurface` maps the mesh to the sphere: `uv` of unit 3-vectors, or no `uv` and
+    no boundary edge (a closed mesh; `sphere_parameterization` checks the rest)."""
+    if uv is not None:
+        return np.ndim(uv) == 2 and np.shape(uv)[1] == 3
+    from ._closed import has_boundary
+
+    if has_boundary(F):
+        return False
+    if periodic_s or corners is not None or t0_vertex is not None:
+        raise ValueError(
+            "F is closed (no boundary), so it maps to the sphere; periodic_s, corners and "
+            "t0_vertex are for open meshes (a disk or a tube)"
+        )
+    return True
+
+
 def _evaluate(mesh, st, want_point: bool, want_jacobian: bool):
     """Batch evaluation on the flattened points: locate once, then interpolate."""
+    if mesh.on_sphere:
+        from ._sphere_surface import evaluate_sphere
+
+        return evaluate_sphere(mesh, st, want_point, want_jacobian)
     batch = st.shape[:-1]
     x = st.reshape(-1, 2).astype(mesh.grid.data.dtype)
     if mesh.periodic_s:

@@ -10,9 +10,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._util.linalg import lstsq_map2, perp2, polar2, safe_sqrt, sym_eig2
 from .._strain._field import strain_from_F
 from .._surfaces._surface import frame_from_jacobian
+from .._util.linalg import lstsq_map2, perp2, polar2, safe_sqrt, sym_eig2
 from ._grid import (
     OFFSETS,
     _slice,

@@ -101,9 +101,9 @@ def _sample(reference, deformed, st, radius, samples):
     cos, sin = _circle(samples, Jf.dtype)
     dt = r[..., None] * sin / _nonzero(x11)[..., None]
     ds = (r[..., None] * cos - x01[..., None] * dt) / _nonzero(x00)[..., None]
-    st_k = st[..., None, :] + jnp.stack([ds, dt], axis=-1)
-    q = reference(reference.wrap(st_k))
-    qt = deformed(deformed.wrap(st_k))
+    st_k = reference.chart_points(st, jnp.stack([ds, dt], axis=-1))
+    q = reference(st_k)
+    qt = deformed(st_k)
     return p, q, pt, qt, _stack_frame(e1, e2), _stack_frame(f1, f2)
 
 
@@ -178,7 +178,13 @@ def _check_pair(reference, deformed):
         raise ValueError(
             f"deformed must be a ParametricSurface or MeshSurface, got {type(deformed).__name__}"
         )
-    if reference.periodic_s != deformed.periodic_s:
+    if reference.domain != deformed.domain:
+        if "sphere" in (reference.domain, deformed.domain):
+            raise ValueError(
+                "reference and deformed must share the parameter domain: it is "
+                f"{reference.domain!r} for reference and {deformed.domain!r} for deformed (a closed "
+                "surface lives on the sphere, an open one on the square or the strip)"
+            )
         raise ValueError(
             "reference and deformed must share the parameter domain: periodic_s is "
             f"{reference.periodic_s} for reference and {deformed.periodic_s} for deformed"
@@ -238,8 +244,9 @@ def strain(
     **Arguments:**
 
     - `reference`, `deformed`: surfaces (`ParametricSurface` or `MeshSurface`)
-      on the same parameter domain (both periodic in `s`, or neither).
-    - `st`: parameter points (..., 2) in `[0,1]^2`; any leading batch shape.
+      on the same parameter domain (both periodic in `s`, or neither, or both on the sphere).
+    - `st`: parameter points (..., 2) in `[0,1]^2`; on the sphere unit 3-vectors (..., 3);
+      any leading batch shape.
     - `method`:
         - `"analytic"`: exact, from the Jacobians (first fundamental forms);
         - `"neighbors"`: least-squares `F` from `samples` points on a tangent
@@ -260,8 +267,8 @@ def strain(
       not when traced); `None`: the identity on D. Align once and pass `None` in loops.
 
     **Returns:** a `StrainField` of batch shape `st.shape[:-1]`: `F` (..., 2, 2)
-    in the tangent frames `frame_ref`/`frame_def` (`e1` along `df/ds`,
-    `e2 = n x e1`), Green–Lagrange `green`, `E1 >= E2`, `stretches`, unit
+    in the tangent frames `frame_ref`/`frame_def` (`e1` along `df/ds`, on the sphere along the
+    canonical tangent frame's first axis; `e2 = n x e1`), Green–Lagrange `green`, `E1 >= E2`, `stretches`, unit
     principal directions, `energy = E1^2 + E2^2`, `J = det F`.
 
     **Raises:** `ValueError` naming the argument for a non-surface, mismatched
@@ -282,7 +289,7 @@ def strain(
     if radius is not None:
         radius = _check_radius(radius)
     samples = _check_samples(samples)
-    st = check_st(st, "st", periodic_s=reference.periodic_s)
+    st = check_st(st, "st", periodic_s=reference.periodic_s, domain=reference.domain)
     if radius is not None:
         _check_broadcast(radius, st)
     if method != "paper":
@@ -348,7 +355,7 @@ def sample_circle(
     """
     _check_pair(reference, deformed)
     samples = _check_samples(samples)
-    st = check_st(st, "st", periodic_s=reference.periodic_s)
+    st = check_st(st, "st", periodic_s=reference.periodic_s, domain=reference.domain)
     if radius is not None:
         radius = _check_radius(radius)
         _check_broadcast(radius, st)

@@ -1,4 +1,5 @@
-"""Surfaces f: [0,1]^2 -> R^3 given by a JAX-traceable function."""
+"""Surfaces f: D -> R^3 on a parameter domain D (the unit square, the periodic strip or the unit
+sphere) given by a JAX-traceable function."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
 from .._util.linalg import normalize
+from ._sphere import DOMAINS, check_sphere_points, offsets_on_sphere, sphere_jacobian
 
 
 def batched(fn, x, core_ndim: int = 1):
@@ -48,12 +50,28 @@ def _wrap_s(st):
 class AbstractSurface(eqx.Module):
     """What the strain evaluators and the relaxation need from a surface.
 
-    A surface maps parameters `st` in `[0,1]^2` (leading batch dims allowed) to
-    points in R^3. Subclasses implement `_point(st)` and `_jacobian(st)` for one
-    point `st` of shape (2,); `periodic_s` says whether `s` wraps (a tube).
+    A surface maps parameters `st` in its domain (leading batch dims allowed) to points in R^3.
+    Subclasses implement `_point(st)` and `_jacobian(st)` for one point; `periodic_s` says
+    whether `s` wraps (a tube). `domain` is `"square"` (`st` in `[0,1]^2`), `"strip"` (periodic
+    in `s`) or `"sphere"` (a closed genus-0 surface: parameter points are unit 3-vectors, shape
+    (3,), and the Jacobian (3, 2) is taken in the canonical tangent frame of the sphere, see
+    `jaxstrain._surfaces._sphere`). Subclasses on the sphere declare an `on_sphere` field.
     """
 
     periodic_s: eqx.AbstractVar[bool]
+    on_sphere = False  # a field (static, True) in surfaces on the sphere domain
+
+    @property
+    def domain(self) -> str:
+        """`"square"`, `"strip"` (periodic in `s`) or `"sphere"` (unit 3-vectors)."""
+        if self.on_sphere:
+            return "sphere"
+        return "strip" if self.periodic_s else "square"
+
+    @property
+    def param_dim(self) -> int:
+        """Length of one parameter point: 2 on the square and the strip, 3 on the sphere."""
+        return 3 if self.on_sphere else 2
 
     def _point(self, st):
         raise NotImplementedError
@@ -61,30 +79,44 @@ class AbstractSurface(eqx.Module):
     def _jacobian(self, st):
         raise NotImplementedError
 
-    def wrap(self, st: Float[ArrayLike, "... 2"]) -> Float[Array, "... 2"]:
-        """Take `s` modulo 1 on a periodic surface; otherwise return `st` unchanged."""
+    def wrap(self, st: Float[ArrayLike, "... d"]) -> Float[Array, "... d"]:
+        """Take `s` modulo 1 on a periodic surface, normalise on the sphere; otherwise return `st`."""
         st = jnp.asarray(st)
+        if self.on_sphere:
+            return normalize(st)
         if not self.periodic_s:
             return st
         return _wrap_s(st)
 
-    def __call__(self, st: Float[ArrayLike, "... 2"]) -> Float[Array, "... 3"]:
+    def chart_points(self, st: Float[ArrayLike, "... d"], delta: Float[ArrayLike, "... K 2"]) -> Float[Array, "... K d"]:
+        """Parameter points displaced from `st` by `delta` in the coordinates of the Jacobian.
+
+        On the square and the strip `wrap(st + delta)`; on the sphere `normalize(st + T delta)`
+        with `T` the canonical tangent frame at `st` (to first order, `f(chart_points(st, delta)) =
+        f(st) + J(st) delta` in both cases).
+        """
+        st = jnp.asarray(st)
+        if self.on_sphere:
+            return offsets_on_sphere(st, delta)
+        return self.wrap(st[..., None, :] + delta)
+
+    def __call__(self, st: Float[ArrayLike, "... d"]) -> Float[Array, "... 3"]:
         """Points `f(st)`, shape `st.shape[:-1] + (3,)`."""
         return batched(self._point, st)
 
-    def jacobian(self, st: Float[ArrayLike, "... 2"]) -> Float[Array, "... 3 2"]:
-        """Jacobians `[df/ds, df/dt]`, shape (..., 3, 2)."""
+    def jacobian(self, st: Float[ArrayLike, "... d"]) -> Float[Array, "... 3 2"]:
+        """Jacobians `[df/ds, df/dt]` (on the sphere: along the canonical tangent frame), (..., 3, 2)."""
         return batched(self._jacobian, st)
 
     def point_and_jacobian(self, st):
         """`(f(st), Jf(st))` in one pass."""
         return batched(lambda x: (self._point(x), self._jacobian(x)), st)
 
-    def normal(self, st: Float[ArrayLike, "... 2"]) -> Float[Array, "... 3"]:
+    def normal(self, st: Float[ArrayLike, "... d"]) -> Float[Array, "... 3"]:
         """Unit normals `normalize(f_s x f_t)`, shape (..., 3)."""
         return normal_from_jacobian(self.jacobian(st))
 
-    def frame(self, st: Float[ArrayLike, "... 2"]) -> Float[Array, "... 3 2"]:
+    def frame(self, st: Float[ArrayLike, "... d"]) -> Float[Array, "... 3 2"]:
         """Orthonormal tangent frames, columns `e1` (along df/ds) and `e2 = n x e1`, (..., 3, 2)."""
         return frame_from_jacobian(self.jacobian(st))
 
@@ -94,30 +126,39 @@ class ParametricSurface(AbstractSurface):
 
     **Arguments:**
 
-    - `fn`: maps `st`, shape (2,), in `[0,1]^2` to a point, shape (3,). Must be
-      traceable by JAX (no NumPy on traced values, no Python control flow on
-      them). The library vmaps it; the Jacobian comes from `jax.jacfwd`.
+    - `fn`: maps one parameter point to a point, shape (3,): on the square and the strip `st`,
+      shape (2,), in `[0,1]^2`; on the sphere a unit 3-vector, shape (3,). Must be traceable by
+      JAX (no NumPy on traced values, no Python control flow on them). The library vmaps it; the
+      Jacobian comes from `jax.jacfwd` (on the sphere along the canonical tangent frame).
     - `periodic_s`: `True` for a tube, where `fn(s + 1, t) == fn(s, t)`.
+    - `domain`: `"square"`, `"strip"` (the same as `periodic_s=True`) or `"sphere"`; default
+      from `periodic_s`.
 
     **Example:** a unit cylinder of length 2,
-    `ParametricSurface(lambda st: jnp.array([jnp.cos(2*jnp.pi*st[0]), jnp.sin(2*jnp.pi*st[0]), 2*st[1]]), periodic_s=True)`.
+    `ParametricSurface(lambda st: jnp.array([jnp.cos(2*jnp.pi*st[0]), jnp.sin(2*jnp.pi*st[0]), 2*st[1]]), periodic_s=True)`;
+    an ellipsoid on the sphere, `ParametricSurface(lambda p: p * jnp.array([1.0, 2.0, 3.0]), domain="sphere")`.
     """
 
     fn: Callable = eqx.field(static=True)
     periodic_s: bool = eqx.field(static=True)
+    on_sphere: bool = eqx.field(static=True)
 
-    def __init__(self, fn: Callable, periodic_s: bool = False):
+    def __init__(self, fn: Callable, periodic_s: bool = False, domain: str | None = None):
+        periodic_s, on_sphere = _domain_flags(periodic_s, domain)
         self.fn = fn
-        self.periodic_s = bool(periodic_s)
+        self.periodic_s = periodic_s
+        self.on_sphere = on_sphere
 
     def __check_init__(self):
         if not callable(self.fn):
             raise ValueError(f"fn must be callable, got {type(self.fn).__name__}")
+        d = self.param_dim
+        what = "a unit 3-vector p with shape (3,)" if self.on_sphere else "st with shape (2,)"
         try:
-            out = jax.eval_shape(self.fn, jax.ShapeDtypeStruct((2,), jnp.result_type(float)))
+            out = jax.eval_shape(self.fn, jax.ShapeDtypeStruct((d,), jnp.result_type(float)))
         except Exception as err:  # noqa: BLE001 - report any tracing failure
             raise ValueError(
-                "fn must be a JAX-traceable function of st with shape (2,); tracing it failed: "
+                f"fn must be a JAX-traceable function of {what}; tracing it failed: "
                 f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"
             ) from err
         if not hasattr(out, "shape") or tuple(out.shape) != (3,):
@@ -128,27 +169,46 @@ class ParametricSurface(AbstractSurface):
         return jnp.asarray(self.fn(st))
 
     def _jacobian(self, st):
+        if self.on_sphere:
+            return sphere_jacobian(self.fn, jnp.asarray(st))
         return jax.jacfwd(self.fn)(st)
+
+
+def _domain_flags(periodic_s, domain) -> tuple[bool, bool]:
+    """`(periodic_s, on_sphere)` from the `periodic_s` and `domain` arguments (checked)."""
+    if domain is None:
+        return bool(periodic_s), False
+    if domain not in DOMAINS:
+        raise ValueError(f"domain must be one of {DOMAINS}, got {domain!r}")
+    if periodic_s and domain != "strip":
+        raise ValueError(f"periodic_s=True is the 'strip' domain, not {domain!r}")
+    return domain == "strip", domain == "sphere"
 
 
 def reparameterize(surface: ParametricSurface, phi: Callable) -> ParametricSurface:
     """The same surface with a new parameterisation: `st -> surface.fn(phi(st))`.
 
-    `phi` maps [0,1]^2 to itself (JAX-traceable); use it to build a deliberately
-    wrong initial correspondence (for example a skewed grid, paper Fig. 8).
+    `phi` maps the domain to itself (JAX-traceable; on the sphere unit vectors to unit vectors);
+    use it to build a deliberately wrong initial correspondence (for example a skewed grid,
+    paper Fig. 8).
     """
     fn = surface.fn
-    return ParametricSurface(lambda st: fn(phi(st)), periodic_s=surface.periodic_s)
+    return ParametricSurface(lambda st: fn(phi(st)), domain=surface.domain)
 
 
-def check_st(st, name: str = "st", *, periodic_s: bool = False) -> np.ndarray | jax.Array:
+def check_st(
+    st, name: str = "st", *, periodic_s: bool = False, domain: str | None = None
+) -> np.ndarray | jax.Array:
     """Validate parameter points at the API boundary.
 
-    Raises `ValueError` naming `name` when the last axis is not 2, values are
-    not finite, or (outside a periodic `s`) they lie outside `[0,1]^2`. Traced
-    `st` (inside `jit`/`grad`/`vmap`): the shape is checked, and the values are
-    returned through `equinox.error_if` (an error at run time); use the result.
+    Raises `ValueError` naming `name` when the last axis is not 2 (3 on the sphere), values are
+    not finite, or (outside a periodic `s`) they lie outside `[0,1]^2`; on the sphere
+    (`domain="sphere"`) when they are not unit 3-vectors. Traced `st` (inside
+    `jit`/`grad`/`vmap`): the shape is checked, and the values are returned through
+    `equinox.error_if` (an error at run time; not on the sphere); use the result.
     """
+    if domain == "sphere":
+        return check_sphere_points(st, name)
     if isinstance(st, jax.core.Tracer):
         if st.ndim < 1 or st.shape[-1] != 2:
             raise ValueError(f"{name} must have shape (..., 2), got {st.shape}")
@@ -210,11 +270,11 @@ def check_regular(surface: AbstractSurface, st, value, name: str = "reference"):
         return eqx.error_if(value, jnp.any(bad), msg)
     bad = np.asarray(bad)
     if bad.any():
-        flat = np.asarray(st).reshape(-1, 2)
+        flat = np.asarray(st).reshape(-1, surface.param_dim)
         first = flat[int(np.flatnonzero(bad.ravel())[0])]
         raise ValueError(
             f"{msg}: {int(bad.sum())} of {bad.size} points, first at st = "
-            f"({first[0]:.6g}, {first[1]:.6g}); strain needs a regular reference "
+            f"({', '.join(f'{x:.6g}' for x in first)}); strain needs a regular reference "
             "(a pole or a collapsed edge has no strain there)"
         )
     return value
@@ -233,6 +293,7 @@ class TransformedSurface(AbstractSurface):
     matrix: Float[Array, "3 3"]
     offset: Float[Array, "3"]
     periodic_s: bool = eqx.field(static=True)
+    on_sphere: bool = eqx.field(static=True)
 
     def __init__(self, base: AbstractSurface, matrix=None, offset=None):
         if not isinstance(base, AbstractSurface):
@@ -242,6 +303,7 @@ class TransformedSurface(AbstractSurface):
         self.matrix = jnp.eye(3, dtype=dtype) if matrix is None else jnp.asarray(matrix, dtype)
         self.offset = jnp.zeros(3, dtype) if offset is None else jnp.asarray(offset, dtype)
         self.periodic_s = base.periodic_s
+        self.on_sphere = base.on_sphere
         if self.matrix.shape != (3, 3):
             raise ValueError(f"matrix must have shape (3, 3), got {self.matrix.shape}")
         if self.offset.shape != (3,):
