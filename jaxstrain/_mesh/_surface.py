@@ -208,7 +208,9 @@ class MeshSurface(AbstractSurface):
         `#V / 2` samples, at least 8 x 4, in proportion to the mesh's UV extent
         in 3D.
 
-        **Returns:** `GridSurface(points, periodic_s)`.
+        **Returns:** `GridSurface(points, periodic_s)`. On the sphere (a closed mesh): a
+        `SphereGridSurface`, one bicubic patch per cube face, `shape` an integer `m` (samples
+        per patch side inside its face; default about `#V / 2` samples in all).
 
         One compiled program samples the mesh (and one computes the default
         shape). Under `jax.jit`/`jax.vmap`/`jax.grad` pass `shape` (the default
@@ -218,11 +220,11 @@ class MeshSurface(AbstractSurface):
         """
         from .._surfaces._gridsurface import GridSurface
 
-        if self.on_sphere:
-            raise ValueError(
-                "to_grid_surface is for meshes on the square or the strip; this mesh is closed "
-                "(its domain is the sphere)"
-            )
+        if self.on_sphere:  # one bicubic patch per cube face, about #V / 2 samples in all
+            from .._surfaces._sphere_gridsurface import GHOST, SphereGridSurface
+
+            m = int(shape) if shape is not None else max(int(round(np.sqrt(len(self.uv) / 12.0))), 8)
+            return SphereGridSurface.from_surface(self, m + 2 * GHOST)
         if shape is None:
             if isinstance(self.uv, jax.core.Tracer) or isinstance(self.V, jax.core.Tracer):
                 raise ValueError(

@@ -66,7 +66,8 @@ def transfer_correspondence(
     - `reference`, `deformed`: `MeshSurface`s on the same parameter domain
       (any connectivity and vertex counts).
     - `phi`: the correspondence map on the parameter domain, reference ->
-      deformed: a callable taking (N, 2) parameter points to (N, 2), e.g.
+      deformed: a callable taking (N, 2) parameter points to (N, 2) (on the sphere
+      unit vectors (N, 3) to (N, 3)), e.g.
       `RelaxResult.map` from `relax` (a `RelaxResult` itself is accepted), or
       `None` for the identity (the initial correspondence).
     - `numbering`: `"input"` (default): one row per vertex of the reference as it was
@@ -95,10 +96,11 @@ def transfer_correspondence(
             "reference and deformed must be MeshSurfaces, got "
             f"{type(reference).__name__} and {type(deformed).__name__}"
         )
-    if reference.periodic_s != deformed.periodic_s:
+    if reference.domain != deformed.domain:
         raise ValueError(
-            "reference and deformed must share the parameter domain: periodic_s is "
-            f"{reference.periodic_s} and {deformed.periodic_s}"
+            "reference and deformed must share the parameter domain: it is "
+            f"{reference.domain!r} and {deformed.domain!r} (periodic_s {reference.periodic_s} and "
+            f"{deformed.periodic_s})"
         )
     if numbering not in ("input", "mesh"):
         raise ValueError(f"numbering must be 'input' or 'mesh', got {numbering!r}")

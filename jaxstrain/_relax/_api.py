@@ -207,6 +207,13 @@ def relax(
       and attract each other during the relaxation (feature rows of weight 10, added to
       `features`). Bad ones raise a `ValueError` naming the landmark.
 
+    **Closed surfaces:** when both surfaces are on the sphere domain (closed genus-0 meshes,
+    `ParametricSurface(..., domain="sphere")`), the relaxation runs on a cubed sphere
+    (`grid` an integer `n`, 6 n^2 points, or the default: `n` from the meshes' vertex counts),
+    after aligning the deformed surface's parameterisation over the rotations of the sphere and a
+    reflection; `pins` and `features` are then unit 3-vectors and the result a
+    `SphereRelaxResult` (`st`, `phi` (N, 3); `map` takes unit vectors).
+
     **Returns:** a `RelaxResult`.
 
     **Under `jax.jit` and `jax.vmap`** (e.g. over a batch of `GridSurface`s) every level
@@ -224,6 +231,16 @@ def relax(
             raise ValueError(
                 f"{name} must be an AbstractSurface (ParametricSurface or MeshSurface), got {type(surf).__name__}"
             )
+    if "sphere" in (reference.domain, deformed.domain):  # closed surfaces: the cubed-sphere path
+        from ._sphere_api import relax_sphere
+
+        if align not in ("auto", None):
+            raise ValueError(f"align must be 'auto' or None, got {align!r}")
+        return relax_sphere(
+            reference, deformed, grid, 1 if levels is None else levels, boundary, pins, features,
+            solver, tol, max_iterations, progress, throw, memory=memory, tikhonov=tikhonov,
+            smooth_meshes=smooth_meshes, align=None if align == "auto" else False, landmarks=landmarks,
+        )
     if reference.periodic_s != deformed.periodic_s:
         raise ValueError(
             "reference and deformed must share the parameter domain: periodic_s is "

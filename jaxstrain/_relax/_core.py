@@ -98,8 +98,12 @@ def init_state(phi0, config: RelaxConfig) -> State:
     )
 
 
-def _safe_step(phi, d, periodic_s, min_area, max_halvings):
-    """`phi + alpha d` with alpha halved until the grid is fold-free and in D. Returns (phi_new, n_halvings, ok)."""
+def _safe_step(phi, d, periodic_s, min_area, max_halvings, fold_free=None):
+    """`phi + alpha d` with alpha halved until the grid is fold-free and in D. Returns (phi_new, n_halvings, ok).
+
+    `fold_free(phi, min_area) -> bool` replaces the square grid's test (`grid_ok`) on other grids."""
+    if fold_free is None:
+        fold_free = lambda p, m: grid_ok(p, periodic_s, m)  # noqa: E731
 
     def cond(c):
         alpha, n, ok = c
@@ -108,10 +112,10 @@ def _safe_step(phi, d, periodic_s, min_area, max_halvings):
     def body(c):
         alpha, n, _ = c
         alpha = 0.5 * alpha
-        return alpha, n + 1, grid_ok(phi + alpha * d, periodic_s, min_area)
+        return alpha, n + 1, fold_free(phi + alpha * d, min_area)
 
     one = jnp.asarray(1.0, phi.dtype)
-    alpha, n, ok = lax.while_loop(cond, body, (one, jnp.asarray(0), grid_ok(phi + d, periodic_s, min_area)))
+    alpha, n, ok = lax.while_loop(cond, body, (one, jnp.asarray(0), fold_free(phi + d, min_area)))
     alpha = jnp.where(ok, alpha, 0.0)
     return phi + alpha * d, n, ok
 
@@ -135,9 +139,10 @@ def measure(state: State, geo: Geometry, deformed, min_area, config: RelaxConfig
     return phi, min_area, loc, converged, jnp.isfinite(E)
 
 
-def advance(state: State, phi, f, loc, converged, finite, min_area, cg_steps, config: RelaxConfig):
+def advance(state: State, phi, f, loc, converged, finite, min_area, cg_steps, config: RelaxConfig, fold_free=None):
     """Take the fixed-point step `f` (the global step's displacement): Anderson-accelerated,
-    fold-checked with halving, and record history. Shared by every global-step solver.
+    fold-checked with halving, and record history. Shared by every global-step solver and by the
+    sphere's grid (`fold_free(phi, min_area) -> bool` replaces the square grid's `grid_ok`).
 
     Stops on: the energy settled (SUCCESS); no 0.1% gain of the best strain variation in
     STAGNATION_PATIENCE iterations, or the variation back above DIVERGENCE_FACTOR times its best
@@ -159,14 +164,20 @@ def advance(state: State, phi, f, loc, converged, finite, min_area, cg_steps, co
         )
         mem = jax.tree_util.tree_map(lambda a, b: jnp.where(grew, a, b), anderson.restart(mem), mem)
         cand = anderson.step(mem, phi, f)
-        cand_ok = grid_ok(cand, config.periodic_s, min_area)
-        plain, n_half, plain_ok = _safe_step(phi, d, config.periodic_s, min_area, config.max_halvings)
+        cand_ok = (
+            grid_ok(cand, config.periodic_s, min_area) if fold_free is None else fold_free(cand, min_area)
+        )
+        plain, n_half, plain_ok = _safe_step(
+            phi, d, config.periodic_s, min_area, config.max_halvings, fold_free
+        )
         new_phi = jnp.where(cand_ok, cand, plain)
         mem = jax.tree_util.tree_map(lambda a, b: jnp.where(cand_ok, a, b), mem, anderson.restart(mem))
         step_ok = cand_ok | plain_ok
         n_half = jnp.where(cand_ok, 0, n_half)
     else:
-        new_phi, n_half, step_ok = _safe_step(phi, d, config.periodic_s, min_area, config.max_halvings)
+        new_phi, n_half, step_ok = _safe_step(
+            phi, d, config.periodic_s, min_area, config.max_halvings, fold_free
+        )
 
     # Also converged: the fixed-point step at rounding level (RMS below 4 eps in parameter
     # units) while the energy has settled to 100 rtol. In float32 the energy can keep

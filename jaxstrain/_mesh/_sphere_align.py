@@ -1,0 +1,239 @@
+"""Alignment over the rotations of the sphere, and a reflection (issue 17, item 3).
+
+Two independently parameterised closed surfaces of one object agree on the sphere only up to a
+rotation, and a reflection when one map came out mirrored (the algorithm notes, Sec. 8). `relax`
+refines a correspondence but cannot find one that is far off, so the orthogonal map `R` is chosen
+first: every candidate `R` is scored by how well `reference(p)` and `deformed(R p)` agree on a
+set of sample points `p`, by the similarity-invariant Procrustes distance (the open-surface
+alignment's default criterion): both point sets centred, area-weighted, scaled to unit RMS, and
+`sqrt(1 - rho^2)` with `rho` the largest correlation over proper rotations of R^3 (0: equal up
+to a similarity; 1: unrelated). It is blind to rigid motions and a uniform scale of either
+surface, so the meshes may sit anywhere in space.
+
+Candidates: `N_CANDIDATES` rotations spread evenly over SO(3) (super-Fibonacci, Alexa 2022),
+each also composed with the reflection `diag(1, 1, -1)`; the best is refined by Nelder-Mead over
+a rotation vector with more samples, and so is the best candidate at least `FAR_ANGLE` away (or
+of the other reflection class), the runner-up. The alignment is ambiguous when their scores are
+within `AMBIGUOUS_GAP` (a shape with a symmetry, e.g. an ellipsoid's 180-degree turns), which
+warns; landmarks decide such cases.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import jax.numpy as jnp
+import numpy as np
+
+from .._surfaces._cubed_sphere import cubed_sphere
+from .._surfaces._rotated import RotatedSphereSurface
+from .._surfaces._surface import AbstractSurface
+
+N_CANDIDATES = 1200  # rotations in the scan (x 2 with the reflection): ~14 degrees apart
+FAR_ANGLE = np.radians(40.0)  # a runner-up of the same class is at least this far from the best
+# (runner_up - best) / runner_up below this: ambiguous (the open-surface alignment's threshold:
+# symmetric shapes tie to sampling noise, distinct alignments won by 0.04 or more there)
+AMBIGUOUS_GAP = 0.02
+LANDMARK_TOL = np.radians(30.0)  # a landmark farther than this on the sphere refuses a candidate
+SCAN_N, REFINE_N = 6, 14  # cubed-sphere sample grids: 216 points for the scan, 1176 to refine
+MIRROR = np.diag([1.0, 1.0, -1.0])
+
+
+@dataclass(frozen=True)
+class SphereAlignment:
+    """What `align_sphere` chose. The aligned deformed surface is `p -> deformed(rotation @ p)`.
+
+    - `rotation` (3, 3): orthogonal, `det = -1` when `reflected`.
+    - `score`, `runner_up`: Procrustes distances of the best and of the best genuinely different
+      candidate (lower is better); `runner_up_rotation` that candidate's matrix.
+    - `ambiguous`: `gap < AMBIGUOUS_GAP`; `n_landmarks`, `landmark_max` (radians on the sphere).
+    """
+
+    rotation: np.ndarray
+    reflected: bool
+    score: float
+    runner_up: float
+    runner_up_rotation: np.ndarray
+    ambiguous: bool
+    n_landmarks: int = 0
+    landmark_max: float = float("nan")
+
+    @property
+    def gap(self) -> float:
+        """`(runner_up - score) / runner_up`: 0 when they tie, 1 when the best is perfect."""
+        if not np.isfinite(self.runner_up) or self.runner_up <= 0:
+            return 1.0
+        return float((self.runner_up - self.score) / self.runner_up)
+
+    def describe(self) -> str:
+        angle = np.degrees(rotation_angle(self.rotation @ (MIRROR if self.reflected else np.eye(3))))
+        amb = " AMBIGUOUS" if self.ambiguous else ""
+        return (
+            f"sphere: rotation by {angle:.1f} deg" + (" with a reflection" if self.reflected else "")
+            + f"; procrustes {self.score:.4g} (runner-up {self.runner_up:.4g}){amb}"
+        )
+
+
+def rotation_angle(R) -> float:
+    """The angle (radians) of a rotation matrix."""
+    return float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
+
+
+def super_fibonacci_rotations(n: int) -> np.ndarray:
+    """`n` rotation matrices (n, 3, 3) spread evenly over SO(3) (Alexa 2022)."""
+    s = np.arange(n) + 0.5
+    phi, psi = np.sqrt(2.0), 1.533751168755204288118041
+    r, R = np.sqrt(s / n), np.sqrt(1.0 - s / n)
+    a, b = 2 * np.pi * s / phi, 2 * np.pi * s / psi
+    w, x, y, z = r * np.sin(a), r * np.cos(a), R * np.sin(b), R * np.cos(b)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        axis=-2,
+    )
+
+
+def procrustes_distance(A, B, w):
+    """Similarity-invariant Procrustes distances between A (C|1, n, 3) and B (C|1, n, 3), weights
+    `w` (n,) summing to 1 (see the module docstring). **Returns:** (C,)."""
+    A = A - np.einsum("n,cnd->cd", w, A)[:, None]
+    B = B - np.einsum("n,cnd->cd", w, B)[:, None]
+    na = np.sqrt(np.einsum("n,cnd->c", w, A * A))
+    nb = np.sqrt(np.einsum("n,cnd->c", w, B * B))
+    M = np.matmul(np.swapaxes(A * w[None, :, None], 1, 2), B)
+    sv = np.linalg.svd(M, compute_uv=False)
+    tr = sv[:, 0] + sv[:, 1] + np.sign(np.linalg.det(M)) * sv[:, 2]
+    rho = tr / np.maximum(na * nb, np.finfo(float).tiny)
+    return np.sqrt(np.clip(1.0 - rho * rho, 0.0, None))
+
+
+def _exp(omega):
+    th = float(np.linalg.norm(omega))
+    K = np.array([[0, -omega[2], omega[1]], [omega[2], 0, -omega[0]], [-omega[1], omega[0], 0]])
+    if th < 1e-12:
+        return np.eye(3) + K
+    return np.eye(3) + np.sin(th) / th * K + (1 - np.cos(th)) / th**2 * K @ K
+
+
+class _Scorer:
+    """Samples of the reference and the candidates' scores on the deformed surface."""
+
+    def __init__(self, reference, deformed, n):
+        g = cubed_sphere(n)
+        self.p = g.points
+        P, J = reference.point_and_jacobian(jnp.asarray(self.p, jnp.result_type(float)))
+        area = np.linalg.norm(np.cross(np.asarray(J[..., 0]), np.asarray(J[..., 1])), axis=-1) * g.cell_areas
+        self.w = area / area.sum()
+        self.A = np.asarray(P, np.float64)[None]
+        self.deformed = deformed
+
+    def score(self, Rs):
+        Rs = np.asarray(Rs, np.float64).reshape(-1, 3, 3)
+        q = np.einsum("cij,nj->cni", Rs, self.p)
+        B = np.asarray(self.deformed(jnp.asarray(q.reshape(-1, 3), jnp.result_type(float))), np.float64)
+        return procrustes_distance(self.A, B.reshape(len(Rs), -1, 3), self.w)
+
+
+def _refine(scorer: _Scorer, R0, allowed, step=0.12):
+    from scipy.optimize import minimize
+
+    def objective(omega):
+        R = R0 @ _exp(omega)
+        return float(scorer.score(R)[0]) if allowed(R) else 10.0
+
+    res = minimize(objective, np.zeros(3), method="Nelder-Mead",
+                   options=dict(initial_simplex=step * np.vstack([np.zeros(3), np.eye(3)]), xatol=1e-4, fatol=1e-7))
+    R = R0 @ _exp(res.x)
+    return R, float(res.fun)
+
+
+def _landmark_mismatch(Rs, lm):
+    """Largest angle (C,) between `R a_k` and `b_k` over the landmark pairs `(a, b)`."""
+    a, b = lm
+    Ra = np.einsum("cij,kj->cki", Rs, a)
+    return np.arccos(np.clip(np.einsum("cki,ki->ck", Ra, b), -1.0, 1.0)).max(axis=1)
+
+
+def _parse_landmarks(reference, deformed, landmarks):
+    if landmarks is None:
+        return None
+    if isinstance(landmarks, tuple) and len(landmarks) == 2:
+        a, b = (np.asarray(x, np.float64) for x in landmarks)
+    else:
+        idx = np.asarray(landmarks)
+        if idx.ndim != 2 or idx.shape[1] != 2 or not np.issubdtype(idx.dtype, np.integer):
+            raise ValueError(
+                "landmarks must be an integer array (k, 2) of (reference vertex, deformed vertex) "
+                "pairs or a pair (p_ref (k, 3), p_def (k, 3)) of parameter points on the sphere"
+            )
+        for name, surf, col in (("reference", reference, 0), ("deformed", deformed, 1)):
+            if not hasattr(surf, "uv") or idx[:, col].min() < 0 or idx[:, col].max() >= surf.uv.shape[0]:
+                raise ValueError(f"landmarks: {name} vertex indices out of range (or {name} is not a mesh)")
+        a, b = np.asarray(reference.uv, np.float64)[idx[:, 0]], np.asarray(deformed.uv, np.float64)[idx[:, 1]]
+    if a.ndim != 2 or a.shape[1] != 3 or a.shape != b.shape or not np.all(np.isfinite(a)) or not np.all(np.isfinite(b)):
+        raise ValueError(f"landmarks must be two (k, 3) arrays of parameter points, got {a.shape} and {b.shape}")
+    return a / np.linalg.norm(a, axis=1, keepdims=True), b / np.linalg.norm(b, axis=1, keepdims=True)
+
+
+def align_sphere(reference, deformed, landmarks=None, *, warn: bool = True):
+    """Choose the rotation (or reflection) `R` of the sphere for which `deformed(R p)` best matches
+    `reference(p)` (module docstring), so that the identity is a good start for `relax`.
+
+    **Arguments:** `reference`, `deformed` surfaces on the sphere; `landmarks` `None`, an integer
+    array (k, 2) of (reference vertex, deformed vertex) pairs (meshes), or `(p_ref, p_def)` (k, 3)
+    parameter points: only candidates bringing every `p_ref` within `LANDMARK_TOL` of its partner
+    are allowed; `warn`: warn when ambiguous.
+
+    **Returns:** `(deformed_aligned, alignment)`: `RotatedSphereSurface(deformed, R)` and a
+    `SphereAlignment`.
+
+    **Raises:** `ValueError` for surfaces off the sphere, bad landmarks, or landmarks no candidate fits.
+    """
+    for name, s in (("reference", reference), ("deformed", deformed)):
+        if not isinstance(s, AbstractSurface) or s.domain != "sphere":
+            raise ValueError(f"align_sphere: {name} must be a surface on the sphere domain")
+    lm = _parse_landmarks(reference, deformed, landmarks)
+    cands = super_fibonacci_rotations(N_CANDIDATES)
+    cands = np.concatenate([cands, cands @ MIRROR])
+    refl = np.arange(len(cands)) >= N_CANDIDATES
+    ok = np.ones(len(cands), bool) if lm is None else _landmark_mismatch(cands, lm) < LANDMARK_TOL
+    if not ok.any():
+        raise ValueError(
+            f"landmarks: no rotation or reflection brings every landmark within "
+            f"{np.degrees(LANDMARK_TOL):.0f} degrees of its partner on the sphere (check the pairs)"
+        )
+    scan = _Scorer(reference, deformed, SCAN_N)
+    s = np.where(ok, scan.score(cands), np.inf)
+    best = int(np.argmin(s))
+    ang = np.array([rotation_angle(cands[best].T @ c) if refl[i] == refl[best] else np.pi
+                    for i, c in enumerate(cands)])
+    far = ok & ((refl != refl[best]) | (ang > FAR_ANGLE))
+    fine = _Scorer(reference, deformed, REFINE_N)
+
+    def allowed(R):
+        return lm is None or _landmark_mismatch(R[None], lm)[0] < LANDMARK_TOL
+
+    R, score = _refine(fine, cands[best], allowed)
+    runner, R2 = np.inf, np.full((3, 3), np.nan)
+    if far.any():
+        second = int(np.argmin(np.where(far, s, np.inf)))
+        R2, runner = _refine(fine, cands[second], allowed)
+        if runner < score:  # the refined runner-up won: swap
+            R, score, R2, runner = R2, runner, R, score
+    reflected = bool(np.linalg.det(R) < 0)
+    gap = (runner - score) / runner if np.isfinite(runner) and runner > 0 else 1.0
+    n_lm = 0 if lm is None else len(lm[0])
+    lm_max = float("nan") if lm is None else float(_landmark_mismatch(R[None], lm)[0])
+    al = SphereAlignment(R, reflected, score, float(runner), R2, bool(gap < AMBIGUOUS_GAP), n_lm, lm_max)
+    if warn and al.ambiguous:
+        warnings.warn(
+            f"align_sphere: the alignment is ambiguous ({al.describe()}; gap {al.gap:.3g} < "
+            f"{AMBIGUOUS_GAP}): the shape may have a symmetry; pass landmarks to decide",
+            UserWarning,
+            stacklevel=2,
+        )
+    return RotatedSphereSurface(deformed, R), al

@@ -1,0 +1,295 @@
+"""`relax` on the sphere: two closed genus-0 surfaces, a cubed-sphere grid (issue 17, item 2).
+
+`relax(reference, deformed)` comes here when both surfaces are on the sphere domain. Steps:
+
+1. **align** (`align_sphere`, default on): the rotation or reflection `R` of the sphere for which
+   `deformed(R p)` best matches `reference(p)`; the relaxation runs on `p -> deformed(R p)`, so its
+   identity is the aligned start. Surfaces of one parameterisation (the same mesh with moved
+   vertices, or the same parametric domain) need none: `align=False`.
+2. **relax** on cubed spheres `n/2^(levels-1), ..., n` (`_sphere_core`): local step, filter,
+   global step (linear PCG), Anderson acceleration, fold check on the dual cells, the coarse map
+   prolongated through the grid's triangulation.
+3. **result**: a `SphereRelaxResult` (a `RelaxResult`): `st` the grid points (N, 3), `phi` their
+   corresponding points in the deformed surface's own parameters (`R` applied), `map(p)` for any
+   unit vectors.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from .._strain._field import StrainField
+from .._surfaces._rotated import RotatedSphereSurface
+from .._surfaces._sphere import check_sphere_points, rotated_points
+from .._surfaces._surface import AbstractSurface
+from ._results import ACCEPTED, RESULT_MESSAGES, SUCCESS, combine_codes
+from ._setup import check_iteration_options, check_levels, check_tol
+from ._sphere_core import (
+    before_after,
+    default_sphere_n,
+    grid_interpolator,
+    interpolate_on_grid,
+    level_sizes_sphere,
+    prolongate_sphere,
+    relax_and_measure,
+    run_sphere_level_jit,
+)
+from ._sphere_grid import sphere_grid, to_sphere
+from ._sphere_steps import SphereConfig
+from ._steps import Constraints
+from ._types import RelaxHistory
+
+SQUARE_DEFAULT_GRID = (32, 32)  # relax's default grid: on the sphere it means "pick n"
+
+
+class SphereRelaxResult(eqx.Module):
+    """Outcome of `relax` on the sphere: the fields of `RelaxResult` on a cubed-sphere grid.
+
+    - `st` (N, 3): the grid points (unit vectors, N = 6 n^2), reference parameters.
+    - `phi` (N, 3): the corresponding parameters on the deformed surface, in its own
+      parameterisation (the alignment `rotation` applied): `reference(st[i])` corresponds to
+      `deformed(phi[i])`.
+    - `ref_points`, `def_points` (N, 3); `strain_before` (the aligned identity), `strain_after`
+      (8-neighbour least-squares `F`, as on the square); `history`, `iterations`, `converged`,
+      `result`, `message` as in `RelaxResult`; `periodic_s` is False.
+    - `rotation` (3, 3): the alignment (`det = -1` for a reflection); `alignment` the
+      `SphereAlignment` that chose it (`None` when not aligned); `grid_n` the grid's `n`.
+    """
+
+    st: Float[Array, "n 3"]
+    phi: Float[Array, "n 3"]
+    ref_points: Float[Array, "n 3"]
+    def_points: Float[Array, "n 3"]
+    strain_before: StrainField
+    strain_after: StrainField
+    history: RelaxHistory
+    rotation: Float[Array, "3 3"]
+    interp: tuple
+    iterations: tuple[int, ...] = eqx.field(static=True)
+    converged: bool = eqx.field(static=True)
+    result: int = eqx.field(static=True)
+    periodic_s: bool = eqx.field(static=True)
+    grid_n: int = eqx.field(static=True)
+    alignment: object = eqx.field(static=True)
+
+    @property
+    def message(self) -> str:
+        return RESULT_MESSAGES[self.result]
+
+    @property
+    def domain(self) -> str:
+        return "sphere"
+
+    def map(self, st):
+        """Carry reference parameters (unit vectors (..., 3)) through the refined correspondence:
+        piecewise-linear interpolation of the aligned `phi` on the grid's triangulation,
+        normalised, then the alignment rotation: deformed-surface parameters (..., 3)."""
+        st = check_sphere_points(st, "st")
+        p = jnp.asarray(st, self.phi.dtype)
+        aligned = rotated_points(self.rotation.T, self.phi)  # phi in the aligned frame
+        q = interpolate_on_grid(aligned, self.interp, p)
+        q = q / jnp.linalg.norm(q, axis=-1, keepdims=True)
+        return rotated_points(self.rotation, q)
+
+
+def _check_grid_n(grid, reference, deformed) -> int:
+    if grid is None or grid == "auto" or (isinstance(grid, tuple) and grid == SQUARE_DEFAULT_GRID):
+        return default_sphere_n(reference, deformed)
+    if isinstance(grid, bool) or not isinstance(grid, (int, np.integer)) or grid < 4:
+        raise ValueError(
+            f"on the sphere, grid is the cubed sphere's cells per face side n (an integer >= 4; "
+            f"6 n^2 points) or 'auto', got {grid!r}"
+        )
+    return int(grid)
+
+
+def _snap(points, x):
+    """Indices of the grid points `x` (N, 3) nearest to unit vectors `points` (k, 3)."""
+    return np.argmax(np.asarray(points) @ np.asarray(x).T, axis=1)
+
+
+def _constraints(N, x, pins, feats, dtype):
+    mask = np.ones((N, 2))
+    if pins is not None and len(pins):
+        mask[_snap(pins, x)] = 0
+    if feats is not None and len(feats[0]):
+        fi, fst, fw = _snap(feats[0], x), feats[1], feats[2]
+    else:
+        fi, fst, fw = np.zeros((0,), np.int64), np.zeros((0, 3)), np.zeros((0,))
+    return Constraints(
+        mask=jnp.asarray(mask, dtype),
+        feat_index=jnp.asarray(fi, jnp.int32),
+        feat_st=jnp.asarray(fst, dtype),
+        feat_weight=jnp.asarray(fw, dtype),
+    )
+
+
+def _points(x, name):
+    arr = np.asarray(check_sphere_points(np.asarray(x, np.float64), name), np.float64)
+    arr = arr[None] if arr.ndim == 1 else arr
+    if arr.ndim != 2:
+        raise ValueError(f"{name} must have shape (k, 3), got {arr.shape}")
+    return arr / np.linalg.norm(arr, axis=1, keepdims=True)
+
+
+def _features(features, R):
+    if features is None:
+        return None
+    try:
+        a, b, weight = features
+    except (TypeError, ValueError):
+        raise ValueError("features must be a triple (p_ref (k,3), p_def (k,3), weight scalar or (k,))") from None
+    a, b = _points(a, "features[0] (p_ref)"), _points(b, "features[1] (p_def)")
+    if a.shape != b.shape:
+        raise ValueError(f"features: p_ref and p_def must have the same shape, got {a.shape} and {b.shape}")
+    w = np.broadcast_to(np.asarray(weight, np.float64), (a.shape[0],)).copy()
+    if not np.all(np.isfinite(w)) or np.any(w < 0):
+        raise ValueError(f"features[2] (weight) must be finite and >= 0, got {weight!r}")
+    return a, b @ np.asarray(R), w  # p_def in the aligned frame: R^T p_def
+
+
+def relax_sphere(
+    reference: AbstractSurface,
+    deformed: AbstractSurface,
+    grid=None,
+    levels: int = 1,
+    boundary: str = "slide",
+    pins=None,
+    features=None,
+    solver: str = "linear",
+    tol=(1e-6, 1e-12),
+    max_iterations: int = 500,
+    progress: bool = False,
+    throw: bool = True,
+    *,
+    memory: int = 5,
+    tikhonov: float = 1e-3,
+    smooth_meshes: bool = True,
+    align: bool | None = None,
+    landmarks=None,
+    keep_rotation: bool = False,
+) -> SphereRelaxResult:
+    """`relax` for two surfaces on the sphere (see `relax` and the module docstring).
+
+    Sphere-specific arguments: `grid` an integer `n` (6 n^2 points) or `'auto'` (relax's square
+    default `(32, 32)` also means auto: `n` from the meshes' vertex counts, 16 for parametric
+    surfaces); `pins` (k, 3) and `features` `(p_ref (k, 3), p_def (k, 3), weight)` are unit
+    vectors (`p_def` in the deformed surface's own parameters); `align` (default: on unless the
+    two surfaces share their parameterisation, e.g. `with_vertices` of one mesh, or either is not
+    a mesh), `landmarks` for the alignment; `keep_rotation` holds the mean rotation of the
+    parameters in every global step (off by default: measured on a star seen through a twist and
+    a 0.05 rad tilt, holding kept the tilt, max error 0.075, energy 7e-4; free recovered the map
+    to 8e-6). `boundary` must stay `"slide"` (a closed surface has no boundary), `solver`
+    `"linear"`; `smooth_meshes` relaxes meshes through `MeshSurface.to_grid_surface()`
+    (one bicubic patch per cube face), as on the square.
+    """
+    from .._mesh._sphere_align import align_sphere
+
+    for name, s in (("reference", reference), ("deformed", deformed)):
+        if not isinstance(s, AbstractSurface):
+            raise ValueError(f"{name} must be an AbstractSurface, got {type(s).__name__}")
+    if reference.domain != "sphere" or deformed.domain != "sphere":
+        raise ValueError(
+            "reference and deformed must share the parameter domain: it is "
+            f"{reference.domain!r} for reference and {deformed.domain!r} for deformed"
+        )
+    if boundary != "slide":
+        raise ValueError(f"a closed surface has no boundary: boundary must be 'slide' (the default), got {boundary!r}")
+    if solver != "linear":
+        raise ValueError(f"on the sphere only solver='linear' is implemented, got {solver!r}")
+    n = _check_grid_n(grid, reference, deformed)
+    sizes = level_sizes_sphere(n, check_levels(levels))
+    rtol, atol = check_tol(tol)
+    check_iteration_options(max_iterations, memory, tikhonov)
+    del progress
+    if align is None:
+        align = landmarks is not None or not _shared(reference, deformed)
+    alignment, R = None, np.eye(3)
+    if align:
+        _, alignment = align_sphere(reference, deformed, landmarks)
+        R = alignment.rotation
+    if smooth_meshes:
+        reference, deformed = _smooth_if_mesh(reference), _smooth_if_mesh(deformed)
+    work = deformed if not align else RotatedSphereSurface(deformed, R)
+    pins_arr = None if pins is None else _points(pins, "pins")
+    feats = _features(features, R)
+    dtype = jnp.result_type(float)
+    y = g_prev = interp_prev = measured = None
+    energies, variations, level_idx, iterations, codes = [], [], [], [], []
+    for lev, ln in enumerate(sizes):
+        g = sphere_grid(ln, dtype)
+        cons = _constraints(g.size, np.asarray(g.x), pins_arr, feats, dtype)
+        pinned = jnp.all(cons.mask == 0, axis=-1, keepdims=True)
+        y0 = jnp.zeros((g.size, 2), dtype) if y is None else prolongate_sphere(y, g_prev, interp_prev, g, pinned)
+        config = SphereConfig(
+            ln, max_iterations=int(max_iterations), rtol=rtol, atol=atol, memory=int(memory),
+            tikhonov=float(tikhonov), keep_rotation=bool(keep_rotation),
+        )
+        if lev == len(sizes) - 1:
+            y, stats, measured = relax_and_measure(reference, work, y0, cons, g, config)
+        else:
+            y, stats = run_sphere_level_jit(reference, work, y0, cons, g, config)
+            interp_prev = grid_interpolator(ln, dtype)
+        g_prev = g
+        k = int(stats["iterations"])
+        iterations.append(k)
+        codes.append(int(stats["result"]))
+        energies.append(np.asarray(stats["energy"])[:k])
+        variations.append(np.asarray(stats["variation"])[:k])
+        level_idx.append(np.full(k, lev))
+    code = int(functools.reduce(lambda a, b: combine_codes(a, b, np), codes, SUCCESS))
+    converged = code in ACCEPTED
+    if throw and not converged:
+        raise RuntimeError(
+            f"relax did not converge: {RESULT_MESSAGES[code]} (iterations per level {iterations}, "
+            f"max_iterations={max_iterations}, tol={tol}); pass throw=False to get the result anyway"
+        )
+    if measured is None:
+        measured = before_after(reference, work, y, g)
+    before, after, P, Q = measured
+    Rj = jnp.asarray(R, dtype)
+    history = RelaxHistory(
+        energy=jnp.asarray(np.concatenate(energies)),
+        variation=jnp.asarray(np.concatenate(variations)),
+        level=jnp.asarray(np.concatenate(level_idx)),
+    )
+    return SphereRelaxResult(
+        st=g.x,
+        phi=rotated_points(Rj, to_sphere(y, g)),
+        ref_points=P,
+        def_points=Q,
+        strain_before=before,
+        strain_after=after,
+        history=history,
+        iterations=tuple(iterations),
+        converged=converged,
+        result=code,
+        periodic_s=False,
+        rotation=Rj,
+        interp=grid_interpolator(n, dtype),
+        grid_n=n,
+        alignment=alignment,
+    )
+
+
+def _smooth_if_mesh(surface):
+    """A `MeshSurface`'s smooth `SphereGridSurface` (`to_grid_surface`); others unchanged."""
+    from .._mesh._surface import MeshSurface
+
+    return surface.to_grid_surface() if isinstance(surface, MeshSurface) else surface
+
+
+def _shared(reference, deformed) -> bool:
+    """Same mesh parameterisation (e.g. `with_vertices` of one mesh): nothing to align. Parametric
+    surfaces share the domain as the user wrote it: not aligned either."""
+    ru, du = getattr(reference, "uv", None), getattr(deformed, "uv", None)
+    if ru is None or du is None:
+        return True
+    if ru.shape != du.shape or reference.F.shape != deformed.F.shape:
+        return False
+    return bool(np.array_equal(np.asarray(reference.F), np.asarray(deformed.F)) and np.allclose(ru, du, atol=1e-7))

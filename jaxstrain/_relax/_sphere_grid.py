@@ -1,0 +1,161 @@
+"""The relaxation grid on the sphere: a cubed sphere with a neighbour table (the algorithm notes,
+Sec. 10).
+
+The unknowns are 2 numbers per grid point, the point's own gnomonic chart
+`phi_u(y_u) = normalize(x_u + B_u y_u)` (`x_u` the grid point, `B_u` its tangent frame), so the
+iteration state `y` (N, 2) is a plain vector space as `phi` (ns, nt, 2) is on the square: Anderson
+mixing, step halving, the fixed-point residual and the hierarchy work unchanged, and `y = 0` is
+the identity. Neighbour access is a gather through the table (`neighbours`); the transpose of the
+stencil is a gather through the reverse slots (`scatter_neighbours`), no scatter-add.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._surfaces._cubed_sphere import cubed_sphere
+from .._util.linalg import normalize
+
+MAX_CHART = float(np.tan(np.radians(60.0)))  # a step may not take |y_u| beyond tan(60 deg)
+
+
+class SphereGrid(eqx.Module):
+    """Arrays of one cubed-sphere level (pytree leaves, passed into the jitted programs).
+
+    `x` (N, 3) grid points, `B` (N, 3, 2) their tangent frames, `nbr` (N, 8) neighbour indices in
+    `OFFSETS` order (a missing corner diagonal holds the centre), `rev` (N, 8) the slot pointing
+    back (-1 if missing), `w` (N, 8) weights (0 for the missing diagonal), `tris` (M, 3) the
+    triangles of the dual cells (each dual quad split both ways, and the 8 dual triangles): all
+    of them positive means no dual cell is folded or non-convex. `n` cells per cube-face side.
+    """
+
+    x: jax.Array
+    B: jax.Array
+    nbr: jax.Array
+    rev: jax.Array
+    w: jax.Array
+    tris: jax.Array
+    n: int = eqx.field(static=True)
+
+    @property
+    def size(self) -> int:
+        return 6 * self.n * self.n
+
+
+def fold_triangles(quads: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    """The 4 corner triangles of every dual quad (both diagonal splits) and the dual triangles."""
+    q = quads
+    corner = [q[:, [0, 1, 2]], q[:, [0, 2, 3]], q[:, [0, 1, 3]], q[:, [1, 2, 3]]]
+    return np.concatenate(corner + [tris], axis=0)
+
+
+def interpolation_triangles(quads: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    """A triangulation of the sphere by the grid points: each dual quad split once, plus the 8
+    dual triangles (counter-clockwise seen from outside)."""
+    return np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]], tris], axis=0)
+
+
+def sphere_grid(n: int, dtype=None) -> SphereGrid:
+    """The `SphereGrid` of `cubed_sphere(n)` in `dtype` (default JAX's float)."""
+    g = cubed_sphere(n)
+    dtype = jnp.result_type(float) if dtype is None else dtype
+    i32 = jnp.int32
+    return SphereGrid(
+        x=jnp.asarray(g.points, dtype),
+        B=jnp.asarray(g.frames, dtype),
+        nbr=jnp.asarray(g.neighbours, i32),
+        rev=jnp.asarray(g.reverse, i32),
+        w=jnp.asarray(g.weights, dtype),
+        tris=jnp.asarray(fold_triangles(g.dual_quads, g.dual_triangles), i32),
+        n=int(n),
+    )
+
+
+def neighbours(a, g: SphereGrid):
+    """The 8 neighbour values: (N, ...) -> (N, 8, ...)."""
+    return a[g.nbr]
+
+
+def with_neighbours(a, g: SphereGrid):
+    """Centre and 8 neighbours: (N, ...) -> (N, 9, ...), centre first."""
+    return jnp.concatenate([a[:, None], a[g.nbr]], axis=1)
+
+
+def scatter_neighbours(b, g: SphereGrid):
+    """Transpose of `neighbours`: (N, 8, ...) -> (N, ...), `out[nbr[p, k]] += b[p, k]`, as a
+    gather: `out[q] = sum_k' b[nbr[q, k'], rev[q, k']]` over the slots that exist."""
+    valid = g.rev >= 0
+    vals = b[g.nbr, jnp.where(valid, g.rev, 0)]  # (N, 8, ...)
+    mask = valid.reshape(valid.shape + (1,) * (vals.ndim - 2)).astype(vals.dtype)
+    return jnp.sum(vals * mask, axis=1)
+
+
+def to_sphere(y, g: SphereGrid):
+    """Unit vectors `phi = normalize(x + B y)` (N, 3) of the chart coordinates `y` (N, 2)."""
+    return normalize(g.x + jnp.einsum("nij,nj->ni", g.B, y))
+
+
+def from_sphere(phi, g: SphereGrid):
+    """Chart coordinates `y = B^T phi / (x . phi)` (N, 2) of unit vectors `phi` (N, 3) (the
+    inverse of `to_sphere` on the hemisphere around each grid point)."""
+    dot = jnp.sum(g.x * phi, axis=-1, keepdims=True)
+    return jnp.einsum("nij,ni->nj", g.B, phi) / dot
+
+
+def chart_derivative(y, g: SphereGrid):
+    """`d phi / d y` (N, 3, 2): `(I - phi phi^T) B / |x + B y|`."""
+    v = g.x + jnp.einsum("nij,nj->ni", g.B, y)
+    r = jnp.linalg.norm(v, axis=-1)
+    phi = v / r[:, None]
+    PB = g.B - phi[:, :, None] * jnp.einsum("ni,nij->nj", phi, g.B)[:, None, :]
+    return PB / r[:, None, None]
+
+
+def dual_dets(phi, g: SphereGrid):
+    """`det[phi_a, phi_b, phi_c]` (M,) of the dual-cell triangles (`g.tris`): all positive while
+    no cell of the grid is folded (6 times the signed volume of the tetrahedron with the origin)."""
+    a, b, c = phi[g.tris[:, 0]], phi[g.tris[:, 1]], phi[g.tris[:, 2]]
+    return jnp.sum(a * jnp.cross(b, c), axis=-1)
+
+
+def sphere_grid_ok(y, g: SphereGrid, min_det):
+    """`True` when every dual-cell triangle keeps `det > min_det` and every `|y_u| < MAX_CHART`."""
+    ok_chart = jnp.all(jnp.sum(y * y, axis=-1) < MAX_CHART**2)
+    return jnp.all(dual_dets(to_sphere(y, g), g) > min_det) & ok_chart
+
+
+def rotation_fields(y, g: SphereGrid):
+    """The chart velocities (3, N, 2) of the 3 rigid rotations `omega_i x phi` of the sphere."""
+    phi = to_sphere(y, g)
+    D = chart_derivative(y, g)  # N, 3, 2
+    DtD = jnp.einsum("nki,nkj->nij", D, D)
+    inv = jnp.linalg.inv(DtD)
+    out = []
+    for i in range(3):
+        e = jnp.zeros(3, phi.dtype).at[i].set(1.0)
+        v = jnp.cross(jnp.broadcast_to(e, phi.shape), phi)  # N, 3 (tangent at phi)
+        out.append(jnp.einsum("nij,nkj,nk->ni", inv, D, v))
+    return jnp.stack(out)
+
+
+def rotation_projector(y, mask, g: SphereGrid):
+    """Orthogonal projector onto `{d : held unknowns 0, no component along the 3 rotations}`.
+
+    The 3 rotation fields (masked by the free unknowns) are orthonormalised once (Cholesky of
+    their 3x3 Gram matrix); `project(d) = m d - Q (Q^T m d)`.
+    """
+    G = mask[None] * rotation_fields(y, g)  # 3, N, 2
+    flat = G.reshape(3, -1)
+    gram = flat @ flat.T
+    scale = jnp.trace(gram) / 3.0 + jnp.finfo(gram.dtype).tiny
+    L = jnp.linalg.cholesky(gram + 1e-6 * scale * jnp.eye(3, dtype=gram.dtype))
+    Q = jax.scipy.linalg.solve_triangular(L, flat, lower=True)  # 3, N*2, orthonormal rows
+
+    def project(d):
+        d = mask * d
+        return d - (Q.T @ (Q @ d.reshape(-1))).reshape(d.shape)
+
+    return project

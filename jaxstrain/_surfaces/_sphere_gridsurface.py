@@ -1,0 +1,142 @@
+"""A smooth surface on the sphere from samples: one bicubic spline per cube face.
+
+The sphere is split by the cube map (`_cubed_sphere.FACE_FRAMES`). Face `c` carries samples on an
+`m x m` grid that is uniform in its equiangular coordinates `xi, eta` (`p ~ e + tan(xi) e1 +
+tan(eta) e2`) and extends `GHOST` grid steps beyond the face (into the neighbouring faces), so
+that the spline is as accurate at the face's edges as inside; a point is evaluated on the face it
+belongs to (largest `p . e`). Each patch is the tensor-product cubic spline of `GridSurface`
+(`C^2`, through every sample, `O(h^4)` in position and `O(h^3)` in the Jacobian); across a face
+edge two patches interpolate the same surface, so the jump there is of the order of the
+interpolation error. The Jacobian is returned along the canonical tangent frame of the sphere.
+
+This is the sphere's counterpart of `MeshSurface.to_grid_surface`: a relaxation on a piecewise-flat
+mesh sees its Jacobian jump across edges as strain noise.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from ._cubed_sphere import FACE_FRAMES
+from ._gridsurface import _basis, _cell, _prefilter
+from ._sphere import tangent_frame
+from ._surface import AbstractSurface
+
+GHOST = 3  # grid steps of each patch beyond its cube face
+
+
+def half_width(m: int) -> float:
+    """Half the equiangular extent `L` of an `m`-sample patch: `L = pi/4 + GHOST * 2L / (m - 1)`."""
+    return float(np.pi / 4 * (m - 1) / (m - 1 - 2 * GHOST))
+
+
+def patch_points(m: int) -> np.ndarray:
+    """Unit vectors (6, m, m, 3) of the sample grids of the 6 patches."""
+    L = half_width(m)
+    t = np.tan(np.linspace(-L, L, m))
+    A, B = np.meshgrid(t, t, indexing="ij")
+    Y = (
+        FACE_FRAMES[:, None, None, 0]
+        + A[None, :, :, None] * FACE_FRAMES[:, None, None, 1]
+        + B[None, :, :, None] * FACE_FRAMES[:, None, None, 2]
+    )
+    return Y / np.linalg.norm(Y, axis=-1, keepdims=True)
+
+
+class SphereGridSurface(AbstractSurface):
+    """A surface on the sphere interpolating samples `points` (6, m, m, 3) at `patch_points(m)`.
+
+    **Arguments:** `points` the surface at `patch_points(m)` (m >= 2 GHOST + 4), finite.
+    Use `SphereGridSurface.from_surface(surface, m)` to sample another surface on the sphere.
+    """
+
+    points: Float[Array, "6 m m 3"]
+    periodic_s: bool = eqx.field(static=True)
+    on_sphere: bool = eqx.field(static=True)
+
+    def __init__(self, points):
+        shape = tuple(jnp.shape(points))
+        if len(shape) != 4 or shape[0] != 6 or shape[1] != shape[2] or shape[3] != 3 or shape[1] < 2 * GHOST + 4:
+            raise ValueError(f"points must have shape (6, m, m, 3) with m >= {2 * GHOST + 4}, got {shape}")
+        if not isinstance(points, jax.core.Tracer) and not np.all(np.isfinite(np.asarray(points))):
+            raise ValueError("points contains NaN or inf")
+        self.points = jnp.asarray(points, jnp.result_type(float))
+        self.periodic_s = False
+        self.on_sphere = True
+
+    @classmethod
+    def from_surface(cls, surface: AbstractSurface, m: int) -> SphereGridSurface:
+        """Sample `surface` (on the sphere) at `patch_points(m)` and interpolate it."""
+        if not isinstance(surface, AbstractSurface) or surface.domain != "sphere":
+            raise ValueError("from_surface needs a surface on the sphere domain")
+        P = jnp.asarray(patch_points(int(m)).reshape(-1, 3), jnp.result_type(float))
+        return cls(jnp.asarray(surface(P)).reshape(6, m, m, 3))
+
+    @property
+    def m(self) -> int:
+        return self.points.shape[1]
+
+    def _point(self, st):
+        return _evaluate(self.points, jnp.asarray(st)[None], "point")[0]
+
+    def _jacobian(self, st):
+        return _evaluate(self.points, jnp.asarray(st)[None], "jacobian")[0]
+
+    def __call__(self, st):
+        return _evaluate(self.points, jnp.asarray(st), "point")
+
+    def jacobian(self, st):
+        return _evaluate(self.points, jnp.asarray(st), "jacobian")
+
+    def point_and_jacobian(self, st):
+        return _evaluate(self.points, jnp.asarray(st), "both")
+
+
+def _coefficients(points):
+    m = points.shape[1]
+    P = jnp.asarray(_prefilter(m, False), points.dtype)
+    return jnp.einsum("ai,cijk,bj->cabk", P, points, P)
+
+
+@functools.partial(jax.jit, static_argnames=("what",))
+def _evaluate(points, p, what: str):
+    m = points.shape[1]
+    L = half_width(m)
+    coef = _coefficients(points)
+    batch = p.shape[:-1]
+    flat = p.reshape(-1, 3)
+    frames = jnp.asarray(FACE_FRAMES, points.dtype)
+    T = tangent_frame(flat)
+
+    def one(x, Tx):
+        face = jnp.argmax(frames[:, 0] @ x)
+        e, e1, e2 = frames[face]
+        pe = x @ e
+        a, b = (x @ e1) / pe, (x @ e2) / pe
+        u = (jnp.arctan(a) + L) / (2 * L)
+        v = (jnp.arctan(b) + L) / (2 * L)
+        i, fa, nu = _cell(u, m, False)
+        j, fb, nv = _cell(v, m, False)
+        block = jax.lax.dynamic_slice(coef, (face, i, j, jnp.zeros_like(i)), (1, 4, 4, 3))[0]
+        (wu, dwu), (wv, dwv) = _basis(fa), _basis(fb)
+        out = []
+        if what in ("point", "both"):
+            out.append(jnp.einsum("a,b,abk->k", wu, wv, block))
+        if what in ("jacobian", "both"):
+            fu = jnp.einsum("a,b,abk->k", dwu * nu, wv, block)
+            fv = jnp.einsum("a,b,abk->k", wu, dwv * nv, block)
+            # d(u, v)/dp along the tangent frame: du/dp = (e1 - a e) / (pe (1 + a^2) 2L)
+            du = (e1 - a * e) / (pe * (1 + a * a) * 2 * L) @ Tx
+            dv = (e2 - b * e) / (pe * (1 + b * b) * 2 * L) @ Tx
+            out.append(fu[:, None] * du[None, :] + fv[:, None] * dv[None, :])
+        return tuple(out)
+
+    out = jax.vmap(one)(flat, T)
+    out = tuple(o.reshape(batch + o.shape[1:]) for o in out)
+    return out if what == "both" else out[0]

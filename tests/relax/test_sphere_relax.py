@@ -1,0 +1,160 @@
+"""Relaxation on the sphere: the exact map is a fixed point, a reparameterised star relaxes back
+to the truth (the sphere's Fig. 8), one ellipsoid meshed two ways, the hierarchy, pins, the
+result's map, bad input."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxstrain as js
+from jaxstrain import shapes
+from jaxstrain._surfaces._surface import reparameterize
+from tests.sphere_fixtures import icosphere, random_directions, uv_sphere
+
+
+def _rotation(axis, angle):
+    axis = axis / jnp.linalg.norm(axis)
+    K = jnp.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return jnp.eye(3) + jnp.sin(angle) * K + (1 - jnp.cos(angle)) * K @ K
+
+
+def _twist(p, eps=0.15, tilt=0.05):
+    """A smooth reparameterisation of the sphere: a twist about z by `eps z`, then a tilt about x."""
+    q = _rotation(jnp.array([0.0, 0.0, 1.0]), eps * p[2]) @ p
+    return _rotation(jnp.array([1.0, 0.0, 0.0]), tilt) @ q
+
+
+def _twist_inverse(x, eps=0.15, tilt=0.05):
+    p = x
+    for _ in range(60):
+        p = p - (_twist(p, eps, tilt) - x)
+        p = p / jnp.linalg.norm(p)
+    return p
+
+
+STAR = shapes.star_sphere(1.0, 0.2, 6, domain="sphere")
+
+
+def test_the_exact_map_is_a_fixed_point():
+    """Paper Fig. 1's star mapped to itself: the identity has zero strain and does not move."""
+    res = js.relax(STAR, STAR, grid=8)
+    assert res.converged and res.iterations[0] <= 3
+    assert res.st.shape == res.phi.shape == (6 * 64, 3)
+    assert np.abs(np.asarray(res.phi - res.st)).max() < 1e-6
+    assert np.abs(np.asarray(res.strain_after.E1)).max() < 1e-5
+    assert res.alignment is None  # parametric surfaces share the domain as written
+
+
+def test_fig1_star_is_relaxed_toward_even_strain():
+    """Sphere -> star: the radial map's strain varies around the equator; relaxation (minimise the
+    change in strain) spreads it, so the exact map is not its fixed point on a closed surface:
+    measured at n = 8, energy 0.036 -> 0.019 and variation 0.016 -> 0.0022 in 61 iterations."""
+    res = js.relax(shapes.sphere(1.0, domain="sphere"), STAR, grid=8, max_iterations=100, throw=False)
+    assert res.result in (0, 4)
+    e0, e1 = np.asarray(res.history.energy)[[0, -1]]
+    v0 = float(res.history.variation[0])
+    assert e1 < 0.7 * e0 and float(res.history.variation.min()) < 0.2 * v0
+
+
+@pytest.mark.slow
+def test_reparameterised_star_relaxes_back_to_the_truth():
+    """The sphere's Fig. 8: the star seen through a twist and a tilt relaxes to the true map.
+    Measured at n = 12: max error 8e-6 from 0.14. Holding the rotations (`keep_rotation`) keeps
+    the tilt instead (max error 0.075): the rotations are neutral only for a symmetric shape."""
+    dfm = reparameterize(STAR, _twist)
+    res = js.relax(STAR, dfm, grid=12)  # 8 under-resolves the 6 lobes (max error 0.12)
+    truth = jax.vmap(_twist_inverse)(res.st)
+    err = np.linalg.norm(np.asarray(STAR(res.phi) - STAR(truth)), axis=1)
+    err0 = np.linalg.norm(np.asarray(STAR(res.st) - STAR(truth)), axis=1)
+    assert err0.max() > 0.1 and err.max() < 1e-4
+    assert np.abs(np.asarray(res.strain_after.E1)).max() < 1e-3
+    # the map at arbitrary points: the grid points give phi back, others interpolate it
+    assert np.abs(np.asarray(res.map(res.st) - res.phi)).max() < 1e-5
+    P = jnp.asarray(random_directions(200, seed=1), jnp.float32)
+    off = np.linalg.norm(np.asarray(res.map(P) - jax.vmap(_twist_inverse)(P)), axis=1)
+    assert off.max() < 5e-3  # piecewise-linear interpolation on a 12 x 12 x 6 grid
+    # two levels (n = 6, 12) reach the same map
+    res2 = js.relax(STAR, dfm, grid=12, levels=2)
+    assert res2.iterations[0] > 0 and np.abs(np.asarray(res2.phi - res.phi)).max() < 1e-4
+
+
+def test_pins_hold_their_grid_points():
+    dfm = reparameterize(STAR, lambda p: _twist(p, 0.1, 0.0))
+    pins = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
+    res = js.relax(STAR, dfm, grid=8, pins=pins, throw=False)
+    idx = np.argmax(pins @ np.asarray(res.st).T, axis=1)
+    assert np.abs(np.asarray(res.phi)[idx] - np.asarray(res.st)[idx]).max() < 1e-6
+    assert np.abs(np.asarray(res.phi - res.st)).max() > 1e-3  # the others moved
+
+
+def _two_meshings(shape_fn, seed=0):
+    """An icosphere and a UV sphere of one shape, the second permuted and moved rigidly."""
+    rng = np.random.default_rng(seed)
+    Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    Q *= np.sign(np.linalg.det(Q))
+    t = np.array([3.0, -1.0, 2.0])
+    Vi, Fi = icosphere(4)
+    Vu, Fu = uv_sphere((48, 32))
+    A = shape_fn(Vi / np.linalg.norm(Vi, axis=1, keepdims=True))
+    B = shape_fn(Vu / np.linalg.norm(Vu, axis=1, keepdims=True))
+    perm = rng.permutation(len(B))
+    B = B[perm] @ Q.T + t
+    Fu = np.argsort(perm)[Fu]
+    return js.MeshSurface(A, Fi), js.MeshSurface(B, Fu), Q, t, float(np.ptp(A, axis=0).max())
+
+
+@pytest.mark.slow
+def test_one_ellipsoid_meshed_two_ways():
+    """Default calls. The ellipsoid (1, 2, 4) is symmetric under diag(+-1, +-1, +-1), so the truth
+    is the rigid motion up to those 8 maps (all strain-free; without landmarks nothing can choose).
+    Measured: error 0.12% (median) / 0.27% (max) of the diameter, median |E1|, |E2| 0.0013, 0.0015
+    (before: 0.0175), 215 iterations."""
+    ref, dfm, Q, t, diam = _two_meshings(lambda U: U * [1.0, 2.0, 4.0])
+    res = js.relax(ref, dfm)
+    P, D = np.asarray(res.ref_points), np.asarray(res.def_points)
+    signs = np.array(np.meshgrid([1, -1], [1, -1], [1, -1])).T.reshape(-1, 3)
+    err = min((np.linalg.norm(D - (P * s) @ Q.T - t, axis=1) / diam for s in signs), key=np.median)
+    assert np.median(err) < 0.01 and err.max() < 0.01
+    assert np.median(np.abs(np.asarray(res.strain_after.E1))) <= 0.01
+    assert np.median(np.abs(np.asarray(res.strain_after.E2))) <= 0.01
+    # the correspondence carries the reference vertices onto the deformed mesh
+    c = js.transfer_correspondence(ref, dfm, res)
+    assert bool(np.all(np.asarray(c.inside)))
+
+
+@pytest.mark.slow
+def test_an_asymmetric_shape_meshed_two_ways_relaxes_to_the_truth():
+    """No symmetry to hide behind: the rigid motion itself. Measured: 0.04% / 0.11% of the
+    diameter, median |E1|, |E2| 0.0005, 0.0009 (before 0.022)."""
+    ref, dfm, Q, t, diam = _two_meshings(
+        lambda U: U * [1.0, 1.5, 2.5] * (1 + 0.15 * U[:, [0]] * U[:, [1]] + 0.1 * U[:, [2]] ** 3)
+    )
+    res = js.relax(ref, dfm)
+    assert not res.alignment.ambiguous
+    P, D = np.asarray(res.ref_points), np.asarray(res.def_points)
+    err = np.linalg.norm(D - P @ Q.T - t, axis=1) / diam
+    assert err.max() < 0.01
+    assert np.median(np.abs(np.asarray(res.strain_after.E1))) <= 0.01
+    # the map at the reference vertices (in the deformed mesh's own parameters)
+    c = js.transfer_correspondence(ref, dfm, res)
+    V = np.asarray(ref.V)
+    assert np.median(np.linalg.norm(np.asarray(c.xyz) - V @ Q.T - t, axis=1)) / diam < 0.01
+
+
+def test_bad_input_on_the_sphere():
+    sph = shapes.sphere(domain="sphere")
+    with pytest.raises(ValueError, match="share the parameter domain"):
+        js.relax(sph, shapes.sphere())
+    with pytest.raises(ValueError, match="cells per face side"):
+        js.relax(sph, sph, grid=(16, 16))
+    with pytest.raises(ValueError, match="no boundary"):
+        js.relax(sph, sph, boundary="fixed")
+    with pytest.raises(ValueError, match="solver='linear'"):
+        js.relax(sph, sph, solver="gradient")
+    with pytest.raises(ValueError, match="unit 3-vectors"):
+        js.relax(sph, sph, grid=8, pins=np.array([[0.5, 0.5]]))
+    with pytest.raises(ValueError, match="too many"):
+        js.relax(sph, sph, grid=8, levels=3)
