@@ -282,6 +282,52 @@ def mesh_strain_figure(
     return fig
 
 
+def plot_sphere_domain(ax, p, values, norm, cmap):
+    """Per-point `values` (N,) at unit vectors `p` (N, 3) on a Mollweide map of the sphere domain
+    (longitude `atan2(y, x)`, latitude `asin(z)`); `ax` needs `projection="mollweide"`."""
+    p = np.asarray(p, float)
+    lon = np.arctan2(p[:, 1], p[:, 0])
+    lat = np.arcsin(np.clip(p[:, 2], -1.0, 1.0))
+    size = max(2.0, 20000.0 / len(p))
+    m = ax.scatter(lon, lat, c=np.asarray(values, float), s=size, cmap=cmap, norm=norm, marker="s", linewidths=0)
+    ax.set_xticklabels([])
+    ax.grid(True, lw=0.3)
+    return m
+
+
+def sphere_relax_figure(st, triangles, points_before, points_after, fields_before, fields_after, *, title=""):
+    """Strain before and after a relaxation on the sphere: the deformed surface coloured by the
+    energy (3D), and energy, E1, E2 on a Mollweide map of the sphere domain (reference parameters).
+
+    **Arguments:** `st` (N, 3) grid points, `triangles` (M, 3) a triangulation of them,
+    `points_before`/`points_after` (N, 3) the deformed points, `fields_*` dicts of per-point
+    `"E1"`, `"E2"`, `"energy"` (N,). **Returns:** the `Figure`.
+    """
+    fig = plt.figure(figsize=(16, 6.4))
+    tri = np.asarray(triangles)
+    norms = {
+        "energy": field_norm(fields_before["energy"], fields_after["energy"], kind="sequential"),
+        "E1": field_norm(fields_before["E1"], fields_after["E1"], kind="diverging"),
+        "E2": field_norm(fields_before["E2"], fields_after["E2"], kind="diverging"),
+    }
+    cmaps = {"energy": SEQUENTIAL, "E1": DIVERGING, "E2": DIVERGING}
+    for r, (name, pts, fields) in enumerate([("before", points_before, fields_before), ("after", points_after, fields_after)]):
+        ax = fig.add_subplot(2, 4, 4 * r + 1, projection="3d")
+        energy = np.asarray(fields["energy"], float)
+        m = plot_polys_3d(ax, np.asarray(pts, float)[tri], energy[tri].mean(axis=1), norms["energy"], cmaps["energy"], edges=False)
+        ax.set_title(f"{name}: deformed surface", fontsize=9)
+        colorbar(fig, m, ax, LABELS["energy"])
+        for c, key in enumerate(["energy", "E1", "E2"]):
+            ax = fig.add_subplot(2, 4, 4 * r + 2 + c, projection="mollweide")
+            m = plot_sphere_domain(ax, st, fields[key], norms[key], cmaps[key])
+            ax.set_title(f"{name}: {key} on the sphere domain", fontsize=9)
+            colorbar(fig, m, ax, LABELS[key])
+    if title:
+        fig.suptitle(title, fontsize=11)
+    fig.tight_layout()
+    return fig
+
+
 def save_figure(fig, path, *, dpi: int = 110) -> None:
     """Save `fig` as PNG at `path` (atomically: temp file then rename) and close it."""
     from ._util.atomic import atomic_path

@@ -121,6 +121,21 @@ def align_meshes(args, ref, dfm, landmarks=None, lines=()):
         raise
 
 
+def align_sphere_meshes(args, ref, dfm, same: bool, landmarks=None, lines=()):
+    """`(deformed, alignment)` of two closed meshes: over the sphere's rotations and a reflection
+    (`--align none` or the same faces: the maps as computed, `alignment` `None`)."""
+    from .._mesh._sphere_align import align_sphere
+
+    if align_mode(args) is None or (same and landmarks is None):
+        return dfm, None
+    try:
+        return align_sphere(ref, dfm, landmarks)
+    except ValueError as err:
+        if landmarks is not None and "landmark" in str(err):
+            raise landmark_error(err, args.landmarks, list(lines)) from err
+        raise
+
+
 def describe(alignment) -> dict | None:
     """The alignment for the JSON summary (`None`: nothing aligned)."""
     return None if alignment is None else alignment.as_dict()

@@ -9,6 +9,7 @@ import numpy as np
 from .._mesh._io import FIELD_FORMATS
 from ._align import (
     align_meshes,
+    align_sphere_meshes,
     alignment_line,
     describe,
     in_surface_units,
@@ -22,6 +23,7 @@ from ._inputs import (
     load_mesh,
     mesh_surface,
     missing_faces_note,
+    same_domain,
     warn_unused,
     write_mesh_fields,
 )
@@ -53,8 +55,12 @@ def cmd_demo(args) -> int:
 
 
 def _face_centroids_uv(uv, F, periodic_s: bool) -> np.ndarray:
-    """Parameter points of the face centroids, unwrapping faces that cross a periodic seam."""
-    tri = np.asarray(uv, float)[np.asarray(F)]  # (#F, 3, 2)
+    """Parameter points of the face centroids, unwrapping faces that cross a periodic seam (on the
+    sphere: the normalised mean of the corners)."""
+    tri = np.asarray(uv, float)[np.asarray(F)]  # (#F, 3, 2), or (#F, 3, 3) on the sphere
+    if tri.shape[-1] == 3:
+        c = tri.mean(axis=1)
+        return c / np.linalg.norm(c, axis=1, keepdims=True)
     if periodic_s:
         s = tri[..., 0]
         cross = np.ptp(s, axis=1) > 0.5
@@ -186,11 +192,7 @@ def _domain_strain(args, ref_mesh, def_mesh, same: bool, note: str):
         raise InputError(
             f"{args.deformed}: {one_line(err)}{note}{missing_faces_note(def_mesh[1], len(def_mesh[0]))}"
         ) from err
-    if ref.periodic_s != dfm.periodic_s:
-        raise InputError(
-            f"{args.reference} and {args.deformed} have different topology "
-            f"(tube: {ref.periodic_s} vs {dfm.periodic_s}); no common parameter domain{note}"
-        )
+    same_domain(args.reference, args.deformed, ref, dfm, note)
     landmarks, lines = read_landmarks(args)
     try:
         landmarks = in_surface_units(
@@ -198,9 +200,14 @@ def _domain_strain(args, ref_mesh, def_mesh, same: bool, note: str):
         )
     except ValueError as err:
         raise landmark_error(err, args.landmarks, lines) from err
-    dfm, alignment = align_meshes(args, ref, dfm, landmarks, lines)
+    if ref.domain == "sphere":  # two closed meshes: aligned over the sphere's rotations
+        dfm, alignment = align_sphere_meshes(args, ref, dfm, same, landmarks, lines)
+    else:
+        dfm, alignment = align_meshes(args, ref, dfm, landmarks, lines)
     uv = ref.repair.to_input(np.asarray(ref.uv))  # in the numbering of Vr, Fr (repair undone)
     field = strain(ref, dfm, _face_centroids_uv(uv, Fr, ref.periodic_s), align=None)
+    if ref.domain == "sphere":
+        uv = None  # the figure's parameter-domain panel is for the square and the strip
     if not same:
         same_surface_guard(
             args.reference,

@@ -51,9 +51,13 @@ def check_precision(path, V, F, scale: float = 1.0) -> None:
     V = np.asarray(V, np.float64)
     err = rounding_strain_error((V - far_origin(V)) * scale, F, dtype)
     if err > WARN_STRAIN_ERROR:
-        raise InputError(precision_message(str(path), err, dtype).replace(
-            "compute in float64 (jax.config.update('jax_enable_x64', True); --float64 on the "
-            "command line)", "pass --float64"))
+        raise InputError(
+            precision_message(str(path), err, dtype).replace(
+                "compute in float64 (jax.config.update('jax_enable_x64', True); --float64 on the "
+                "command line)",
+                "pass --float64",
+            )
+        )
 
 
 def coincident_vertices(V) -> int:
@@ -99,8 +103,10 @@ def same_surface_guard(path_a, path_b, mesh_a, mesh_b, strain_values, what: str)
     found = same_surface(Va, Fa, Vb, Fb)
     if not found.same:
         return
-    moved = "" if np.allclose(found.rotation, np.eye(3)) and not found.translation.any() else (
-        " after a rigid motion"
+    moved = (
+        ""
+        if np.allclose(found.rotation, np.eye(3)) and not found.translation.any()
+        else (" after a rigid motion")
     )
     raise InputError(
         f"{path_a} and {path_b} are the same surface{moved} (Hausdorff distance "

@@ -53,7 +53,9 @@ def missing_faces_note(F, nv: int) -> str:
     unused = int(np.count_nonzero(~used_vertices(F, nv)))
     if not unused:
         return ""
-    return f" ({unused} of {nv} vertices are used by no face: is the file truncated or missing faces?)"
+    return (
+        f" ({unused} of {nv} vertices are used by no face: is the file truncated or missing faces?)"
+    )
 
 
 def _read_mesh(p: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -146,7 +148,11 @@ class MeshInputs:
 
     def __init__(self, paths, surfaces, meshes, keeps, scale):
         self.paths, self.surfaces, self.meshes, self.keeps, self.scale = (
-            paths, surfaces, meshes, keeps, scale,
+            paths,
+            surfaces,
+            meshes,
+            keeps,
+            scale,
         )
 
 
@@ -175,18 +181,32 @@ def mesh_surfaces(paths) -> MeshInputs:
                 continue
             surface = mesh_surface(path, Vc * scale, Fc)
         except ValueError as err:
-            raise InputError(f"{path}: {one_line(err)}{note}{missing_faces_note(F, len(V))}") from err
+            raise InputError(
+                f"{path}: {one_line(err)}{note}{missing_faces_note(F, len(V))}"
+            ) from err
         if first is None:
             first, first_F = surface, F
         surfaces.append(surface)
-    kinds = {s.periodic_s for s in surfaces}
-    if len(kinds) > 1:
-        tubes = [str(p) for p, s in zip(paths, surfaces, strict=True) if s.periodic_s]
-        raise InputError(
-            f"all meshes must have the same topology (no common parameter domain); tubes: {tubes}, "
-            f"the others are not{note}"
-        )
+    for path, surface in zip(paths[1:], surfaces[1:], strict=True):
+        same_domain(paths[0], path, surfaces[0], surface, note)
     return MeshInputs(list(paths), surfaces, meshes, keeps, scale)
+
+
+DOMAIN_NAMES = {
+    "square": "a disk (the square)",
+    "strip": "a tube (the strip)",
+    "sphere": "closed (the sphere)",
+}
+
+
+def same_domain(path_a, path_b, a, b, note: str = "") -> None:
+    """`InputError` unless the surfaces of two files share the parameter domain."""
+    if a.domain != b.domain:
+        raise InputError(
+            f"{path_a} and {path_b} have different topology ({path_a}: "
+            f"{DOMAIN_NAMES.get(a.domain, a.domain)}, {path_b}: {DOMAIN_NAMES.get(b.domain, b.domain)}); "
+            f"no common parameter domain{note}"
+        )
 
 
 def write_mesh_fields(path: Path, V, F, point_data: dict, cell_data: dict, overwrite: bool) -> None:

@@ -170,7 +170,8 @@ def build_parser() -> argparse.ArgumentParser:
         parents=[common],
         help="refine the correspondence by strain relaxation",
         description="Relax the correspondence REF -> DEF on an NS x NT grid so "
-        "that strain varies smoothly (paper Sec. 5). Writes the refined "
+        "that strain varies smoothly (paper Sec. 5; two closed meshes: on a cubed sphere, "
+        "after aligning their spherical maps). Writes the refined "
         "correspondence and strain before/after (.npz arrays, including for every "
         "reference vertex its corresponding point on DEF: vertex_xyz, vertex_face, "
         "vertex_bary; or the deformed grid as .ply/.vtk with point fields) and a "
@@ -188,7 +189,8 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar=("NS", "NT"),
         help="grid size (default: from the meshes, about a third as many points as REF has "
-        "vertices, 64 to 512, in the proportion of its lengths along s and t)",
+        "vertices, 64 to 512, in the proportion of its lengths along s and t; closed meshes: "
+        "N N cells per cube face side, default from the meshes)",
     )
     p.add_argument(
         "--levels",

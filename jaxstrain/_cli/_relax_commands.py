@@ -30,6 +30,7 @@ from ._common import (
 )
 from ._guards import reserve_output, same_surface_guard
 from ._inputs import MeshInputs, load_pins, mesh_surfaces, write_mesh_fields
+from ._sphere import sphere_figure, sphere_grid_arg, write_sphere_output
 
 
 def cmd_relax(args) -> int:
@@ -44,10 +45,15 @@ def cmd_relax(args) -> int:
     figure = Path(args.figure) if args.figure else out.with_suffix(".png")
     if not args.no_figure:
         reserve_output(args, figure, (".png",), "figure")
+    sphere = ref.domain == "sphere"
     kwargs = {
         "align": align_mode(args),
         "landmarks": landmarks,
-        "grid": None if args.grid is None else tuple(args.grid),
+        "grid": sphere_grid_arg(args.grid)
+        if sphere
+        else None
+        if args.grid is None
+        else tuple(args.grid),
         "boundary": args.boundary,
         "progress": progress_enabled(args),
         "throw": False,
@@ -63,8 +69,10 @@ def cmd_relax(args) -> int:
         if landmarks is not None and "landmark" in str(err):
             raise landmark_error(err, args.landmarks, lines) from err
         raise
-    alignment, dfm = result.alignment, result.deformed  # phi maps onto the aligned mesh
-    grid = [int(n) for n in np.shape(result.st)[:2]]
+    alignment = result.alignment
+    if not sphere:  # phi maps onto the aligned mesh (on the sphere: onto dfm, rotation applied)
+        dfm = result.deformed
+    grid = [result.grid_n] * 2 if sphere else [int(n) for n in np.shape(result.st)[:2]]
     before, after = field_arrays(result.strain_before), field_arrays(result.strain_after)
     same_connectivity = np.array_equal(inputs.meshes[0][1], inputs.meshes[1][1]) and (
         inputs.meshes[0][0].shape == inputs.meshes[1][0].shape
@@ -89,8 +97,22 @@ def cmd_relax(args) -> int:
     }
     if out.suffix.lower() == ".npz":  # the refined correspondence of every reference vertex
         arrays.update(_vertex_correspondence(inputs, ref, dfm, result))
-    _write_relax_output(out, arrays, ref.periodic_s, args.overwrite)
-    if not args.no_figure:
+    if sphere:
+        write_sphere_output(out, arrays, result, args.overwrite)
+    else:
+        _write_relax_output(out, arrays, ref.periodic_s, args.overwrite)
+    if not args.no_figure and sphere:
+        sphere_figure(
+            figure,
+            dfm,
+            result,
+            arrays,
+            before,
+            after,
+            scale,
+            f"{Path(args.reference).name} -> {Path(args.deformed).name}: relaxed on the sphere",
+        )
+    elif not args.no_figure:
         from ..plot import relax_figure, save_figure
 
         origin = np.asarray(dfm.origin if dfm.origin is not None else np.zeros(3))
@@ -127,8 +149,9 @@ def cmd_relax(args) -> int:
         "figure": None if args.no_figure else str(figure),
     }
     lines = [
-        f"relax {args.reference} -> {args.deformed}: grid {grid[0]}x{grid[1]}, "
-        f"boundary {args.boundary}, {'converged' if converged else 'NOT converged'} "
+        f"relax {args.reference} -> {args.deformed}: grid "
+        + (f"cubed sphere {grid[0]}x{grid[0]}x6, " if sphere else f"{grid[0]}x{grid[1]}, ")
+        + f"boundary {args.boundary}, {'converged' if converged else 'NOT converged'} "
         f"after {summary['iterations']} iterations ({outcome(code)})",
         f"  mean strain energy {summary['energy_before']['mean']:.4g} -> "
         f"{summary['energy_after']['mean']:.4g}",
@@ -209,6 +232,11 @@ def cmd_similarity(args) -> int:
         raise InputError("similarity needs at least two mesh files")
     inputs = mesh_surfaces(args.shapes)
     surfaces = inputs.surfaces
+    if surfaces[0].domain == "sphere":
+        raise InputError(
+            f"similarity of closed meshes is not implemented in the command line yet ({args.shapes[0]} "
+            "is closed); from Python, jaxstrain.similarity(a, b) relaxes a pair on the sphere"
+        )
     if args.csv:
         reserve_output(args, args.csv, (".csv",), "CSV table")
     kwargs = {

@@ -66,11 +66,33 @@ class SphereAlignment:
             return 1.0
         return float((self.runner_up - self.score) / self.runner_up)
 
+    def as_dict(self) -> dict:
+        """Plain fields and `gap`, `describe()` (JSON-ready)."""
+
+        def num(x):
+            return float(x) if np.isfinite(x) else None
+
+        return {
+            "domain": "sphere",
+            "rotation": np.asarray(self.rotation, float).tolist(),
+            "reflected": bool(self.reflected),
+            "score": num(self.score),
+            "runner_up": num(self.runner_up),
+            "gap": num(self.gap),
+            "ambiguous": bool(self.ambiguous),
+            "n_landmarks": int(self.n_landmarks),
+            "landmark_max": num(self.landmark_max),
+            "describe": self.describe(),
+        }
+
     def describe(self) -> str:
-        angle = np.degrees(rotation_angle(self.rotation @ (MIRROR if self.reflected else np.eye(3))))
+        angle = np.degrees(
+            rotation_angle(self.rotation @ (MIRROR if self.reflected else np.eye(3)))
+        )
         amb = " AMBIGUOUS" if self.ambiguous else ""
         return (
-            f"sphere: rotation by {angle:.1f} deg" + (" with a reflection" if self.reflected else "")
+            f"sphere: rotation by {angle:.1f} deg"
+            + (" with a reflection" if self.reflected else "")
             + f"; procrustes {self.score:.4g} (runner-up {self.runner_up:.4g}){amb}"
         )
 
@@ -126,7 +148,10 @@ class _Scorer:
         g = cubed_sphere(n)
         self.p = g.points
         P, J = reference.point_and_jacobian(jnp.asarray(self.p, jnp.result_type(float)))
-        area = np.linalg.norm(np.cross(np.asarray(J[..., 0]), np.asarray(J[..., 1])), axis=-1) * g.cell_areas
+        area = (
+            np.linalg.norm(np.cross(np.asarray(J[..., 0]), np.asarray(J[..., 1])), axis=-1)
+            * g.cell_areas
+        )
         self.w = area / area.sum()
         self.A = np.asarray(P, np.float64)[None]
         self.deformed = deformed
@@ -134,7 +159,9 @@ class _Scorer:
     def score(self, Rs):
         Rs = np.asarray(Rs, np.float64).reshape(-1, 3, 3)
         q = np.einsum("cij,nj->cni", Rs, self.p)
-        B = np.asarray(self.deformed(jnp.asarray(q.reshape(-1, 3), jnp.result_type(float))), np.float64)
+        B = np.asarray(
+            self.deformed(jnp.asarray(q.reshape(-1, 3), jnp.result_type(float))), np.float64
+        )
         return procrustes_distance(self.A, B.reshape(len(Rs), -1, 3), self.w)
 
 
@@ -145,8 +172,14 @@ def _refine(scorer: _Scorer, R0, allowed, step=0.12):
         R = R0 @ _exp(omega)
         return float(scorer.score(R)[0]) if allowed(R) else 10.0
 
-    res = minimize(objective, np.zeros(3), method="Nelder-Mead",
-                   options=dict(initial_simplex=step * np.vstack([np.zeros(3), np.eye(3)]), xatol=1e-4, fatol=1e-7))
+    res = minimize(
+        objective,
+        np.zeros(3),
+        method="Nelder-Mead",
+        options=dict(
+            initial_simplex=step * np.vstack([np.zeros(3), np.eye(3)]), xatol=1e-4, fatol=1e-7
+        ),
+    )
     R = R0 @ _exp(res.x)
     return R, float(res.fun)
 
@@ -171,12 +204,31 @@ def _parse_landmarks(reference, deformed, landmarks):
                 "pairs or a pair (p_ref (k, 3), p_def (k, 3)) of parameter points on the sphere"
             )
         for name, surf, col in (("reference", reference, 0), ("deformed", deformed, 1)):
-            if not hasattr(surf, "uv") or idx[:, col].min() < 0 or idx[:, col].max() >= surf.uv.shape[0]:
-                raise ValueError(f"landmarks: {name} vertex indices out of range (or {name} is not a mesh)")
-        a, b = np.asarray(reference.uv, np.float64)[idx[:, 0]], np.asarray(deformed.uv, np.float64)[idx[:, 1]]
-    if a.ndim != 2 or a.shape[1] != 3 or a.shape != b.shape or not np.all(np.isfinite(a)) or not np.all(np.isfinite(b)):
-        raise ValueError(f"landmarks must be two (k, 3) arrays of parameter points, got {a.shape} and {b.shape}")
-    return a / np.linalg.norm(a, axis=1, keepdims=True), b / np.linalg.norm(b, axis=1, keepdims=True)
+            if (
+                not hasattr(surf, "uv")
+                or idx[:, col].min() < 0
+                or idx[:, col].max() >= surf.uv.shape[0]
+            ):
+                raise ValueError(
+                    f"landmarks: {name} vertex indices out of range (or {name} is not a mesh)"
+                )
+        a, b = (
+            np.asarray(reference.uv, np.float64)[idx[:, 0]],
+            np.asarray(deformed.uv, np.float64)[idx[:, 1]],
+        )
+    if (
+        a.ndim != 2
+        or a.shape[1] != 3
+        or a.shape != b.shape
+        or not np.all(np.isfinite(a))
+        or not np.all(np.isfinite(b))
+    ):
+        raise ValueError(
+            f"landmarks must be two (k, 3) arrays of parameter points, got {a.shape} and {b.shape}"
+        )
+    return a / np.linalg.norm(a, axis=1, keepdims=True), b / np.linalg.norm(
+        b, axis=1, keepdims=True
+    )
 
 
 def align_sphere(reference, deformed, landmarks=None, *, warn: bool = True):
@@ -209,8 +261,12 @@ def align_sphere(reference, deformed, landmarks=None, *, warn: bool = True):
     scan = _Scorer(reference, deformed, SCAN_N)
     s = np.where(ok, scan.score(cands), np.inf)
     best = int(np.argmin(s))
-    ang = np.array([rotation_angle(cands[best].T @ c) if refl[i] == refl[best] else np.pi
-                    for i, c in enumerate(cands)])
+    ang = np.array(
+        [
+            rotation_angle(cands[best].T @ c) if refl[i] == refl[best] else np.pi
+            for i, c in enumerate(cands)
+        ]
+    )
     far = ok & ((refl != refl[best]) | (ang > FAR_ANGLE))
     fine = _Scorer(reference, deformed, REFINE_N)
 
@@ -228,7 +284,9 @@ def align_sphere(reference, deformed, landmarks=None, *, warn: bool = True):
     gap = (runner - score) / runner if np.isfinite(runner) and runner > 0 else 1.0
     n_lm = 0 if lm is None else len(lm[0])
     lm_max = float("nan") if lm is None else float(_landmark_mismatch(R[None], lm)[0])
-    al = SphereAlignment(R, reflected, score, float(runner), R2, bool(gap < AMBIGUOUS_GAP), n_lm, lm_max)
+    al = SphereAlignment(
+        R, reflected, score, float(runner), R2, bool(gap < AMBIGUOUS_GAP), n_lm, lm_max
+    )
     if warn and al.ambiguous:
         warnings.warn(
             f"align_sphere: the alignment is ambiguous ({al.describe()}; gap {al.gap:.3g} < "

@@ -27,6 +27,7 @@ from .._strain._field import StrainField
 from .._surfaces._rotated import RotatedSphereSurface
 from .._surfaces._sphere import check_sphere_points, rotated_points
 from .._surfaces._surface import AbstractSurface
+from .._util.precision import with_origin
 from ._results import ACCEPTED, RESULT_MESSAGES, SUCCESS, combine_codes
 from ._setup import check_iteration_options, check_levels, check_tol
 from ._sphere_core import (
@@ -213,6 +214,7 @@ def relax_sphere(
     if align:
         _, alignment = align_sphere(reference, deformed, landmarks)
         R = alignment.rotation
+    originals = (reference, deformed)  # a far-away MeshSurface's origin is added to its points
     if smooth_meshes:
         reference, deformed = _smooth_if_mesh(reference), _smooth_if_mesh(deformed)
     work = deformed if not align else RotatedSphereSurface(deformed, R)
@@ -252,6 +254,7 @@ def relax_sphere(
     if measured is None:
         measured = before_after(reference, work, y, g)
     before, after, P, Q = measured
+    P, Q = with_origin(P, originals[0]), with_origin(Q, originals[1])
     Rj = jnp.asarray(R, dtype)
     history = RelaxHistory(
         energy=jnp.asarray(np.concatenate(energies)),

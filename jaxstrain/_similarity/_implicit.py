@@ -291,6 +291,11 @@ def relaxed_energy(
                 f"{name} must be an AbstractSurface (ParametricSurface, GridSurface, MeshSurface), "
                 f"got {type(surf).__name__}"
             )
+    if "sphere" in (reference.domain, deformed.domain):
+        raise ValueError(
+            "relaxed_energy is not implemented on the sphere domain (closed surfaces) yet; "
+            "use similarity(reference, deformed)"
+        )
     periodic = bool(reference.periodic_s)
     if periodic != bool(deformed.periodic_s):
         raise ValueError(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
@@ -59,8 +60,10 @@ def similarity(
       uniform strain is a fixed point and counts in full, and so does a twist
       between free ends (it relaxes to a uniform twist, not to zero).
     - correspondence goes through the parameter domain: both shapes must
-      share its topology (both tubes `periodic_s=True`, or both disks) and
-      roughly its layout (which boundary is `t = 0`, where `s = 0` starts);
+      share its topology (both tubes `periodic_s=True`, or both disks, or both
+      closed: on the sphere `relax` aligns them first over its rotations and a
+      reflection, and `grid` is the cubed sphere's `n`, default from the meshes)
+      and roughly its layout (which boundary is `t = 0`, where `s = 0` starts);
       two `MeshSurface`s are aligned first (`align="auto"`), other shapes
       parameterised the other way round look far away.
     - the value depends on the grid (strain from 8 grid neighbours) and on
@@ -93,8 +96,21 @@ def similarity(
 
 def _one_way(a, b, grid, relax_kwargs):
     kwargs = {"tol": DEFAULT_TOL, "max_iterations": DEFAULT_MAX_ITERATIONS, **relax_kwargs}
+    if a.domain == "sphere" or b.domain == "sphere":  # closed surfaces: cubed-sphere grid
+        res = relax(a, b, grid="auto" if grid == DEFAULT_GRID else grid, **kwargs)
+        return _weighted_energy(res.strain_after, sphere_area_weights(a, res))
     res = relax(a, b, grid=grid, **kwargs)
     return _weighted_energy(res.strain_after, area_weights(a, res.st))
+
+
+def sphere_area_weights(reference, res):
+    """Reference area of each cubed-sphere grid point: the area density `|J_1 x J_2|` (per unit
+    solid angle, in any orthonormal tangent frame) times the point's cell solid angle."""
+    from .._surfaces._cubed_sphere import cubed_sphere
+
+    J = reference.jacobian(res.st)
+    density = jnp.linalg.norm(jnp.cross(J[..., 0], J[..., 1]), axis=-1)
+    return density * jnp.asarray(cubed_sphere(res.grid_n).cell_areas, density.dtype)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -129,6 +145,11 @@ def as_grid_surfaces(shapes, grid=DEFAULT_GRID, samples=None, name: str = "shape
             raise ValueError(
                 f"{name}[{k}] must be a surface (AbstractSurface), got {type(s).__name__}"
             )
+    if any(s.domain == "sphere" for s in shapes):
+        raise ValueError(
+            f"{name}: similarity_matrix is not implemented on the sphere domain (closed surfaces) "
+            "yet; use similarity(a, b) for each pair"
+        )
     kinds = {bool(s.periodic_s) for s in shapes}
     if len(kinds) > 1:
         tubes = [k for k, s in enumerate(shapes) if s.periodic_s]

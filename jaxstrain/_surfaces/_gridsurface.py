@@ -208,6 +208,11 @@ class GridSurface(AbstractSurface):
         """
         if not isinstance(surface, AbstractSurface):
             raise ValueError(f"surface must be an AbstractSurface, got {type(surface).__name__}")
+        if surface.domain == "sphere":
+            raise ValueError(
+                "GridSurface samples the square or the strip; a surface on the sphere has "
+                "SphereGridSurface.from_surface (MeshSurface.to_grid_surface does it for meshes)"
+            )
         st = grid_st(shape, surface.periodic_s)
         return cls(
             surface(jnp.asarray(st, dtype=jnp.result_type(float))), periodic_s=surface.periodic_s

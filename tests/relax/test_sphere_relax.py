@@ -144,6 +144,17 @@ def test_an_asymmetric_shape_meshed_two_ways_relaxes_to_the_truth():
     assert np.median(np.linalg.norm(np.asarray(c.xyz) - V @ Q.T - t, axis=1)) / diam < 0.01
 
 
+def test_similarity_on_the_sphere():
+    """A uniform scale by k: the distance is the energy `2 ((k^2 - 1) / 2)^2` (measured 0.022050
+    against 0.022050 at n = 8)."""
+    a, b = shapes.sphere(1.0, domain="sphere"), shapes.sphere(1.1, domain="sphere")
+    assert float(js.similarity(a, b, grid=8)) == pytest.approx(2 * ((1.1**2 - 1) / 2) ** 2, rel=1e-3)
+    with pytest.raises(ValueError, match="not implemented on the sphere"):
+        js.similarity_matrix([a, b])
+    with pytest.raises(ValueError, match="not implemented on the sphere"):
+        js.relaxed_energy(a, b)
+
+
 def test_bad_input_on_the_sphere():
     sph = shapes.sphere(domain="sphere")
     with pytest.raises(ValueError, match="share the parameter domain"):
