@@ -11,11 +11,13 @@ to a similarity; 1: unrelated). It is blind to rigid motions and a uniform scale
 surface, so the meshes may sit anywhere in space.
 
 Candidates: `N_CANDIDATES` rotations spread evenly over SO(3) (super-Fibonacci, Alexa 2022),
-each also composed with the reflection `diag(1, 1, -1)`; the best is refined by Nelder-Mead over
-a rotation vector with more samples, and so is the best candidate at least `FAR_ANGLE` away (or
-of the other reflection class), the runner-up. The alignment is ambiguous when their scores are
-within `AMBIGUOUS_GAP` (a shape with a symmetry, e.g. an ellipsoid's 180-degree turns), which
-warns; landmarks decide such cases.
+each also composed with the reflection `diag(1, 1, -1)`; the best few distinct candidates (the scan's
+local minima, `FAR_ANGLE` apart or of the other reflection class) are refined by Nelder-Mead over
+a rotation vector with more samples. The alignment is ambiguous when the best two are within
+`AMBIGUOUS_GAP` (a shape with a symmetry, e.g. an ellipsoid's 180-degree turns), which warns;
+landmarks decide such cases. A nearly symmetric shape can fool the Procrustes score (measured: a
+40k-face potato, truth 0.0399 against its 180-degree turn 0.0404): `relax` then decides among
+the alternatives by the strain energy left after a coarse relaxation from each.
 """
 
 from __future__ import annotations
@@ -35,6 +37,8 @@ FAR_ANGLE = np.radians(40.0)  # a runner-up of the same class is at least this f
 # (runner_up - best) / runner_up below this: ambiguous (the open-surface alignment's threshold:
 # symmetric shapes tie to sampling noise, distinct alignments won by 0.04 or more there)
 AMBIGUOUS_GAP = 0.02
+MAX_ALTERNATIVES = 4  # distinct candidates refined (and offered to relax's energy check)
+ALTERNATIVE_FACTOR = 2.5  # ... whose scan score is within this factor of the best
 LANDMARK_TOL = np.radians(30.0)  # a landmark farther than this on the sphere refuses a candidate
 SCAN_N, REFINE_N = 6, 14  # cubed-sphere sample grids: 216 points for the scan, 1176 to refine
 MIRROR = np.diag([1.0, 1.0, -1.0])
@@ -48,6 +52,12 @@ class SphereAlignment:
     - `score`, `runner_up`: Procrustes distances of the best and of the best genuinely different
       candidate (lower is better); `runner_up_rotation` that candidate's matrix.
     - `ambiguous`: `gap < AMBIGUOUS_GAP`; `n_landmarks`, `landmark_max` (radians on the sphere).
+    - `alternatives`: `(R, score)` of the distinct refined candidates (best first): the scan's
+      local minima at least `FAR_ANGLE` apart (or of the other class) within
+      `ALTERNATIVE_FACTOR` of the best, at most `MAX_ALTERNATIVES`.
+    - `decided_by`: `"procrustes"`, or `"relaxation"` when `relax` chose among the alternatives
+      by the strain energy after a coarse relaxation from each (`relaxed_energies`, in the order
+      of `alternatives`).
     """
 
     rotation: np.ndarray
@@ -58,6 +68,9 @@ class SphereAlignment:
     ambiguous: bool
     n_landmarks: int = 0
     landmark_max: float = float("nan")
+    alternatives: tuple = ()
+    decided_by: str = "procrustes"
+    relaxed_energies: tuple = ()
 
     @property
     def gap(self) -> float:
@@ -260,32 +273,30 @@ def align_sphere(reference, deformed, landmarks=None, *, warn: bool = True):
         )
     scan = _Scorer(reference, deformed, SCAN_N)
     s = np.where(ok, scan.score(cands), np.inf)
-    best = int(np.argmin(s))
-    ang = np.array(
-        [
-            rotation_angle(cands[best].T @ c) if refl[i] == refl[best] else np.pi
-            for i, c in enumerate(cands)
-        ]
-    )
-    far = ok & ((refl != refl[best]) | (ang > FAR_ANGLE))
     fine = _Scorer(reference, deformed, REFINE_N)
 
     def allowed(R):
         return lm is None or _landmark_mismatch(R[None], lm)[0] < LANDMARK_TOL
 
-    R, score = _refine(fine, cands[best], allowed)
-    runner, R2 = np.inf, np.full((3, 3), np.nan)
-    if far.any():
-        second = int(np.argmin(np.where(far, s, np.inf)))
-        R2, runner = _refine(fine, cands[second], allowed)
-        if runner < score:  # the refined runner-up won: swap
-            R, score, R2, runner = R2, runner, R, score
+    picked = []
+    for i in np.argsort(s):
+        if not np.isfinite(s[i]) or len(picked) == MAX_ALTERNATIVES or s[i] > ALTERNATIVE_FACTOR * s[picked[0] if picked else i]:
+            break
+        tr = np.einsum("kij,ij->k", cands[picked], cands[i]) if picked else np.zeros(0)
+        same = refl[picked] == refl[i] if picked else np.zeros(0, bool)
+        if np.any(same & (np.arccos(np.clip((tr - 1) / 2, -1, 1)) < FAR_ANGLE)):
+            continue
+        picked.append(int(i))
+    alternatives = sorted((_refine(fine, cands[i], allowed) for i in picked), key=lambda a: a[1])
+    R, score = alternatives[0]
+    R2, runner = alternatives[1] if len(alternatives) > 1 else (np.full((3, 3), np.nan), np.inf)
     reflected = bool(np.linalg.det(R) < 0)
     gap = (runner - score) / runner if np.isfinite(runner) and runner > 0 else 1.0
     n_lm = 0 if lm is None else len(lm[0])
     lm_max = float("nan") if lm is None else float(_landmark_mismatch(R[None], lm)[0])
     al = SphereAlignment(
-        R, reflected, score, float(runner), R2, bool(gap < AMBIGUOUS_GAP), n_lm, lm_max
+        R, reflected, score, float(runner), R2, bool(gap < AMBIGUOUS_GAP), n_lm, lm_max,
+        alternatives=tuple((a, float(b)) for a, b in alternatives),
     )
     if warn and al.ambiguous:
         warnings.warn(

@@ -212,11 +212,14 @@ def relax_sphere(
         align = landmarks is not None or not _shared(reference, deformed)
     alignment, R = None, np.eye(3)
     if align:
-        _, alignment = align_sphere(reference, deformed, landmarks)
+        _, alignment = align_sphere(reference, deformed, landmarks, warn=False)
         R = alignment.rotation
     originals = (reference, deformed)  # a far-away MeshSurface's origin is added to its points
     if smooth_meshes:
         reference, deformed = _smooth_if_mesh(reference), _smooth_if_mesh(deformed)
+    if alignment is not None and landmarks is None:
+        alignment = choose_by_relaxation(reference, deformed, alignment)
+        R = alignment.rotation
     work = deformed if not align else RotatedSphereSurface(deformed, R)
     pins_arr = None if pins is None else _points(pins, "pins")
     feats = _features(features, R)
@@ -278,6 +281,55 @@ def relax_sphere(
         grid_n=n,
         alignment=alignment,
     )
+
+
+CHECK_N, CHECK_ITERATIONS = 8, 60  # the coarse relaxation that decides between alignments
+CHECK_FACTOR = 1.5  # alternatives whose Procrustes score is within this factor of the best
+CHECK_AMBIGUOUS = 1.25  # energies within this factor: the shape is (nearly) symmetric
+
+
+def choose_by_relaxation(reference, deformed, alignment):
+    """Among the alignment's alternatives with a Procrustes score within `CHECK_FACTOR` of the
+    best, keep the one whose start relaxes to the least strain energy (a coarse `CHECK_N` grid,
+    `CHECK_ITERATIONS` iterations at most): the quantity the method trusts decides where the
+    similarity-invariant point fit cannot (a nearly symmetric shape). Warns when the best two
+    energies are within `CHECK_AMBIGUOUS` (a symmetric shape: landmarks decide)."""
+    import dataclasses
+    import warnings
+
+    cands = [R for R, sc in alignment.alternatives if sc <= CHECK_FACTOR * alignment.score]
+    if len(cands) < 2:
+        return alignment
+    dtype = jnp.result_type(float)
+    g = sphere_grid(CHECK_N, dtype)
+    cons = _constraints(g.size, np.asarray(g.x), None, None, dtype)
+    config = SphereConfig(CHECK_N, max_iterations=CHECK_ITERATIONS)
+    energies = []
+    for R in cands:
+        work = RotatedSphereSurface(deformed, R)
+        _, stats = run_sphere_level_jit(reference, work, jnp.zeros((g.size, 2), dtype), cons, g, config)
+        e = np.asarray(stats["energy"])[: int(stats["iterations"])]
+        energies.append(float(np.nanmin(e)) if e.size and np.isfinite(e).any() else np.inf)
+    order = np.argsort(energies)
+    best = int(order[0])
+    ambiguous = energies[int(order[1])] < CHECK_AMBIGUOUS * energies[best]
+    out = dataclasses.replace(
+        alignment,
+        rotation=cands[best],
+        reflected=bool(np.linalg.det(cands[best]) < 0),
+        ambiguous=bool(ambiguous),
+        decided_by="relaxation",
+        relaxed_energies=tuple(energies),
+    )
+    if ambiguous:
+        warnings.warn(
+            f"relax: the alignment over the sphere's rotations is ambiguous: {len(cands)} "
+            f"candidates relax to similar strain energies {np.round(energies, 8).tolist()} (a "
+            "symmetric shape); pass landmarks to decide",
+            UserWarning,
+            stacklevel=3,
+        )
+    return out
 
 
 def _smooth_if_mesh(surface):

@@ -110,10 +110,12 @@ def _two_meshings(shape_fn, seed=0):
 def test_one_ellipsoid_meshed_two_ways():
     """Default calls. The ellipsoid (1, 2, 4) is symmetric under diag(+-1, +-1, +-1), so the truth
     is the rigid motion up to those 8 maps (all strain-free; without landmarks nothing can choose).
-    Measured: error 0.12% (median) / 0.27% (max) of the diameter, median |E1|, |E2| 0.0013, 0.0015
-    (before: 0.0175), 215 iterations."""
+    Measured: error 0.12% (median) / 0.42% (max) of the diameter, median |E1|, |E2| 0.0031, 0.0027
+    (before: 0.025), 78 iterations; 4 alternative alignments relaxed on n = 8 to 1.3e-5, 1.4e-5,
+    1.4e-5, 4.4e-6."""
     ref, dfm, Q, t, diam = _two_meshings(lambda U: U * [1.0, 2.0, 4.0])
-    res = js.relax(ref, dfm)
+    res = js.relax(ref, dfm)  # may warn that the alignment is ambiguous: the shape is symmetric
+    assert res.alignment.decided_by == "relaxation"  # the Procrustes alternatives were close
     P, D = np.asarray(res.ref_points), np.asarray(res.def_points)
     signs = np.array(np.meshgrid([1, -1], [1, -1], [1, -1])).T.reshape(-1, 3)
     err = min((np.linalg.norm(D - (P * s) @ Q.T - t, axis=1) / diam for s in signs), key=np.median)
@@ -127,10 +129,11 @@ def test_one_ellipsoid_meshed_two_ways():
 
 @pytest.mark.slow
 def test_an_asymmetric_shape_meshed_two_ways_relaxes_to_the_truth():
-    """No symmetry to hide behind: the rigid motion itself. Measured: 0.04% / 0.11% of the
-    diameter, median |E1|, |E2| 0.0005, 0.0009 (before 0.022)."""
+    """No symmetry to hide behind (the xy and z^3 terms alone keep a 180-degree turn about z;
+    the x term breaks it): the rigid motion itself. Measured: 0.029% / 0.069% of the diameter,
+    median |E1|, |E2| 0.00045, 0.00062 (before: 0.013), 87 iterations."""
     ref, dfm, Q, t, diam = _two_meshings(
-        lambda U: U * [1.0, 1.5, 2.5] * (1 + 0.15 * U[:, [0]] * U[:, [1]] + 0.1 * U[:, [2]] ** 3)
+        lambda U: U * [1.0, 1.5, 2.5] * (1 + 0.15 * U[:, [0]] * U[:, [1]] + 0.1 * U[:, [2]] ** 3 + 0.1 * U[:, [0]])
     )
     res = js.relax(ref, dfm)
     assert not res.alignment.ambiguous
