@@ -29,6 +29,14 @@ DETAILS = (  # (key, label, format) shown in the table's details column when pre
     ("cluster_startup_s", "cluster start", "{:.3g} s"),
     ("max_abs_diff_vs_local", "max dev. from local D", "{:.1e}"),
     ("cpu_s", "CPU (user + system)", "{:.3g} s"),
+    ("cpu_s_per_call", "CPU", "{:.3g} s"),
+    ("balance_iterations", "balancing iterations", "{}"),
+    ("grid_n", "cubed sphere n", "{}"),
+    ("two_mesh_surfaces_s", "both MeshSurfaces", "{:.3g} s"),
+    ("error_median_of_diameter", "error vs truth (median, of diameter)", "{:.2%}"),
+    ("error_max_of_diameter", "(max)", "{:.2%}"),
+    ("median_abs_E1_before", "median abs E1 before", "{:.4f}"),
+    ("median_abs_E1_after", "after", "{:.4f}"),
 )
 
 

@@ -24,6 +24,7 @@ BENCHMARKS = {
     "similarity": "benchmarks.bench_similarity",
     "align": "benchmarks.bench_align",
     "cli": "benchmarks.bench_cli",
+    "sphere": "benchmarks.bench_sphere",
 }
 DEFAULT_OUT = Path(__file__).resolve().parent / "results"
 

@@ -127,3 +127,14 @@ def test_relax_benchmark_tiny_runs_end_to_end():
     jax_rows = [r for r in rows if not r["baseline"]]
     assert jax_rows and all(r["maxrss_mb"] > 0 and r["iterations"] >= 1 for r in jax_rows)
     assert any(r["baseline"] for r in rows)
+
+
+@pytest.mark.slow
+def test_sphere_benchmark_rows():
+    """The closed-surface rows at tiny sizes: both run, and the relaxed pair lands on the truth."""
+    from benchmarks import bench_sphere
+
+    rows = bench_sphere.run("tiny", repeats=1)
+    assert [r["benchmark"] for r in rows] == ["sphere", "sphere"]
+    relax_row = rows[-1]
+    assert relax_row["error_max_of_diameter"] < 0.02 and relax_row["result"] in (0, 4)

@@ -1,0 +1,108 @@
+"""Closed surfaces on the sphere: the spherical parameterisation of a 40k-face mesh (target <= 5 s)
+and a default `relax` of two independently meshed 40k-face closed surfaces (target <= 30 s warm).
+
+The relaxed pair is one asymmetric shape (an ellipsoid-like potato) meshed as a Fibonacci hull and
+as a UV sphere, the second with permuted vertices and moved rigidly; the truth is that rigid
+motion, so the rows also report the correspondence error against it (fraction of the diameter).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from benchmarks._timing import block, measure, row
+
+NAME = "sphere"
+PARAM_FACES = {"full": (10_000, 40_000), "quick": (40_000,), "tiny": (2_000,)}
+RELAX_POINTS = {"full": 20_002, "quick": 20_002, "tiny": 1_002}  # Fibonacci points (2n - 4 faces)
+UV_COUNT = {"full": (142, 71), "quick": (142, 71), "tiny": (32, 16)}  # about the same face count
+
+
+def potato(U):
+    """An asymmetric closed shape on unit vectors `U` (N, 3): no rotation or mirror maps it to itself."""
+    x, y, z = U[:, [0]], U[:, [1]], U[:, [2]]
+    return U * [1.0, 1.5, 2.5] * (1 + 0.15 * x * y + 0.1 * z**3 + 0.1 * x)
+
+
+def fibonacci_mesh(n_points: int):
+    import trimesh
+
+    i = np.arange(n_points) + 0.5
+    z = 1 - 2 * i / n_points
+    r = np.sqrt(1 - z * z)
+    th = np.pi * (1 + 5**0.5) * i
+    m = trimesh.convex.convex_hull(np.stack([r * np.cos(th), r * np.sin(th), z], axis=1))
+    return np.asarray(m.vertices, float), np.asarray(m.faces, np.int64)
+
+
+def uv_mesh(count):
+    import trimesh
+
+    m = trimesh.creation.uv_sphere(count=list(count))
+    V = np.asarray(m.vertices, float)
+    return V / np.linalg.norm(V, axis=1, keepdims=True), np.asarray(m.faces, np.int64)
+
+
+def _param_rows(mode, repeats):
+    from jaxstrain._mesh._sphere_param import sphere_parameterization
+
+    rows = []
+    for nf in PARAM_FACES[mode]:
+        V, F = fibonacci_mesh(nf // 2 + 2)
+        V = potato(V)
+        cpu0 = time.process_time()
+        t = measure(sphere_parameterization, V, F, repeats=min(repeats, 3), budget=30.0)
+        cpu = (time.process_time() - cpu0) / (len(t["times_s"]) + 1)
+        _, info = sphere_parameterization(V, F, return_info=True)
+        rows.append(row(
+            NAME, "sphere_parameterization (conformal + area balancing), Fibonacci-hull potato",
+            len(F), t, unit="faces/s", precision="float64", target=5.0 if nf >= 40_000 else None,
+            target_kind="max_s", cpu_s_per_call=cpu, balance_iterations=int(info["balance"]["iterations"]),
+            weights=info["weights"], x=len(F), x_label="faces",
+        ))
+    return rows
+
+
+def _relax_rows(mode, repeats):
+    import jaxstrain as js
+
+    Va, Fa = fibonacci_mesh(RELAX_POINTS[mode])
+    Vb, Fb = uv_mesh(UV_COUNT[mode])
+    rng = np.random.default_rng(0)
+    Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    Q *= np.sign(np.linalg.det(Q))
+    A, B = potato(Va), potato(Vb)
+    perm = rng.permutation(len(B))
+    B, Fb = B[perm] @ Q.T + [3.0, -1.0, 2.0], np.argsort(perm)[Fb]
+    t0 = time.perf_counter()
+    ref, dfm = js.MeshSurface(A, Fa), js.MeshSurface(B, Fb)
+    build = time.perf_counter() - t0
+
+    def run():
+        return js.relax(ref, dfm, throw=False)
+
+    cpu0 = time.process_time()
+    t = measure(run, repeats=min(repeats, 2), min_calls=2, budget=60.0)
+    cpu = (time.process_time() - cpu0) / (len(t["times_s"]) + 1)
+    res = block(run())
+    P, D = np.asarray(res.ref_points), np.asarray(res.def_points)
+    diam = float(np.ptp(A, axis=0).max())
+    err = np.linalg.norm(D - P @ Q.T - [3.0, -1.0, 2.0], axis=1) / diam
+    n_faces = len(Fa) + len(Fb)
+    return [row(
+        NAME, f"relax default, two closed meshes ({len(Fa)} + {len(Fb)} faces), warm", n_faces, t,
+        unit="faces/s", target=30.0 if mode != "tiny" else None, target_kind="max_s",
+        cpu_s_per_call=cpu, first_call_s=t["warmup_s"], two_mesh_surfaces_s=build, grid_n=res.grid_n,
+        iterations=list(res.iterations), result=res.result,
+        alignment=res.alignment.describe() + f" ({res.alignment.decided_by})",
+        error_median_of_diameter=float(np.median(err)), error_max_of_diameter=float(err.max()),
+        median_abs_E1_after=float(np.median(np.abs(np.asarray(res.strain_after.E1)))),
+        median_abs_E1_before=float(np.median(np.abs(np.asarray(res.strain_before.E1)))),
+        x=n_faces, x_label="faces",
+    )]
+
+
+def run(mode: str = "full", repeats: int = 3) -> list[dict]:
+    return _param_rows(mode, repeats) + _relax_rows(mode, repeats)
