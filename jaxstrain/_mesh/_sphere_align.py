@@ -37,6 +37,7 @@ FAR_ANGLE = np.radians(40.0)  # a runner-up of the same class is at least this f
 # (runner_up - best) / runner_up below this: ambiguous (the open-surface alignment's threshold:
 # symmetric shapes tie to sampling noise, distinct alignments won by 0.04 or more there)
 AMBIGUOUS_GAP = 0.02
+SAME_BASIN = np.radians(10.0)  # refined alternatives closer than this are one
 MAX_ALTERNATIVES = 4  # distinct candidates refined (and offered to relax's energy check)
 ALTERNATIVE_FACTOR = 2.5  # ... whose scan score is within this factor of the best
 LANDMARK_TOL = np.radians(30.0)  # a landmark farther than this on the sphere refuses a candidate
@@ -287,7 +288,11 @@ def align_sphere(reference, deformed, landmarks=None, *, warn: bool = True):
         if np.any(same & (np.arccos(np.clip((tr - 1) / 2, -1, 1)) < FAR_ANGLE)):
             continue
         picked.append(int(i))
-    alternatives = sorted((_refine(fine, cands[i], allowed) for i in picked), key=lambda a: a[1])
+    alternatives = []  # refined, best first; two that refined into one basin count once
+    for Ra, sa in sorted((_refine(fine, cands[i], allowed) for i in picked), key=lambda a: a[1]):
+        if all(np.linalg.det(Rb) * np.linalg.det(Ra) < 0 or rotation_angle(Rb.T @ Ra) > SAME_BASIN
+               for Rb, _ in alternatives):
+            alternatives.append((Ra, sa))
     R, score = alternatives[0]
     R2, runner = alternatives[1] if len(alternatives) > 1 else (np.full((3, 3), np.nan), np.inf)
     reflected = bool(np.linalg.det(R) < 0)

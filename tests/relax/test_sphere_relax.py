@@ -172,3 +172,42 @@ def test_bad_input_on_the_sphere():
         js.relax(sph, sph, grid=8, pins=np.array([[0.5, 0.5]]))
     with pytest.raises(ValueError, match="too many"):
         js.relax(sph, sph, grid=8, levels=3)
+
+
+def _remeshed(V, F, seed=0):
+    """Another triangulation of the same surface (Loop-upsampled, then decimated back to about the
+    face count), its vertices permuted."""
+    import igl
+
+    Vu, Fu = igl.upsample(V, F, 1)
+    out = igl.decimate(Vu, Fu, int(len(F) * 1.1))
+    Vd, Fd = np.asarray(out[0]), np.asarray(out[1])
+    perm = np.random.default_rng(seed).permutation(len(Vd))
+    return Vd[perm], np.argsort(perm)[Fd]
+
+
+@pytest.mark.slow
+def test_capped_lv_between_two_frames_beats_closest_point():
+    """The LV endocardium (valve holes capped) at frames 000 and 004, frame 004 re-meshed and
+    permuted. The template correspondence (vertex i <-> vertex i of the original frames) is the
+    truth. Measured (default grid n = 8, 69 iterations): median distance from it 1.21 mm after
+    relax (aligned start 1.24 mm) against 3.02 mm for the closest point; 90th percentile 3.9
+    against 7.1 mm. (Frames 000 -> 008, the larger deformation: relax 4.87 mm, start 5.79 mm,
+    closest point 4.36 mm: the median does not beat the closest point there; the 90th
+    percentile does, 7.6 against 9.4 mm.)"""
+    import igl
+
+    from tests.sphere_fixtures import capped_lv, load_lv
+
+    V0, F0 = capped_lv(0, frame=0)
+    V4, F4 = capped_lv(0, frame=4)
+    Vd, Fd = _remeshed(V4, F4)
+    nv = len(load_lv(0)[0])  # the original vertices (the cap centres come after them)
+    truth = V4[:nv]
+    _, _, C = igl.point_mesh_squared_distance(V0[:nv], Vd, Fd)
+    closest = np.median(np.linalg.norm(C - truth, axis=1))
+    ref, dfm = js.MeshSurface(V0, F0), js.MeshSurface(Vd, Fd)
+    res = js.relax(ref, dfm)
+    xyz = np.asarray(js.transfer_correspondence(ref, dfm, res).xyz)[:nv]
+    relaxed = np.median(np.linalg.norm(xyz - truth, axis=1))
+    assert relaxed < closest
