@@ -78,6 +78,7 @@ nav:
       - Strain: strain.md
       - Relaxation: relaxation.md
       - Meshes and parameterisation: meshes.md
+      - Closed surfaces (the sphere): closed-surfaces.md
       - Similarity and Dask: similarity.md
       - Differentiability: differentiability.md
       - Command line: cli.md

@@ -21,6 +21,7 @@ _LAZY = {
     "repair_mesh": "._mesh",
     "MeshCorrespondence": "._mesh",
     "MeshSurface": "._mesh",
+    "cap_holes": "._mesh",
     "face_to_vertex": "._mesh",
     "read_mesh": "._mesh",
     "transfer_correspondence": "._mesh",
@@ -30,13 +31,13 @@ _LAZY = {
     "RESULTS": "._relax",
     "RelaxHistory": "._relax",
     "RelaxResult": "._relax",
+    "SphereRelaxResult": "._relax",
     "relax": "._relax",
     "similarity": "._similarity",
     "similarity_matrix": "._similarity",
     "StrainField": "._strain",
     "mesh_principal_strains": "._strain",
     "mesh_strain": "._strain",
-    "mesh_strain_unchecked": "._strain",
     "sample_circle": "._strain",
     "strain": "._strain",
     "strain_from_F": "._strain",
@@ -62,6 +63,7 @@ if _TYPE_CHECKING:  # imported on first use at run time (__getattr__); seen by t
     from ._mesh import MeshSurface as MeshSurface
     from ._mesh import RepairReport as RepairReport
     from ._mesh import align as align
+    from ._mesh import cap_holes as cap_holes
     from ._mesh import face_to_vertex as face_to_vertex
     from ._mesh import read_mesh as read_mesh
     from ._mesh import repair_mesh as repair_mesh
@@ -73,6 +75,7 @@ if _TYPE_CHECKING:  # imported on first use at run time (__getattr__); seen by t
     from ._relax import RESULTS as RESULTS
     from ._relax import RelaxHistory as RelaxHistory
     from ._relax import RelaxResult as RelaxResult
+    from ._relax import SphereRelaxResult as SphereRelaxResult
     from ._relax import relax as relax
     from ._similarity import similarity as similarity
     from ._similarity import similarity_matrix as similarity_matrix
@@ -80,7 +83,6 @@ if _TYPE_CHECKING:  # imported on first use at run time (__getattr__); seen by t
     from ._strain import StrainField as StrainField
     from ._strain import mesh_principal_strains as mesh_principal_strains
     from ._strain import mesh_strain as mesh_strain
-    from ._strain import mesh_strain_unchecked as mesh_strain_unchecked
     from ._strain import sample_circle as sample_circle
     from ._strain import strain as strain
     from ._strain import strain_from_F as strain_from_F

@@ -2,6 +2,7 @@
 
 from ._align import Alignment as Alignment
 from ._align import align as align
+from ._closed import cap_holes as cap_holes
 from ._contours import tube_from_contours as tube_from_contours
 from ._io import read_mesh as read_mesh
 from ._io import write_mesh as write_mesh

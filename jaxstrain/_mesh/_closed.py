@@ -7,9 +7,7 @@ spherical area of `4 pi` means the triangles cover the sphere once: the map is b
 
 from __future__ import annotations
 
-import igl
 import numpy as np
-import scipy.sparse as sp
 
 from .._surfaces._cubed_sphere import cube_cell_of
 from ._checks import check_mesh, face_areas
@@ -42,6 +40,10 @@ def check_closed_genus0(V, F, name: str = "F"):
     genus > 0, non-manifold edges or vertices, inconsistent orientation, vertices in no face,
     faces repeating a vertex, zero-area faces, bad shapes.
     """
+    import igl
+    import scipy.sparse as sp
+    from scipy.sparse import csgraph
+
     V, F = check_mesh(V, F, "V", name)
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
@@ -83,8 +85,6 @@ def check_closed_genus0(V, F, name: str = "F"):
             f"trimesh.repair.fix_winding); {SUPPORTED_CLOSED}"
         )
     # components of the vertex graph
-    from scipy.sparse import csgraph
-
     adj = sp.coo_matrix((np.ones(src.size), (src, dst)), shape=(nv, nv))
     ncomp = int(csgraph.connected_components(adj, directed=False)[0])
     n_edges = u_keys.size
@@ -178,6 +178,8 @@ def cap_holes(V, F):
     fan faces, oriented like their neighbours (each boundary edge `a -> b` of a face gets the cap
     face `(b, a, centre)`). A mesh without boundary is returned unchanged (copies).
     """
+    import igl
+
     V, F = check_mesh(V, F, "V", "F")
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)

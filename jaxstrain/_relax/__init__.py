@@ -4,3 +4,4 @@ from ._api import relax as relax
 from ._results import RESULTS as RESULTS
 from ._types import RelaxHistory as RelaxHistory
 from ._types import RelaxResult as RelaxResult
+from ._sphere_api import SphereRelaxResult as SphereRelaxResult

@@ -130,8 +130,9 @@ def test_mesh_on_the_sphere(sphere_meshes):
     assert np.abs(np.asarray(ref(ref.uv)) - V).max() < 1e-5
     face, bary, inside = ref.locate(ref.uv[F[:, 0]] * 0.5 + ref.uv[F[:, 1]] * 0.3 + ref.uv[F[:, 2]] * 0.2)
     assert np.asarray(inside).all() and np.array_equal(np.asarray(face), np.arange(len(F)))
-    with pytest.raises(ValueError, match="sphere"):
-        ref.to_grid_surface()
+    smooth = ref.to_grid_surface()  # one bicubic patch per cube face, through the mesh's samples
+    assert smooth.domain == "sphere"
+    assert np.abs(np.asarray(smooth(ref.uv)) - V).max() < 0.01
 
 
 def test_mesh_jacobian_matches_finite_differences(sphere_meshes):
