@@ -152,10 +152,9 @@ def test_mesh_surface_bad_uv_and_topology():
     with pytest.warns(UserWarning, match="reversed 1 faces"):  # a valid disk once reoriented
         js.MeshSurface(np.r_[V0, [[0.5, 0.0, 1.0]]], flap)
     ico = trimesh.creation.icosphere(1)
-    with pytest.raises(ValueError, match="closed surface"):
-        js.MeshSurface(ico.vertices, ico.faces)
+    assert js.MeshSurface(ico.vertices, ico.faces).domain == "sphere"  # closed genus 0 is supported
     torus = trimesh.creation.torus(1.0, 0.3)
-    with pytest.raises(ValueError, match="unsupported topology"):
+    with pytest.raises(ValueError, match="genus 1.*supported: a closed, connected, manifold genus-0"):
         js.MeshSurface(torus.vertices, torus.faces)
     with pytest.raises(ValueError, match="2 component"):
         js.MeshSurface(np.r_[V0, V0 + [3, 0, 0]], np.r_[F0, F0 + len(V0)])

@@ -14,7 +14,8 @@ from ._checks import check_mesh
 
 SUPPORTED = (
     "supported: a disk (one boundary loop) -> the unit square, or an annulus/open tube "
-    "(two boundary loops) -> the periodic strip; both connected, manifold, genus 0"
+    "(two boundary loops) -> the periodic strip; both connected, manifold, genus 0 (MeshSurface "
+    "maps a closed genus-0 mesh to the sphere)"
 )
 
 
@@ -348,7 +349,7 @@ def parameterize(
     topo = mesh_topology(V, F)
     kind = topo.kind
     if kind not in ("disk", "annulus"):
-        what = {"closed": "a closed surface (no boundary; cut it open first)"}.get(
+        what = {"closed": "a closed surface (no boundary: MeshSurface maps it to the sphere)"}.get(
             kind, "an unsupported topology"
         )
         raise ValueError(f"cannot parameterise F: it is {what}: {topo.describe()}; {SUPPORTED}")

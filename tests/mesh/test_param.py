@@ -151,8 +151,9 @@ def test_boundary_ears_explained():
 
 def test_closed_and_genus():
     m = trimesh.creation.icosphere(subdivisions=1)
+    assert MeshSurface(m.vertices, m.faces).domain == "sphere"  # closed genus 0: the sphere
     with pytest.raises(ValueError, match="closed surface.*0 boundary loop.*supported: a disk"):
-        MeshSurface(m.vertices, m.faces)
+        parameterize(m.vertices, m.faces)  # the square and the strip only
     t = trimesh.creation.torus(
         major_radius=2.0, minor_radius=0.5, major_sections=16, minor_sections=8
     )
