@@ -187,7 +187,7 @@ def relax_sphere(
     a 0.05 rad tilt, holding kept the tilt, max error 0.075, energy 7e-4; free recovered the map
     to 8e-6). `boundary` must stay `"slide"` (a closed surface has no boundary), `solver`
     `"linear"`; `smooth_meshes` relaxes meshes through `MeshSurface.to_grid_surface()`
-    (one bicubic patch per cube face), as on the square.
+    (one bicubic patch per cube face), as on the square; `progress` shows no bar on the sphere.
     """
     from .._mesh._sphere_align import align_sphere
 
