@@ -13,7 +13,6 @@ from scipy.sparse.linalg import LinearOperator, cg, splu
 from ._checks import face_areas
 from ._closed import is_bijective, normalize_rows, spherical_areas
 
-
 REFACTOR_AFTER = 2  # balancing iterations that reuse the caller's preconditioner; later ones refactor
 
 

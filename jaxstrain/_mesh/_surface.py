@@ -15,6 +15,7 @@ from .._util.programs import stored_jit
 from ._checks import check_mesh, check_uv, check_uv_triangles, triangulate, unwrap_triangles
 from ._locate import TriangleGrid, build_grid, locate_flat
 from ._repair_report import RepairReport
+from ._surface_input import _centred, _check_st, _renumber, _repaired, _sphere_input
 
 
 class MeshSurface(AbstractSurface):
@@ -93,7 +94,7 @@ class MeshSurface(AbstractSurface):
 
     V: Float[Array, "nv 3"]
     F: Int[Array, "nf 3"]
-    uv: Float[Array, "nv 2"]
+    uv: Float[Array, "nv d"]  # (#V, 3) unit vectors on the sphere
     grid: TriangleGrid  # a SphereLocator on the sphere
     periodic_s: bool = eqx.field(static=True)
     origin: tuple[float, float, float] | None = eqx.field(static=True)
@@ -167,21 +168,21 @@ class MeshSurface(AbstractSurface):
         return _evaluate(self, jnp.asarray(st)[None], False, True)["jacobian"][0]
 
     # -- batched, jitted (eager vmap of the location would dispatch op by op) --
-    def __call__(self, st: Float[ArrayLike, "... 2"]) -> Float[Array, "... 3"]:
+    def __call__(self, st: Float[ArrayLike, "... d"]) -> Float[Array, "... 3"]:
         """Points `f(st)`, shape `st.shape[:-1] + (3,)`."""
-        return _points(self, _check_st(st))
+        return _points(self, _check_st(st, self.on_sphere))
 
-    def jacobian(self, st: Float[ArrayLike, "... 2"]) -> Float[Array, "... 3 2"]:
+    def jacobian(self, st: Float[ArrayLike, "... d"]) -> Float[Array, "... 3 2"]:
         """Jacobians `[df/ds, df/dt]` (constant per triangle), shape (..., 3, 2)."""
-        return _jacobians(self, _check_st(st))
+        return _jacobians(self, _check_st(st, self.on_sphere))
 
     def point_and_jacobian(self, st):
         """`(f(st), Jf(st))` in one pass."""
-        return _points_and_jacobians(self, _check_st(st))
+        return _points_and_jacobians(self, _check_st(st, self.on_sphere))
 
     # -- public -------------------------------------------------------------
     def locate(
-        self, st: Float[Array, "... d"]
+        self, st: Float[ArrayLike, "... d"]
     ) -> tuple[Int[Array, "..."], Float[Array, "... 3"], Bool[Array, "..."]]:
         """Where parameter points fall on the mesh (`st` (..., 3) unit vectors on the sphere).
 
@@ -192,7 +193,7 @@ class MeshSurface(AbstractSurface):
         nearest candidate triangle).
         """
 
-        return _locate_batch(self, _check_st(st))
+        return _locate_batch(self, _check_st(st, self.on_sphere))
 
     def to_grid_surface(self, shape: tuple[int, int] | None = None):
         """A smooth (`C^2`, bicubic) `GridSurface` through samples of this mesh on a parameter grid.
@@ -292,96 +293,6 @@ class MeshSurface(AbstractSurface):
         """`with_vertices` for a frame in the input's numbering (#V_input by 3): the same
         repair (merged vertices, ear midpoints) applied first, `self.repair.apply(V)`."""
         return self.with_vertices(self.repair.apply(V))
-
-
-def _repaired(V, F, repair: str, user_uv: bool, corners):
-    """`repair_mesh` as `MeshSurface(repair=...)` asks: `(V, F, report)`."""
-    import warnings
-
-    from ._repair import repair_mesh
-    from ._repair_report import consistently_oriented, identity_report
-
-    if repair not in ("auto", "refuse"):
-        raise ValueError(f"repair must be 'auto' or 'refuse', got {repair!r}")
-    if user_uv:  # only the orientation: uv refers to the input's vertices
-        V2, F2 = check_mesh(V, F, "V", "F", allow_degenerate=True)
-        report = identity_report(len(V2), len(F2))
-        if not consistently_oriented(F2):
-            V2, F2, report = repair_mesh(V, F, ears="keep", merge=False)
-    else:
-        V2, F2, report = repair_mesh(V, F, corners=corners)
-    if report.changed:
-        if repair == "refuse":
-            raise ValueError(
-                f"the mesh needs repair ({report.describe().removeprefix('repaired mesh: ')}); "
-                "pass repair='auto' to repair it"
-            )
-        warnings.warn(report.describe(), stacklevel=_outside_level())
-    return V2, F2, report
-
-
-def _outside_level() -> int:
-    """`stacklevel` of the first frame outside this module and equinox (the user's call)."""
-    import sys
-
-    frame, level = sys._getframe(1), 1
-    while frame is not None and (
-        frame.f_code.co_filename == __file__ or "equinox" in frame.f_code.co_filename
-    ):
-        frame, level = frame.f_back, level + 1
-    return level
-
-
-def _renumber(report, idx, name):
-    """Input vertex indices -> mesh vertex indices."""
-    idx = np.asarray(idx)
-    if (
-        not np.issubdtype(idx.dtype, np.integer)
-        or np.any(idx < 0)
-        or np.any(idx >= len(report.vertex_map))
-    ):
-        raise ValueError(
-            f"{name} must be vertex indices in [0, {len(report.vertex_map) - 1}], got {idx.tolist()}"
-        )
-    out = report.vertex_map[idx]
-    if np.any(out < 0):
-        raise ValueError(f"{name} {idx.tolist()} include vertices in no face")
-    return out.tolist() if out.ndim else int(out)
-
-
-def _centred(V: np.ndarray, F: np.ndarray, dtype):
-    """`(V relative to its origin, origin or None)`; warns when `dtype` cannot represent it."""
-    from .._util.precision import far_origin, warn_if_imprecise
-
-    origin = far_origin(V)
-    if origin.any():
-        V = np.asarray(V, dtype=np.float64) - origin
-    warn_if_imprecise(V, F, dtype, "V", stacklevel=4)
-    return V, (tuple(float(x) for x in origin) if origin.any() else None)
-
-
-def _check_st(st):
-    st = jnp.asarray(st)
-    if st.ndim == 0 or st.shape[-1] != 2:
-        raise ValueError(f"st must have shape (..., 2) (parameter points s, t), got {st.shape}")
-    return st
-
-
-def _sphere_input(uv, F, periodic_s, corners, t0_vertex) -> bool:
-    """Whether `MeshSurface` maps the mesh to the sphere: `uv` of unit 3-vectors, or no `uv` and
-    no boundary edge (a closed mesh; `sphere_parameterization` checks the rest)."""
-    if uv is not None:
-        return np.ndim(uv) == 2 and np.shape(uv)[1] == 3
-    from ._closed import has_boundary
-
-    if has_boundary(F):
-        return False
-    if periodic_s or corners is not None or t0_vertex is not None:
-        raise ValueError(
-            "F is closed (no boundary), so it maps to the sphere; periodic_s, corners and "
-            "t0_vertex are for open meshes (a disk or a tube)"
-        )
-    return True
 
 
 def _evaluate(mesh, st, want_point: bool, want_jacobian: bool):

@@ -2,6 +2,6 @@
 
 from ._api import relax as relax
 from ._results import RESULTS as RESULTS
+from ._sphere_api import SphereRelaxResult as SphereRelaxResult
 from ._types import RelaxHistory as RelaxHistory
 from ._types import RelaxResult as RelaxResult
-from ._sphere_api import SphereRelaxResult as SphereRelaxResult

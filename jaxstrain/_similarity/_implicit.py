@@ -64,8 +64,8 @@ import optimistix as optx
 from jax import lax
 from jaxtyping import Array, ArrayLike, Float
 
-from .._relax._api import relax_levels
 from .._relax._core import SUCCESS, RelaxConfig, geometry, local_step
+from .._relax._levels import relax_levels
 from .._relax._results import RESULT_MESSAGES
 from .._relax._setup import (
     BOUNDARIES,

@@ -13,7 +13,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
-from .._relax._api import relax, relax_levels
+from .._relax._api import relax
+from .._relax._levels import relax_levels
 from .._relax._setup import (
     BOUNDARIES,
     as_points,

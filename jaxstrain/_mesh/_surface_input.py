@@ -1,0 +1,99 @@
+"""What `MeshSurface` does with its input before parameterising: the repair it asks for, vertex
+indices renumbered by it, float64 centring of far-away coordinates, which domain a mesh maps to."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+
+def _repaired(V, F, repair: str, user_uv: bool, corners):
+    """`repair_mesh` as `MeshSurface(repair=...)` asks: `(V, F, report)`."""
+    import warnings
+
+    from ._repair import repair_mesh
+    from ._repair_report import consistently_oriented, identity_report
+
+    if repair not in ("auto", "refuse"):
+        raise ValueError(f"repair must be 'auto' or 'refuse', got {repair!r}")
+    if user_uv:  # only the orientation: uv refers to the input's vertices
+        V2, F2 = check_mesh(V, F, "V", "F", allow_degenerate=True)
+        report = identity_report(len(V2), len(F2))
+        if not consistently_oriented(F2):
+            V2, F2, report = repair_mesh(V, F, ears="keep", merge=False)
+    else:
+        V2, F2, report = repair_mesh(V, F, corners=corners)
+    if report.changed:
+        if repair == "refuse":
+            raise ValueError(
+                f"the mesh needs repair ({report.describe().removeprefix('repaired mesh: ')}); "
+                "pass repair='auto' to repair it"
+            )
+        warnings.warn(report.describe(), stacklevel=_outside_level())
+    return V2, F2, report
+
+
+def _outside_level() -> int:
+    """`stacklevel` of the first frame outside this module and equinox (the user's call)."""
+    import sys
+
+    frame, level = sys._getframe(1), 1
+    while frame is not None and (
+        frame.f_code.co_filename == __file__ or "equinox" in frame.f_code.co_filename
+    ):
+        frame, level = frame.f_back, level + 1
+    return level
+
+
+def _renumber(report, idx, name):
+    """Input vertex indices -> mesh vertex indices."""
+    idx = np.asarray(idx)
+    if (
+        not np.issubdtype(idx.dtype, np.integer)
+        or np.any(idx < 0)
+        or np.any(idx >= len(report.vertex_map))
+    ):
+        raise ValueError(
+            f"{name} must be vertex indices in [0, {len(report.vertex_map) - 1}], got {idx.tolist()}"
+        )
+    out = report.vertex_map[idx]
+    if np.any(out < 0):
+        raise ValueError(f"{name} {idx.tolist()} include vertices in no face")
+    return out.tolist() if out.ndim else int(out)
+
+
+def _centred(V: np.ndarray, F: np.ndarray, dtype):
+    """`(V relative to its origin, origin or None)`; warns when `dtype` cannot represent it."""
+    from .._util.precision import far_origin, warn_if_imprecise
+
+    origin = far_origin(V)
+    if origin.any():
+        V = np.asarray(V, dtype=np.float64) - origin
+    warn_if_imprecise(V, F, dtype, "V", stacklevel=4)
+    return V, (tuple(float(x) for x in origin) if origin.any() else None)
+
+
+def _check_st(st, on_sphere: bool = False):
+    st = jnp.asarray(st)
+    d = 3 if on_sphere else 2
+    if st.ndim == 0 or st.shape[-1] != d:
+        what = "unit 3-vectors on the sphere" if on_sphere else "parameter points s, t"
+        raise ValueError(f"st must have shape (..., {d}) ({what}), got {st.shape}")
+    return st
+
+
+def _sphere_input(uv, F, periodic_s, corners, t0_vertex) -> bool:
+    """Whether `MeshSurface` maps the mesh to the sphere: `uv` of unit 3-vectors, or no `uv` and
+    no boundary edge (a closed mesh; `sphere_parameterization` checks the rest)."""
+    if uv is not None:
+        return np.ndim(uv) == 2 and np.shape(uv)[1] == 3
+    from ._closed import has_boundary
+
+    if has_boundary(F):
+        return False
+    if periodic_s or corners is not None or t0_vertex is not None:
+        raise ValueError(
+            "F is closed (no boundary), so it maps to the sphere; periodic_s, corners and "
+            "t0_vertex are for open meshes (a disk or a tube)"
+        )
+    return True
