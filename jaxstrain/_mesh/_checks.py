@@ -29,6 +29,7 @@ def check_mesh_shapes(V, F, name_v: str = "V", name_f: str = "F"):
         raise ValueError(f"{name_v} is empty (0 vertices)")
     if not np.issubdtype(V.dtype, np.number):
         raise ValueError(f"{name_v} must be numeric, got dtype {V.dtype}")
+    _check_real(V, name_v, stacklevel=4)
     if F.ndim != 2 or F.shape[1] != 3:
         raise ValueError(f"{name_f} must have shape (#F, 3), got {tuple(F.shape)}")
     if F.shape[0] == 0:
@@ -41,6 +42,21 @@ def check_mesh_shapes(V, F, name_v: str = "V", name_f: str = "F"):
             raise ValueError(f"{name_f} must hold integer vertex indices, got dtype {F.dtype}")
         F = F.astype(np.int64)
     return V, F
+
+
+def _check_real(V, name_v: str, stacklevel: int = 4) -> None:
+    """Refuse complex coordinates; warn for float16 (its rounding alone gives strain errors)."""
+    if np.issubdtype(V.dtype, np.complexfloating):
+        raise ValueError(f"{name_v} must be real, got complex dtype {V.dtype}")
+    if V.dtype == np.float16:
+        import warnings
+
+        warnings.warn(
+            f"{name_v} is float16 (about 3 significant digits): its rounding alone can give "
+            "strain errors of order 1e-3 to 1e-2; pass float32 or float64 coordinates",
+            UserWarning,
+            stacklevel=stacklevel,
+        )
 
 
 def vertex_extent2(V):
@@ -85,17 +101,7 @@ def check_mesh(V, F, name_v: str = "V", name_f: str = "F", *, allow_degenerate=F
         raise ValueError(f"{name_v} is empty (0 vertices)")
     if not np.issubdtype(V.dtype, np.number):
         raise ValueError(f"{name_v} must be numeric, got dtype {V.dtype}")
-    if np.issubdtype(V.dtype, np.complexfloating):
-        raise ValueError(f"{name_v} must be real, got complex dtype {V.dtype}")
-    if V.dtype == np.float16:
-        import warnings
-
-        warnings.warn(
-            f"{name_v} is float16 (about 3 significant digits): its rounding alone can give "
-            "strain errors of order 1e-3 to 1e-2; pass float32 or float64 coordinates",
-            UserWarning,
-            stacklevel=3,
-        )
+    _check_real(V, name_v)
     if not np.all(np.isfinite(V)):
         bad = np.flatnonzero(~np.all(np.isfinite(V), axis=1))
         raise ValueError(f"{name_v} has NaN or inf coordinates at vertices {bad[:5].tolist()}")

@@ -6,6 +6,8 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
+from ._checks import check_mesh
+
 
 def _repaired(V, F, repair: str, user_uv: bool, corners):
     """`repair_mesh` as `MeshSurface(repair=...)` asks: `(V, F, report)`."""

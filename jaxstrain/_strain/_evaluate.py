@@ -173,7 +173,7 @@ def _strain(reference, deformed, st, method: str, radius, samples: int) -> Strai
 def strain(
     reference: AbstractSurface,
     deformed: AbstractSurface,
-    st: Float[ArrayLike, "... 2"],
+    st: Float[ArrayLike, "... d"],
     method: Method = "analytic",
     radius: float | Float[ArrayLike, "..."] | None = None,
     samples: int = 8,
@@ -278,7 +278,7 @@ def _paper_field(p, q, pt, qt, B, Bt) -> StrainField:
 def sample_circle(
     reference: AbstractSurface,
     deformed: AbstractSurface,
-    st: Float[ArrayLike, "... 2"],
+    st: Float[ArrayLike, "... d"],
     radius: float | Float[ArrayLike, "..."] | None = None,
     samples: int = 8,
 ):

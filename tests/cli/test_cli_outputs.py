@@ -156,16 +156,22 @@ def test_texture_seam_in_one_frame_only(tmp_path, capsys):
     assert res["method"] == "faces" and res["E1"]["max"] == pytest.approx(E1.max(), abs=1e-6)
 
 
-def test_seam_split_vertices_are_named_not_non_manifold(tmp_path, capsys):
-    """A file whose writer split a vertex at a seam, the other frame not: the error says so."""
+def test_seam_split_vertices_are_merged_and_give_the_per_face_strain(tmp_path, capsys):
+    """A file whose writer split a vertex at a seam, the other frame not: the duplicate is merged
+    (said in a warning naming the file), the meshes then share their faces, and the strain through
+    the parameter domain is the exact per-face strain of the unsplit pair."""
     on = np.flatnonzero((F0 == 10).any(axis=1))
     F = F0.copy()
     F[on[: len(on) // 2]] = np.where(F[on[: len(on) // 2]] == 10, len(V0), F[on[: len(on) // 2]])
     js.write_mesh(tmp_path / "seam.ply", np.vstack([V0, V0[10]]), F)
-    code, _, err = _run(["strain", tmp_path / "seam.ply", _obj(tmp_path / "b.obj", V8, F0), "-o", tmp_path / "s.vtk"], capsys)
-    line = _error(err)
-    assert code == 2 and "seam" in line and "1 vertex at the position of another" in line
-    assert not (tmp_path / "s.vtk").exists()
+    argv = ["strain", tmp_path / "seam.ply", _obj(tmp_path / "b.obj", V8, F0), "-o", tmp_path / "s.vtk"]
+    code, out, err = _run(argv + ["--json"], capsys)
+    assert code == 0, err
+    assert "seam.ply" in err and "merged 1 duplicate vertices" in err
+    res = _json(out)
+    assert res["method"] == "domain"
+    assert res["E1"]["median"] == pytest.approx(float(np.median(E1)), abs=2e-3)
+    assert res["E1"]["max"] == pytest.approx(float(E1.max()), rel=0.05)
 
 
 @pytest.mark.parametrize("ext", ["obj", "ply", "off"])
@@ -178,18 +184,37 @@ def test_round_trip_same_numbering_gives_zero(tmp_path, capsys, ext):
     assert res["method"] == "faces" and max(abs(res["E1"]["max"]), abs(res["E2"]["min"])) < 1e-5
 
 
-def test_stl_round_trip_is_refused_not_e1_484(tmp_path, capsys):
-    """Case 4: the LV saved as STL (renumbered) got E1 median -0.49, max 484 through the domain."""
+def _p95(res) -> float:
+    return max(abs(res["E1"]["max"]), abs(res["E2"]["min"]))
+
+
+def test_stl_round_trip_gives_zero_not_e1_484(tmp_path, capsys):
+    """Case 4: the LV saved as STL (renumbered) got E1 median -0.49, max 484 through the domain.
+    The alignment of the two parameterisations now finds the identity: about zero strain (above
+    `SAME_SURFACE_STRAIN` the copy would be refused, never reported)."""
     a = _obj(tmp_path / "a.obj", V0, F0)
     stl = js.write_mesh(tmp_path / "copy.stl", V0, F0)
-    code, _, err = _run(["strain", a, stl, "-o", tmp_path / "s.vtk"], capsys)
+    code, out, err = _run(["strain", a, stl, "-o", tmp_path / "s.vtk", "--json"], capsys)
+    assert code == 0, err
+    res = _json(out)
+    assert res["method"] == "domain" and abs(res["E1"]["median"]) < 5e-3 and abs(res["E2"]["median"]) < 5e-3
+    R = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # 90 degrees about z
+    moved = js.write_mesh(tmp_path / "moved.stl", V0 @ R.T + [5.0, -3.0, 2.0], F0)
+    code, out, err = _run(["strain", a, moved, "-o", tmp_path / "t.vtk", "--json"], capsys)
+    assert code == 0, err
+    res = _json(out)
+    assert abs(res["E1"]["median"]) < 5e-3 and abs(res["E2"]["median"]) < 5e-3
+
+
+def test_copies_whose_domains_do_not_line_up_are_refused(tmp_path, capsys):
+    """The guard behind the alignment: with `--align none` the STL copy's own parameterisation
+    (renumbered, another seam) gives large strain between two copies of one surface: refused."""
+    a = _obj(tmp_path / "a.obj", V0, F0)
+    stl = js.write_mesh(tmp_path / "copy.stl", V0, F0)
+    code, _, err = _run(["strain", a, stl, "-o", tmp_path / "s.vtk", "--align", "none"], capsys)
     line = _error(err)
     assert code == 2 and "are the same surface" in line and "STL" in line
     assert not (tmp_path / "s.vtk").exists()
-    R = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # 90 degrees about z
-    moved = js.write_mesh(tmp_path / "moved.stl", V0 @ R.T + [5.0, -3.0, 2.0], F0)
-    code, _, err = _run(["strain", a, moved, "-o", tmp_path / "s.vtk"], capsys)
-    assert code == 2 and "same surface after a rigid motion" in _error(err)
 
 
 def test_different_surfaces_pass_the_guard(tmp_path, capsys):
@@ -360,15 +385,25 @@ def test_polygon_mesh_with_t_junctions_is_accepted(tmp_path, capsys):
     assert res["E2"]["min"] == pytest.approx(0.5 * (0.9**2 - 1), abs=1e-5)
 
 
-def test_stl_copy_is_refused_by_relax_and_similarity(tmp_path, capsys):
-    """Case 4: `similarity` called the STL copy 20x farther than the real systolic contraction."""
+def test_stl_copy_in_relax_and_similarity(tmp_path, capsys):
+    """Case 4: `similarity` called the STL copy 20x farther than the real systolic contraction.
+    Aligned, the copy relaxes to about zero strain and is the nearest shape; without alignment
+    the guard refuses it rather than report the number."""
     a = _obj(tmp_path / "a.obj", V0, F0)
     stl = js.write_mesh(tmp_path / "copy.stl", V0, F0)
-    code, _, err = _run(["relax", a, stl, "-o", tmp_path / "r.npz", "--no-figure", "--no-progress"], capsys)
-    assert code == 2 and "are the same surface" in _error(err)
-    assert not (tmp_path / "r.npz").exists()
+    code, out, err = _run(["relax", a, stl, "-o", tmp_path / "r.npz", "--no-figure", "--no-progress", "--json"], capsys)
+    assert code == 0, err
+    assert _json(out)["energy_after"]["mean"] < 1e-4
     b = _obj(tmp_path / "b.obj", V8, F0)
-    code, _, err = _run(["similarity", a, b, stl, "--grid", "8", "6", "--no-progress", "--csv", tmp_path / "d.csv"], capsys)
+    shapes = [a, b, stl]
+    code, out, err = _run(["similarity", *shapes, "--grid", "8", "6", "--no-progress", "--json"], capsys)
+    assert code == 0, err
+    D = np.asarray(_json(out)["matrix"])
+    assert D[0, 2] < 0.1 * D[0, 1] and D[2, 0] < 0.1 * D[2, 1]
+    code, _, err = _run(
+        ["similarity", *shapes, "--grid", "8", "6", "--no-progress", "--align", "none", "--csv", tmp_path / "d.csv"],
+        capsys,
+    )
     line = _error(err)
     assert code == 2 and "are the same surface" in line and "copy.stl" in line
     assert not (tmp_path / "d.csv").exists()

@@ -261,7 +261,8 @@ def decimated(lv0):
     out = {}
     for target in (2500, 2000, 1500, 1000):
         U, G, _, _ = igl.decimate(V, F, target)
-        out[target] = (np.asarray(U), np.asarray(G))
+        # libigl returns "longlong" faces: int64, but a dtype the jaxtyping hook does not take
+        out[target] = (np.asarray(U).astype(np.float64), np.asarray(G).astype(np.int64))
     return out
 
 
@@ -306,7 +307,7 @@ def test_transfer_and_frames_in_the_input_numbering(lv0):
         transfer_correspondence(ref, dfm, numbering="file")
     # an ear-split deformed mesh: faces reported are its input faces
     U, G, _, _ = igl.decimate(V8, F, 2000)
-    U, G = np.asarray(U), np.asarray(G)
+    U, G = np.asarray(U).astype(np.float64), np.asarray(G).astype(np.int64)  # not "longlong"
     with pytest.warns(UserWarning, match="boundary ears"):
         other = MeshSurface(U, G)
     c = transfer_correspondence(ref, other)
