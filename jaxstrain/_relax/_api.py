@@ -39,16 +39,17 @@ from ._setup import (
     make_constraints,
     warn_if_uneven,
 )
+from ._sphere_api import SphereRelaxResult, relax_sphere
 from ._types import RelaxResult
 
 
 def relax(
     reference: AbstractSurface,
     deformed: AbstractSurface,
-    grid: tuple[int, int] | None = None,
+    grid: tuple[int, int] | int | None = None,
     levels: int | None = None,
     boundary: str = "slide",
-    pins: Float[ArrayLike, "k 2"] | None = None,
+    pins: Float[ArrayLike, "k d"] | None = None,
     features: tuple | None = None,
     solver: str = "linear",
     tol: float | tuple[float, float] = (1e-6, 1e-12),
@@ -61,7 +62,7 @@ def relax(
     smooth_meshes: bool = True,
     align: str | None = "auto",
     landmarks=None,
-) -> RelaxResult:
+) -> RelaxResult | SphereRelaxResult:
     """Refine the correspondence from `reference` to `deformed` so that strain varies smoothly.
 
     Paper §5 (the algorithm notes in the docs, Sec. 3). The initial correspondence is the identity in
@@ -118,7 +119,8 @@ def relax(
       (measured on the bent and twisted cylinder, paper Fig. 9: the mean energy grew
       from 0.086 to 6 in 100 accelerated iterations, 0.086 to 0.117 in 100 plain
       ones, by adding twist).
-    - `pins`: reference parameter points (k, 2), snapped to the nearest grid point,
+    - `pins`: reference parameter points (k, 2) (on the sphere unit 3-vectors (k, 3)), snapped
+      to the nearest grid point,
       which keep `phi = st` (paper Fig. 10).
     - `features`: `(st_ref (k,2), st_def (k,2), weight)`: the grid point nearest to
       `st_ref` is attracted to `deformed(st_def)` by a weighted row
@@ -177,8 +179,6 @@ def relax(
                 f"{name} must be an AbstractSurface (ParametricSurface or MeshSurface), got {type(surf).__name__}"
             )
     if "sphere" in (reference.domain, deformed.domain):  # closed surfaces: the cubed-sphere path
-        from ._sphere_api import relax_sphere
-
         if align not in ("auto", None):
             raise ValueError(f"align must be 'auto' or None, got {align!r}")
         return relax_sphere(

@@ -36,7 +36,7 @@ from ._grid import (
     grid_ok,
 )
 from ._results import DIVERGED, MAX_ITERATIONS, NONFINITE, STAGNATED, STALLED, SUCCESS
-from ._steps import Constraints, Geometry, RelaxConfig, geometry, global_step, local_step
+from ._steps import Constraints, Geometry, LevelConfig, RelaxConfig, geometry, global_step, local_step
 
 STAGNATION_PATIENCE = 60  # iterations without ...
 STAGNATION_GAIN = 1e-3  # ... a 0.1% improvement of the best strain variation: converged
@@ -75,7 +75,7 @@ class State(eqx.Module):
     best_phi: jax.Array
 
 
-def init_state(phi0, config: RelaxConfig) -> State:
+def init_state(phi0, config: LevelConfig) -> State:
     dtype = phi0.dtype
     nanv = jnp.full((config.max_iterations,), jnp.nan, dtype)
     return State(
@@ -139,7 +139,7 @@ def measure(state: State, geo: Geometry, deformed, min_area, config: RelaxConfig
     return phi, min_area, loc, converged, jnp.isfinite(E)
 
 
-def advance(state: State, phi, f, loc, converged, finite, min_area, cg_steps, config: RelaxConfig, fold_free=None):
+def advance(state: State, phi, f, loc, converged, finite, min_area, cg_steps, config: LevelConfig, fold_free=None):
     """Take the fixed-point step `f` (the global step's displacement): Anderson-accelerated,
     fold-checked with halving, and record history. Shared by every global-step solver and by the
     sphere's grid (`fold_free(phi, min_area) -> bool` replaces the square grid's `grid_ok`).

@@ -28,11 +28,11 @@ from ._sphere_grid import (
     to_sphere,
     with_neighbours,
 )
-from ._steps import Constraints, Local, principal, tikhonov_mu
+from ._steps import Constraints, LevelConfig, Local, principal, tikhonov_mu
 
 
 @dataclasses.dataclass(frozen=True)
-class SphereConfig:
+class SphereConfig(LevelConfig):
     """Static settings of one relaxation level on the sphere (hashable)."""
 
     n: int

@@ -26,8 +26,15 @@ from ._grid import (
 from ._pcg import dense_matrix, invert_blocks, pcg
 
 
+class LevelConfig:
+    """What the shared iteration (`_core.init_state`, `_core.advance`) reads of one level's
+    static settings: `max_iterations`, `rtol`, `atol`, `memory`, `restart_growth`,
+    `max_halvings`, `periodic_s`. `RelaxConfig` (square grid) and `SphereConfig` (cubed sphere)
+    are both level configs."""
+
+
 @dataclasses.dataclass(frozen=True)
-class RelaxConfig:
+class RelaxConfig(LevelConfig):
     """Static settings of one relaxation level (hashable: one compilation per distinct value)."""
 
     ns: int

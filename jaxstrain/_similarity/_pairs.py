@@ -31,7 +31,7 @@ from ._plan import (
 def similarity(
     a: AbstractSurface,
     b: AbstractSurface,
-    grid: tuple[int, int] = DEFAULT_GRID,
+    grid: tuple[int, int] | int = DEFAULT_GRID,
     symmetric: bool = False,
     *,
     align: str | None = "auto",
@@ -73,7 +73,8 @@ def similarity(
 
     - `a`, `b`: surfaces on the same parameter domain (`ParametricSurface`,
       `MeshSurface`, `GridSurface`, ...).
-    - `grid`: relaxation grid `(ns, nt)` (default 16 x 11).
+    - `grid`: relaxation grid `(ns, nt)` (default 16 x 11); on the sphere an integer `n` (6 n^2
+      points; the default picks `n` from the meshes).
     - `symmetric`: average both directions.
     - `align`, `landmarks`: as for `relax` (`"auto"`: two `MeshSurface`s are aligned first;
       landmarks fix the alignment and attract; with `symmetric` they are reversed for `b -> a`).
@@ -97,7 +98,7 @@ def similarity(
 def _one_way(a, b, grid, relax_kwargs):
     kwargs = {"tol": DEFAULT_TOL, "max_iterations": DEFAULT_MAX_ITERATIONS, **relax_kwargs}
     if a.domain == "sphere" or b.domain == "sphere":  # closed surfaces: cubed-sphere grid
-        res = relax(a, b, grid="auto" if grid == DEFAULT_GRID else grid, **kwargs)
+        res = relax(a, b, grid=None if grid == DEFAULT_GRID else grid, **kwargs)
         return _weighted_energy(res.strain_after, sphere_area_weights(a, res))
     res = relax(a, b, grid=grid, **kwargs)
     return _weighted_energy(res.strain_after, area_weights(a, res.st))
