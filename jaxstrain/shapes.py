@@ -173,7 +173,7 @@ def star_sphere(
     return ParametricSurface(fn, periodic_s=True)
 
 
-def _star_factor(p, amplitude: float, lobes: int):
+def _star_factor(p, amplitude: Scalar, lobes: int):
     """`1 + amplitude cos(lobes lon) sin^2(colat)` at a unit vector `p` (3,), without angles."""
     rho2 = p[0] * p[0] + p[1] * p[1]
     pos = rho2 > 1e-30

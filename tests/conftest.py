@@ -27,6 +27,17 @@ def tol(precision, f32, f64):
     return f32 if precision == "float32" else f64
 
 
+@pytest.fixture(autouse=True, scope="module")
+def _fresh_jax_caches():
+    """Drop JAX's compiled programs after each test module.
+
+    One process compiling the whole suite's programs kept every executable loaded, and XLA's CPU
+    backend segfaulted in a compile after about 600 tests (its code memory is never returned;
+    JAX issue 27201). Programs shared by a module's tests are still compiled once."""
+    yield
+    jax.clear_caches()
+
+
 def pytest_configure(config):
     config.addinivalue_line(
         "markers",

@@ -60,6 +60,7 @@ def test_mesh_strain_jit_vmap_grad(fn):
     np.testing.assert_allclose(jax.grad(energy)(V), 0.0, atol=1e-5)  # identity: minimal energy
 
 
+@pytest.mark.bad_shapes
 @pytest.mark.parametrize("fn", [js.mesh_strain, js.mesh_principal_strains])
 def test_mesh_strain_checks_fire_when_traced(fn):
     bad = VD.at[3, 1].set(jnp.nan)

@@ -105,7 +105,7 @@ class MeshSurface(AbstractSurface):
         self,
         V: Float[ArrayLike, "nv 3"],
         F: Int[ArrayLike, "nf 3"] | Int[ArrayLike, "nf 4"],
-        uv: Float[ArrayLike, "nv 2"] | None = None,
+        uv: Float[ArrayLike, "nv d"] | None = None,
         periodic_s: bool | None = None,
         *,
         resolution: int | None = None,

@@ -7,7 +7,7 @@ import functools
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from jaxtyping import Array, ArrayLike, Float, Int
+from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from .._strain._field import StrainField
 from ._grid import bilinear, wrap_delta
@@ -63,9 +63,9 @@ class RelaxResult(eqx.Module):
     strain_before: StrainField
     strain_after: StrainField
     history: RelaxHistory
-    iterations: tuple[int, ...]
-    converged: bool
-    result: int
+    iterations: tuple[int | Int[Array, ""], ...]
+    converged: bool | Bool[Array, ""]
+    result: int | Int[Array, ""]
     periodic_s: bool = eqx.field(static=True)
     alignment: object = eqx.field(static=True, default=None)
     deformed: object = None

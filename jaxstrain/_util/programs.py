@@ -146,7 +146,8 @@ def _plain(x):
 def _is_library_function(f) -> bool:
     """A jaxstrain function found by its module and name, closing over nothing (so its code,
     in the source digest, is all it is: e.g. `RelaxResult.map` of a bound method)."""
-    if not f.__module__.startswith(_PLAIN_NODE_MODULES) or f.__closure__ or "<" in f.__qualname__:
+    inner = inspect.unwrap(f)  # a decorator's wrapper (e.g. a type checker's) closes over `inner`
+    if not f.__module__.startswith(_PLAIN_NODE_MODULES) or inner.__closure__ or "<" in f.__qualname__:
         return False
     obj = sys.modules.get(f.__module__)
     for part in f.__qualname__.split("."):

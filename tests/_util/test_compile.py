@@ -28,6 +28,9 @@ def test_lazy_names_are_public():
 
 
 def test_fast_compile_options_fall_back_to_none_when_jaxlib_lacks_them(monkeypatch):
+    from jaxstrain._util import mode
+
+    monkeypatch.setattr(mode, "_one_shot", False)  # an in-process CLI test may have set it
     assert _compile.fast_compile_options() in ({}, _compile.FAST_COMPILE)
     monkeypatch.setattr(_compile, "FAST_COMPILE", {"xla_no_such_option_anywhere": True})
     assert _compile.fast_compile_options() == {}
