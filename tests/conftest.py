@@ -5,11 +5,16 @@
 """
 
 import os
-
-import jax
-import pytest
+from pathlib import Path
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+# Most of the suite's time is XLA compiling small programs: LLVM's level 0 compiles the
+# relaxation in about 60% of the time (3.7 vs 6.3 s cold here), with the same results (XLA's
+# fast-math stays off). Set XLA_FLAGS yourself to test with other options.
+os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0")
+
+import jax  # noqa: E402
+import pytest  # noqa: E402
 
 
 @pytest.fixture(params=["float32", "float64"])
@@ -36,6 +41,153 @@ def _fresh_jax_caches():
     JAX issue 27201). Programs shared by a module's tests are still compiled once."""
     yield
     jax.clear_caches()
+
+
+# The long cases, moved to `-m slow` (which CI runs too, `.ci/run`) so that a fresh clone installs
+# and runs the default set within its 7 minutes on a 2-core machine. Each number is the case's
+# seconds on that machine (idle, cold compilation cache, two xdist workers); the first group was
+# measured before XLA's level 0 (conftest's XLA_FLAGS), the second after. A few long cases stay
+# in the default set as its representatives: the console script, the STL-copy guard, two meshes
+# aligned by default, the Fig. 8 identity, the exact map on the sphere.
+SLOW_CASES = {
+    "test_notebooks.py::test_notebook_runs[04_fit_shape_parameter.ipynb]": 48,  # 03_real_heart
+    "test_notebooks.py::test_notebook_runs[02_relaxation_figs_8_to_10.ipynb]": 31,
+    "test_notebooks.py::test_notebook_runs[01_strain_on_analytic_surfaces.ipynb]": 25,
+    "test_transformations.py::test_strain_jit_vmap_grad[paper]": 44,  # [analytic]
+    "test_transformations.py::test_strain_jit_vmap_grad[neighbors]": 22,
+    "test_transformations.py::test_sample_circle_and_strain_from_points_jit_vmap_grad": 37,
+    "test_transformations.py::test_mesh_surface_methods_under_jit_vmap_grad": 22,
+    "similarity/test_implicit.py::test_value_equals_similarity": 34,
+    "similarity/test_implicit.py::test_gradient_at_identity_is_small_for_samples": 31,
+    "similarity/test_implicit.py::test_uniform_stretch_value_and_gradient_are_analytic[identity]": 27,
+    "test_differentiability.py::test_grad_shape_parameters[neighbors-float64-True]": 24,
+    "test_differentiability.py::test_grad_shape_parameters[neighbors-float32-True]": 18,
+    "test_differentiability.py::test_grad_shape_parameters[analytic-float64-True]": 14,
+    "_util/test_programs.py::test_a_second_process_does_not_trace": 24,
+    "_util/test_programs.py::test_a_bound_method_of_a_library_module_is_keyed_by_name": 11,
+    "cli/test_demo.py::test_parts_run_or_are_explained": 20,
+    "mesh/test_align.py::test_default_relax_meets_the_issue_target[lv_tube]": 20,
+    "mesh/test_align.py::test_relax_landmarks_attract_and_features_follow_the_alignment": 15,
+    "mesh/test_align.py::test_relax_align_none_keeps_the_identity": 15,
+    "cli/test_align_cli.py::test_relax_aligns_by_default_and_not_with_align_none": 19,
+    "test_benchmarks.py::test_benchmark_rows_are_complete_and_baselines_match[benchmarks.bench_mesh]": 18,
+    "_util/test_cache.py::test_opt_out_and_explicit_directory": 16,
+    "relax/test_sphere_relax.py::test_pins_hold_their_grid_points": 16,
+    "relax/test_sphere_relax.py::test_similarity_on_the_sphere": 12,
+    "strain/test_paper_kernel.py::test_surface_closing_over_a_traced_parameter_uses_jax": 16,
+    "test_precision.py::test_relax_outputs_are_in_the_input_coordinates": 14,
+    "strain/test_strain.py::test_cylinder_stretched_radially_and_axially[float64-paper]": 12,
+    "cli/test_cli_interrupt.py::test_interrupt_while_compiling": 12,
+    "cli/test_cli_outputs.py::test_stl_copy_in_relax_and_similarity": 12,  # the STL strain case
+    "docs/test_docs.py::test_mkdocs_build_strict": 10,  # .ci/run builds the site too
+    "mesh/test_sphere_locate.py::test_agrees_with_brute_force[lv]": 10,  # [star]
+    "test_properties.py::test_rigid_motion_of_the_deformed_surface_changes_nothing": 10,
+    # the second pass: every other default case of 4 s or more (the same run)
+    "_util/test_chunks.py::test_mesh_strain_in_chunks_equals_one_call": 4,
+    "_util/test_chunks.py::test_paper_strain_and_strain_from_points_in_threads_equal_one_call": 10,
+    "_util/test_compile.py::test_import_leaves_optimistix_lineax_igl_scipy_for_first_use": 5,
+    "_util/test_linalg.py::test_polar3_gradient_finite_at_identity_and_matches_fd": 4,
+    "cli/test_align_cli.py::test_ambiguous_alignment_warns_in_one_line": 5,
+    "cli/test_align_cli.py::test_relax_with_landmarks[vertices]": 24,
+    "cli/test_align_cli.py::test_strain_and_similarity_report_the_alignment": 22,
+    "cli/test_cli.py::test_relax_heart_small": 14,
+    "cli/test_cli.py::test_similarity_heart_small": 8,
+    "cli/test_cli_outputs.py::test_different_surfaces_pass_the_guard": 5,
+    "cli/test_cli_outputs.py::test_far_offset_through_the_domain": 5,
+    "cli/test_cli_outputs.py::test_relax_far_offset_unused_vertex_and_why_not_converged": 16,
+    "cli/test_cli_outputs.py::test_similarity_csv_is_quoted": 10,
+    "cli/test_cli_outputs.py::test_unrepresentable_in_float32_is_refused_naming_float64": 7,
+    "cli/test_cli_sphere.py::test_strain_of_closed_meshes": 17,
+    "cli/test_demo.py::test_fig1_star_sphere_values": 13,
+    "cli/test_demo.py::test_progress_bar_and_float64": 6,
+    "mesh/test_align.py::test_cylinder_remeshed_permuted_moved_identity_close": 9,
+    "mesh/test_align.py::test_invariant_to_rigid_motion_and_scale[procrustes-tube]": 8,
+    "mesh/test_align.py::test_recovers_known_tube_transform[0.3-False-False]": 4,
+    "mesh/test_mesh.py::test_jit_vmap_grad": 7,
+    "mesh/test_mesh.py::test_two_triangulations_strain_about_zero[analytic]": 4,
+    "mesh/test_sphere_locate.py::test_agrees_with_brute_force[star]": 4,
+    "mesh/test_sphere_locate.py::test_high_valence_vertex_overflow_path": 4,
+    "mesh/test_sphere_locate.py::test_interpolation_is_continuous_across_edges": 5,
+    "mesh/test_sphere_locate.py::test_jit_vmap_and_batch_shapes": 5,
+    "relax/test_gradient_solver.py::test_converged_map_agrees_with_linear_solver_rings_fixed": 16,
+    "relax/test_relax.py::test_fig10_pinned_middle_ring_does_not_move": 5,
+    "relax/test_relax.py::test_fig8_identity_recovered_with_rings_fixed[float64]": 4,
+    "relax/test_relax.py::test_float32_pair_converges_alone_and_batched": 17,
+    "relax/test_relax.py::test_global_step_with_ring_rotation_held_equals_constrained_lstsq": 14,
+    "relax/test_relax.py::test_not_converged_reported_or_raised_and_progress": 7,
+    "relax/test_relax.py::test_open_patch_sliding_boundary_and_features": 8,
+    "relax/test_relax.py::test_stretched_cylinder_through_skew_rings_slide": 5,
+    "relax/test_relax.py::test_stretched_cylinder_with_hierarchy": 4,
+    "relax/test_relax_heart.py::test_heart_000_to_004_converges_on_long_axis_tube": 16,
+    "relax/test_relax_heart.py::test_heart_distance_matrix_all_accepted_on_merged_base_tube": 15,
+    "relax/test_relax_heart.py::test_heart_self_map_recovered_on_long_axis_tube": 10,
+    "relax/test_relax_heart.py::test_relax_warns_when_a_few_cells_hold_most_of_the_area": 16,
+    "relax/test_relax_heart.py::test_rounding_noise_of_a_uniform_strain_is_not_divergence": 9,
+    "relax/test_relax_heart.py::test_two_valve_strip_self_map_stops_with_the_least_variation_map": 11,
+    "relax/test_sphere_relax.py::test_fig1_star_is_relaxed_toward_even_strain": 8,
+    "similarity/test_distributed.py::test_dask_repeated_and_concurrent_calls_on_one_client": 4,
+    "similarity/test_implicit.py::test_envelope_gradient_is_not_enough": 10,
+    "similarity/test_implicit.py::test_non_convergence_raises": 6,
+    "similarity/test_implicit.py::test_shape_parameter_gradient_matches_finite_differences": 24,
+    "similarity/test_implicit.py::test_uniform_stretch_value_and_gradient_are_analytic[anisotropic]": 23,
+    "similarity/test_similarity.py::test_increases_with_deformation": 7,
+    "similarity/test_similarity.py::test_matrix_matches_pairwise_similarity": 9,
+    "similarity/test_similarity.py::test_not_converged_raises_or_reports": 7,
+    "similarity/test_similarity.py::test_reparameterised_copy_is_near_zero": 7,
+    "similarity/test_similarity.py::test_symmetric_is_mean_of_directions": 12,
+    "similarity/test_similarity.py::test_uniform_stretch_is_its_strain_energy": 7,
+    "strain/test_paper.py::test_matches_independent_numpy_implementation[0]": 4,
+    "strain/test_paper.py::test_realignments_reduce_the_bias_of_anisotropic_samples": 7,
+    "strain/test_paper_kernel.py::test_kernel_equals_jax_paper_F[float32-4]": 7,
+    "strain/test_paper_kernel.py::test_kernel_equals_jax_paper_F[float64-4]": 8,
+    "strain/test_paper_kernel.py::test_public_functions_use_the_kernel_and_agree_with_jax[float32]": 5,
+    "strain/test_paper_kernel.py::test_public_functions_use_the_kernel_and_agree_with_jax[float64]": 5,
+    "strain/test_paper_kernel.py::test_traced_calls_use_jax_and_differentiate": 33,
+    "strain/test_sphere_strain.py::test_fig1_sampled_evaluators_match_analytic[neighbors]": 9,
+    "strain/test_sphere_strain.py::test_jit_grad_vmap_on_the_sphere": 14,
+    "strain/test_sphere_strain.py::test_mesh_strain_on_the_sphere_is_the_per_face_strain": 11,
+    "strain/test_sphere_strain.py::test_parametric_jacobian_is_along_the_canonical_frame": 5,
+    "strain/test_sphere_strain.py::test_two_meshings_of_the_sphere_domain_compose_with_parametric": 5,
+    "strain/test_strain.py::test_cylinder_stretched_radially_and_axially[float32-paper]": 14,
+    "strain/test_strain.py::test_evaluators_agree_on_a_general_pair": 5,
+    "strain/test_strain.py::test_gradient_zero_at_identity[neighbors]": 6,
+    "strain/test_strain.py::test_strain_from_points_matches_strain[neighbors]": 5,
+    "strain/test_strain.py::test_traced_radius_and_st": 8,
+    "strain/test_strain.py::test_twisted_cylinder_is_simple_shear[float64-paper]": 14,
+    "surfaces/test_gridsurface.py::test_strain_matches_analytic_of_original": 9,
+    "test_benchmarks.py::test_benchmark_rows_are_complete_and_baselines_match[benchmarks.bench_align]": 5,
+    "test_benchmarks.py::test_benchmark_rows_are_complete_and_baselines_match[benchmarks.bench_grid]": 6,
+    "test_benchmarks.py::test_run_suite_writes_table_json_and_plot": 11,
+    "test_differentiability.py::test_grad_shape_parameters[analytic-float32-True]": 6,
+    "test_differentiability.py::test_mesh_strain_grad_vertices[float32]": 9,
+    "test_differentiability.py::test_mesh_strain_grad_vertices[float64]": 11,
+    "test_notebooks.py::test_notebook_runs[03_real_heart.ipynb]": 8,
+    "test_precision.py::test_mesh_surface_far_from_the_origin_is_centred_in_float64": 5,
+    "test_properties.py::test_evaluators_agree_on_a_smooth_map": 6,
+    "test_properties.py::test_frame_indifference_both_surfaces_moved": 6,
+    "test_robustness.py::test_gradients_finite_near_J_zero_and_identity[1.0]": 4,
+    "test_robustness.py::test_isotropic_strain_direction_is_defined": 4,
+    "test_robustness.py::test_uniform_scale_at_extreme_coordinate_scales[1e-06-paper]": 11,
+    "test_transformations.py::test_mesh_strain_checks_fire_when_traced[mesh_strain]": 5,
+    "test_transformations.py::test_mesh_strain_jit_vmap_grad[mesh_principal_strains]": 6,
+    "test_transformations.py::test_mesh_strain_jit_vmap_grad[mesh_strain]": 11,
+    "test_transformations.py::test_relax_jit_and_vmap": 33,
+    "test_transformations.py::test_similarity_jit_vmap_and_grad_through_relaxed_energy": 46,
+    "test_transformations.py::test_strain_jit_vmap_grad[analytic]": 10,
+}
+
+
+@pytest.hookimpl(tryfirst=True)  # before `-m 'not slow'` deselects
+def pytest_collection_modifyitems(config, items):
+    names = {item.nodeid.removeprefix("tests/"): item for item in items}
+    whole = not config.option.keyword and all(
+        Path(a).resolve() == Path(__file__).parent for a in config.args
+    )
+    for name in SLOW_CASES:
+        if name in names:
+            names[name].add_marker(pytest.mark.slow)
+        elif whole:  # the whole suite was collected: a renamed or removed case
+            raise pytest.UsageError(f"tests/conftest.py: SLOW_CASES names no test: {name}")
 
 
 def pytest_configure(config):
