@@ -8,13 +8,8 @@ import os
 from pathlib import Path
 
 os.environ.setdefault("MPLBACKEND", "Agg")
-# Most of the suite's time is XLA compiling small programs: LLVM's level 0 compiles the
-# relaxation in about 60% of the time (3.7 vs 6.3 s cold here), with the same results (XLA's
-# fast-math stays off). Set XLA_FLAGS yourself to test with other options.
-os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0")
-
-import jax  # noqa: E402
-import pytest  # noqa: E402
+import jax
+import pytest
 
 
 @pytest.fixture(params=["float32", "float64"])
@@ -191,6 +186,13 @@ def pytest_collection_modifyitems(config, items):
 
 
 def pytest_configure(config):
+    # Most of the default set's time is XLA compiling small programs: LLVM's level 0 compiles
+    # the relaxation in about 60% of the time (3.7 vs 6.3 s cold here). It rounds differently,
+    # which the long float32 relaxations of the slow set feel (Fig. 9 reduced its variation
+    # 1.7x instead of 2.4x), so only the default set (`-m 'not slow'`) uses it, and XLA_FLAGS
+    # set by the user wins. Set before any JAX backend starts.
+    if (config.option.markexpr or "").strip() == "not slow":
+        os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0")
     config.addinivalue_line(
         "markers",
         "bad_shapes: passes arrays of wrong shape or dtype on purpose to test the library's own "

@@ -35,7 +35,7 @@ class MeshCorrespondence(eqx.Module):
     `deformed.F`. Without repair both are the same.
     """
 
-    st: Float[Array, "nv 2"]
+    st: Float[Array, "nv d"]  # (nv, 3) unit vectors on the sphere
     face: Int[Array, " nv"]
     bary: Float[Array, "nv 3"]
     xyz: Float[Array, "nv 3"]
