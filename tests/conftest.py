@@ -41,14 +41,14 @@ def _fresh_jax_caches():
 # The long cases, moved to `-m slow` (which CI runs too, `.ci/run`) so that a fresh clone installs
 # and runs the default set within its 7 minutes on a 2-core machine. Each number is the case's
 # seconds on that machine (idle, cold compilation cache, two xdist workers); the first group was
-# measured before XLA's level 0 (conftest's XLA_FLAGS), the second after. A few long cases stay
+# measured before XLA's level 0 (conftest's XLA_FLAGS), the others after. A few long cases stay
 # in the default set as its representatives: the console script, the STL-copy guard, two meshes
 # aligned by default, the Fig. 8 identity, the exact map on the sphere.
 SLOW_CASES = {
-    "test_notebooks.py::test_notebook_runs[04_fit_shape_parameter.ipynb]": 48,  # 03_real_heart
+    "test_notebooks.py::test_notebook_runs[04_fit_shape_parameter.ipynb]": 48,
     "test_notebooks.py::test_notebook_runs[02_relaxation_figs_8_to_10.ipynb]": 31,
     "test_notebooks.py::test_notebook_runs[01_strain_on_analytic_surfaces.ipynb]": 25,
-    "test_transformations.py::test_strain_jit_vmap_grad[paper]": 44,  # [analytic]
+    "test_transformations.py::test_strain_jit_vmap_grad[paper]": 44,
     "test_transformations.py::test_strain_jit_vmap_grad[neighbors]": 22,
     "test_transformations.py::test_sample_circle_and_strain_from_points_jit_vmap_grad": 37,
     "test_transformations.py::test_mesh_surface_methods_under_jit_vmap_grad": 22,
@@ -73,9 +73,9 @@ SLOW_CASES = {
     "test_precision.py::test_relax_outputs_are_in_the_input_coordinates": 14,
     "strain/test_strain.py::test_cylinder_stretched_radially_and_axially[float64-paper]": 12,
     "cli/test_cli_interrupt.py::test_interrupt_while_compiling": 12,
-    "cli/test_cli_outputs.py::test_stl_copy_in_relax_and_similarity": 12,  # the STL strain case
-    "docs/test_docs.py::test_mkdocs_build_strict": 10,  # .ci/run builds the site too
-    "mesh/test_sphere_locate.py::test_agrees_with_brute_force[lv]": 10,  # [star]
+    "cli/test_cli_outputs.py::test_stl_copy_in_relax_and_similarity": 12,
+    "docs/test_docs.py::test_mkdocs_build_strict": 10,
+    "mesh/test_sphere_locate.py::test_agrees_with_brute_force[lv]": 10,
     "test_properties.py::test_rigid_motion_of_the_deformed_surface_changes_nothing": 10,
     # the second pass: every other default case of 4 s or more (the same run)
     "_util/test_chunks.py::test_mesh_strain_in_chunks_equals_one_call": 4,
@@ -169,6 +169,31 @@ SLOW_CASES = {
     "test_transformations.py::test_relax_jit_and_vmap": 33,
     "test_transformations.py::test_similarity_jit_vmap_and_grad_through_relaxed_energy": 46,
     "test_transformations.py::test_strain_jit_vmap_grad[analytic]": 10,
+    # the third pass: 3 to 4 s (the same run)
+    "_util/test_cache.py::test_a_cache_the_user_configured_is_kept": 3,
+    "_util/test_cache.py::test_default_cache_is_written_under_xdg_cache_home": 4,
+    "_util/test_cache.py::test_the_library_cache_keeps_every_program_and_a_programs_folder_beside_it": 3,
+    "mesh/test_align.py::test_ambiguity_warning_on_symmetric_cylinder": 3,
+    "mesh/test_align.py::test_landmarks_need_meshes_and_valid_modes": 3,
+    "mesh/test_mesh.py::test_close_to_parametric_cylinder": 4,
+    "mesh/test_mesh.py::test_two_triangulations_strain_about_zero[neighbors]": 4,
+    "relax/test_relax_heart.py::test_two_valve_strip_crowds_the_apex_into_a_few_cells": 3,
+    "strain/test_paper_kernel.py::test_kernel_any_batch_shape_and_mixed_dtypes": 3,
+    "strain/test_paper_kernel.py::test_kernel_equals_jax_paper_F[float32-12]": 4,
+    "strain/test_paper_kernel.py::test_kernel_equals_jax_paper_F[float64-12]": 3,
+    "strain/test_paper_kernel.py::test_kernel_equals_jax_paper_F[float64-8]": 3,
+    "strain/test_paper_kernel.py::test_kernel_every_block_size_and_thread_split[1]": 3,
+    "strain/test_paper_kernel.py::test_kernel_every_block_size_and_thread_split[200]": 3,
+    "strain/test_paper_kernel.py::test_kernel_every_block_size_and_thread_split[63]": 4,
+    "strain/test_paper_kernel.py::test_kernel_every_block_size_and_thread_split[65]": 4,
+    "strain/test_sphere_strain.py::test_fig1_analytic_matches_the_closed_form": 3,
+    "strain/test_sphere_strain.py::test_fig1_sampled_evaluators_match_analytic[paper]": 3,
+    "strain/test_sphere_strain.py::test_mesh_on_the_sphere": 4,
+    "strain/test_strain.py::test_convergence_order_two[bent_twisted-neighbors]": 4,
+    "strain/test_strain.py::test_gradient_zero_at_identity[analytic]": 3,
+    "surfaces/test_sphere_gridsurface.py::test_reproduces_a_smooth_surface_and_its_jacobian": 4,
+    "test_transformations.py::test_face_to_vertex_jit_vmap_grad": 4,
+    "test_transformations.py::test_strain_from_points_accepts_numpy_and_device_arrays_alike": 3,
 }
 
 

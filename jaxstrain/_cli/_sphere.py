@@ -14,7 +14,7 @@ def sphere_grid_arg(grid):
     """`--grid` on the sphere: none (the default) picks `n` from the meshes; `N N` is the cubed
     sphere's cells per face side."""
     if grid is None:
-        return "auto"
+        return None
     if grid[0] != grid[1]:
         raise InputError(
             f"closed meshes relax on a cubed sphere: --grid N N sets its N cells per face side "

@@ -33,6 +33,9 @@ class _Run:
         self.proc = subprocess.Popen(
             _script() + [str(a) for a in argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
             text=True, env=env, cwd=tmp_path,
+            # as a command typed at a terminal: pytest started in the background (a shell's `&`,
+            # some CI runners) ignores SIGINT, and a child inherits that, so Ctrl-C would be ignored
+            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
         )
         self.lines: list[str] = []
         self.reader = threading.Thread(target=self._read, daemon=True)
