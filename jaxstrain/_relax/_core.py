@@ -36,7 +36,15 @@ from ._grid import (
     grid_ok,
 )
 from ._results import DIVERGED, MAX_ITERATIONS, NONFINITE, STAGNATED, STALLED, SUCCESS
-from ._steps import Constraints, Geometry, LevelConfig, RelaxConfig, geometry, global_step, local_step
+from ._steps import (
+    Constraints,
+    Geometry,
+    LevelConfig,
+    RelaxConfig,
+    geometry,
+    global_step,
+    local_step,
+)
 
 STAGNATION_PATIENCE = 60  # iterations without ...
 STAGNATION_GAIN = 1e-3  # ... a 0.1% improvement of the best strain variation: converged
