@@ -278,11 +278,18 @@ def run_level(reference, deformed, phi0, cons: Constraints, config: RelaxConfig,
     feat_points = deformed(deformed.wrap(cons.feat_st))
     min_area = min_cell_area(geo, config)
 
+    return iterate_until_stop(
+        lambda s: step(s, geo, deformed, cons, feat_points, min_area, config), phi0, config
+    )
+
+
+def iterate_until_stop(body, phi0, config: LevelConfig):
+    """`body(state) -> state` from `init_state(phi0)` until it stops or reaches
+    `config.max_iterations` (one `while_loop`): `(phi, stats)`, `stats` the iteration count,
+    result code, energy and variation histories, CG steps and step halvings."""
+
     def cond(s):
         return (~s.done) & (s.k < config.max_iterations)
-
-    def body(s):
-        return step(s, geo, deformed, cons, feat_points, min_area, config)
 
     final = lax.while_loop(cond, body, init_state(phi0, config))
     stats = dict(

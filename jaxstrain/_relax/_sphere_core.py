@@ -11,12 +11,11 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import lax
 
 from .._strain._field import strain_from_F
 from .._surfaces._cubed_sphere import cubed_sphere
 from .._util.compile import fast_jit
-from ._core import advance, init_state
+from ._core import advance, iterate_until_stop
 from ._sphere_grid import (
     SphereGrid,
     dual_dets,
@@ -63,22 +62,9 @@ def run_sphere_level(reference, deformed, y0, cons: Constraints, grid: SphereGri
     feat_points = deformed(cons.feat_st)
     floor = min_det(geo, config)
 
-    def cond(s):
-        return (~s.done) & (s.k < config.max_iterations)
-
-    def body(s):
-        return sphere_iterate(s, geo, deformed, cons, feat_points, floor, config)
-
-    final = lax.while_loop(cond, body, init_state(y0, config))
-    stats = dict(
-        iterations=final.k,
-        result=final.code,
-        energy=final.hist_energy,
-        variation=final.hist_variation,
-        cg_steps=final.cg_steps,
-        halvings=final.halvings,
+    return iterate_until_stop(
+        lambda s: sphere_iterate(s, geo, deformed, cons, feat_points, floor, config), y0, config
     )
-    return final.phi, stats
 
 
 def before_after(reference, deformed, y, grid: SphereGrid):

@@ -30,12 +30,16 @@ class _Run:
 
     def __init__(self, argv, tmp_path):
         env = dict(os.environ, JAXSTRAIN_COMPILATION_CACHE="0", JAX_LOG_COMPILES="1", JAX_PLATFORMS="cpu")
+        # as a command typed at a terminal: a pytest started in the background (a shell's `&`,
+        # some CI runners) ignores SIGINT and its children inherit that, so reset it to the
+        # default and exec the command in the same process (no preexec_fn: fork in a
+        # multithreaded process)
+        reset = "import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); os.execv(sys.argv[1], sys.argv[1:])"
+        command = _script()
+        command = [sys.executable, "-c", reset] + ([shutil.which(command[0]) or command[0]] + command[1:])
         self.proc = subprocess.Popen(
-            _script() + [str(a) for a in argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+            command + [str(a) for a in argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
             text=True, env=env, cwd=tmp_path,
-            # as a command typed at a terminal: pytest started in the background (a shell's `&`,
-            # some CI runners) ignores SIGINT, and a child inherits that, so Ctrl-C would be ignored
-            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
         )
         self.lines: list[str] = []
         self.reader = threading.Thread(target=self._read, daemon=True)
