@@ -132,6 +132,7 @@ def _relax_part(
     boundary: str,
     pins=None,
     levels=None,
+    align="auto",
     progress: bool,
     title: str,
 ) -> tuple[dict, object]:
@@ -141,6 +142,7 @@ def _relax_part(
     from ..plot import relax_figure, save_figure
 
     kwargs = {"grid": tuple(grid), "boundary": boundary, "progress": progress, "throw": False}
+    kwargs["align"] = align
     if pins is not None:
         kwargs["pins"] = pins
     if levels is not None:
@@ -311,6 +313,7 @@ def part_fig12(out: Path, quick: bool, progress: bool) -> dict:
         deformed,
         grid,
         boundary="slide",
+        align=None,  # the contour sampling is the initial correspondence (the paper's workflow)
         progress=progress,
         title="Fig. 12 analogue: tube from contours, open -> closing in the middle, "
         "uneven contour sampling; relaxed, rings sliding",
