@@ -141,8 +141,7 @@ def _relax_part(
 
     from ..plot import relax_figure, save_figure
 
-    kwargs = {"grid": tuple(grid), "boundary": boundary, "progress": progress, "throw": False}
-    kwargs["align"] = align
+    kwargs = {"grid": tuple(grid), "boundary": boundary, "align": align, "progress": progress, "throw": False}
     if pins is not None:
         kwargs["pins"] = pins
     if levels is not None:

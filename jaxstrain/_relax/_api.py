@@ -120,8 +120,7 @@ def relax(
       from 0.086 to 6 in 100 accelerated iterations, 0.086 to 0.117 in 100 plain
       ones, by adding twist).
     - `pins`: reference parameter points (k, 2) (on the sphere unit 3-vectors (k, 3)), snapped
-      to the nearest grid point,
-      which keep `phi = st` (paper Fig. 10).
+      to the nearest grid point, which keep `phi = st` (paper Fig. 10).
     - `features`: `(st_ref (k,2), st_def (k,2), weight)`: the grid point nearest to
       `st_ref` is attracted to `deformed(st_def)` by a weighted row
       `sqrt(weight) (g(phi_u + d_u) - deformed(st_def))` (3D, the units of the edge rows).

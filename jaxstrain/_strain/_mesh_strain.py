@@ -235,15 +235,13 @@ def _prepare(V_ref, V_def, F):
             f"and {tuple(V_def.shape)}"
         )
     dtype = jnp.dtype(jnp.result_type(float))
+    # NumPy vertices far from 0 or of extreme size: centre each / scale both (float64, exact
+    # powers of 4) before rounding to the computation's precision; strain is unchanged. Device
+    # or traced arrays, and out-of-range faces (the checks name them), go to the program as they are.
     if isinstance(V_ref, np.ndarray) and isinstance(V_def, np.ndarray) and not isinstance(F, jax.core.Tracer):
         F_np = np.asarray(F)
-        valid = F_np.size == 0 or (F_np.min() >= 0 and F_np.max() < len(V_ref))  # else: the checks name it
-    else:  # device or traced arrays go to the program as they are
-        valid = False
-    if valid:
-        # far from 0 or of extreme size: centre each / scale both (float64, exact powers of 4)
-        # before rounding to the computation's precision; strain is unchanged
-        V_ref, V_def = prepare_pair(V_ref, V_def, dtype, warn_faces=F_np)
+        if F_np.size == 0 or (F_np.min() >= 0 and F_np.max() < len(V_ref)):
+            V_ref, V_def = prepare_pair(V_ref, V_def, dtype, warn_faces=F_np)
     return _to_device(V_ref, dtype), _to_device(V_def, dtype), _to_device(F, None)
 
 

@@ -35,8 +35,7 @@ class _Run:
         # default and exec the command in the same process (no preexec_fn: fork in a
         # multithreaded process)
         reset = "import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); os.execv(sys.argv[1], sys.argv[1:])"
-        command = _script()
-        command = [sys.executable, "-c", reset] + ([shutil.which(command[0]) or command[0]] + command[1:])
+        command = [sys.executable, "-c", reset] + _script()  # _script's program is an absolute path
         self.proc = subprocess.Popen(
             command + [str(a) for a in argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
             text=True, env=env, cwd=tmp_path,
