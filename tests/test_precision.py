@@ -80,6 +80,24 @@ def test_what_float32_cannot_represent_is_named():
     np.testing.assert_allclose(e, 0.5 * (1.1**2 - 1), rtol=1e-9)
 
 
+def test_float32_numpy_input_is_checked_in_the_program():
+    """float32 NumPy vertices go to the program as they are: the short-edge warning and the
+    rescaling of an extent float32 products overflow come from the program's own reductions."""
+    if jax.config.jax_enable_x64:
+        pytest.skip("float32 only")
+    V, F = _tiny_triangles()
+    V = (V + 3.0).astype(np.float32)
+    with pytest.warns(PrecisionWarning, match="V_ref.*jax_enable_x64"):
+        js.mesh_principal_strains(V, V * np.float32(1.1), F)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", PrecisionWarning)
+        small = js.mesh_strain(V0.astype(np.float32), (V0 * 1.1).astype(np.float32), F0)
+        big = js.mesh_strain((V0 * 1e12).astype(np.float32), (V0 * 1.1e12).astype(np.float32), F0)
+    # unscaled, |u x w|^2 of 1e12-sized edges overflows float32 (inf/NaN strain)
+    for field in (small, big):  # float32 rounding of the inputs themselves: ~2e-4 relative
+        np.testing.assert_allclose(np.asarray(field.E1), 0.5 * (1.1**2 - 1), rtol=1e-3)
+
+
 def test_mesh_surface_of_huge_size_warns():
     """Sizes whose fourth power overflows float32 (the metric's determinant): warn, naming x64."""
     if jax.config.jax_enable_x64:

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import warnings
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
 from jaxtyping import Array, ArrayLike, Float, Real
 
 from .._mesh._checks import (
@@ -18,7 +21,15 @@ from .._mesh._checks import (
 from .._util.chunks import map_chunked
 from .._util.compile import glue_jit
 from .._util.linalg import half_angle, safe_sqrt
-from .._util.precision import prepare_pair
+from .._util.precision import (
+    SAFE_EXTENT,
+    WARN_STRAIN_ERROR,
+    PrecisionWarning,
+    precision_message,
+    prepare_pair,
+    rounding_error_from,
+    rounding_strain_error,
+)
 from ._field import StrainField, strain_from_F
 
 
@@ -140,7 +151,8 @@ def _checked_program(per_face):
     chunks, next to the strain and on the same gathered corners, and the finiteness of the
     vertices as two reductions. `flags` (5,): non-finite `V_ref`, face index out of range,
     zero-area face of `V_ref`, non-finite `V_def`, zero-area face of `V_def` (the order of
-    `check_mesh`'s messages).
+    `check_mesh`'s messages). `stats` (4,): the extents of both meshes, and whether
+    either has an edge short enough for float rounding to matter (`_warn_rounding`).
     """
 
     @glue_jit  # not a stored program: deserialising one imports SciPy (jax's LAPACK set-up)
@@ -148,11 +160,24 @@ def _checked_program(per_face):
         nv = V_ref.shape[0]
         limits = [(2 * ZERO_AREA_RTOL * vertex_extent2(V)) ** 2 for V in (V_ref, V_def)]
 
+        # an edge shorter than this makes float rounding of the coordinates a strain error
+        # above WARN_STRAIN_ERROR (`rounding_strain_error`; the host then computes it exactly)
+        short2 = [(2 * jnp.finfo(V.dtype).eps * jnp.max(jnp.abs(V)) / WARN_STRAIN_ERROR) ** 2 for V in (V_ref, V_def)]
+
         def one(Fc):
             edges_ref, edges_def = _both_edges(V_ref, V_def, Fc)
-            return per_face(edges_ref, edges_def), _face_codes(edges_ref, edges_def, Fc, nv, limits)
+            code = _face_codes(edges_ref, edges_def, Fc, nv, limits)
+            for bit, edges, limit in ((8, edges_ref, short2[0]), (16, edges_def, short2[1])):
+                code = code | jnp.where(_has_short_edge(edges, limit), bit, 0).astype(jnp.uint8)
+            return per_face(edges_ref, edges_def), code
 
         out, code = map_chunked(one, F, chunk=MESH_CHUNK)
+        stats = lax.stop_gradient(
+            jnp.stack(
+                [jnp.max(jnp.max(V, axis=0) - jnp.min(V, axis=0)) for V in (V_ref, V_def)]
+                + [jnp.any(code & 8), jnp.any(code & 16)]
+            )
+        )
         flags = jnp.stack(
             [
                 ~jnp.all(jnp.isfinite(V_ref)),
@@ -162,9 +187,16 @@ def _checked_program(per_face):
                 jnp.any(code & 4),
             ]
         )
-        return out, flags
+        return out, flags, stats
 
     return program
+
+
+def _has_short_edge(edges, limit2):
+    """Per face: has it an edge of positive length whose square is below `limit2`?"""
+    u, w = edges
+    lengths = [_dot(e, e) for e in (u, w, [u[i] - w[i] for i in range(3)])]
+    return jnp.any(jnp.stack([(x > 0) & (x < limit2) for x in lengths]), axis=0)
 
 
 def _principal_faces(edges_ref, edges_def):
@@ -226,7 +258,8 @@ MESSAGES = (  # the flags of `_checked_program`, in order
 
 
 def _prepare(V_ref, V_def, F):
-    """Static checks and conversion: `(V_ref, V_def, F)` as JAX arrays (floats in the default precision)."""
+    """Static checks and conversion: `(V_ref, V_def, F, host)` with the arrays as JAX arrays
+    (floats in the default precision) and `host` True when the vertices came as NumPy."""
     V_ref, F = check_mesh_shapes(V_ref, F, "V_ref", "F")
     V_def, _ = check_mesh_shapes(V_def, F, "V_def", "F")
     if tuple(V_def.shape) != tuple(V_ref.shape):
@@ -235,14 +268,20 @@ def _prepare(V_ref, V_def, F):
             f"and {tuple(V_def.shape)}"
         )
     dtype = jnp.dtype(jnp.result_type(float))
-    # NumPy vertices far from 0 or of extreme size: centre each / scale both (float64, exact
-    # powers of 4) before rounding to the computation's precision; strain is unchanged. Device
-    # or traced arrays, and out-of-range faces (the checks name them), go to the program as they are.
-    if isinstance(V_ref, np.ndarray) and isinstance(V_def, np.ndarray) and not isinstance(F, jax.core.Tracer):
-        F_np = np.asarray(F)
-        if F_np.size == 0 or (F_np.min() >= 0 and F_np.max() < len(V_ref)):
-            V_ref, V_def = prepare_pair(V_ref, V_def, dtype, warn_faces=F_np)
-    return _to_device(V_ref, dtype), _to_device(V_def, dtype), _to_device(F, None)
+    # NumPy vertices more precise than the computation are centred each (if far from 0) and
+    # scaled both (exact powers of 4) in float64 before rounding; strain is unchanged. Device
+    # or traced arrays go to the program as they are. NumPy vertices already in the
+    # computation's precision go as they are too, and are prepared only if the program reports
+    # an extent float32 cannot hold (`_run_checked`).
+    host = isinstance(V_ref, np.ndarray) and isinstance(V_def, np.ndarray) and not isinstance(F, jax.core.Tracer)
+    if host and _lossy(V_ref, dtype):
+        with np.errstate(invalid="ignore"):  # NaN vertices: the program's checks name them
+            V_ref, V_def = prepare_pair(V_ref, V_def, dtype)
+    return _to_device(V_ref, dtype), _to_device(V_def, dtype), _to_device(F, None), host
+
+
+def _lossy(V, dtype) -> bool:
+    return bool(np.finfo(dtype).eps > np.finfo(np.result_type(V.dtype, np.float32)).eps)
 
 
 def _to_device(x, dtype):
@@ -254,8 +293,20 @@ def _to_device(x, dtype):
 
 
 def _run_checked(program, V_ref, V_def, F):
-    args = _prepare(V_ref, V_def, F)
-    out, flags = program(*args)
+    *args, host = _prepare(V_ref, V_def, F)
+    out, flags, stats = program(*args)
+    if host:
+        stats = np.asarray(stats, dtype=np.float64)
+        dtype = args[0].dtype
+        size = stats[0]
+        if np.isfinite(size) and size > 0 and not SAFE_EXTENT[0] <= size <= SAFE_EXTENT[1] and not _lossy(V_ref, dtype):
+            # an extent whose float32 products overflow: scale both by a power of 4 and run again
+            V_ref, V_def = prepare_pair(V_ref, V_def, dtype)
+            args = [_to_device(V_ref, dtype), _to_device(V_def, dtype), args[2]]
+            out, flags, stats = program(*args)
+            stats = np.asarray(stats, dtype=np.float64)
+        if not np.asarray(flags).any():
+            _warn_rounding(args, stats, dtype)
 
     def explain():  # the NumPy checks name the offending vertices and faces
         F_np = np.asarray(args[2])
@@ -263,6 +314,18 @@ def _run_checked(program, V_ref, V_def, F):
         check_mesh(np.asarray(args[1]), F_np, "V_def", "F")
 
     return raise_or_error_if(out, flags, MESSAGES, explain)
+
+
+def _warn_rounding(args, stats, dtype):
+    """`PrecisionWarning` for each mesh whose coordinates, as the program saw them, round to
+    a strain error above `WARN_STRAIN_ERROR`: an extent out of range (from the program), or
+    `rounding_strain_error` when the program found a short edge."""
+    for k, name in enumerate(("V_ref", "V_def")):
+        err = rounding_error_from(stats[k], 0.0, np.inf, dtype)
+        if np.isfinite(err) and stats[2 + k]:
+            err = rounding_strain_error(np.asarray(args[k]), np.asarray(args[2]), dtype)
+        if err > WARN_STRAIN_ERROR:
+            warnings.warn(precision_message(name, err, dtype), PrecisionWarning, stacklevel=4)
 
 
 def mesh_strain(

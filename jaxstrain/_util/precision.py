@@ -24,9 +24,20 @@ class PrecisionWarning(UserWarning):
     """The floating-point type cannot represent the coordinates well enough for strain."""
 
 
+def bounds(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The bounding box `(lo, hi)` of #V by 3 points (#V > 0), each (3,). Column by column:
+    NumPy's `V.min(axis=0)` over a 3-wide axis is about 7x slower (measured at 5e5 points)."""
+    lo = np.array([V[:, i].min() for i in range(V.shape[1])])
+    hi = np.array([V[:, i].max() for i in range(V.shape[1])])
+    return lo, hi
+
+
 def extent(V: np.ndarray) -> float:
     """The largest side of the bounding box (0 for one point)."""
-    return float(np.ptp(V, axis=0).max()) if len(V) else 0.0
+    if not len(V):
+        return 0.0
+    lo, hi = bounds(np.asarray(V))
+    return float((hi - lo).max())
 
 
 def far_origin(V: np.ndarray) -> np.ndarray:
@@ -38,9 +49,9 @@ def far_origin(V: np.ndarray) -> np.ndarray:
     V = np.asarray(V, dtype=np.float64)
     if not len(V):
         return np.zeros(3)
-    lo, hi = V.min(axis=0), V.max(axis=0)
+    lo, hi = bounds(V)
     size = float((hi - lo).max())
-    if float(np.abs(V).max()) > FAR * max(size, np.finfo(np.float64).tiny):
+    if max(float(hi.max()), -float(lo.min())) > FAR * max(size, np.finfo(np.float64).tiny):
         return 0.5 * (lo + hi)
     return np.zeros(3)
 
@@ -62,19 +73,26 @@ def rounding_strain_error(V: np.ndarray, F: np.ndarray, dtype) -> float:
     """
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F)
-    info = np.finfo(np.dtype(dtype))
-    size = extent(V)
-    if size > 0 and (size**4 >= float(info.max) / 1e6 or size**4 <= float(info.tiny) * 1e6):
-        return float("inf")
     if not len(F):
-        return 0.0
+        return rounding_error_from(extent(V), 0.0, np.inf, dtype)
     p = V[F]
     edges = np.linalg.norm(p - np.roll(p, 1, axis=1), axis=-1)
     edges = edges[edges > 0]  # coincident samples (a pole row) are not edges
-    if not edges.size:
+    shortest = float(edges.min()) if edges.size else np.inf
+    return rounding_error_from(extent(V), float(np.abs(V).max()) if len(V) else 0.0, shortest, dtype)
+
+
+def rounding_error_from(size: float, biggest: float, shortest: float, dtype) -> float:
+    """`rounding_strain_error` from a mesh's extent `size`, its largest coordinate magnitude
+    `biggest` and its shortest edge of positive length (`inf` if none): inf when the fourth
+    power of `size` over- or underflows `dtype`, else `2 eps biggest / shortest`."""
+    info = np.finfo(np.dtype(dtype))
+    size = float(size)
+    if not np.isfinite(size) or (size > 0 and (size**4 >= float(info.max) / 1e6 or size**4 <= float(info.tiny) * 1e6)):
+        return float("inf")
+    if not np.isfinite(shortest) or shortest <= 0:
         return 0.0
-    shortest = float(edges.min())
-    return 2.0 * float(info.eps) * float(np.abs(V).max()) / shortest
+    return 2.0 * float(info.eps) * float(biggest) / float(shortest)
 
 
 def warn_if_imprecise(V, F, dtype, name: str = "V", *, stacklevel: int = 3) -> float:
