@@ -7,9 +7,10 @@ from an empty folder every run, "warm cache" reuses one that a first, untimed
 run filled. The floor row is `python -c "import jax.numpy"` on the same machine:
 every command pays it.
 
-The pair is frames 000 -> 004 of the bundled left-ventricle endocardium
-(`relax` converges on it with the default 24 x 20 grid; 000 -> 008 on the raw
-two-valve mesh may not yet).
+The pair is frames 000 -> 004 of the bundled left-ventricle endocardium, as
+the files come (two valve loops). `relax` runs with its defaults, as a user
+calls it: the strip relaxation stops on a fold there, and `--holes auto` then
+relaxes again with both loops capped, on the sphere (both are timed).
 """
 
 from __future__ import annotations

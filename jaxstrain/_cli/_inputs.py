@@ -154,17 +154,27 @@ class MeshInputs:
             keeps,
             scale,
         )
+        self.file_maps = None  # capped meshes: per file, file vertex -> mesh vertex (-1: unused)
+        self.capped = [0] * len(paths)  # cap vertices (closed boundary loops) of each mesh
+        self.uncapped: MeshInputs | None = None  # capped meshes: the inputs they were made from
+
+    def file_map(self, k: int) -> np.ndarray:
+        """File `k`'s vertex `i` is vertex `file_map(k)[i]` of `meshes[k]` (-1: in no face)."""
+        if self.file_maps is not None:
+            return self.file_maps[k]
+        return np.arange(len(self.meshes[k][0]))
 
 
-def mesh_surfaces(paths) -> MeshInputs:
-    """`MeshSurface`s of mesh files; meshes sharing the first one's connectivity share its UV.
+def mesh_surfaces(paths, meshes=None) -> MeshInputs:
+    """`MeshSurface`s of mesh files (or of `meshes`, their `(V, F)`, when given); meshes sharing
+    the first one's connectivity share its UV.
 
     Frames of one template (vertex i <-> vertex i) then start from that
     correspondence instead of from independent parameterisations.
     """
     from ._guards import check_precision, common_scale, seam_note
 
-    meshes = [load_mesh(path) for path in paths]
+    meshes = [load_mesh(path) for path in paths] if meshes is None else meshes
     scale = common_scale(meshes)
     for path, (V, F) in zip(paths, meshes, strict=True):
         check_precision(path, V, F, scale)
@@ -190,6 +200,31 @@ def mesh_surfaces(paths) -> MeshInputs:
     for path, surface in zip(paths[1:], surfaces[1:], strict=True):
         same_domain(paths[0], path, surfaces[0], surface, note)
     return MeshInputs(list(paths), surfaces, meshes, keeps, scale)
+
+
+def capped_inputs(inputs: MeshInputs) -> MeshInputs:
+    """The meshes of `inputs` with every boundary loop closed by a fan (`cap_holes`: one centre
+    vertex per loop, appended), as closed `MeshSurface`s on the sphere. What is capped is each
+    surface's repaired mesh (duplicates merged, ears split, faces oriented); `file_maps` take
+    the files' vertex numbers to it."""
+    from .._mesh._closed import cap_holes
+
+    meshes, maps, caps = [], [], []
+    for path, surface, (V, _), keep in zip(inputs.paths, inputs.surfaces, inputs.meshes, inputs.keeps, strict=True):
+        origin = np.zeros(3) if surface.origin is None else np.asarray(surface.origin, np.float64)
+        Vs = (np.asarray(surface.V, np.float64) + origin) / inputs.scale  # back in the file's units
+        try:
+            V2, F2 = cap_holes(Vs, np.asarray(surface.F))
+        except ValueError as err:
+            raise InputError(f"{path}: its holes cannot be capped: {one_line(err)}") from err
+        meshes.append((V2, F2))
+        caps.append(len(V2) - len(Vs))
+        to_mesh = np.full(len(V), -1, np.int64)
+        to_mesh[keep] = np.asarray(surface.vertex_map)[: len(keep)]
+        maps.append(to_mesh)
+    out = mesh_surfaces(inputs.paths, meshes)
+    out.file_maps, out.capped, out.uncapped = maps, caps, inputs
+    return out
 
 
 DOMAIN_NAMES = {

@@ -216,6 +216,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="relax on the piecewise-flat meshes themselves (default: on smooth bicubic "
         "surfaces through samples of each mesh, which the relaxation's linearisation needs)",
     )
+    p.add_argument(
+        "--holes",
+        choices=["auto", "keep", "cap"],
+        default="auto",
+        help="open meshes: 'keep' relaxes a tube on the strip and a disk on the square; 'cap' "
+        "closes every boundary loop by a fan around its centre and relaxes the closed meshes on "
+        "the sphere (any number of loops); 'auto' (default) is 'keep', and for a tube (two "
+        "boundary loops) whose strip relaxation does not converge relaxes again capped (the "
+        "LV's two valve rings, side by side, leave the strip grid no room to follow the map)",
+    )
     p.add_argument("--figure", metavar="PNG", help="figure path (default: OUT with .png)")
     p.add_argument("--no-figure", action="store_true", help="do not draw the figure")
     _add_align_arguments(p)

@@ -29,46 +29,34 @@ from ._common import (
     stats,
 )
 from ._guards import reserve_output, same_surface_guard
-from ._inputs import MeshInputs, load_pins, mesh_surfaces, write_mesh_fields
+from ._inputs import MeshInputs, capped_inputs, load_pins, mesh_surfaces, write_mesh_fields
 from ._sphere import sphere_figure, sphere_grid_arg, write_sphere_output
 
 
 def cmd_relax(args) -> int:
-    from .._relax._api import relax
-
     inputs = mesh_surfaces([args.reference, args.deformed])
-    ref, dfm = inputs.surfaces
-    scale = inputs.scale
     pins = load_pins(args.pins) if args.pins else None
-    landmarks, lines = _landmarks(args, inputs)
     out = reserve_output(args, args.output, (".npz",) + FIELD_FORMATS)
     figure = Path(args.figure) if args.figure else out.with_suffix(".png")
     if not args.no_figure:
         reserve_output(args, figure, (".png",), "figure")
+    holes = getattr(args, "holes", "keep")
+    open_mesh = inputs.surfaces[0].domain != "sphere"
+    if holes == "cap" and open_mesh:
+        if pins is not None:
+            raise InputError("--pins are parameter points of the square or strip: not with --holes cap")
+        inputs = capped_inputs(inputs)
+    result, landmarks, lines = _relax_inputs(args, inputs, pins)
+    retried = ""
+    if holes == "auto" and inputs.surfaces[0].domain == "strip" and pins is None and not bool(
+        np.asarray(result.converged)
+    ):  # a tube whose strip grid cannot follow the map (two boundary loops side by side)
+        retried = outcome(int(result.result))
+        inputs = capped_inputs(inputs)
+        result, landmarks, lines = _relax_inputs(args, inputs, pins)
+    ref, dfm = inputs.surfaces
+    scale = inputs.scale
     sphere = ref.domain == "sphere"
-    kwargs = {
-        "align": align_mode(args),
-        "landmarks": landmarks,
-        "grid": sphere_grid_arg(args.grid)
-        if sphere
-        else None
-        if args.grid is None
-        else tuple(args.grid),
-        "boundary": args.boundary,
-        "progress": progress_enabled(args),
-        "throw": False,
-        "smooth_meshes": not args.raw_mesh,  # relax smooth (bicubic) surfaces through the samples
-    }
-    if args.levels is not None:
-        kwargs["levels"] = args.levels
-    if pins is not None:
-        kwargs["pins"] = pins
-    try:
-        result = relax(ref, dfm, **kwargs)
-    except ValueError as err:
-        if landmarks is not None and "landmark" in str(err):
-            raise landmark_error(err, args.landmarks, lines) from err
-        raise
     alignment = result.alignment
     if not sphere:  # phi maps onto the aligned mesh (on the sphere: onto dfm, rotation applied)
         dfm = result.deformed
@@ -139,6 +127,7 @@ def cmd_relax(args) -> int:
         "levels": int(len(np.atleast_1d(result.iterations))),
         "alignment": describe(alignment),
         "landmarks": 0 if landmarks is None else len(lines),
+        "holes_capped": inputs.capped[0],
         "converged": converged,
         "result": code,
         "message": result.message,
@@ -150,12 +139,13 @@ def cmd_relax(args) -> int:
     }
     lines = [
         f"relax {args.reference} -> {args.deformed}: grid "
-        + (f"cubed sphere {grid[0]}x{grid[0]}x6, " if sphere else f"{grid[0]}x{grid[1]}, ")
-        + f"boundary {args.boundary}, {'converged' if converged else 'NOT converged'} "
+        + (f"cubed sphere {grid[0]}x{grid[0]}x6, " if sphere else f"{grid[0]}x{grid[1]}, boundary {args.boundary}, ")
+        + f"{'converged' if converged else 'NOT converged'} "
         f"after {summary['iterations']} iterations ({outcome(code)})",
         f"  mean strain energy {summary['energy_before']['mean']:.4g} -> "
         f"{summary['energy_after']['mean']:.4g}",
         *alignment_line(alignment),
+        *_capped_line(inputs, retried),
         f"wrote {out}" + ("" if args.no_figure else f" and {figure}"),
     ]
     emit(args, summary, lines)
@@ -168,13 +158,56 @@ def cmd_relax(args) -> int:
     return 3 if not converged and args.strict else 0
 
 
+def _capped_line(inputs: MeshInputs, retried: str) -> list[str]:
+    """The line saying that the meshes were closed for the relaxation (none if not)."""
+    if not inputs.capped[0]:
+        return []
+    why = f"the tube (strip) relaxation did not converge ({retried}), so " if retried else ""
+    return [
+        f"  holes: {why}each mesh's {inputs.capped[0]} boundary loops were capped (a fan around "
+        "each loop's centre) and the closed meshes relaxed on the sphere; vertex outputs are "
+        "the file's vertices, the grid covers the caps too"
+    ]
+
+
+def _relax_inputs(args, inputs: MeshInputs, pins):
+    """`relax` of the two surfaces of `inputs` with the command's options:
+    `(result, landmarks, landmark lines)`."""
+    from .._relax._api import relax
+
+    ref, dfm = inputs.surfaces
+    landmarks, lines = _landmarks(args, inputs)
+    sphere = ref.domain == "sphere"
+    grid = args.grid
+    if sphere and any(inputs.capped) and grid is not None and grid[0] != grid[1]:
+        grid = None  # the strip's NS NT (capped again after it did not converge): the default n
+    kwargs = {
+        "align": align_mode(args),
+        "landmarks": landmarks,
+        "grid": sphere_grid_arg(grid) if sphere else None if grid is None else tuple(grid),
+        "boundary": args.boundary,
+        "progress": progress_enabled(args),
+        "throw": False,
+        "smooth_meshes": not args.raw_mesh,  # relax smooth (bicubic) surfaces through the samples
+    }
+    if args.levels is not None:
+        kwargs["levels"] = args.levels
+    if pins is not None:
+        kwargs["pins"] = pins
+    try:
+        return relax(ref, dfm, **kwargs), landmarks, lines
+    except ValueError as err:
+        if landmarks is not None and "landmark" in str(err):
+            raise landmark_error(err, args.landmarks, lines) from err
+        raise
+
+
 def _landmarks(args, inputs: MeshInputs):
     """`(landmarks, lines)` of `--landmarks` in the units and numbering of `inputs.surfaces`."""
     landmarks, lines = read_landmarks(args)
     try:
-        landmarks = in_surface_units(
-            landmarks, inputs.keeps[:2], [len(V) for V, _ in inputs.meshes[:2]], inputs.scale
-        )
+        landmarks = in_surface_units(landmarks, inputs.keeps[:2], [len(V) for V, _ in inputs.meshes[:2]],
+                                     inputs.scale, inputs.file_maps)
     except ValueError as err:
         raise landmark_error(err, args.landmarks, lines) from err
     return landmarks, lines
@@ -187,17 +220,50 @@ def _vertex_correspondence(inputs: MeshInputs, ref, dfm, result) -> dict:
 
     corr = transfer_correspondence(ref, dfm, result.map)
     nv, keep = len(inputs.meshes[0][0]), inputs.keeps[0]
+    to_mesh = inputs.file_map(0)  # the file's vertices (capped meshes: in the repaired mesh)
+    values = {key: np.asarray(getattr(corr, key)) for key in ("st", "face", "bary", "xyz", "inside")}
+    if inputs.uncapped is not None:  # faces of the deformed file; a point on a cap is on none
+        values.update(_file_faces(inputs.uncapped.surfaces[1], inputs.meshes[1][1], values))
     out = {}
     for key in ("st", "face", "bary", "xyz", "inside"):
-        value = np.asarray(getattr(corr, key))
+        value = values[key]
         if key == "xyz":
             value = absolute(value, inputs.scale)
         fill = {"face": -1, "inside": False}.get(key, np.nan)
         dtype = value.dtype if key in ("face", "inside") else np.float64
         full = np.full((nv,) + value.shape[1:], fill, dtype=dtype)
         full[keep] = value
-        out[f"vertex_{key}"] = full
+        per_file = full[np.maximum(to_mesh, 0)]
+        per_file[to_mesh < 0] = fill
+        out[f"vertex_{key}"] = per_file
     return out
+
+
+def _file_faces(uncapped, capped_F, values: dict) -> dict:
+    """`face`, `bary`, `xyz` of points on a capped mesh (`capped_F`: its faces, the file's
+    repaired faces followed by the cap fans) as points on the file's mesh (`uncapped`: its
+    repaired `MeshSurface`). A point on a cap face `(b, a, centre)` moves to its boundary
+    edge `a b` along the line from the centre (the ring is where the file's surface ends)."""
+    face, bary = values["face"].copy(), values["bary"].copy()
+    F0 = np.asarray(uncapped.F)
+    on_cap = np.flatnonzero(face >= len(F0))
+    if on_cap.size:
+        cap = np.asarray(capped_F)[face[on_cap]]  # (b, a, centre)
+        w = bary[on_cap, :2] / np.maximum(bary[on_cap, :2].sum(axis=1, keepdims=True), 1e-12)
+        # the file face with the directed edge a -> b (the cap's b -> a is its twin)
+        owner = {}
+        for k in range(3):
+            for f, (p, q) in enumerate(zip(F0[:, k].tolist(), F0[:, (k + 1) % 3].tolist(), strict=True)):
+                owner[(p, q)] = (f, k)
+        for row, (b, a, _), (wb, wa) in zip(on_cap.tolist(), cap.tolist(), w.tolist(), strict=True):
+            f, k = owner[(a, b)]
+            face[row] = f
+            bary[row] = 0.0
+            bary[row, k], bary[row, (k + 1) % 3] = wa, wb
+    corners = np.asarray(uncapped.V, np.float64)[F0[face]]
+    origin = np.zeros(3) if uncapped.origin is None else np.asarray(uncapped.origin, np.float64)
+    f, b = uncapped.repair.to_input_faces(face, bary)
+    return {"face": f, "bary": b, "xyz": np.einsum("nk,nkx->nx", bary, corners) + origin}
 
 
 def _grid_triangles(ns: int, nt: int, periodic_s: bool) -> np.ndarray:

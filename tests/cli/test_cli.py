@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import trimesh
 
 import jaxstrain
 from jaxstrain._cli._inputs import load_mesh, load_pins
@@ -259,7 +260,8 @@ def test_strain_unsupported_topology_names_file(tmp_path, capsys):
 def test_relax_heart_small(tmp_path, capsys):
     out = tmp_path / "relax.npz"
     code, stdout, err = _run(
-        ["relax", HEART0, HEART8, "-o", out, "--grid", "12", "8", "--json", "--no-progress"], capsys
+        ["relax", HEART0, HEART8, "-o", out, "--grid", "12", "8", "--json", "--no-progress",
+         "--holes", "keep"], capsys
     )
     assert code == 0, err
     result = json.loads(stdout)
@@ -270,18 +272,46 @@ def test_relax_heart_small(tmp_path, capsys):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 16 target not reached: the balanced raw two-valve strip is even in area (24x20 "
-    "cell 1.17x) but relax stops on a fold (result 2; its bridge between the loops needs angle "
-    "distortion ~A/h^2 ~ 110 on any strip); exit 3 under --strict, never a silent exit 0",
-)
-def test_relax_raw_two_valve_lv_strict_converges(tmp_path, capsys):
-    code, _, err = _run(
-        ["relax", HEART0, HEART8, "-o", tmp_path / "r.npz", "--strict", "--no-figure", "--no-progress"],
+@pytest.mark.parametrize("frame", [8, 20])
+def test_relax_raw_two_valve_lv_strict_converges(tmp_path, capsys, frame):
+    """The raw two-valve LV frames, as the files come: the strip grid cannot follow the map
+    (it stops on a fold), so `--holes auto` caps the two valve loops and relaxes on the sphere."""
+    out = tmp_path / "r.npz"
+    code, stdout, err = _run(
+        ["relax", HEART0, heart_frame(frame), "-o", out, "--strict", "--no-figure", "--no-progress", "--json"],
         capsys,
     )
     assert code == 0, err
+    summary = json.loads(stdout)
+    assert summary["converged"] and summary["result"] in (0, 4) and summary["holes_capped"] == 2
+    data = np.load(out)
+    assert data["vertex_xyz"].shape == (1572, 3) and np.all(np.isfinite(data["vertex_xyz"]))
+    # frames of one template: the relaxed correspondence stays near vertex i <-> vertex i
+    V8 = np.asarray(trimesh.load(heart_frame(frame), process=False).vertices)
+    assert np.median(np.linalg.norm(data["vertex_xyz"] - V8, axis=1)) < 2.5  # mm; measured 1.19 (008), 0.34 (020)
+
+
+@pytest.mark.slow
+def test_relax_raw_two_valve_lv_kept_on_the_strip_is_not_converged(tmp_path, capsys):
+    """`--holes keep`: the strip relaxation's fold stop is reported, exit 3 under --strict."""
+    code, stdout, err = _run(
+        ["relax", HEART0, HEART8, "-o", tmp_path / "r.npz", "--strict", "--no-figure", "--no-progress",
+         "--holes", "keep", "--json"],
+        capsys,
+    )
+    assert code == 3 and "did not converge" in err
+    assert json.loads(stdout)["holes_capped"] == 0
+
+
+def test_relax_holes_cap_refuses_pins(tmp_path, capsys):
+    pins = tmp_path / "pins.txt"
+    pins.write_text("0.5 0.5\n")
+    code, _, err = _run(
+        ["relax", HEART0, HEART8, "-o", tmp_path / "r.npz", "--holes", "cap", "--pins", pins, "--no-progress"],
+        capsys,
+    )
+    line = _one_error_line(err)
+    assert code == 2 and "--pins" in line and "--holes cap" in line
 
 
 @pytest.mark.skipif(
