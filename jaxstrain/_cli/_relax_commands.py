@@ -83,6 +83,11 @@ def cmd_relax(args) -> int:
         **{f"{k}_before": v for k, v in before.items()},
         **{f"{k}_after": v for k, v in after.items()},
     }
+    real = np.ones(len(st.reshape(-1, st.shape[-1])), bool)  # grid points on the files' surface
+    if inputs.uncapped is not None:  # capped meshes: the points whose reference lies on a cap
+        face = np.asarray(ref.locate(st)[0]).reshape(-1)
+        arrays["grid_on_cap"] = face >= len(inputs.uncapped.surfaces[0].F)
+        real = ~arrays["grid_on_cap"]
     if out.suffix.lower() == ".npz":  # the refined correspondence of every reference vertex
         arrays.update(_vertex_correspondence(inputs, ref, dfm, result))
     if sphere:
@@ -132,8 +137,8 @@ def cmd_relax(args) -> int:
         "result": code,
         "message": result.message,
         "iterations": np.asarray(result.iterations).tolist(),
-        "energy_before": stats(before["energy"]),
-        "energy_after": stats(after["energy"]),
+        "energy_before": stats(np.asarray(before["energy"]).reshape(-1)[real]),  # off the caps
+        "energy_after": stats(np.asarray(after["energy"]).reshape(-1)[real]),
         "output": str(out),
         "figure": None if args.no_figure else str(figure),
     }
@@ -143,7 +148,7 @@ def cmd_relax(args) -> int:
         + f"{'converged' if converged else 'NOT converged'} "
         f"after {summary['iterations']} iterations ({outcome(code)})",
         f"  mean strain energy {summary['energy_before']['mean']:.4g} -> "
-        f"{summary['energy_after']['mean']:.4g}",
+        f"{summary['energy_after']['mean']:.4g}" + (" (grid points off the caps)" if not real.all() else ""),
         *alignment_line(alignment),
         *_capped_line(inputs, retried),
         f"wrote {out}" + ("" if args.no_figure else f" and {figure}"),
@@ -166,7 +171,7 @@ def _capped_line(inputs: MeshInputs, retried: str) -> list[str]:
     return [
         f"  holes: {why}each mesh's {inputs.capped[0]} boundary loops were capped (a fan around "
         "each loop's centre) and the closed meshes relaxed on the sphere; vertex outputs are "
-        "the file's vertices, the grid covers the caps too"
+        "the file's vertices; the grid covers the caps too (grid_on_cap marks them)"
     ]
 
 

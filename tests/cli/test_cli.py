@@ -286,6 +286,9 @@ def test_relax_raw_two_valve_lv_strict_converges(tmp_path, capsys, frame):
     assert summary["converged"] and summary["result"] in (0, 4) and summary["holes_capped"] == 2
     data = np.load(out)
     assert data["vertex_xyz"].shape == (1572, 3) and np.all(np.isfinite(data["vertex_xyz"]))
+    assert np.all(data["vertex_face"] >= 0) and np.all(data["vertex_face"] < 3072)  # the file's faces
+    on_cap = data["grid_on_cap"]  # the summary's energies leave these grid points out
+    assert on_cap.shape == data["E1_after"].shape[:1] and 0 < on_cap.sum() < 0.2 * on_cap.size
     # frames of one template: the relaxed correspondence stays near vertex i <-> vertex i
     V8 = np.asarray(trimesh.load(heart_frame(frame), process=False).vertices)
     assert np.median(np.linalg.norm(data["vertex_xyz"] - V8, axis=1)) < 2.5  # mm; measured 1.19 (008), 0.34 (020)
