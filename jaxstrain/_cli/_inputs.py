@@ -202,31 +202,6 @@ def mesh_surfaces(paths, meshes=None) -> MeshInputs:
     return MeshInputs(list(paths), surfaces, meshes, keeps, scale)
 
 
-def capped_inputs(inputs: MeshInputs) -> MeshInputs:
-    """The meshes of `inputs` with every boundary loop closed by a fan (`cap_holes`: one centre
-    vertex per loop, appended), as closed `MeshSurface`s on the sphere. What is capped is each
-    surface's repaired mesh (duplicates merged, ears split, faces oriented); `file_maps` take
-    the files' vertex numbers to it."""
-    from .._mesh._closed import cap_holes
-
-    meshes, maps, caps = [], [], []
-    for path, surface, (V, _), keep in zip(inputs.paths, inputs.surfaces, inputs.meshes, inputs.keeps, strict=True):
-        origin = np.zeros(3) if surface.origin is None else np.asarray(surface.origin, np.float64)
-        Vs = (np.asarray(surface.V, np.float64) + origin) / inputs.scale  # back in the file's units
-        try:
-            V2, F2 = cap_holes(Vs, np.asarray(surface.F))
-        except ValueError as err:
-            raise InputError(f"{path}: its holes cannot be capped: {one_line(err)}") from err
-        meshes.append((V2, F2))
-        caps.append(len(V2) - len(Vs))
-        to_mesh = np.full(len(V), -1, np.int64)
-        to_mesh[keep] = np.asarray(surface.vertex_map)[: len(keep)]
-        maps.append(to_mesh)
-    out = mesh_surfaces(inputs.paths, meshes)
-    out.file_maps, out.capped, out.uncapped = maps, caps, inputs
-    return out
-
-
 DOMAIN_NAMES = {
     "square": "a disk (the square)",
     "strip": "a tube (the strip)",

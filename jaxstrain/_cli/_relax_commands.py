@@ -29,7 +29,8 @@ from ._common import (
     stats,
 )
 from ._guards import reserve_output, same_surface_guard
-from ._inputs import MeshInputs, capped_inputs, load_pins, mesh_surfaces, write_mesh_fields
+from ._holes import capped_inputs, capped_line, file_faces
+from ._inputs import MeshInputs, load_pins, mesh_surfaces, write_mesh_fields
 from ._sphere import sphere_figure, sphere_grid_arg, write_sphere_output
 
 
@@ -150,7 +151,7 @@ def cmd_relax(args) -> int:
         f"  mean strain energy {summary['energy_before']['mean']:.4g} -> "
         f"{summary['energy_after']['mean']:.4g}" + (" (grid points off the caps)" if not real.all() else ""),
         *alignment_line(alignment),
-        *_capped_line(inputs, retried),
+        *capped_line(inputs, retried),
         f"wrote {out}" + ("" if args.no_figure else f" and {figure}"),
     ]
     emit(args, summary, lines)
@@ -161,18 +162,6 @@ def cmd_relax(args) -> int:
             file=sys.stderr,
         )
     return 3 if not converged and args.strict else 0
-
-
-def _capped_line(inputs: MeshInputs, retried: str) -> list[str]:
-    """The line saying that the meshes were closed for the relaxation (none if not)."""
-    if not inputs.capped[0]:
-        return []
-    why = f"the tube (strip) relaxation did not converge ({retried}), so " if retried else ""
-    return [
-        f"  holes: {why}each mesh's {inputs.capped[0]} boundary loops were capped (a fan around "
-        "each loop's centre) and the closed meshes relaxed on the sphere; vertex outputs are "
-        "the file's vertices; the grid covers the caps too (grid_on_cap marks them)"
-    ]
 
 
 def _relax_inputs(args, inputs: MeshInputs, pins):
@@ -228,7 +217,7 @@ def _vertex_correspondence(inputs: MeshInputs, ref, dfm, result) -> dict:
     to_mesh = inputs.file_map(0)  # the file's vertices (capped meshes: in the repaired mesh)
     values = {key: np.asarray(getattr(corr, key)) for key in ("st", "face", "bary", "xyz", "inside")}
     if inputs.uncapped is not None:  # faces of the deformed file; a point on a cap is on none
-        values.update(_file_faces(inputs.uncapped.surfaces[1], inputs.meshes[1][1], values))
+        values.update(file_faces(inputs.uncapped.surfaces[1], inputs.meshes[1][1], values))
     out = {}
     for key in ("st", "face", "bary", "xyz", "inside"):
         value = values[key]
@@ -242,33 +231,6 @@ def _vertex_correspondence(inputs: MeshInputs, ref, dfm, result) -> dict:
         per_file[to_mesh < 0] = fill
         out[f"vertex_{key}"] = per_file
     return out
-
-
-def _file_faces(uncapped, capped_F, values: dict) -> dict:
-    """`face`, `bary`, `xyz` of points on a capped mesh (`capped_F`: its faces, the file's
-    repaired faces followed by the cap fans) as points on the file's mesh (`uncapped`: its
-    repaired `MeshSurface`). A point on a cap face `(b, a, centre)` moves to its boundary
-    edge `a b` along the line from the centre (the ring is where the file's surface ends)."""
-    face, bary = values["face"].copy(), values["bary"].copy()
-    F0 = np.asarray(uncapped.F)
-    on_cap = np.flatnonzero(face >= len(F0))
-    if on_cap.size:
-        cap = np.asarray(capped_F)[face[on_cap]]  # (b, a, centre)
-        w = bary[on_cap, :2] / np.maximum(bary[on_cap, :2].sum(axis=1, keepdims=True), 1e-12)
-        # the file face with the directed edge a -> b (the cap's b -> a is its twin)
-        owner = {}
-        for k in range(3):
-            for f, (p, q) in enumerate(zip(F0[:, k].tolist(), F0[:, (k + 1) % 3].tolist(), strict=True)):
-                owner[(p, q)] = (f, k)
-        for row, (b, a, _), (wb, wa) in zip(on_cap.tolist(), cap.tolist(), w.tolist(), strict=True):
-            f, k = owner[(a, b)]
-            face[row] = f
-            bary[row] = 0.0
-            bary[row, k], bary[row, (k + 1) % 3] = wa, wb
-    corners = np.asarray(uncapped.V, np.float64)[F0[face]]
-    origin = np.zeros(3) if uncapped.origin is None else np.asarray(uncapped.origin, np.float64)
-    f, b = uncapped.repair.to_input_faces(face, bary)
-    return {"face": f, "bary": b, "xyz": np.einsum("nk,nkx->nx", bary, corners) + origin}
 
 
 def _grid_triangles(ns: int, nt: int, periodic_s: bool) -> np.ndarray:

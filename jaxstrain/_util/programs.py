@@ -130,6 +130,9 @@ def _plain(x):
         return (type(x).__name__, tuple(_plain(v) for v in x))
     if isinstance(x, dict):
         return ("dict", tuple((_plain(k), _plain(v)) for k, v in x.items()))
+    digest = getattr(x, "_digest", None)  # a library value compared by a digest of its content
+    if isinstance(digest, bytes) and type(x).__module__.startswith(_PLAIN_NODE_MODULES):
+        return (f"{type(x).__module__}.{type(x).__qualname__}", digest.hex())  # (MeshSurface.repair)
     if dataclasses.is_dataclass(x) and not isinstance(x, type) and not isinstance(x, eqx.Module):
         if not type(x).__dataclass_params__.frozen:
             raise _NotStorable(type(x).__name__)

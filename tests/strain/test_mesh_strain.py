@@ -10,8 +10,7 @@ import trimesh
 from jax.test_util import check_grads
 
 import jaxstrain as js
-from jaxstrain._mesh._checks import face_areas
-from jaxstrain._strain._mesh_strain import check_mesh
+from jaxstrain._mesh._checks import check_mesh, face_areas
 from tests.conftest import tol
 
 DATA = files("jaxstrain") / "data" / "heart-bivme"
