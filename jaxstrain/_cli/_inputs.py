@@ -187,6 +187,16 @@ def mesh_surfaces(paths) -> MeshInputs:
         if first is None:
             first, first_F = surface, F
         surfaces.append(surface)
+    if len(paths) > 2 and len({s.domain for s in surfaces}) > 1:
+        groups = {}
+        for path, surface in zip(paths, surfaces, strict=True):
+            kind = DOMAIN_NAMES.get(surface.domain, surface.domain)
+            groups.setdefault(kind, []).append(str(path))
+        raise InputError(
+            "the meshes have different topology ("
+            + "; ".join(f"{kind}: {', '.join(names)}" for kind, names in groups.items())
+            + f"); no common parameter domain{note}"
+        )
     for path, surface in zip(paths[1:], surfaces[1:], strict=True):
         same_domain(paths[0], path, surfaces[0], surface, note)
     return MeshInputs(list(paths), surfaces, meshes, keeps, scale)

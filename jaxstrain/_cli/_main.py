@@ -226,16 +226,21 @@ def build_parser() -> argparse.ArgumentParser:
         parents=[common],
         help="strain-based shape distances",
         description="Area-weighted mean strain energy after relaxation between "
-        "each pair of shapes (dimensionless; about 0 for a reparameterised copy).",
+        "each pair of shapes (dimensionless; about 0 for a reparameterised copy). All meshes "
+        "must share the topology: disks, tubes, or closed (genus 0); closed meshes are "
+        "relaxed pair by pair on a cubed sphere, each pair aligned over the sphere's "
+        "rotations and a reflection.",
     )
     p.add_argument("shapes", nargs="+", metavar="MESH", help="two or more mesh files")
     p.add_argument(
         "--grid",
         nargs=2,
         type=int,
-        default=[16, 11],
+        default=None,
         metavar=("NS", "NT"),
-        help="grid size (default 16 11)",
+        help="grid size (default 16 11); closed meshes: N N, the cubed sphere's N cells per "
+        "face side (6 N^2 points; the two numbers must be equal), default from the meshes "
+        "(6 N^2 near a quarter of the smallest vertex count, N in 8..32), one N for all pairs",
     )
     p.add_argument("--csv", metavar="FILE", help="also write the table (or matrix) as CSV")
     p.add_argument("--matrix", action="store_true", help="print the distance matrix, not pairs")

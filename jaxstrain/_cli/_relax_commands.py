@@ -11,6 +11,7 @@ from .._mesh._io import FIELD_FORMATS
 from ._align import (
     align_meshes,
     align_mode,
+    align_sphere_meshes,
     alignment_line,
     describe,
     in_surface_units,
@@ -227,20 +228,22 @@ def _write_relax_output(out: Path, arrays: dict, periodic_s: bool, overwrite: bo
 def cmd_similarity(args) -> int:
     from .._relax._results import ACCEPTED
     from .._similarity._pairs import similarity_matrix
+    from .._similarity._plan import DEFAULT_GRID
+    from .._similarity._sphere import sphere_grid_n
 
     if len(args.shapes) < 2:
         raise InputError("similarity needs at least two mesh files")
     inputs = mesh_surfaces(args.shapes)
     surfaces = inputs.surfaces
-    if surfaces[0].domain == "sphere":
-        raise InputError(
-            f"similarity of closed meshes is not implemented in the command line yet ({args.shapes[0]} "
-            "is closed); from Python, jaxstrain.similarity(a, b) relaxes a pair on the sphere"
-        )
+    sphere = surfaces[0].domain == "sphere"
+    if sphere:  # closed meshes: one cubed sphere for every pair (`--grid N N` or from the meshes)
+        grid = sphere_grid_n(sphere_grid_arg(args.grid), surfaces)
+    else:
+        grid = tuple(args.grid or DEFAULT_GRID)
     if args.csv:
         reserve_output(args, args.csv, (".csv",), "CSV table")
     kwargs = {
-        "grid": tuple(args.grid),
+        "grid": grid,
         "symmetric": args.symmetric,
         "throw": False,
         "align": align_mode(args),
@@ -255,12 +258,24 @@ def cmd_similarity(args) -> int:
             )
         landmarks, lines = _landmarks(args, inputs)
         surfaces = list(surfaces)
-        surfaces[1], fixed = align_meshes(args, surfaces[0], surfaces[1], landmarks, lines)
+        if sphere:
+            (Va, Fa), (Vb, Fb) = inputs.meshes[:2]
+            same = Va.shape == Vb.shape and np.array_equal(Fa, Fb)
+            surfaces[1], fixed = align_sphere_meshes(
+                args, surfaces[0], surfaces[1], same, landmarks, lines
+            )
+        else:
+            surfaces[1], fixed = align_meshes(args, surfaces[0], surfaces[1], landmarks, lines)
         kwargs["align"] = None
     D, info = similarity_matrix(surfaces, return_info=True, **kwargs)
-    alignments = info.get("alignment") or [None] * len(surfaces)
-    if fixed is not None:
-        alignments = [None, fixed]
+    n = len(surfaces)
+    if sphere:  # aligned pair by pair: each entry's alignment (direction i -> j) in `pairs`
+        pair_alignment, alignments = info["alignment"], None
+        if fixed is not None:
+            pair_alignment[0, 1] = fixed
+    else:
+        pair_alignment = np.full((n, n), None, dtype=object)
+        alignments = [None, fixed] if fixed is not None else info.get("alignment") or [None] * n
     D = np.asarray(D, float)
     codes = np.asarray(info.get("result", np.zeros_like(D))).astype(int)
     off = ~np.eye(len(surfaces), dtype=bool)
@@ -275,6 +290,7 @@ def cmd_similarity(args) -> int:
             "distance": float(D[i, j]),
             "result": int(codes[i, j]),
             **({"message": outcome(codes[i, j])} if failed[i, j] else {}),
+            **({"alignment": describe(pair_alignment[i, j])} if sphere else {}),
         }
         for i in range(len(names))
         for j in range(len(names))
@@ -285,12 +301,13 @@ def cmd_similarity(args) -> int:
     commit(args)
     result = {
         "shapes": names,
-        "grid": list(args.grid),
+        "grid": [grid, grid] if sphere else list(grid),
+        "domain": surfaces[0].domain,
         "matrix": D.tolist(),
         "pairs": pairs,
         "csv": args.csv,
         "symmetric": args.symmetric,
-        "alignment": [describe(a) for a in alignments],
+        "alignment": None if alignments is None else [describe(a) for a in alignments],
         "not_converged": not_converged,
         "units": "area-weighted mean strain energy (dimensionless)",
     }

@@ -20,6 +20,10 @@ def sphere_grid_arg(grid):
             f"closed meshes relax on a cubed sphere: --grid N N sets its N cells per face side "
             f"(6 N^2 points), got --grid {grid[0]} {grid[1]}"
         )
+    if grid[0] < 4:
+        raise InputError(
+            f"--grid N N on closed meshes needs N >= 4, got --grid {grid[0]} {grid[1]}"
+        )
     return int(grid[0])
 
 

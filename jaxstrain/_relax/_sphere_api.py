@@ -98,9 +98,11 @@ class SphereRelaxResult(eqx.Module):
         return rotated_points(self.rotation, q)
 
 
-def _check_grid_n(grid, reference, deformed) -> int:
+def check_sphere_grid(grid, *surfaces) -> int:
+    """The cubed sphere's `n` from `grid` (`None`, `'auto'` or relax's square default: from the
+    `surfaces`' meshes, `default_sphere_n`)."""
     if grid is None or grid == "auto" or (isinstance(grid, tuple) and grid == SQUARE_DEFAULT_GRID):
-        return default_sphere_n(reference, deformed)
+        return default_sphere_n(*surfaces)
     if isinstance(grid, bool) or not isinstance(grid, (int, np.integer)) or grid < 4:
         raise ValueError(
             f"on the sphere, grid is the cubed sphere's cells per face side n (an integer >= 4; "
@@ -203,7 +205,7 @@ def relax_sphere(
         raise ValueError(f"a closed surface has no boundary: boundary must be 'slide' (the default), got {boundary!r}")
     if solver != "linear":
         raise ValueError(f"on the sphere only solver='linear' is implemented, got {solver!r}")
-    n = _check_grid_n(grid, reference, deformed)
+    n = check_sphere_grid(grid, reference, deformed)
     sizes = level_sizes_sphere(n, check_levels(levels))
     rtol, atol = check_tol(tol)
     check_iteration_options(max_iterations, memory, tikhonov)

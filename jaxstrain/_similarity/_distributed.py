@@ -153,9 +153,33 @@ def run_pairs(
                 "devices= applies to the local path; Dask workers use their own devices"
             )
         size = _check_chunk_size(chunk_size, [None])  # default: 16 pairs per task
+    x64 = bool(jax.config.jax_enable_x64)
+    cons_np = jax.tree.map(np.asarray, cons)
+    return run_chunked(
+        ref_idx,
+        def_idx,
+        size,
+        lambda r, d: run_chunk(pool, r, d, cons, plan, devices),
+        progress=progress,
+        client=client,
+        pool=pool,
+        task=(_dask_chunk, (cons_np, plan, x64)),
+        pad=True,
+    )
+
+
+def run_chunked(ref_idx, def_idx, size, local, *, progress, client, pool, task, pad):
+    """Pairs `ref_idx[k] -> def_idx[k]` in chunks of `size`: `local(r, d)` for each chunk on this
+    machine, or (`client=`) one Dask task `task[0](pool, r, d, *task[1])` per chunk, `pool`
+    scattered to the workers once. `pad`: the last chunk is padded to `size` (one program).
+
+    **Returns:** the chunks' result tuples, concatenated entry by entry (length of `ref_idx`).
+    """
+    total = len(ref_idx)
     starts = list(range(0, total, size))
+    take = _padded if pad else (lambda index, size: index)
     chunks = [
-        (_padded(ref_idx[a : a + size], size), _padded(def_idx[a : a + size], size)) for a in starts
+        (take(ref_idx[a : a + size], size), take(def_idx[a : a + size], size)) for a in starts
     ]
     counts = [min(size, total - a) for a in starts]
     bar = None
@@ -167,32 +191,30 @@ def run_pairs(
         if client is None:
             results = []
             for (r, d), n in zip(chunks, counts, strict=True):
-                results.append(run_chunk(pool, r, d, cons, plan, devices))
+                results.append(local(r, d))
                 if bar is not None:
                     bar.update(n)
         else:
-            results = _run_dask(client, pool, chunks, counts, cons, plan, bar)
+            results = _run_dask(client, pool, chunks, counts, task, bar)
     finally:
         if bar is not None:
             bar.close()
     return tuple(
         np.concatenate([res[k][:n] for res, n in zip(results, counts, strict=True)])
-        for k in range(3)
+        for k in range(len(results[0]))
     )
 
 
-def _run_dask(client, pool, chunks, counts, cons, plan, bar):
+def _run_dask(client, pool, chunks, counts, task, bar):
     from distributed import as_completed
 
-    x64 = bool(jax.config.jax_enable_x64)
-    cons_np = jax.tree.map(np.asarray, cons)
+    fn, args = task
     # hash=False: a key of its own. A content-hashed key is shared with any other scatter of
     # the same array (an earlier or concurrent call, the user's own); cancelling it below
-    # then cancelled theirs too and their tasks failed ("lost dependencies", FutureCancelledError)
-    pool_f = client.scatter(pool, broadcast=True, hash=False)
-    futures = [
-        client.submit(_dask_chunk, pool_f, r, d, cons_np, plan, x64, pure=False) for r, d in chunks
-    ]
+    # then cancelled theirs too and their tasks failed ("lost dependencies", FutureCancelledError).
+    # In a list: a list given alone is scattered element by element
+    (pool_f,) = client.scatter([pool], broadcast=True, hash=False)
+    futures = [client.submit(fn, pool_f, r, d, *args, pure=False) for r, d in chunks]
     position = {f.key: k for k, f in enumerate(futures)}
     try:
         for fut in as_completed(futures):

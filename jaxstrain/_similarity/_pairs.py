@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
@@ -26,6 +25,7 @@ from ._plan import (
     area_weights,
     make_plan,
 )
+from ._sphere import run_sphere_pairs, sphere_grid_n, sphere_one_way
 
 
 def similarity(
@@ -96,22 +96,11 @@ def similarity(
 
 
 def _one_way(a, b, grid, relax_kwargs):
-    kwargs = {"tol": DEFAULT_TOL, "max_iterations": DEFAULT_MAX_ITERATIONS, **relax_kwargs}
     if a.domain == "sphere" or b.domain == "sphere":  # closed surfaces: cubed-sphere grid
-        res = relax(a, b, grid=None if grid == DEFAULT_GRID else grid, **kwargs)
-        return _weighted_energy(res.strain_after, sphere_area_weights(a, res))
+        return sphere_one_way(a, b, grid, relax_kwargs)[0]
+    kwargs = {"tol": DEFAULT_TOL, "max_iterations": DEFAULT_MAX_ITERATIONS, **relax_kwargs}
     res = relax(a, b, grid=grid, **kwargs)
     return _weighted_energy(res.strain_after, area_weights(a, res.st))
-
-
-def sphere_area_weights(reference, res):
-    """Reference area of each cubed-sphere grid point: the area density `|J_1 x J_2|` (per unit
-    solid angle, in any orthonormal tangent frame) times the point's cell solid angle."""
-    from .._surfaces._cubed_sphere import cubed_sphere
-
-    J = reference.jacobian(res.st)
-    density = jnp.linalg.norm(jnp.cross(J[..., 0], J[..., 1]), axis=-1)
-    return density * jnp.asarray(cubed_sphere(res.grid_n).cell_areas, density.dtype)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -137,19 +126,11 @@ def as_grid_surfaces(shapes, grid=DEFAULT_GRID, samples=None, name: str = "shape
                 f"got {shapes.points.shape} (pass a list for one shape)"
             )
         return shapes
-    if isinstance(shapes, AbstractSurface) or not isinstance(shapes, Sequence) or not len(shapes):
-        raise ValueError(
-            f"{name} must be a non-empty sequence of surfaces or a stacked GridSurface, got {type(shapes).__name__}"
-        )
-    for k, s in enumerate(shapes):
-        if not isinstance(s, AbstractSurface):
-            raise ValueError(
-                f"{name}[{k}] must be a surface (AbstractSurface), got {type(s).__name__}"
-            )
+    _check_surfaces(shapes, name)
     if any(s.domain == "sphere" for s in shapes):
         raise ValueError(
-            f"{name}: similarity_matrix is not implemented on the sphere domain (closed surfaces) "
-            "yet; use similarity(a, b) for each pair"
+            f"{name}: closed surfaces (the sphere domain) have no (ms, mt) grid of samples; "
+            "similarity_matrix relaxes them pair by pair"
         )
     kinds = {bool(s.periodic_s) for s in shapes}
     if len(kinds) > 1:
@@ -166,6 +147,43 @@ def as_grid_surfaces(shapes, grid=DEFAULT_GRID, samples=None, name: str = "shape
     return GridSurface.stack([GridSurface.from_surface(s, samples) for s in shapes])
 
 
+def _check_surfaces(shapes, name: str) -> None:
+    if isinstance(shapes, AbstractSurface) or not isinstance(shapes, Sequence) or not len(shapes):
+        raise ValueError(
+            f"{name} must be a non-empty sequence of surfaces or a stacked GridSurface, got {type(shapes).__name__}"
+        )
+    for k, s in enumerate(shapes):
+        if not isinstance(s, AbstractSurface):
+            raise ValueError(
+                f"{name}[{k}] must be a surface (AbstractSurface), got {type(s).__name__}"
+            )
+
+
+def _closed(shapes, targets) -> bool:
+    """Whether `shapes` (and `targets`) are closed surfaces (the sphere domain): all of them, or
+    none (a `ValueError` naming the closed ones otherwise)."""
+    groups = [("shapes", shapes)] + ([] if targets is None else [("targets", targets)])
+    def sphere(s):
+        return isinstance(s, AbstractSurface) and s.domain == "sphere"
+
+    if not any(isinstance(g, Sequence) and any(map(sphere, g)) for _, g in groups):
+        return False
+    for name, g in groups:
+        if isinstance(g, GridSurface):
+            raise ValueError(
+                f"{name}: a stacked GridSurface cannot be compared with closed surfaces"
+            )
+        _check_surfaces(g, name)
+    closed = [f"{name}[{k}]" for name, g in groups for k, s in enumerate(g) if s.domain == "sphere"]
+    other = [f"{name}[{k}]" for name, g in groups for k, s in enumerate(g) if s.domain != "sphere"]
+    if other:
+        raise ValueError(
+            f"similarity_matrix: closed (the sphere domain): {', '.join(closed)}; not closed: "
+            f"{', '.join(other)}; all shapes and targets must share the parameter domain"
+        )
+    return True
+
+
 def _default_samples(grid, periodic_s: bool):
     ns, nt = check_grid(grid)
     return (2 * ns if periodic_s else 2 * ns - 1, 2 * nt - 1)
@@ -174,7 +192,7 @@ def _default_samples(grid, periodic_s: bool):
 def similarity_matrix(
     shapes: Sequence[AbstractSurface] | GridSurface,
     targets: Sequence[AbstractSurface] | GridSurface | None = None,
-    grid: tuple[int, int] = DEFAULT_GRID,
+    grid: tuple[int, int] | int = DEFAULT_GRID,
     symmetric: bool = False,
     *,
     samples: tuple[int, int] | None = None,
@@ -203,7 +221,7 @@ def similarity_matrix(
     - `targets`: m surfaces (or a stacked `GridSurface`). Then `D[i, j]` compares
       `shapes[i]` (reference) with `targets[j]`; otherwise all ordered pairs
       `i != j` of `shapes` (the diagonal is 0, not computed).
-    - `grid`: relaxation grid (default 16 x 11).
+    - `grid`: relaxation grid (default 16 x 11); closed surfaces: the cubed sphere's `n` (below).
     - `symmetric`: average both directions (the matrix of all pairs is then symmetric).
     - `samples`: grid `(ms, mt)` the shapes are sampled on when they are not already
       `GridSurface`s of one shape (default: twice as fine as `grid`, containing its points).
@@ -225,6 +243,25 @@ def similarity_matrix(
     - `relax_kwargs`: `levels`, `boundary`, `pins`, `tol` (default `(1e-5, 1e-12)`),
       `max_iterations` (default 100), `memory`, `tikhonov`, as for `relax`.
 
+    **Closed surfaces** (all shapes and targets on the sphere domain: closed genus-0
+    `MeshSurface`s, `ParametricSurface(..., domain="sphere")`): every entry is the pair distance
+    `similarity(shapes[i], shapes[j], grid=n, align=align, **relax_kwargs)`, one `relax` on the
+    cubed sphere each (the shapes are not resampled onto one grid, so pairs are not batched into
+    one program). Each pair is aligned on its own, over the sphere's rotations and a reflection
+    (`align="auto"`; `None`: the parameterisations as given), unless the two share a
+    parameterisation (the same mesh with moved vertices). `grid` is the cubed sphere's `n`
+    (6 n^2 points); the default takes `n` from the smallest vertex count of all the meshes
+    (`relax`'s rule, 8 to 32; 16 without meshes), one `n` for the whole matrix, so an entry
+    equals the pair's `similarity` at that `n`. Cost: a pair's alignment and relaxation, about
+    2-3 s per pair of 162-vertex icospheres at `n = 4` on 2 CPU cores (measured; mostly the
+    alignment's search), and a compilation for each new surface structure. Pairs run one after
+    another, or with `client=` one Dask task per `chunk_size` pairs (default 1), with the same
+    values as the local path. `samples` and `devices` do not apply; `info["alignment"]` is an
+    (n, m) object array: `[i, j]` the `SphereAlignment` of the direction `i -> j` (`None` where
+    nothing was aligned; with `targets` and `symmetric`, `info["alignment_reverse"]` has the
+    directions `targets[j] -> shapes[i]`), and `info["grid"]` is `n`. A mix of closed and other
+    shapes is refused (`ValueError` naming the closed ones).
+
     **Returns:** `D` (n, n) or (n, m) NumPy array, dimensionless (see `similarity`);
     `(D, info)` with `return_info=True`.
     """
@@ -233,6 +270,10 @@ def similarity_matrix(
     for key in ("features", "solver", "progress", "landmarks"):
         if key in relax_kwargs:
             raise ValueError(f"similarity_matrix does not take {key}=")
+    run = dict(chunk_size=chunk_size, progress=progress, client=client)
+    if _closed(shapes, targets):
+        checks = dict(samples=samples, devices=devices, throw=throw, return_info=return_info)
+        return _sphere_matrix(shapes, targets, grid, symmetric, align, run, relax_kwargs, **checks)
     shapes, targets, alignments = align_to_first(shapes, targets, align)
     A = as_grid_surfaces(shapes, grid, samples, "shapes")
     B = A if targets is None else as_grid_surfaces(targets, grid, samples, "targets")
@@ -244,30 +285,36 @@ def similarity_matrix(
         )
     n, m = A.points.shape[0], B.points.shape[0]
     plan, cons = make_plan(grid, A.periodic_s, **relax_kwargs)
-    if targets is None:
-        pool = np.asarray(A.points)
+    pool = np.asarray(A.points)
+    if targets is not None:
+        pool = np.concatenate([pool, np.asarray(B.points)])
+    ii, jj, ref_idx, def_idx = _pair_indices(n, None if targets is None else m, symmetric)
+    dist, code, its = run_pairs(pool, ref_idx, def_idx, cons, plan, devices=devices, **run)
+    D, R, IT = _assemble(n, m, ii, jj, (dist, code, its), symmetric, targets is None, throw)
+    if return_info:
+        return D, {"result": R, "iterations": IT, "alignment": alignments}
+    return D
+
+
+def _pair_indices(n: int, m: int | None, symmetric: bool):
+    """`(ii, jj, ref_idx, def_idx)`: the entries `[ii, jj]` computed and, into the pool of the
+    shapes followed by the targets, the pairs relaxed (all ordered pairs `i != j` of the `n`
+    shapes when `m` is None; else every shape against each of the `m` targets, and with
+    `symmetric` the reverse directions after them)."""
+    if m is None:
         ii, jj = np.nonzero(~np.eye(n, dtype=bool))
-        ref_idx, def_idx = ii, jj
-    else:
-        pool = np.concatenate([np.asarray(A.points), np.asarray(B.points)])
-        ii, jj = (x.ravel() for x in np.meshgrid(np.arange(n), np.arange(m), indexing="ij"))
-        ref_idx, def_idx = ii, n + jj
-        if symmetric:  # the reverse direction targets[j] -> shapes[i] too
-            ref_idx, def_idx = (
-                np.concatenate([ref_idx, def_idx]),
-                np.concatenate([def_idx, ref_idx]),
-            )
-    dist, code, its = run_pairs(
-        pool,
-        ref_idx,
-        def_idx,
-        cons,
-        plan,
-        chunk_size=chunk_size,
-        progress=progress,
-        client=client,
-        devices=devices,
-    )
+        return ii, jj, ii, jj
+    ii, jj = (x.ravel() for x in np.meshgrid(np.arange(n), np.arange(m), indexing="ij"))
+    ref_idx, def_idx = ii, n + jj
+    if symmetric:  # the reverse direction targets[j] -> shapes[i] too
+        ref_idx, def_idx = np.concatenate([ref_idx, def_idx]), np.concatenate([def_idx, ref_idx])
+    return ii, jj, ref_idx, def_idx
+
+
+def _assemble(n: int, m: int, ii, jj, values, symmetric: bool, all_pairs: bool, throw: bool):
+    """`(D, result, iterations)` (n, m) from the per-pair `values` `(distance, result,
+    iterations)` in the order of `_pair_indices` (-1 codes and iterations on the diagonal);
+    `symmetric` averages the directions. `throw`: `RuntimeError` when an entry did not converge."""
     k = len(ii)
 
     def matrices(d, c, it):
@@ -277,9 +324,10 @@ def similarity_matrix(
         D[ii, jj], R[ii, jj], IT[ii, jj] = d, c, it
         return D, R, IT
 
+    dist, code, its = values
     D, R, IT = matrices(dist[:k], code[:k], its[:k])
     if symmetric:
-        D2, R2, IT2 = (D.T, R.T, IT.T) if targets is None else matrices(dist[k:], code[k:], its[k:])
+        D2, R2, IT2 = (D.T, R.T, IT.T) if all_pairs else matrices(dist[k:], code[k:], its[k:])
         off = R >= 0
         D = 0.5 * (D + D2)
         R = np.where(off, combine_codes(R, R2, np), R)
@@ -292,9 +340,39 @@ def similarity_matrix(
             f"(first at [{i}, {j}]: {RESULT_MESSAGES[int(R[i, j])]}); "
             "raise max_iterations or pass throw=False to get the values anyway"
         )
-    if return_info:
-        return D, {"result": R, "iterations": IT, "alignment": alignments}
-    return D
+    return D, R, IT
+
+
+def _sphere_matrix(
+    shapes, targets, grid, symmetric, align, run, relax_kwargs, *, samples, devices, throw, return_info
+):
+    """`similarity_matrix` of closed surfaces: every entry one `similarity(a, b, grid=n)`."""
+    if align not in ALIGN_MODES:
+        raise ValueError(f"align must be 'auto' or None, got {align!r}")
+    for key, value in (("samples", samples), ("devices", devices)):
+        if value is not None:
+            raise ValueError(
+                f"similarity_matrix: {key}= does not apply to closed surfaces (the sphere domain)"
+            )
+    pool = list(shapes) + ([] if targets is None else list(targets))
+    n_grid = sphere_grid_n(grid, pool)
+    n, m = len(shapes), len(shapes) if targets is None else len(targets)
+    ii, jj, ref_idx, def_idx = _pair_indices(n, None if targets is None else m, symmetric)
+    kwargs = {"align": align, **relax_kwargs}
+    dist, code, its, al = run_sphere_pairs(pool, ref_idx, def_idx, n_grid, kwargs, **run)
+    D, R, IT = _assemble(n, m, ii, jj, (dist, code, its), symmetric, targets is None, throw)
+    if not return_info:
+        return D
+    k = len(ii)
+    def objects(values):
+        out = np.full((n, m), None, dtype=object)
+        out[ii, jj] = values
+        return out
+
+    info = {"result": R, "iterations": IT, "alignment": objects(al[:k]), "grid": n_grid}
+    if targets is not None and symmetric:
+        info["alignment_reverse"] = objects(al[k:])
+    return D, info
 
 
 def align_to_first(shapes, targets, align):

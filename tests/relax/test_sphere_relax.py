@@ -153,8 +153,6 @@ def test_similarity_on_the_sphere():
     a, b = shapes.sphere(1.0, domain="sphere"), shapes.sphere(1.1, domain="sphere")
     assert float(js.similarity(a, b, grid=8)) == pytest.approx(2 * ((1.1**2 - 1) / 2) ** 2, rel=1e-3)
     with pytest.raises(ValueError, match="not implemented on the sphere"):
-        js.similarity_matrix([a, b])
-    with pytest.raises(ValueError, match="not implemented on the sphere"):
         js.relaxed_energy(a, b)
 
 

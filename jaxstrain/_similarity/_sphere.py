@@ -1,0 +1,94 @@
+"""Similarity of closed surfaces (the sphere domain): one pair, and the pairs of `similarity_matrix`.
+
+On the sphere every pair is its own `relax` (aligned over the sphere's rotations and a reflection,
+relaxed on a cubed sphere): the shapes are not resampled onto one grid, so pairs are not batched
+into one program; they run one after another here, or as Dask tasks (a chunk of pairs per task).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from .._relax._api import relax
+from .._relax._sphere_api import SphereRelaxResult, check_sphere_grid
+from .._surfaces._surface import AbstractSurface
+from ._plan import DEFAULT_GRID, DEFAULT_MAX_ITERATIONS, DEFAULT_TOL, _weighted_energy
+
+
+def sphere_area_weights(reference: AbstractSurface, res: SphereRelaxResult) -> Float[Array, " n"]:
+    """Reference area of each cubed-sphere grid point: the area density `|J_1 x J_2|` (per unit
+    solid angle, in any orthonormal tangent frame) times the point's cell solid angle."""
+    from .._surfaces._cubed_sphere import cubed_sphere
+
+    J = reference.jacobian(res.st)
+    density = jnp.linalg.norm(jnp.cross(J[..., 0], J[..., 1]), axis=-1)
+    return density * jnp.asarray(cubed_sphere(res.grid_n).cell_areas, density.dtype)
+
+
+def sphere_grid_n(grid, surfaces) -> int:
+    """The cubed sphere's `n` for the pairs of `surfaces`: `grid` itself (an integer >= 4), or for
+    the similarity default (16 x 11) or `None` the meshes' default (from the smallest vertex
+    count of all of them, `relax`'s rule), so that every pair shares one grid."""
+    return check_sphere_grid(None if grid == DEFAULT_GRID else grid, *surfaces)
+
+
+def sphere_one_way(a, b, grid, relax_kwargs) -> tuple[Float[Array, ""], SphereRelaxResult]:
+    """`(distance, relax result)` of `a -> b` on the sphere (`similarity`'s defaults for `tol`
+    and `max_iterations`; `grid` the cubed sphere's `n`, `None` or 16 x 11 for the default)."""
+    kwargs = {"tol": DEFAULT_TOL, "max_iterations": DEFAULT_MAX_ITERATIONS, **relax_kwargs}
+    res = relax(a, b, grid=None if grid == DEFAULT_GRID else grid, **kwargs)
+    return _weighted_energy(res.strain_after, sphere_area_weights(a, res)), res
+
+
+def run_sphere_chunk(pool, ref_idx, def_idx, n: int, relax_kwargs: dict):
+    """The pairs `pool[ref_idx[k]] -> pool[def_idx[k]]` of closed surfaces, one `relax` each
+    (`throw=False`).
+
+    **Returns:** `(distance, result, iterations, alignment)` NumPy arrays, one entry per pair
+    (iterations summed over the levels; `alignment` an object array of `SphereAlignment` or
+    `None`).
+    """
+    k = len(ref_idx)
+    dist, code, its = np.zeros(k), np.zeros(k, np.int64), np.zeros(k, np.int64)
+    alignment = np.empty(k, dtype=object)
+    for e, (i, j) in enumerate(zip(ref_idx, def_idx, strict=True)):
+        d, res = sphere_one_way(pool[i], pool[j], n, dict(relax_kwargs, throw=False))
+        dist[e], code[e], its[e] = float(d), int(res.result), int(sum(res.iterations))
+        alignment[e] = res.alignment
+    return dist, code, its, alignment
+
+
+def _dask_sphere_chunk(pool, ref_idx, def_idx, n, relax_kwargs, x64: bool):
+    """A Dask task: a chunk of sphere pairs on the worker, in the client's precision."""
+    with jax.enable_x64(x64):
+        return run_sphere_chunk(pool, ref_idx, def_idx, n, relax_kwargs)
+
+
+def run_sphere_pairs(pool, ref_idx, def_idx, n: int, relax_kwargs: dict, *, chunk_size, progress, client):
+    """All pairs `pool[ref_idx[k]] -> pool[def_idx[k]]` of closed surfaces: one after another
+    here, or with `client=` one Dask task per `chunk_size` pairs (default 1).
+
+    **Returns:** `(distance, result, iterations, alignment)` as `run_sphere_chunk`, length k.
+    """
+    from ._distributed import _check_chunk_size, run_chunked
+
+    ref_idx, def_idx = np.asarray(ref_idx, np.int64), np.asarray(def_idx, np.int64)
+    if not len(ref_idx):
+        return np.zeros(0), np.zeros(0, np.int64), np.zeros(0, np.int64), np.empty(0, object)
+    size = 1 if chunk_size is None else _check_chunk_size(chunk_size, [None])
+    x64 = bool(jax.config.jax_enable_x64)
+    pool = list(pool)
+    return run_chunked(
+        ref_idx,
+        def_idx,
+        size,
+        lambda r, d: run_sphere_chunk(pool, r, d, n, relax_kwargs),
+        progress=progress,
+        client=client,
+        pool=pool,
+        task=(_dask_sphere_chunk, (n, relax_kwargs, x64)),
+        pad=False,
+    )
