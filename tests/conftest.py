@@ -69,6 +69,9 @@ SLOW_CASES = {
     "_util/test_cache.py::test_opt_out_and_explicit_directory": 16,
     "relax/test_sphere_relax.py::test_pins_hold_their_grid_points": 16,
     "relax/test_sphere_relax.py::test_similarity_on_the_sphere": 12,
+    # measured on the shared 2-core machine (busy), one xdist worker
+    "similarity/test_similarity_sphere.py::test_independently_meshed_shapes_are_aligned_per_pair": 30,
+    "cli/test_cli_sphere.py::test_similarity_of_closed_meshes": 10,
     "strain/test_paper_kernel.py::test_surface_closing_over_a_traced_parameter_uses_jax": 16,
     "test_precision.py::test_relax_outputs_are_in_the_input_coordinates": 14,
     "strain/test_strain.py::test_cylinder_stretched_radially_and_axially[float64-paper]": 12,

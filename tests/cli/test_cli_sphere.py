@@ -1,5 +1,6 @@
 """The command line on closed meshes: strain (faces and domain, aligned), relax on the sphere
-(npz with the vertex correspondence, a mesh file, the figure), similarity refused clearly."""
+(npz with the vertex correspondence, a mesh file, the figure), similarity of closed meshes (and a mix
+with open ones refused in one line)."""
 
 from __future__ import annotations
 
@@ -76,6 +77,59 @@ def test_relax_of_closed_meshes(closed, tmp_path, capsys):
     assert code != 0 and "cubed sphere" in err
 
 
-def test_similarity_of_closed_meshes_is_refused(closed, capsys):
-    code, _, err = _run(["similarity", closed["a"], closed["b"]], capsys)
-    assert code != 0 and "closed meshes" in err
+@pytest.fixture(scope="module")
+def small_closed(tmp_path_factory):
+    """A 162-vertex icosphere, a mild and a strong ellipsoid of its vertices (one connectivity:
+    one shared parameterisation, nothing to align), and an open square patch."""
+    d = tmp_path_factory.mktemp("small")
+    V, F = icosphere(2)
+    s, t = (x.ravel() for x in np.meshgrid(np.linspace(0, 1, 6), np.linspace(0, 1, 6), indexing="ij"))
+    idx = np.arange(36).reshape(6, 6)
+    a, b, c, e = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
+    Fp = np.concatenate([np.stack(q, -1).reshape(-1, 3) for q in ((a, b, c), (a, c, e))])
+    return {
+        "sphere": _write_obj(d / "sphere.obj", V, F),
+        "mild": _write_obj(d / "mild.obj", V * [1, 1, 1.2], F),
+        "strong": _write_obj(d / "strong.obj", V * [1, 1.4, 2], F),
+        "patch": _write_obj(d / "patch.obj", np.stack([s, t, 0 * s], 1), Fp),
+    }
+
+
+def _one_error_line(err: str) -> str:
+    lines = [line for line in err.strip().splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("jaxstrain: error: ") and "Traceback" not in err, err
+    return lines[0]
+
+
+def test_similarity_of_closed_meshes(small_closed, tmp_path, capsys):
+    files = [small_closed[k] for k in ("sphere", "mild", "strong")]
+    csv = tmp_path / "d.csv"
+    code, out, err = _run(["similarity", *files, "--csv", csv, "--no-progress"], capsys)
+    assert code == 0, err
+    lines = out.strip().splitlines()
+    assert lines[0].startswith("a\tb\tdistance") and len(lines) == 1 + 6 + 1 and lines[-1] == f"wrote {csv}"
+    rows = [line.split(",") for line in csv.read_text().strip().splitlines()]
+    assert rows[0] == ["a", "b", "distance"] and len(rows) == 7
+    d = {(Path(a).stem, Path(b).stem): float(v) for a, b, v in rows[1:]}
+    # the sphere is closer to the mild ellipsoid than to the strong one (measured 0.0131, 0.796 at n = 8)
+    assert 0 < d["sphere", "mild"] < 0.05 < 0.3 < d["sphere", "strong"]
+    code, out, err = _run(["similarity", *files[:2], "--json", "--symmetric", "--no-progress"], capsys)
+    assert code == 0, err
+    r = json.loads(out)
+    assert r["grid"] == [8, 8] and r["domain"] == "sphere" and r["alignment"] is None  # n from 162 vertices
+    assert r["matrix"][0][1] == r["matrix"][1][0] > 0 and r["not_converged"] == 0
+    assert [p["alignment"] for p in r["pairs"]] == [None, None]  # one connectivity: not aligned
+
+
+def test_similarity_of_closed_and_open_meshes_is_refused(small_closed, capsys):
+    sphere, mild, patch = small_closed["sphere"], small_closed["mild"], small_closed["patch"]
+    code, _, err = _run(["similarity", sphere, patch], capsys)
+    line = _one_error_line(err)
+    assert code == 2 and "different topology" in line and str(sphere) in line and str(patch) in line
+    code, _, err = _run(["similarity", sphere, patch, mild], capsys)
+    line = _one_error_line(err)
+    assert code == 2 and f"closed (the sphere): {sphere}, {mild}; a disk (the square): {patch}" in line
+    code, _, err = _run(["similarity", sphere, mild, "--grid", "8", "6"], capsys)
+    assert code == 2 and "cubed sphere" in _one_error_line(err)
+    code, _, err = _run(["similarity", sphere, mild, "--grid", "2", "2"], capsys)
+    assert code == 2 and "N >= 4" in _one_error_line(err)

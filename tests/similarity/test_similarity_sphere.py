@@ -1,0 +1,122 @@
+"""similarity_matrix of closed surfaces (the sphere domain): every entry the pair `similarity`,
+symmetric, against targets, on Dask, and the refusals (a mix of closed and open shapes, ...)."""
+
+import numpy as np
+import pytest
+
+import jaxstrain
+from jaxstrain import shapes
+from jaxstrain._relax._results import ACCEPTED
+from jaxstrain._similarity._plan import DEFAULT_GRID
+from jaxstrain._similarity._sphere import sphere_grid_n
+from tests.sphere_fixtures import icosphere
+
+N = 4  # the smallest cubed sphere: 96 points
+KW = dict(grid=N, max_iterations=300)  # star -> sphere stagnates after about 100 iterations
+
+
+@pytest.fixture(scope="module")
+def family():
+    """One 162-vertex icosphere, a mild and a strong ellipsoid and a three-lobed star with its
+    vertices moved: one parameterisation (nothing to align), one compiled relaxation for all."""
+    V, F = icosphere(2)
+    base = jaxstrain.MeshSurface(V, F)
+    lon = np.arctan2(V[:, 1], V[:, 0])
+    star = V * (1 + 0.1 * np.cos(3 * lon) * (1 - V[:, 2] ** 2))[:, None]
+    return [base] + [base.with_vertices(W) for W in (V * [1, 1, 1.2], V * [1, 1.4, 2], star)]
+
+
+@pytest.fixture(scope="module")
+def matrix(family):
+    return jaxstrain.similarity_matrix(family, **KW, return_info=True)
+
+
+def test_entries_are_the_pair_similarities(family, matrix):
+    D, info = matrix
+    k = len(family)
+    assert D.shape == (k, k) and np.all(np.diag(D) == 0) and np.all(D[~np.eye(k, dtype=bool)] > 0)
+    off = ~np.eye(k, dtype=bool)
+    assert np.all(np.isin(info["result"][off], ACCEPTED)) and np.all(info["iterations"][off] > 0)
+    assert np.all(info["result"][~off] == -1) and info["grid"] == N
+    assert info["alignment"].shape == (k, k) and all(a is None for a in info["alignment"].ravel())
+    for i, j in zip(*np.nonzero(off), strict=True):
+        pair = float(jaxstrain.similarity(family[i], family[j], **KW))
+        assert D[i, j] == pytest.approx(pair, rel=1e-6, abs=1e-12)
+    # the sphere is closer to the mild ellipsoid (measured 0.0122) than to the strong one (0.65)
+    assert D[0, 1] < 0.05 < 0.3 < D[0, 2] and D[0, 3] < D[0, 2] and D[1, 2] < D[0, 2]
+
+
+def test_symmetric_and_targets(family, matrix):
+    D = matrix[0]
+    S = jaxstrain.similarity_matrix(family, symmetric=True, **KW)
+    np.testing.assert_array_equal(S, S.T)
+    np.testing.assert_allclose(S, 0.5 * (D + D.T), rtol=1e-6)
+    T, info = jaxstrain.similarity_matrix(
+        family[:1], targets=family[1:3], symmetric=True, return_info=True, **KW
+    )
+    assert T.shape == (1, 2) and info["alignment_reverse"].shape == (1, 2)
+    np.testing.assert_allclose(T, S[:1, 1:3], rtol=1e-6)
+    one_way = jaxstrain.similarity_matrix(family[1:2], targets=family[:1], **KW)
+    np.testing.assert_allclose(one_way, D[1:2, :1], rtol=1e-6)
+
+
+def test_dask_equals_local(family, matrix):
+    distributed = pytest.importorskip("distributed")
+    D, info = matrix
+    with (
+        distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None
+        ) as cluster,
+        distributed.Client(cluster) as client,
+    ):
+        remote, info_remote = jaxstrain.similarity_matrix(
+            family, client=client, chunk_size=5, return_info=True, progress=True, **KW
+        )
+    np.testing.assert_array_equal(remote, D)
+    np.testing.assert_array_equal(info_remote["iterations"], info["iterations"])
+    np.testing.assert_array_equal(info_remote["result"], info["result"])
+
+
+def test_default_grid_is_one_n_from_all_the_meshes(family):
+    # 162 vertices: 6 n^2 near 162 / 4 gives n = 3, held at 8 (relax's rule, 8 to 32)
+    assert sphere_grid_n(DEFAULT_GRID, family) == sphere_grid_n(None, family) == 8
+    assert sphere_grid_n(6, family) == 6
+    assert sphere_grid_n(DEFAULT_GRID, [shapes.sphere(domain="sphere")]) == 16
+
+
+def test_refusals(family):
+    tube = shapes.cylinder()
+    with pytest.raises(ValueError, match=r"closed \(the sphere domain\): shapes\[0\], shapes\[2\]; "
+                       r"not closed: shapes\[1\]"):
+        jaxstrain.similarity_matrix([family[0], tube, family[1]], grid=N)
+    with pytest.raises(ValueError, match=r"closed \(the sphere domain\): targets\[0\]; not closed: shapes\[0\]"):
+        jaxstrain.similarity_matrix([tube], targets=[family[0]])
+    with pytest.raises(ValueError, match="samples= does not apply"):
+        jaxstrain.similarity_matrix(family[:2], grid=N, samples=(9, 9))
+    with pytest.raises(ValueError, match="devices= does not apply"):
+        jaxstrain.similarity_matrix(family[:2], grid=N, devices=[])
+    with pytest.raises(ValueError, match="cells per face side"):
+        jaxstrain.similarity_matrix(family[:2], grid=(8, 8))
+    with pytest.raises(ValueError, match="align must be"):
+        jaxstrain.similarity_matrix(family[:2], grid=N, align="yes")
+    with pytest.raises(ValueError, match="does not take landmarks"):
+        jaxstrain.similarity_matrix(family[:2], grid=N, landmarks=np.array([[0, 0]]))
+
+
+def test_independently_meshed_shapes_are_aligned_per_pair():
+    """A rotated, renumbered ellipsoid: every pair is aligned on its own (a `SphereAlignment` in
+    each off-diagonal entry) and equals the pair `similarity`."""
+    from scipy.spatial.transform import Rotation
+
+    V, F = icosphere(2)
+    R = Rotation.from_euler("xyz", [0.3, -0.5, 0.8]).as_matrix()
+    perm = np.random.default_rng(0).permutation(len(V))
+    a = jaxstrain.MeshSurface(V, F)
+    b = jaxstrain.MeshSurface((V * [1, 1, 1.2])[perm] @ R.T, np.argsort(perm)[F])
+    with pytest.warns(UserWarning, match="ambiguous"):  # an ellipsoid of revolution
+        D, info = jaxstrain.similarity_matrix([a, b], grid=N, return_info=True)
+        pair = float(jaxstrain.similarity(a, b, grid=N))
+    assert info["alignment"][0, 1] is not None and info["alignment"][1, 0] is not None
+    assert D[0, 1] == pytest.approx(pair, rel=1e-6)
+    # about the 20% stretch along one axis seen through the shared map (measured 0.0124)
+    assert 0.005 < D[0, 1] < 0.03
