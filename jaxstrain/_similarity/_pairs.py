@@ -11,12 +11,12 @@ from .._mesh._align import ALIGN_MODES, align_pair
 from .._mesh._landmarks import reverse_landmarks
 from .._mesh._surface import MeshSurface
 from .._relax._api import relax
-from .._relax._results import ACCEPTED, RESULT_MESSAGES, combine_codes
 from .._relax._setup import (
     check_grid,
 )
 from .._surfaces._gridsurface import GridSurface
 from .._surfaces._surface import AbstractSurface
+from ._matrix import assemble_matrix, pair_indices
 from ._plan import (
     DEFAULT_GRID,
     DEFAULT_MAX_ITERATIONS,
@@ -25,7 +25,7 @@ from ._plan import (
     area_weights,
     make_plan,
 )
-from ._sphere import run_sphere_pairs, sphere_grid_n, sphere_one_way
+from ._sphere import sphere_matrix, sphere_one_way
 
 
 def similarity(
@@ -252,9 +252,11 @@ def similarity_matrix(
     parameterisation (the same mesh with moved vertices). `grid` is the cubed sphere's `n`
     (6 n^2 points); the default takes `n` from the smallest vertex count of all the meshes
     (`relax`'s rule, 8 to 32; 16 without meshes), one `n` for the whole matrix, so an entry
-    equals the pair's `similarity` at that `n`. Cost: a pair's alignment and relaxation, about
-    2-3 s per pair of 162-vertex icospheres at `n = 4` on 2 CPU cores (measured; mostly the
-    alignment's search), and a compilation for each new surface structure. Pairs run one after
+    equals the pair's `similarity` at that `n`. Cost per pair: its alignment and relaxation;
+    measured on 2 CPU cores with 162-vertex icosphere meshes at `n = 4`: about 2.3 s for a pair
+    that needs aligning (mostly the alignment's search), 0.06 s for a pair of one
+    parameterisation once compiled (the first pair compiled for about 9 s; a new surface
+    structure, e.g. each distinct `ParametricSurface`, compiles again). Pairs run one after
     another, or with `client=` one Dask task per `chunk_size` pairs (default 1), with the same
     values as the local path. `samples` and `devices` do not apply; `info["alignment"]` is an
     (n, m) object array: `[i, j]` the `SphereAlignment` of the direction `i -> j` (`None` where
@@ -273,7 +275,7 @@ def similarity_matrix(
     run = dict(chunk_size=chunk_size, progress=progress, client=client)
     if _closed(shapes, targets):
         checks = dict(samples=samples, devices=devices, throw=throw, return_info=return_info)
-        return _sphere_matrix(shapes, targets, grid, symmetric, align, run, relax_kwargs, **checks)
+        return sphere_matrix(shapes, targets, grid, symmetric, align, run, relax_kwargs, **checks)
     shapes, targets, alignments = align_to_first(shapes, targets, align)
     A = as_grid_surfaces(shapes, grid, samples, "shapes")
     B = A if targets is None else as_grid_surfaces(targets, grid, samples, "targets")
@@ -288,91 +290,12 @@ def similarity_matrix(
     pool = np.asarray(A.points)
     if targets is not None:
         pool = np.concatenate([pool, np.asarray(B.points)])
-    ii, jj, ref_idx, def_idx = _pair_indices(n, None if targets is None else m, symmetric)
+    ii, jj, ref_idx, def_idx = pair_indices(n, None if targets is None else m, symmetric)
     dist, code, its = run_pairs(pool, ref_idx, def_idx, cons, plan, devices=devices, **run)
-    D, R, IT = _assemble(n, m, ii, jj, (dist, code, its), symmetric, targets is None, throw)
+    D, R, IT = assemble_matrix(n, m, ii, jj, (dist, code, its), symmetric, targets is None, throw)
     if return_info:
         return D, {"result": R, "iterations": IT, "alignment": alignments}
     return D
-
-
-def _pair_indices(n: int, m: int | None, symmetric: bool):
-    """`(ii, jj, ref_idx, def_idx)`: the entries `[ii, jj]` computed and, into the pool of the
-    shapes followed by the targets, the pairs relaxed (all ordered pairs `i != j` of the `n`
-    shapes when `m` is None; else every shape against each of the `m` targets, and with
-    `symmetric` the reverse directions after them)."""
-    if m is None:
-        ii, jj = np.nonzero(~np.eye(n, dtype=bool))
-        return ii, jj, ii, jj
-    ii, jj = (x.ravel() for x in np.meshgrid(np.arange(n), np.arange(m), indexing="ij"))
-    ref_idx, def_idx = ii, n + jj
-    if symmetric:  # the reverse direction targets[j] -> shapes[i] too
-        ref_idx, def_idx = np.concatenate([ref_idx, def_idx]), np.concatenate([def_idx, ref_idx])
-    return ii, jj, ref_idx, def_idx
-
-
-def _assemble(n: int, m: int, ii, jj, values, symmetric: bool, all_pairs: bool, throw: bool):
-    """`(D, result, iterations)` (n, m) from the per-pair `values` `(distance, result,
-    iterations)` in the order of `_pair_indices` (-1 codes and iterations on the diagonal);
-    `symmetric` averages the directions. `throw`: `RuntimeError` when an entry did not converge."""
-    k = len(ii)
-
-    def matrices(d, c, it):
-        D = np.zeros((n, m))
-        R = np.full((n, m), -1, dtype=np.int64)
-        IT = np.full((n, m), -1, dtype=np.int64)
-        D[ii, jj], R[ii, jj], IT[ii, jj] = d, c, it
-        return D, R, IT
-
-    dist, code, its = values
-    D, R, IT = matrices(dist[:k], code[:k], its[:k])
-    if symmetric:
-        D2, R2, IT2 = (D.T, R.T, IT.T) if all_pairs else matrices(dist[k:], code[k:], its[k:])
-        off = R >= 0
-        D = 0.5 * (D + D2)
-        R = np.where(off, combine_codes(R, R2, np), R)
-        IT = np.where(off, IT + IT2, -1)
-    failed = np.argwhere((R >= 0) & ~np.isin(R, ACCEPTED))
-    if throw and len(failed):
-        i, j = failed[0]
-        raise RuntimeError(
-            f"similarity_matrix: {len(failed)} of {int(np.sum(R >= 0))} entries did not converge "
-            f"(first at [{i}, {j}]: {RESULT_MESSAGES[int(R[i, j])]}); "
-            "raise max_iterations or pass throw=False to get the values anyway"
-        )
-    return D, R, IT
-
-
-def _sphere_matrix(
-    shapes, targets, grid, symmetric, align, run, relax_kwargs, *, samples, devices, throw, return_info
-):
-    """`similarity_matrix` of closed surfaces: every entry one `similarity(a, b, grid=n)`."""
-    if align not in ALIGN_MODES:
-        raise ValueError(f"align must be 'auto' or None, got {align!r}")
-    for key, value in (("samples", samples), ("devices", devices)):
-        if value is not None:
-            raise ValueError(
-                f"similarity_matrix: {key}= does not apply to closed surfaces (the sphere domain)"
-            )
-    pool = list(shapes) + ([] if targets is None else list(targets))
-    n_grid = sphere_grid_n(grid, pool)
-    n, m = len(shapes), len(shapes) if targets is None else len(targets)
-    ii, jj, ref_idx, def_idx = _pair_indices(n, None if targets is None else m, symmetric)
-    kwargs = {"align": align, **relax_kwargs}
-    dist, code, its, al = run_sphere_pairs(pool, ref_idx, def_idx, n_grid, kwargs, **run)
-    D, R, IT = _assemble(n, m, ii, jj, (dist, code, its), symmetric, targets is None, throw)
-    if not return_info:
-        return D
-    k = len(ii)
-    def objects(values):
-        out = np.full((n, m), None, dtype=object)
-        out[ii, jj] = values
-        return out
-
-    info = {"result": R, "iterations": IT, "alignment": objects(al[:k]), "grid": n_grid}
-    if targets is not None and symmetric:
-        info["alignment_reverse"] = objects(al[k:])
-    return D, info
 
 
 def align_to_first(shapes, targets, align):

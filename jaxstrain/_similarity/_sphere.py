@@ -12,9 +12,11 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .._mesh._align import ALIGN_MODES
 from .._relax._api import relax
 from .._relax._sphere_api import SphereRelaxResult, check_sphere_grid
 from .._surfaces._surface import AbstractSurface
+from ._matrix import assemble_matrix, pair_indices
 from ._plan import DEFAULT_GRID, DEFAULT_MAX_ITERATIONS, DEFAULT_TOL, _weighted_energy
 
 
@@ -67,7 +69,9 @@ def _dask_sphere_chunk(pool, ref_idx, def_idx, n, relax_kwargs, x64: bool):
         return run_sphere_chunk(pool, ref_idx, def_idx, n, relax_kwargs)
 
 
-def run_sphere_pairs(pool, ref_idx, def_idx, n: int, relax_kwargs: dict, *, chunk_size, progress, client):
+def run_sphere_pairs(
+    pool, ref_idx, def_idx, n: int, relax_kwargs: dict, *, chunk_size, progress, client
+):
     """All pairs `pool[ref_idx[k]] -> pool[def_idx[k]]` of closed surfaces: one after another
     here, or with `client=` one Dask task per `chunk_size` pairs (default 1).
 
@@ -92,3 +96,37 @@ def run_sphere_pairs(pool, ref_idx, def_idx, n: int, relax_kwargs: dict, *, chun
         task=(_dask_sphere_chunk, (n, relax_kwargs, x64)),
         pad=False,
     )
+
+
+def sphere_matrix(
+    shapes, targets, grid, symmetric, align, run, relax_kwargs, *, samples, devices, throw, return_info
+):
+    """`similarity_matrix` of closed surfaces: every entry one `similarity(a, b, grid=n)` (see its
+    docstring; `run` holds `chunk_size`, `progress`, `client`)."""
+    if align not in ALIGN_MODES:
+        raise ValueError(f"align must be 'auto' or None, got {align!r}")
+    for key, value in (("samples", samples), ("devices", devices)):
+        if value is not None:
+            raise ValueError(
+                f"similarity_matrix: {key}= does not apply to closed surfaces (the sphere domain)"
+            )
+    pool = list(shapes) + ([] if targets is None else list(targets))
+    n_grid = sphere_grid_n(grid, pool)
+    n, m = len(shapes), len(shapes) if targets is None else len(targets)
+    ii, jj, ref_idx, def_idx = pair_indices(n, None if targets is None else m, symmetric)
+    kwargs = {"align": align, **relax_kwargs}
+    dist, code, its, al = run_sphere_pairs(pool, ref_idx, def_idx, n_grid, kwargs, **run)
+    D, R, IT = assemble_matrix(n, m, ii, jj, (dist, code, its), symmetric, targets is None, throw)
+    if not return_info:
+        return D
+    k = len(ii)
+
+    def objects(values):
+        out = np.full((n, m), None, dtype=object)
+        out[ii, jj] = values
+        return out
+
+    info = {"result": R, "iterations": IT, "alignment": objects(al[:k]), "grid": n_grid}
+    if targets is not None and symmetric:
+        info["alignment_reverse"] = objects(al[k:])
+    return D, info
