@@ -11,6 +11,7 @@ import pytest
 
 import jaxstrain
 from jaxstrain import shapes
+from tests.similarity._dask import local_client
 
 GRID = (8, 5)
 KW = dict(grid=GRID, max_iterations=40, chunk_size=4)
@@ -23,15 +24,10 @@ def _family():
 
 @pytest.mark.slow  # measured 99 s on the shared 2-core machine (cluster start + a compile per worker)
 def test_dask_local_cluster_matches_local():
-    distributed = pytest.importorskip("distributed")
+    pytest.importorskip("distributed")
     family = _family()
     local, info_local = jaxstrain.similarity_matrix(family, return_info=True, **KW)
-    with (
-        distributed.LocalCluster(
-            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
-        ) as cluster,
-        distributed.Client(cluster) as client,
-    ):
+    with local_client(processes=True) as client:
         remote, info_remote = jaxstrain.similarity_matrix(
             family, client=client, return_info=True, **KW
         )
@@ -45,19 +41,14 @@ def test_dask_local_cluster_matches_local():
 def test_dask_repeated_and_concurrent_calls_on_one_client():
     """Each call scatters under its own key: a second call, two calls at once and the user's
     own scattered copy of the same data all survive a call's clean-up (threads, so it is quick)."""
-    distributed = pytest.importorskip("distributed")
+    pytest.importorskip("distributed")
     from concurrent.futures import ThreadPoolExecutor
 
     from jaxstrain._similarity._pairs import as_grid_surfaces
 
     family = _family()
     local = jaxstrain.similarity_matrix(family, **KW)
-    with (
-        distributed.LocalCluster(
-            n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None
-        ) as cluster,
-        distributed.Client(cluster) as client,
-    ):
+    with local_client(processes=False) as client:
         mine = client.scatter(np.asarray(as_grid_surfaces(family, GRID).points), broadcast=True)
         for _ in range(2):
             np.testing.assert_array_equal(

@@ -9,6 +9,7 @@ from jaxstrain import shapes
 from jaxstrain._relax._results import ACCEPTED
 from jaxstrain._similarity._plan import DEFAULT_GRID
 from jaxstrain._similarity._sphere import sphere_grid_n
+from tests.similarity._dask import local_client
 from tests.sphere_fixtures import icosphere
 
 N = 4  # the smallest cubed sphere: 96 points
@@ -61,14 +62,8 @@ def test_symmetric_and_targets(family, matrix):
 
 
 def test_dask_equals_local(family, matrix):
-    distributed = pytest.importorskip("distributed")
     D, info = matrix
-    with (
-        distributed.LocalCluster(
-            n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None
-        ) as cluster,
-        distributed.Client(cluster) as client,
-    ):
+    with local_client(processes=False) as client:
         remote, info_remote = jaxstrain.similarity_matrix(
             family, client=client, chunk_size=5, return_info=True, progress=True, **KW
         )
