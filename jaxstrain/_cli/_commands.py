@@ -221,4 +221,4 @@ def _domain_strain(args, ref_mesh, def_mesh, same: bool, note: str):
 
 
 from ._relax_commands import cmd_relax as cmd_relax  # noqa: E402
-from ._relax_commands import cmd_similarity as cmd_similarity  # noqa: E402
+from ._similarity_command import cmd_similarity as cmd_similarity  # noqa: E402

@@ -1,4 +1,4 @@
-"""The commands `relax` and `similarity`."""
+"""The command `relax`."""
 
 from __future__ import annotations
 
@@ -9,9 +9,7 @@ import numpy as np
 
 from .._mesh._io import FIELD_FORMATS
 from ._align import (
-    align_meshes,
     align_mode,
-    align_sphere_meshes,
     alignment_line,
     describe,
     in_surface_units,
@@ -171,7 +169,7 @@ def _relax_inputs(args, inputs: MeshInputs, pins):
     from .._relax._api import relax
 
     ref, dfm = inputs.surfaces
-    landmarks, lines = _landmarks(args, inputs)
+    landmarks, lines = file_landmarks(args, inputs)
     sphere = ref.domain == "sphere"
     grid = args.grid
     if sphere and any(inputs.capped) and grid is not None and grid[0] != grid[1]:
@@ -197,7 +195,7 @@ def _relax_inputs(args, inputs: MeshInputs, pins):
         raise
 
 
-def _landmarks(args, inputs: MeshInputs):
+def file_landmarks(args, inputs: MeshInputs):
     """`(landmarks, lines)` of `--landmarks` in the units and numbering of `inputs.surfaces`."""
     landmarks, lines = read_landmarks(args)
     try:
@@ -256,153 +254,3 @@ def _write_relax_output(out: Path, arrays: dict, periodic_s: bool, overwrite: bo
     point = {k: v.reshape((ns * nt,) + v.shape[2:]) for k, v in arrays.items() if k != "def_points"}
     point = {k: v for k, v in point.items() if k not in ("ref_points",)}
     write_mesh_fields(out, arrays["def_points"].reshape(-1, 3), F, point, {}, overwrite)
-
-
-def cmd_similarity(args) -> int:
-    from .._relax._results import ACCEPTED
-    from .._similarity._pairs import similarity_matrix
-    from .._similarity._plan import DEFAULT_GRID
-    from .._similarity._sphere import sphere_grid_n
-
-    if len(args.shapes) < 2:
-        raise InputError("similarity needs at least two mesh files")
-    inputs = mesh_surfaces(args.shapes)
-    surfaces = inputs.surfaces
-    sphere = surfaces[0].domain == "sphere"
-    if sphere:  # closed meshes: one cubed sphere for every pair (`--grid N N` or from the meshes)
-        grid = sphere_grid_n(sphere_grid_arg(args.grid), surfaces)
-    else:
-        grid = tuple(args.grid or DEFAULT_GRID)
-    if args.csv:
-        reserve_output(args, args.csv, (".csv",), "CSV table")
-    kwargs = {
-        "grid": grid,
-        "symmetric": args.symmetric,
-        "throw": False,
-        "align": align_mode(args),
-    }
-    if progress_enabled(args):
-        kwargs["progress"] = True
-    fixed = None
-    if getattr(args, "landmarks", None):  # they fix the alignment of the second shape to the first
-        if len(surfaces) != 2:
-            raise InputError(
-                f"--landmarks needs exactly two shapes (pairs between them), got {len(surfaces)}"
-            )
-        landmarks, lines = _landmarks(args, inputs)
-        surfaces = list(surfaces)
-        if sphere:
-            (Va, Fa), (Vb, Fb) = inputs.meshes[:2]
-            same = Va.shape == Vb.shape and np.array_equal(Fa, Fb)
-            surfaces[1], fixed = align_sphere_meshes(
-                args, surfaces[0], surfaces[1], same, landmarks, lines
-            )
-        else:
-            surfaces[1], fixed = align_meshes(args, surfaces[0], surfaces[1], landmarks, lines)
-        kwargs["align"] = None
-    D, info = similarity_matrix(surfaces, return_info=True, **kwargs)
-    n = len(surfaces)
-    if sphere:  # aligned pair by pair: each entry's alignment (direction i -> j) in `pairs`
-        pair_alignment, alignments = info["alignment"], None
-        if fixed is not None:
-            pair_alignment[0, 1] = fixed
-    else:
-        pair_alignment = np.full((n, n), None, dtype=object)
-        alignments = [None, fixed] if fixed is not None else info.get("alignment") or [None] * n
-    D = np.asarray(D, float)
-    codes = np.asarray(info.get("result", np.zeros_like(D))).astype(int)
-    off = ~np.eye(len(surfaces), dtype=bool)
-    failed = off & ~np.isin(codes, [int(c) for c in ACCEPTED])
-    not_converged = int(np.count_nonzero(failed))
-    names = [str(p) for p in args.shapes]
-    _similarity_guard(inputs, D, names)
-    pairs = [
-        {
-            "a": names[i],
-            "b": names[j],
-            "distance": float(D[i, j]),
-            "result": int(codes[i, j]),
-            **({"message": outcome(codes[i, j])} if failed[i, j] else {}),
-            **({"alignment": describe(pair_alignment[i, j])} if sphere else {}),
-        }
-        for i in range(len(names))
-        for j in range(len(names))
-        if i != j
-    ]
-    if args.csv:
-        _write_csv(args, names, D, pairs)
-    commit(args)
-    result = {
-        "shapes": names,
-        "grid": [grid, grid] if sphere else list(grid),
-        "domain": surfaces[0].domain,
-        "matrix": D.tolist(),
-        "pairs": pairs,
-        "csv": args.csv,
-        "symmetric": args.symmetric,
-        "alignment": None if alignments is None else [describe(a) for a in alignments],
-        "not_converged": not_converged,
-        "units": "area-weighted mean strain energy (dimensionless)",
-    }
-    if args.matrix:
-        lines = [f"[{i}] {n}" for i, n in enumerate(names)]
-        lines.append("distance (row: reference, column: deformed; mean strain energy)")
-        lines.append("     " + "".join(f"{f'[{j}]':>11}" for j in range(len(names))))
-        lines += [f"{f'[{i}]':<5}" + "".join(f"{v:11.4g}" for v in D[i]) for i in range(len(names))]
-    else:
-        lines = ["a\tb\tdistance (mean strain energy, dimensionless)"]
-        lines += [f"{p['a']}\t{p['b']}\t{p['distance']:.6g}" for p in pairs]
-    if args.csv:
-        lines.append(f"wrote {args.csv}")
-    emit(args, result, lines)
-    if not_converged:
-        why = "; ".join(f"{p['a']} -> {p['b']}: {p['message']}" for p in pairs if "message" in p)
-        print(
-            f"{PROG}: warning: {not_converged} relaxations did not converge (values reported "
-            f"anyway): {why}",
-            file=sys.stderr,
-        )
-    return 3 if not_converged and args.strict else 0
-
-
-def _similarity_guard(inputs: MeshInputs, D, names) -> None:
-    """Refuse a distance far from 0 between two files that are one surface (`same_surface_guard`)."""
-    from ._guards import SAME_SURFACE_STRAIN
-
-    n = len(names)
-    for i in range(n):
-        for j in range(n):
-            if i == j or not np.isfinite(D[i, j]) or D[i, j] <= SAME_SURFACE_STRAIN**2:
-                continue
-            (Vi, Fi), (Vj, Fj) = inputs.meshes[i], inputs.meshes[j]
-            if Vi.shape == Vj.shape and np.array_equal(Fi, Fj):
-                continue
-            # the mean energy E1^2 + E2^2 stands in for the strains' size
-            same_surface_guard(
-                names[i],
-                names[j],
-                inputs.meshes[i],
-                inputs.meshes[j],
-                (np.sqrt(np.full(1, D[i, j])),),
-                "similarity distance (mean strain energy)",
-            )
-
-
-def _write_csv(args, names, D, pairs) -> None:
-    """The table (or matrix) through the csv module: file names with commas or quotes are quoted."""
-    import csv
-    import io
-
-    from .._util.atomic import write_text
-
-    buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    if args.matrix:
-        writer.writerow([""] + names)
-        for i, name in enumerate(names):
-            writer.writerow([name] + [f"{v:.9g}" for v in D[i]])
-    else:
-        writer.writerow(["a", "b", "distance"])
-        for p in pairs:
-            writer.writerow([p["a"], p["b"], f"{p['distance']:.9g}"])
-    write_text(args.csv, buf.getvalue(), overwrite=args.overwrite, newline="")
