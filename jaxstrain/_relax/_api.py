@@ -126,7 +126,7 @@ def relax(
       `sqrt(weight) (g(phi_u + d_u) - deformed(st_def))` (3D, the units of the edge rows).
     - `solver`: `"linear"` (the paper's implicit linear solve) or `"gradient"` (the same
       frozen-target least squares minimised by optimistix Gauss–Newton with matrix-free
-      LSMR; see Differentiability in the docs; no progress bar).
+      LSMR; see Differentiability in the docs; no progress bar; on the sphere too).
     - `tol`: `rtol` or `(rtol, atol)`: stop a level when the change of the mean strain
       energy between iterations is `<= atol + rtol * energy`.
     - `max_iterations`: per level.

@@ -187,8 +187,8 @@ def relax_sphere(
     a mesh), `landmarks` for the alignment; `keep_rotation` holds the mean rotation of the
     parameters in every global step (off by default: measured on a star seen through a twist and
     a 0.05 rad tilt, holding kept the tilt, max error 0.075, energy 7e-4; free recovered the map
-    to 8e-6). `boundary` must stay `"slide"` (a closed surface has no boundary), `solver`
-    `"linear"`; `smooth_meshes` relaxes meshes through `MeshSurface.to_grid_surface()`
+    to 8e-6). `boundary` must stay `"slide"` (a closed surface has no boundary); `solver`
+    `"linear"` or `"gradient"` (`_sphere_gradient`); `smooth_meshes` relaxes meshes through `MeshSurface.to_grid_surface()`
     (one bicubic patch per cube face), as on the square; `progress` shows no bar on the sphere.
     """
     from .._mesh._sphere_align import align_sphere
@@ -203,8 +203,8 @@ def relax_sphere(
         )
     if boundary != "slide":
         raise ValueError(f"a closed surface has no boundary: boundary must be 'slide' (the default), got {boundary!r}")
-    if solver != "linear":
-        raise ValueError(f"on the sphere only solver='linear' is implemented, got {solver!r}")
+    if solver not in ("linear", "gradient"):
+        raise ValueError(f"solver must be 'linear' or 'gradient', got {solver!r}")
     n = check_sphere_grid(grid, reference, deformed)
     sizes = level_sizes_sphere(n, check_levels(levels))
     rtol, atol = check_tol(tol)
@@ -235,7 +235,7 @@ def relax_sphere(
         y0 = jnp.zeros((g.size, 2), dtype) if y is None else prolongate_sphere(y, g_prev, interp_prev, g, pinned)
         config = SphereConfig(
             ln, max_iterations=int(max_iterations), rtol=rtol, atol=atol, memory=int(memory),
-            tikhonov=float(tikhonov), keep_rotation=bool(keep_rotation),
+            tikhonov=float(tikhonov), keep_rotation=bool(keep_rotation), solver=solver,
         )
         if lev == len(sizes) - 1:
             y, stats, measured = relax_and_measure(reference, work, y0, cons, g, config)

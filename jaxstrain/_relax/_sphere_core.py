@@ -16,6 +16,7 @@ from .._strain._field import strain_from_F
 from .._surfaces._cubed_sphere import cubed_sphere
 from .._util.compile import fast_jit
 from ._core import advance, iterate_until_stop
+from ._sphere_gradient import sphere_gradient_step
 from ._sphere_grid import (
     SphereGrid,
     dual_dets,
@@ -49,7 +50,10 @@ def sphere_iterate(state, geo: SphereGeometry, deformed, cons: Constraints, feat
     E = loc.energy
     dE = jnp.abs(E - state.energy_prev)
     converged = (state.k > 0) & (dE <= config.atol + config.rtol * jnp.abs(E))
-    d, cg_steps = sphere_global_step(geo, loc, y, cons, feat_points, config)
+    if config.solver == "gradient":  # optimistix Gauss–Newton on the frozen-target problem
+        d, cg_steps = sphere_gradient_step(geo, deformed, loc, y, cons, feat_points, config)
+    else:
+        d, cg_steps = sphere_global_step(geo, loc, y, cons, feat_points, config)
     return advance(
         state, y, d, loc, converged, jnp.isfinite(E), floor, cg_steps, config,
         fold_free=lambda v, m: sphere_grid_ok(v, g, m),

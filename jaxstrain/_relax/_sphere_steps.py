@@ -47,6 +47,7 @@ class SphereConfig(LevelConfig):
     max_halvings: int = 12
     keep_rotation: bool = True  # hold the mean rotation of the sphere's parameters
     min_area_fraction: float = 1e-3  # of the reference grid's smallest dual-cell det
+    solver: str = "linear"  # the global step: "linear" (PCG) or "gradient" (optimistix)
 
     periodic_s = False  # read by code shared with the square grid
 

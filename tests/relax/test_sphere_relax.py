@@ -164,8 +164,8 @@ def test_bad_input_on_the_sphere():
         js.relax(sph, sph, grid=(16, 16))
     with pytest.raises(ValueError, match="no boundary"):
         js.relax(sph, sph, boundary="fixed")
-    with pytest.raises(ValueError, match="solver='linear'"):
-        js.relax(sph, sph, solver="gradient")
+    with pytest.raises(ValueError, match="solver must be"):
+        js.relax(sph, sph, solver="newton")
     with pytest.raises(ValueError, match="unit 3-vectors"):
         js.relax(sph, sph, grid=8, pins=np.array([[0.5, 0.5]]))
     with pytest.raises(ValueError, match="too many"):
