@@ -85,6 +85,7 @@ SLOW_CASES = {
     "_util/test_chunks.py::test_paper_strain_and_strain_from_points_in_threads_equal_one_call": 10,
     "_util/test_compile.py::test_import_leaves_optimistix_lineax_igl_scipy_for_first_use": 5,
     "_util/test_linalg.py::test_polar3_gradient_finite_at_identity_and_matches_fd": 4,
+    "relax/test_sphere_gradient.py::test_gradient_solver_on_the_sphere": 22,
     "cli/test_align_cli.py::test_ambiguous_alignment_warns_in_one_line": 5,
     "cli/test_align_cli.py::test_relax_with_landmarks[vertices]": 24,
     "cli/test_align_cli.py::test_strain_and_similarity_report_the_alignment": 22,
