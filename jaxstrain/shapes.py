@@ -226,3 +226,43 @@ def double_skew(amount_s: Scalar = 0.05, amount_t: Scalar = 0.04):
         return jnp.stack([s + amount_s * bump, t + amount_t * bump * jnp.sin(2.0 * jnp.pi * s)])
 
     return phi
+
+
+def star_sphere_strain(p: Float[ArrayLike, "... 3"], amplitude: Scalar = 0.2, lobes: int = 6):
+    """Closed-form principal strains `(E1, E2)` of paper Fig. 1, `sphere(R) -> star_sphere(R,
+    amplitude, lobes)` on the sphere domain (the radial map `p -> h(p) p`), at unit vectors `p`.
+
+    `C = h^2 I + grad h grad h^T` (`grad` on the unit sphere), so the principal strains are
+    `(h^2 + |grad h|^2 - 1) / 2` and `(h^2 - 1) / 2`, with `h = 1 + amplitude cos(lobes lon)
+    sin^2(colat)`; independent of `R`. Returns two arrays of shape `p.shape[:-1]`, `E1 >= E2`.
+    """
+    p = jnp.asarray(p)
+    colat = jnp.arccos(jnp.clip(p[..., 2], -1.0, 1.0))
+    lon = jnp.arctan2(p[..., 1], p[..., 0])
+    h = 1.0 + amplitude * jnp.cos(lobes * lon) * jnp.sin(colat) ** 2
+    d_colat = 2.0 * amplitude * jnp.cos(lobes * lon) * jnp.sin(colat) * jnp.cos(colat)
+    d_lon = amplitude * lobes * jnp.sin(lobes * lon) * jnp.sin(colat)  # (1 / sin colat) d/d lon
+    e_grad, e_radial = (h * h + d_colat**2 + d_lon**2 - 1.0) / 2.0, (h * h - 1.0) / 2.0
+    return jnp.maximum(e_grad, e_radial), jnp.minimum(e_grad, e_radial)
+
+
+def _turn(axis: int, angle, p):
+    """`p` (3,) turned by `angle` about the coordinate axis `axis`."""
+    i, j = [k for k in range(3) if k != axis]
+    c, s = jnp.cos(angle), jnp.sin(angle)
+    q = [p[0], p[1], p[2]]
+    q[i], q[j] = c * p[i] - s * p[j], s * p[i] + c * p[j]
+    return jnp.stack(q)
+
+
+def sphere_twist(twist: Scalar = 0.15, tilt: Scalar = 0.05, inverse: bool = False):
+    """A smooth reparameterisation of the unit sphere (the sphere domain's `skew`): a twist about
+    z by `twist * z` radians (a rotation field), then a tilt about x by `tilt` radians.
+
+    A bijection for any amounts; `inverse=True` returns its inverse (exact: the twist keeps `z`).
+    Used to build a wrong initial correspondence on the sphere. Returns a function of one point
+    (3,).
+    """
+    if inverse:
+        return lambda x: (lambda q: _turn(2, -twist * q[2], q))(_turn(0, -tilt, x))
+    return lambda p: _turn(0, tilt, _turn(2, twist * p[2], p))

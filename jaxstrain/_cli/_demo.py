@@ -16,12 +16,15 @@ import jax
 import jax.numpy as jnp
 
 from .._util.atomic import reserve, write_json
+from ._demo_sphere import part_fig1_sphere
 from ._parts import FIGURES, part_fig1, part_fig8, part_fig9, part_fig10, part_fig12, part_heart
 
-PARTS = ("fig1", "fig8", "fig9", "fig10", "fig12", "heart")
+PARTS = ("fig1", "fig1_sphere", "fig8", "fig9", "fig10", "fig12", "heart")
 SUMMARY = "summary.json"
 DESCRIPTIONS = {
     "fig1": "paper Fig. 1: sphere deformed into a star shape, principal strains E1, E2",
+    "fig1_sphere": "paper Fig. 1 on the sphere domain: the star's correspondence through a twist, "
+    "relaxed on the cubed sphere back to the exact map",
     "fig8": "paper Fig. 8: cylinder mapped to itself through a skewed grid, relaxed with rings fixed",
     "fig9": "paper Fig. 9: bent and twisted cylinder, relaxed with the end rings sliding",
     "fig10": "paper Fig. 10: as Fig. 9 with the middle ring pinned",
@@ -42,13 +45,14 @@ def relax_available() -> bool:
 
 RUNNERS: dict[str, Callable[[Path, bool, bool], dict]] = {
     "fig1": part_fig1,
+    "fig1_sphere": part_fig1_sphere,
     "fig8": part_fig8,
     "fig9": part_fig9,
     "fig10": part_fig10,
     "fig12": part_fig12,
     "heart": part_heart,
 }
-NEEDS_RELAX = {"fig8", "fig9", "fig10", "fig12"}
+NEEDS_RELAX = {"fig1_sphere", "fig8", "fig9", "fig10", "fig12"}
 
 
 def outputs(out, parts=PARTS) -> list[Path]:

@@ -112,7 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
         "demo",
         parents=[common],
         help="run the paper's examples and the real heart",
-        description="Reproduce paper Figs. 1, 8, 9, 10, a Fig. 12 analogue and "
+        description="Reproduce paper Figs. 1 (also relaxed on the sphere), 8, 9, 10, a Fig. 12 analogue and "
         "the real LV endocardium (000 -> 008) on embedded data; writes PNG figures "
         "and summary.json.",
     )
@@ -127,8 +127,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--parts",
         nargs="+",
         metavar="PART",
-        choices=["fig1", "fig8", "fig9", "fig10", "fig12", "heart"],
-        help="run only these parts (fig1 fig8 fig9 fig10 fig12 heart)",
+        choices=["fig1", "fig1_sphere", "fig8", "fig9", "fig10", "fig12", "heart"],
+        help="run only these parts (fig1 fig1_sphere fig8 fig9 fig10 fig12 heart)",
     )
     p.set_defaults(func=cmd_demo)
 

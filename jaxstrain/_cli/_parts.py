@@ -323,6 +323,7 @@ def part_fig12(out: Path, quick: bool, progress: bool) -> dict:
 
 FIGURES = {
     "fig1": "fig1_star_sphere.png",
+    "fig1_sphere": "fig1_sphere_relaxed.png",
     "fig8": "fig8_skewed_cylinder.png",
     "fig9": "fig9_bent_twisted_sliding.png",
     "fig10": "fig10_pinned_ring.png",

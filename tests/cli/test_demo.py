@@ -83,6 +83,35 @@ def test_all_parts_quick(quick_demo_all):
     assert parts["fig10"]["pinned_ring_max_parameter_motion"] < 1e-6
 
 
+@pytest.mark.slow
+@pytest.mark.skipif(not relax_available(), reason="needs jaxstrain.relax")
+def test_fig1_on_the_sphere_relaxes_back(quick_demo_all):
+    """The star through a twist relaxes back to the exact map (measured: max point error 0.14 ->
+    5e-5 of the radius, strain within 6e-5 of the analytic 0.22, 41 iterations)."""
+    part = quick_demo_all[1]["parts"]["fig1_sphere"]
+    assert part["grid_points"] == 6 * part["grid_n"] ** 2
+    assert part["result"] == 0 and part["converged"] and part["iterations"][0] > 0
+    e = part["analytic_strain"]
+    assert e["E1"] == e["E2"] == pytest.approx((1.2**2 - 1) / 2)
+    for key in ("E1", "E2"):
+        before, after = part["strain_error_before"][key], part["strain_error_after"][key]
+        assert before > 0.1 and after < 1e-3 and after < 0.01 * before
+        # paper Fig. 1 itself: the analytic evaluator on the cubed sphere against the closed form
+        assert part["sphere_to_star_analytic"]["max_error_vs_closed_form"][key] < 1e-4
+    assert part["max_point_error_over_radius_before"] > 0.1
+    assert part["max_point_error_over_radius_after"] < 1e-3
+    assert part["energy_after"]["std"] < 0.01 * part["energy_before"]["std"]
+    assert 0 < part["relax_seconds"] <= part["seconds"]
+
+
+def test_cli_parts_are_the_demo_parts():
+    from jaxstrain._cli._main import build_parser
+
+    demo = build_parser()._subparsers._group_actions[0].choices["demo"]
+    (parts,) = [a for a in demo._actions if a.dest == "parts"]
+    assert tuple(parts.choices) == PARTS
+
+
 def test_refuses_to_overwrite(quick_demo, capsys):
     out, _ = quick_demo
     before = (out / SUMMARY).read_bytes()

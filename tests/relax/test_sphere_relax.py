@@ -14,25 +14,8 @@ from jaxstrain import shapes
 from jaxstrain._surfaces._surface import reparameterize
 from tests.sphere_fixtures import icosphere, random_directions, uv_sphere
 
-
-def _rotation(axis, angle):
-    axis = axis / jnp.linalg.norm(axis)
-    K = jnp.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    return jnp.eye(3) + jnp.sin(angle) * K + (1 - jnp.cos(angle)) * K @ K
-
-
-def _twist(p, eps=0.15, tilt=0.05):
-    """A smooth reparameterisation of the sphere: a twist about z by `eps z`, then a tilt about x."""
-    q = _rotation(jnp.array([0.0, 0.0, 1.0]), eps * p[2]) @ p
-    return _rotation(jnp.array([1.0, 0.0, 0.0]), tilt) @ q
-
-
-def _twist_inverse(x, eps=0.15, tilt=0.05):
-    p = x
-    for _ in range(60):
-        p = p - (_twist(p, eps, tilt) - x)
-        p = p / jnp.linalg.norm(p)
-    return p
+_twist = shapes.sphere_twist()  # a twist about z by 0.15 z rad, then a 0.05 rad tilt about x
+_twist_inverse = shapes.sphere_twist(inverse=True)
 
 
 STAR = shapes.star_sphere(1.0, 0.2, 6, domain="sphere")
@@ -82,7 +65,7 @@ def test_reparameterised_star_relaxes_back_to_the_truth():
 
 
 def test_pins_hold_their_grid_points():
-    dfm = reparameterize(STAR, lambda p: _twist(p, 0.1, 0.0))
+    dfm = reparameterize(STAR, shapes.sphere_twist(0.1, 0.0))
     pins = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
     res = js.relax(STAR, dfm, grid=8, pins=pins, throw=False)
     idx = np.argmax(pins @ np.asarray(res.st).T, axis=1)

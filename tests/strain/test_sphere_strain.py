@@ -20,15 +20,10 @@ R, A, K = 1.5, 0.2, 6  # radius, star amplitude, lobes
 
 
 def star_strain(P, a=A, k=K):
-    """Closed form of sphere(R) -> star_sphere(R, a, k): the radial map `p -> h(p) p` has
-    `C = h^2 I + grad h grad h^T` (surface gradient on the unit sphere), so `E = (h^2 + |grad h|^2
-    - 1) / 2` and `(h^2 - 1) / 2`, with `h = 1 + a cos(k lon) sin^2(colat)`."""
-    th = np.arccos(np.clip(P[:, 2], -1, 1))
-    ph = np.arctan2(P[:, 1], P[:, 0])
-    h = 1 + a * np.cos(k * ph) * np.sin(th) ** 2
-    g2 = (2 * a * np.cos(k * ph) * np.sin(th) * np.cos(th)) ** 2 + (a * k * np.sin(k * ph) * np.sin(th)) ** 2
-    e1, e2 = (h * h + g2 - 1) / 2, (h * h - 1) / 2
-    return np.maximum(e1, e2), np.minimum(e1, e2)
+    """Closed form of sphere(R) -> star_sphere(R, a, k) (`shapes.star_sphere_strain`): the radial
+    map `p -> h(p) p` has `C = h^2 I + grad h grad h^T`, so `E = (h^2 + |grad h|^2 - 1) / 2` and
+    `(h^2 - 1) / 2`, with `h = 1 + a cos(k lon) sin^2(colat)`."""
+    return tuple(np.asarray(x) for x in shapes.star_sphere_strain(P, a, k))
 
 
 @pytest.fixture(scope="module")
