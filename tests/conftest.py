@@ -45,6 +45,7 @@ def _fresh_jax_caches():
 # in the default set as its representatives: the console script, the STL-copy guard, two meshes
 # aligned by default, the Fig. 8 identity, the exact map on the sphere.
 SLOW_CASES = {
+    "test_notebooks.py::test_notebook_runs[05_closed_surfaces.ipynb]": 75,  # cache off, load ~2.5
     "test_notebooks.py::test_notebook_runs[04_fit_shape_parameter.ipynb]": 48,
     "test_notebooks.py::test_notebook_runs[02_relaxation_figs_8_to_10.ipynb]": 31,
     "test_notebooks.py::test_notebook_runs[01_strain_on_analytic_surfaces.ipynb]": 25,

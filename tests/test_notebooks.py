@@ -15,7 +15,7 @@ nbclient = pytest.importorskip("nbclient")
 pytest.importorskip("ipykernel")
 
 NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
-NEEDS = {"02_relaxation_figs_8_to_10.ipynb": "relax"}
+NEEDS = {"02_relaxation_figs_8_to_10.ipynb": "relax", "05_closed_surfaces.ipynb": "relax"}
 OWN = sorted(p.name for p in NOTEBOOKS.glob("*.ipynb") if "similarity" not in p.name)
 
 
