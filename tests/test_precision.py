@@ -87,8 +87,10 @@ def test_float32_numpy_input_is_checked_in_the_program():
         pytest.skip("float32 only")
     V, F = _tiny_triangles()
     V = (V + 3.0).astype(np.float32)
-    with pytest.warns(PrecisionWarning, match="V_ref.*jax_enable_x64"):
+    with pytest.warns(PrecisionWarning) as record:
         js.mesh_principal_strains(V, V * np.float32(1.1), F)
+    said = [str(w.message) for w in record]
+    assert [m.split(":")[0] for m in said] == ["V_ref", "V_def"] and all("jax_enable_x64" in m for m in said)
     with warnings.catch_warnings():
         warnings.simplefilter("error", PrecisionWarning)
         small = js.mesh_strain(V0.astype(np.float32), (V0 * 1.1).astype(np.float32), F0)
