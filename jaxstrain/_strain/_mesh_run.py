@@ -64,10 +64,12 @@ def _to_device(x, dtype):
     return jnp.asarray(x, dtype=dtype)
 
 
-def run_checked(program, V_ref, V_def, F):
-    """`program(V_ref, V_def, F)` (a `_mesh_strain._checked_program`) on the prepared inputs: its
-    output, or the error its flags name; NumPy inputs also get the rounding warning."""
+def run_checked(programs, V_ref, V_def, F):
+    """`program(V_ref, V_def, F)` (of `_mesh_strain._checked_program`: `programs` for device and
+    for NumPy inputs) on the prepared inputs: its output, or the error its flags name; NumPy
+    inputs also get the rounding warning."""
     *args, host = _prepare(V_ref, V_def, F)
+    program = programs[host]
     out, flags, stats = program(*args)
     if host:
         stats = np.asarray(stats, dtype=np.float64)

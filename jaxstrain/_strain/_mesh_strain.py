@@ -133,15 +133,17 @@ def _both_edges(V_ref, V_def, F):
     return _corner_edges(V_ref, F), _corner_edges(V_def, F)
 
 
-def _checked_program(per_face):
+def _checked_program(per_face, with_stats: bool):
     """`(V_ref, V_def, F) -> (per_face(V_ref, V_def, F chunk), flags)`, one jitted program.
 
     The input checks run in the same program: the face checks (`_face_codes`) in the
     chunks, next to the strain and on the same gathered corners, and the finiteness of the
     vertices as two reductions. `flags` (5,): non-finite `V_ref`, face index out of range,
     zero-area face of `V_ref`, non-finite `V_def`, zero-area face of `V_def` (the order of
-    `check_mesh`'s messages). `stats` (4,): the extents of both meshes, and whether
-    either has an edge short enough for float rounding to matter (`_warn_rounding`).
+    `check_mesh`'s messages). `stats` (4,) (`with_stats`, else None: NumPy inputs only):
+    the extents of both meshes, and whether either has an edge short enough for float rounding
+    to matter (the host's rounding warning; measured at 10^6 faces, principal strains: 43 ms
+    without, 58 ms with them).
     """
 
     @glue_jit  # not a stored program: deserialising one imports SciPy (jax's LAPACK set-up)
@@ -156,12 +158,13 @@ def _checked_program(per_face):
         def one(Fc):
             edges_ref, edges_def = _both_edges(V_ref, V_def, Fc)
             code = _face_codes(edges_ref, edges_def, Fc, nv, limits)
-            for bit, edges, limit in ((8, edges_ref, short2[0]), (16, edges_def, short2[1])):
-                code = code | jnp.where(_has_short_edge(edges, limit), bit, 0).astype(jnp.uint8)
+            if with_stats:
+                for bit, edges, limit in ((8, edges_ref, short2[0]), (16, edges_def, short2[1])):
+                    code = code | jnp.where(_has_short_edge(edges, limit), bit, 0).astype(jnp.uint8)
             return per_face(edges_ref, edges_def), code
 
         out, code = map_chunked(one, F, chunk=MESH_CHUNK)
-        stats = lax.stop_gradient(
+        stats = None if not with_stats else lax.stop_gradient(
             jnp.stack(
                 [jnp.max(jnp.max(V, axis=0) - jnp.min(V, axis=0)) for V in (V_ref, V_def)]
                 + [jnp.any(code & 8), jnp.any(code & 16)]
@@ -233,8 +236,9 @@ def _mesh_strain_faces(edges_ref, edges_def):
     )
 
 
-_mesh_strain_checked = _checked_program(_mesh_strain_faces)
-_mesh_principal_checked = _checked_program(_principal_faces)
+# (device or traced inputs, NumPy inputs)
+_mesh_strain_checked = (_checked_program(_mesh_strain_faces, False), _checked_program(_mesh_strain_faces, True))
+_mesh_principal_checked = (_checked_program(_principal_faces, False), _checked_program(_principal_faces, True))
 
 
 def mesh_strain(
