@@ -51,9 +51,13 @@ def cmd_relax(args) -> int:
     if holes == "auto" and inputs.surfaces[0].domain == "strip" and pins is None and not bool(
         np.asarray(result.converged)
     ):  # a tube whose strip grid cannot follow the map (two boundary loops side by side)
-        retried = outcome(int(result.result))
-        inputs = capped_inputs(inputs)
-        result, landmarks, lines = _relax_inputs(args, inputs, pins)
+        try:
+            capped = capped_inputs(inputs)
+        except InputError as err:  # keep the strip's result (reported as not converged)
+            print(f"{PROG}: warning: not relaxed again with the holes capped: {err}", file=sys.stderr)
+        else:
+            retried, inputs = outcome(int(result.result)), capped
+            result, landmarks, lines = _relax_inputs(args, inputs, pins)
     ref, dfm = inputs.surfaces
     scale = inputs.scale
     sphere = ref.domain == "sphere"

@@ -426,3 +426,17 @@ def test_python_m_version():
         timeout=120,
     )
     assert res.returncode == 0 and jaxstrain.__version__ in res.stdout
+
+
+@pytest.mark.slow
+def test_relax_holes_auto_keeps_the_strip_result_when_capping_fails(tmp_path, capsys, monkeypatch):
+    from jaxstrain._cli import _relax_commands
+    from jaxstrain._cli._common import InputError
+
+    def refuse(inputs):
+        raise InputError("a.obj: its holes cannot be capped: (test)")
+
+    monkeypatch.setattr(_relax_commands, "capped_inputs", refuse)
+    out = tmp_path / "r.npz"
+    code, _, err = _run(["relax", HEART0, HEART8, "-o", out, "--strict", "--no-figure", "--no-progress"], capsys)
+    assert code == 3 and "not relaxed again with the holes capped" in err and out.exists()
