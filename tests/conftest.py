@@ -87,6 +87,11 @@ SLOW_CASES = {
     "_util/test_compile.py::test_import_leaves_optimistix_lineax_igl_scipy_for_first_use": 5,
     "_util/test_linalg.py::test_polar3_gradient_finite_at_identity_and_matches_fd": 4,
     "relax/test_sphere_gradient.py::test_gradient_solver_on_the_sphere": 22,
+    # the install plus default tests from a fresh clone measured 7.2 min with these in it
+    "relax/test_sphere_gradient.py::test_one_gauss_newton_step_is_the_linear_global_step": 12,
+    "similarity/test_similarity_sphere.py::test_entries_are_the_pair_similarities": 10,
+    "similarity/test_similarity_sphere.py::test_symmetric_and_targets": 2,
+    "similarity/test_similarity_sphere.py::test_dask_equals_local": 2,
     "cli/test_align_cli.py::test_ambiguous_alignment_warns_in_one_line": 5,
     "cli/test_align_cli.py::test_relax_with_landmarks[vertices]": 24,
     "cli/test_align_cli.py::test_strain_and_similarity_report_the_alignment": 22,
