@@ -440,3 +440,15 @@ def test_relax_holes_auto_keeps_the_strip_result_when_capping_fails(tmp_path, ca
     out = tmp_path / "r.npz"
     code, _, err = _run(["relax", HEART0, HEART8, "-o", out, "--strict", "--no-figure", "--no-progress"], capsys)
     assert code == 3 and "not relaxed again with the holes capped" in err and out.exists()
+
+
+def test_relax_holes_cap_landmarks_in_the_file_numbering(tmp_path, capsys):
+    """Capped meshes append their cap centres: landmarks still name the files' vertices."""
+    lm = tmp_path / "pairs.txt"
+    lm.write_text("0 0\n500 1572\n")
+    code, _, err = _run(
+        ["relax", HEART0, HEART8, "-o", tmp_path / "r.npz", "--holes", "cap", "--landmarks", lm, "--no-progress"],
+        capsys,
+    )
+    line = _one_error_line(err)
+    assert code == 2 and "deformed vertex 1572 is out of range [0, 1571]" in line and "line 2" in line
