@@ -14,6 +14,7 @@ from .._util.precision import (
     SAFE_EXTENT,
     WARN_STRAIN_ERROR,
     PrecisionWarning,
+    lossy,
     precision_message,
     prepare_pair,
     rounding_error_from,
@@ -44,16 +45,12 @@ def _prepare(V_ref, V_def, F):
     # scaled both (exact powers of 4) in float64 before rounding; strain is unchanged. Device
     # or traced arrays go to the program as they are. NumPy vertices already in the
     # computation's precision go as they are too, and are prepared only if the program reports
-    # an extent float32 cannot hold (`_run_checked`).
+    # an extent float32 cannot hold (`run_checked`).
     host = isinstance(V_ref, np.ndarray) and isinstance(V_def, np.ndarray) and not isinstance(F, jax.core.Tracer)
-    if host and _lossy(V_ref, dtype):
+    if host and lossy(V_ref, dtype):
         with np.errstate(invalid="ignore"):  # NaN vertices: the program's checks name them
             V_ref, V_def = prepare_pair(V_ref, V_def, dtype)
     return _to_device(V_ref, dtype), _to_device(V_def, dtype), _to_device(F, None), host
-
-
-def _lossy(V, dtype) -> bool:
-    return bool(np.finfo(dtype).eps > np.finfo(np.result_type(V.dtype, np.float32)).eps)
 
 
 def _to_device(x, dtype):
@@ -75,7 +72,7 @@ def run_checked(programs, V_ref, V_def, F):
         stats = np.asarray(stats, dtype=np.float64)
         dtype = args[0].dtype
         size = stats[0]
-        if np.isfinite(size) and size > 0 and not SAFE_EXTENT[0] <= size <= SAFE_EXTENT[1] and not _lossy(V_ref, dtype):
+        if np.isfinite(size) and size > 0 and not SAFE_EXTENT[0] <= size <= SAFE_EXTENT[1] and not lossy(V_ref, dtype):
             # an extent whose float32 products overflow: scale both by a power of 4 and run again
             V_ref, V_def = prepare_pair(V_ref, V_def, dtype)
             args = [_to_device(V_ref, dtype), _to_device(V_def, dtype), args[2]]

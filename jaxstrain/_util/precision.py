@@ -116,30 +116,28 @@ def precision_message(name: str, err: float, dtype) -> str:
     )
 
 
-def prepare_pair(V_ref, V_def, dtype, *, warn_faces=None):
+def lossy(V, dtype) -> bool:
+    """Whether rounding the coordinates `V` (NumPy) to `dtype` loses precision."""
+    return bool(np.finfo(np.dtype(dtype)).eps > np.finfo(np.result_type(np.asarray(V).dtype, np.float32)).eps)
+
+
+def prepare_pair(V_ref, V_def, dtype):
     """`(V_ref, V_def)` as float64 NumPy arrays ready for conversion to `dtype`: each translated
     by its centre when it lies far from 0 (only if `dtype` is less precise than the input) and
     both scaled by one power of 4 when the reference's extent is outside `SAFE_EXTENT`.
-    Strain of the pair is unchanged. With `warn_faces` (F), warns (`PrecisionWarning`) when
-    the prepared coordinates still cannot be represented well enough in `dtype`."""
+    Strain of the pair is unchanged."""
     V_ref = np.asarray(V_ref)
     V_def = np.asarray(V_def)
-    lossy = np.finfo(np.dtype(dtype)).eps > np.finfo(np.result_type(V_ref.dtype, np.float32)).eps
-    if not lossy and SAFE_EXTENT[0] <= extent(V_ref) <= SAFE_EXTENT[1]:
-        if warn_faces is not None:
-            for name, V in (("V_ref", V_ref), ("V_def", V_def)):
-                warn_if_imprecise(V, warn_faces, dtype, name, stacklevel=4)
+    rounds = lossy(V_ref, dtype)
+    if not rounds and SAFE_EXTENT[0] <= extent(V_ref) <= SAFE_EXTENT[1]:
         return V_ref, V_def
     a = np.asarray(V_ref, dtype=np.float64)
     b = np.asarray(V_def, dtype=np.float64)
-    if lossy:  # each by its own centre (strain does not change when either one is translated)
+    if rounds:  # each by its own centre (strain does not change when either one is translated)
         a, b = a - far_origin(a), b - far_origin(b)
     scale = power_of_four(extent(a))
     if scale != 1.0:
         a, b = a * scale, b * scale
-    if warn_faces is not None:
-        for name, V in (("V_ref", a), ("V_def", b)):
-            warn_if_imprecise(V, warn_faces, dtype, name, stacklevel=4)
     return a, b
 
 

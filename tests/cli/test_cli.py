@@ -306,17 +306,6 @@ def test_relax_raw_two_valve_lv_kept_on_the_strip_is_not_converged(tmp_path, cap
     assert json.loads(stdout)["holes_capped"] == 0
 
 
-def test_relax_holes_cap_refuses_pins(tmp_path, capsys):
-    pins = tmp_path / "pins.txt"
-    pins.write_text("0.5 0.5\n")
-    code, _, err = _run(
-        ["relax", HEART0, HEART8, "-o", tmp_path / "r.npz", "--holes", "cap", "--pins", pins, "--no-progress"],
-        capsys,
-    )
-    line = _one_error_line(err)
-    assert code == 2 and "--pins" in line and "--holes cap" in line
-
-
 @pytest.mark.skipif(
     not (hasattr(jaxstrain, "similarity_matrix") and hasattr(jaxstrain, "MeshSurface")),
     reason="needs similarity_matrix and MeshSurface",
@@ -442,13 +431,20 @@ def test_relax_holes_auto_keeps_the_strip_result_when_capping_fails(tmp_path, ca
     assert code == 3 and "not relaxed again with the holes capped" in err and out.exists()
 
 
-def test_relax_holes_cap_landmarks_in_the_file_numbering(tmp_path, capsys):
-    """Capped meshes append their cap centres: landmarks still name the files' vertices."""
-    lm = tmp_path / "pairs.txt"
-    lm.write_text("0 0\n500 1572\n")
+@pytest.mark.parametrize(
+    ("option", "text", "said"),
+    [
+        ("--pins", "0.5 0.5\n", ("--pins", "--holes cap")),  # parameter points of the strip
+        # capped meshes append their cap centres: landmarks still name the files' vertices
+        ("--landmarks", "0 0\n500 1572\n", ("deformed vertex 1572 is out of range [0, 1571]", "line 2")),
+    ],
+)
+def test_relax_holes_cap_refusals(tmp_path, capsys, option, text, said):
+    path = tmp_path / "input.txt"
+    path.write_text(text)
     code, _, err = _run(
-        ["relax", HEART0, HEART8, "-o", tmp_path / "r.npz", "--holes", "cap", "--landmarks", lm, "--no-progress"],
+        ["relax", HEART0, HEART8, "-o", tmp_path / "r.npz", "--holes", "cap", option, path, "--no-progress"],
         capsys,
     )
     line = _one_error_line(err)
-    assert code == 2 and "deformed vertex 1572 is out of range [0, 1571]" in line and "line 2" in line
+    assert code == 2 and all(words in line for words in said), line
