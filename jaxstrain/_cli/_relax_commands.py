@@ -57,7 +57,7 @@ def cmd_relax(args) -> int:
             print(f"{PROG}: warning: not relaxed again with the holes capped: {err}", file=sys.stderr)
         else:
             retried, inputs = outcome(int(result.result)), capped
-            result, landmarks, lines = _relax_inputs(args, inputs, pins)
+            result, landmarks, lines = _relax_inputs(args, inputs, pins, strip_grid=True)
     ref, dfm = inputs.surfaces
     scale = inputs.scale
     sphere = ref.domain == "sphere"
@@ -167,17 +167,16 @@ def cmd_relax(args) -> int:
     return 3 if not converged and args.strict else 0
 
 
-def _relax_inputs(args, inputs: MeshInputs, pins):
+def _relax_inputs(args, inputs: MeshInputs, pins, strip_grid: bool = False):
     """`relax` of the two surfaces of `inputs` with the command's options:
-    `(result, landmarks, landmark lines)`."""
+    `(result, landmarks, landmark lines)`. `strip_grid`: `--grid` was meant for the strip (the
+    capped meshes relaxed after it did not converge get the sphere's default `n`)."""
     from .._relax._api import relax
 
     ref, dfm = inputs.surfaces
     landmarks, lines = file_landmarks(args, inputs)
     sphere = ref.domain == "sphere"
-    grid = args.grid
-    if sphere and any(inputs.capped) and grid is not None and grid[0] != grid[1]:
-        grid = None  # the strip's NS NT (capped again after it did not converge): the default n
+    grid = None if strip_grid else args.grid
     kwargs = {
         "align": align_mode(args),
         "landmarks": landmarks,

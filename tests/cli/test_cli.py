@@ -448,3 +448,12 @@ def test_relax_holes_cap_refusals(tmp_path, capsys, option, text, said):
     )
     line = _one_error_line(err)
     assert code == 2 and all(words in line for words in said), line
+
+
+def test_relax_holes_cap_refuses_a_strip_grid(tmp_path, capsys):
+    """`--holes cap` relaxes on the cubed sphere: an NS NT grid is refused, not replaced."""
+    code, _, err = _run(
+        ["relax", HEART0, HEART8, "-o", tmp_path / "r.npz", "--holes", "cap", "--grid", "24", "20", "--no-progress"],
+        capsys,
+    )
+    assert code == 2 and "--grid N N" in _one_error_line(err)
