@@ -92,6 +92,9 @@ SLOW_CASES = {
     "similarity/test_similarity_sphere.py::test_entries_are_the_pair_similarities": 10,
     "similarity/test_similarity_sphere.py::test_symmetric_and_targets": 2,
     "similarity/test_similarity_sphere.py::test_dask_equals_local": 2,
+    # ... and again 7.1 min once: the two longest default cases (cold cache, fresh clone)
+    "similarity/test_implicit.py::test_tube_gradient_matches_finite_differences": 26,
+    "cli/test_align_cli.py::test_relax_with_landmarks[points]": 19,
     "cli/test_align_cli.py::test_ambiguous_alignment_warns_in_one_line": 5,
     "cli/test_align_cli.py::test_relax_with_landmarks[vertices]": 24,
     "cli/test_align_cli.py::test_strain_and_similarity_report_the_alignment": 22,
