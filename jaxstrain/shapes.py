@@ -13,6 +13,7 @@ import jax.numpy as jnp
 from jaxtyping import ArrayLike, Float
 
 from ._surfaces._surface import ParametricSurface, reparameterize
+from ._util.arrays import device_array
 
 # a shape parameter: a number, or a 0-d (possibly traced) array, so that jax.grad can take its derivative
 Scalar = float | Float[ArrayLike, ""]
@@ -126,7 +127,7 @@ def _patch_point(st, extent, axes):
     y = (2.0 * st[1] - 1.0) * extent
     d = jnp.stack([x, y, jnp.ones_like(x)])
     d = d / jnp.linalg.norm(d)
-    return jnp.asarray(axes) * d
+    return device_array(axes) * d
 
 
 def sphere_patch(radius: Scalar = 1.0, extent: Scalar = 0.5) -> ParametricSurface:
@@ -236,7 +237,7 @@ def star_sphere_strain(p: Float[ArrayLike, "... 3"], amplitude: Scalar = 0.2, lo
     `(h^2 + |grad h|^2 - 1) / 2` and `(h^2 - 1) / 2`, with `h = 1 + amplitude cos(lobes lon)
     sin^2(colat)`; independent of `R`. Returns two arrays of shape `p.shape[:-1]`, `E1 >= E2`.
     """
-    p = jnp.asarray(p)
+    p = device_array(p)
     colat = jnp.arccos(jnp.clip(p[..., 2], -1.0, 1.0))
     lon = jnp.arctan2(p[..., 1], p[..., 0])
     h = 1.0 + amplitude * jnp.cos(lobes * lon) * jnp.sin(colat) ** 2

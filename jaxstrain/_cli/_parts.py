@@ -6,7 +6,6 @@ import importlib.resources
 import time
 from pathlib import Path
 
-import jax.numpy as jnp
 import numpy as np
 
 from .. import shapes
@@ -14,6 +13,7 @@ from .._mesh._checks import face_areas
 from .._mesh._io import read_mesh
 from .._strain._evaluate import strain
 from .._strain._mesh_strain import mesh_strain
+from .._util.arrays import device_array
 from ._common import stats
 
 
@@ -44,14 +44,14 @@ def part_fig1(out: Path, quick: bool, progress: bool) -> dict:
     ns, nt = (48, 24) if quick else (120, 60)
     reference, deformed = shapes.sphere(1.0), shapes.star_sphere(1.0, amplitude=0.2, lobes=6)
     st = _grid(ns, nt, periodic_s=True, t_margin=0.01)  # the poles are singular points of (s, t)
-    field = strain(reference, deformed, jnp.asarray(st))
+    field = strain(reference, deformed, device_array(st))
     fields = _fields(field)
     eq = int(np.argmin(np.abs(st[0, :, 1] - 0.5)))
     ridge = 0  # cos(6 * 2 pi s) = 1 at s = 0: radius 1.2
     crease = int(np.argmin(np.abs(st[:, 0, 0] - 1.0 / 12.0)))  # radius 0.8
     fig = surface_strain_figure(
         st,
-        np.asarray(deformed(jnp.asarray(st))),
+        np.asarray(deformed(device_array(st))),
         fields,
         periodic_s=True,
         title="Fig. 1: sphere (radius 1) -> star shape (6 lobes, amplitude 0.2), analytic strain",
@@ -153,7 +153,7 @@ def _relax_part(
     before, after = _fields(result.strain_before), _fields(result.strain_after)
     fig = relax_figure(
         st,
-        np.asarray(deformed(jnp.asarray(st))),
+        np.asarray(deformed(device_array(st))),
         np.asarray(result.def_points),
         before,
         after,

@@ -22,6 +22,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
+from .._util.arrays import device_arange, device_array
+
 INSIDE_TOL = 1e-6  # distance in parameter units below which a point counts as covered
 TARGET_BUCKET = 16  # buckets holding more candidates are split into a sub-grid
 EMPTY_FILL = 8  # nearest triangles stored for an empty leaf
@@ -68,7 +70,7 @@ class TriangleGrid(eqx.Module):
 
     def locate(self, st: Float[ArrayLike, " 2"]):
         """Locate ONE point `st` (2,): `(triangle, bary (3,), inside)`; see the module docstring."""
-        tri, bary, inside = locate_flat(self, jnp.asarray(st)[None, :])
+        tri, bary, inside = locate_flat(self, device_array(st)[None, :])
         return tri[0], bary[0], inside[0]
 
 
@@ -243,12 +245,12 @@ def build_grid(
     i32 = jnp.int32
     data = np.concatenate([tri_uv.reshape(nt, 6), np.linalg.inv(M).reshape(nt, 4)], axis=1)
     return TriangleGrid(
-        data=jnp.asarray(data, dtype=dtype),
-        tri_id=jnp.asarray(tri_id, dtype=i32),
-        top=jnp.asarray(np.stack([off, n], axis=1).reshape(g, g, 2), dtype=i32),
-        leaf=jnp.asarray(np.stack([lstart, lcount], axis=1), dtype=i32),
-        items=jnp.asarray(item, dtype=i32),
-        slots=jnp.arange(int(lcount.max()), dtype=i32),
+        data=device_array(data, dtype=dtype),
+        tri_id=device_array(tri_id, dtype=i32),
+        top=device_array(np.stack([off, n], axis=1).reshape(g, g, 2), dtype=i32),
+        leaf=device_array(np.stack([lstart, lcount], axis=1), dtype=i32),
+        items=device_array(item, dtype=i32),
+        slots=device_arange(int(lcount.max()), i32),
     )
 
 
@@ -259,7 +261,7 @@ def locate_points(
 
     Triangle indices refer to the grid's rows (`grid.tri_id[tri]` gives the mesh face).
     """
-    return _locate_points(grid, jnp.asarray(st, dtype=grid.data.dtype))
+    return _locate_points(grid, device_array(st, dtype=grid.data.dtype))
 
 
 @eqx.filter_jit

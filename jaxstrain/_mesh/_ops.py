@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int
 
+from .._util.arrays import device_array
 from ._checks import check_mesh, check_mesh_shapes, raise_or_error_if
 
 MESSAGES = ("V has NaN or inf coordinates", "F has vertex indices out of range [0, #V - 1]")
@@ -45,14 +46,14 @@ def face_to_vertex(
     Works under all three (differentiable with respect to `values` and `V`).
     """
     V, F = check_mesh_shapes(V, F, "V", "F")
-    values = jnp.asarray(values)
+    values = device_array(values)
     if values.shape[:1] != (F.shape[0],):
         raise ValueError(
             f"values must have leading dimension #F = {F.shape[0]}, got shape {values.shape}"
         )
     if not jnp.issubdtype(values.dtype, jnp.inexact):
         values = values.astype(jnp.result_type(float))
-    Vj, Fj = jnp.asarray(V, values.dtype), jnp.asarray(F)
+    Vj, Fj = device_array(V, values.dtype), device_array(F)
     out, flags = _face_to_vertex(values, Vj, Fj)
     return raise_or_error_if(
         out, flags, MESSAGES, lambda: check_mesh(np.asarray(Vj), np.asarray(Fj), "V", "F", allow_degenerate=True)

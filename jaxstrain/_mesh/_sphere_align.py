@@ -31,6 +31,7 @@ import numpy as np
 from .._surfaces._cubed_sphere import cubed_sphere
 from .._surfaces._rotated import RotatedSphereSurface
 from .._surfaces._surface import AbstractSurface
+from .._util.arrays import device_array
 
 N_CANDIDATES = 1200  # rotations in the scan (x 2 with the reflection): ~14 degrees apart
 FAR_ANGLE = np.radians(40.0)  # a runner-up of the same class is at least this far from the best
@@ -161,7 +162,7 @@ class _Scorer:
     def __init__(self, reference, deformed, n):
         g = cubed_sphere(n)
         self.p = g.points
-        P, J = reference.point_and_jacobian(jnp.asarray(self.p, jnp.result_type(float)))
+        P, J = reference.point_and_jacobian(device_array(self.p, jnp.result_type(float)))
         area = (
             np.linalg.norm(np.cross(np.asarray(J[..., 0]), np.asarray(J[..., 1])), axis=-1)
             * g.cell_areas
@@ -174,7 +175,7 @@ class _Scorer:
         Rs = np.asarray(Rs, np.float64).reshape(-1, 3, 3)
         q = np.einsum("cij,nj->cni", Rs, self.p)
         B = np.asarray(
-            self.deformed(jnp.asarray(q.reshape(-1, 3), jnp.result_type(float))), np.float64
+            self.deformed(device_array(q.reshape(-1, 3), jnp.result_type(float))), np.float64
         )
         return procrustes_distance(self.A, B.reshape(len(Rs), -1, 3), self.w)
 

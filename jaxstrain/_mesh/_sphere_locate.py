@@ -33,6 +33,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from .._surfaces._cubed_sphere import FACE_FRAMES
+from .._util.arrays import device_arange, device_array
 from ._locate import _box_pairs  # the square grid's box splitter
 
 INSIDE_TOL = 1e-5  # smallest barycentric coordinate above -INSIDE_TOL counts as inside
@@ -227,13 +228,13 @@ def build_sphere_locator(X, F, resolution: int | None = None) -> SphereLocator:
     dtype = jnp.result_type(float)
     i32 = jnp.int32
     return SphereLocator(
-        data=jnp.asarray(_triangle_data(X, F), dtype=dtype),
-        frames=jnp.asarray(FACE_FRAMES, dtype=dtype),
-        top=jnp.asarray(np.stack([off, n], axis=1).reshape(6, g, g, 2), dtype=i32),
-        leaf=jnp.asarray(np.stack([lstart, lcount], axis=1), dtype=i32),
-        items=jnp.asarray(item, dtype=i32),
-        slots=jnp.arange(k1, dtype=i32),
-        slots_all=jnp.arange(kmax, dtype=i32),
+        data=device_array(_triangle_data(X, F), dtype=dtype),
+        frames=device_array(FACE_FRAMES, dtype=dtype),
+        top=device_array(np.stack([off, n], axis=1).reshape(6, g, g, 2), dtype=i32),
+        leaf=device_array(np.stack([lstart, lcount], axis=1), dtype=i32),
+        items=device_array(item, dtype=i32),
+        slots=device_arange(k1, i32),
+        slots_all=device_arange(kmax, i32),
     )
 
 
@@ -325,7 +326,7 @@ def locate_sphere(
     continuous across edges), and whether it was found within `INSIDE_TOL` (always, for a
     bijective map, up to rounding). `jax.vmap` and `jax.jit` apply (the locator is a pytree).
     """
-    return _locate_sphere(loc, jnp.asarray(P, dtype=loc.data.dtype))
+    return _locate_sphere(loc, device_array(P, dtype=loc.data.dtype))
 
 
 @eqx.filter_jit
@@ -338,7 +339,7 @@ def _locate_sphere(loc, P):
 def interpolate(F, values, face, bary):
     """Interpolate per-vertex `values` (#V, ...) at located points:
     `sum_k bary[..., k] values[F[face, k]]`."""
-    corners = jnp.asarray(values)[jnp.asarray(F)[face]]  # ..., 3, ...
+    corners = device_array(values)[device_array(F)[face]]  # ..., 3, ...
     b = bary.reshape(bary.shape + (1,) * (corners.ndim - bary.ndim))
     return jnp.sum(b * corners, axis=bary.ndim - 1)
 

@@ -10,6 +10,7 @@ from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from .._surfaces._domain import grid_points
 from .._surfaces._surface import AbstractSurface
+from .._util.arrays import device_array
 from .._util.compile import glue_compile_options
 from .._util.programs import stored_jit
 from ._checks import check_mesh, check_uv, check_uv_triangles, triangulate, unwrap_triangles
@@ -131,7 +132,7 @@ class MeshSurface(AbstractSurface):
             else:
                 X = check_sphere_map(uv, F_np, V_np.shape[0])
             self.grid = sphere_locator(X, F_np, resolution)
-            self.uv = jnp.asarray(X, dtype=dtype)
+            self.uv = device_array(X, dtype=dtype)
             periodic = False
         else:
             if uv is None:
@@ -151,21 +152,21 @@ class MeshSurface(AbstractSurface):
                 uv_np = check_uv(uv, V_np.shape[0], periodic)
             tri_uv, tri_face = unwrap_triangles(uv_np, F_np, periodic)
             check_uv_triangles(tri_uv, tri_face, "uv" if uv is not None else "computed uv")
-            self.uv = jnp.asarray(uv_np, dtype=dtype)
+            self.uv = device_array(uv_np, dtype=dtype)
             self.grid = build_grid(tri_uv, tri_face, resolution)
-        self.V = jnp.asarray(V_np, dtype=dtype)
+        self.V = device_array(V_np, dtype=dtype)
         self.origin = origin
-        self.F = jnp.asarray(F_np, dtype=jnp.int32)
+        self.F = device_array(F_np, dtype=jnp.int32)
         self.periodic_s = periodic
         self.repair = report
         self.on_sphere = sphere
 
     # -- single point (the AbstractSurface interface; vmapped by callers) -----
     def _point(self, st):
-        return _evaluate(self, jnp.asarray(st)[None], True, False)["point"][0]
+        return _evaluate(self, device_array(st)[None], True, False)["point"][0]
 
     def _jacobian(self, st):
-        return _evaluate(self, jnp.asarray(st)[None], False, True)["jacobian"][0]
+        return _evaluate(self, device_array(st)[None], False, True)["jacobian"][0]
 
     # -- batched, jitted (eager vmap of the location would dispatch op by op) --
     def __call__(self, st: Float[ArrayLike, "... d"]) -> Float[Array, "... 3"]:
@@ -286,8 +287,8 @@ class MeshSurface(AbstractSurface):
             if self.origin is not None:  # in float64, before the rounding to V's type
                 V = np.asarray(V_np, dtype=np.float64) - np.asarray(self.origin)
         elif self.origin is not None:
-            V = V - jnp.asarray(self.origin, dtype=V.dtype)
-        return eqx.tree_at(lambda m: m.V, self, jnp.asarray(V, dtype=self.V.dtype))
+            V = V - device_array(self.origin, dtype=V.dtype)
+        return eqx.tree_at(lambda m: m.V, self, device_array(V, dtype=self.V.dtype))
 
     def with_input_vertices(self, V: Float[ArrayLike, "nv_in 3"]) -> MeshSurface:
         """`with_vertices` for a frame in the input's numbering (#V_input by 3): the same
@@ -336,27 +337,27 @@ def _uv_lengths(mesh):
 @stored_jit(compiler_options=glue_compile_options)
 def _grid_samples(mesh, ms: int, mt: int):
     """The mesh's points on the `ms x mt` parameter grid (the `relax` grid convention)."""
-    st = jnp.asarray(grid_points(ms, mt, mesh.periodic_s), mesh.V.dtype)
+    st = device_array(grid_points(ms, mt, mesh.periodic_s), mesh.V.dtype)
     return _evaluate(mesh, st, True, False)["point"]
 
 
-@eqx.filter_jit
+@stored_jit(compiler_options=glue_compile_options)
 def _points(mesh, st):
     return _evaluate(mesh, st, True, False)["point"]
 
 
-@eqx.filter_jit
+@stored_jit(compiler_options=glue_compile_options)
 def _jacobians(mesh, st):
     return _evaluate(mesh, st, False, True)["jacobian"]
 
 
-@eqx.filter_jit
+@stored_jit(compiler_options=glue_compile_options)
 def _points_and_jacobians(mesh, st):
     out = _evaluate(mesh, st, True, True)
     return out["point"], out["jacobian"]
 
 
-@eqx.filter_jit
+@stored_jit(compiler_options=glue_compile_options)
 def _locate_batch(mesh, st):
     out = _evaluate(mesh, st, False, False)
     return out["face"], out["bary"], out["inside"]

@@ -3,9 +3,9 @@ indices renumbered by it, float64 centring of far-away coordinates, which domain
 
 from __future__ import annotations
 
-import jax.numpy as jnp
 import numpy as np
 
+from .._util.arrays import device_array
 from ._checks import check_mesh
 
 
@@ -76,7 +76,7 @@ def _centred(V: np.ndarray, F: np.ndarray, dtype):
 
 
 def _check_st(st, on_sphere: bool = False):
-    st = jnp.asarray(st)
+    st = device_array(st)
     d = 3 if on_sphere else 2
     if st.ndim == 0 or st.shape[-1] != d:
         what = "unit 3-vectors on the sphere" if on_sphere else "parameter points s, t"

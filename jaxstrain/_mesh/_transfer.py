@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
+from .._util.arrays import device_array
 from .._util.compile import glue_compile_options
 from .._util.precision import with_origin
 from .._util.programs import stored_jit
@@ -48,7 +49,7 @@ class MeshCorrespondence(eqx.Module):
         input coordinates: the meshes' `origin`s added back)."""
         V = with_origin(reference.V, reference)
         if self.numbering == "input":
-            return self.xyz - jnp.asarray(reference.repair.to_input(np.asarray(V)))
+            return self.xyz - device_array(reference.repair.to_input(np.asarray(V)))
         return self.xyz - V
 
 
@@ -117,7 +118,7 @@ def transfer_correspondence(
         raise ValueError(f"phi gave NaN or inf at reference vertices {rows[:5].tolist()}")
 
     st, face, bary, xyz, inside = raise_or_error_if(
-        (st, face, bary, xyz, inside), bad[None], ("phi gave NaN or inf at reference vertices",), explain
+        (st, face, bary, xyz, inside), bad, ("phi gave NaN or inf at reference vertices",), explain
     )
     rep_r, rep_d = reference.repair, deformed.repair
     if numbering == "mesh" or not (rep_r.changed or rep_d.changed):  # no renumbering to undo
@@ -126,7 +127,7 @@ def transfer_correspondence(
     out = {"st": st, "face": face, "bary": bary, "xyz": xyz, "inside": inside}
     fills = {"face": -1, "inside": False}
     out = {
-        k: jnp.asarray(rep_r.to_input(np.asarray(v), fills.get(k, np.nan))) for k, v in out.items()
+        k: device_array(rep_r.to_input(np.asarray(v), fills.get(k, np.nan))) for k, v in out.items()
     }
     return MeshCorrespondence(**out, numbering="input")
 
@@ -136,12 +137,12 @@ def _transfer(reference, deformed, phi):
     """The transfer as one program: `phi` at the reference UV, location and interpolation on
     `deformed`, and whether `phi` gave non-finite points."""
     uv = reference.uv
-    st = uv if phi is None else jnp.asarray(phi(uv)).astype(uv.dtype)
+    st = uv if phi is None else device_array(phi(uv)).astype(uv.dtype)
     if st.shape != uv.shape:
         raise ValueError(
             f"phi must map (N, 2) points to (N, 2), got {tuple(st.shape)} for {uv.shape}"
         )
-    bad = ~jnp.all(jnp.isfinite(st))
+    bad = ~jnp.all(jnp.isfinite(st))[None]  # (1,) flags for raise_or_error_if
     st = deformed.wrap(st)
     out = _evaluate(deformed, st, True, False)
     xyz = with_origin(out["point"], deformed)  # in the input coordinates

@@ -15,6 +15,8 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array
 
+from .._util.arrays import device_array
+
 
 class AndersonMemory(eqx.Module):
     """Ring buffer of the last `m` iterate and residual differences."""
@@ -27,7 +29,7 @@ class AndersonMemory(eqx.Module):
 
 def empty(m: int, like) -> AndersonMemory:
     z = jnp.zeros((max(m, 1),) + like.shape, like.dtype)
-    return AndersonMemory(z, z, jnp.asarray(0), jnp.asarray(0))
+    return AndersonMemory(z, z, device_array(0), device_array(0))
 
 
 def push(mem: AndersonMemory, dx, df) -> AndersonMemory:

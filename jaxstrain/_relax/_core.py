@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from .._util.arrays import device_array
 from . import _anderson as anderson
 from ._grid import (
     cell_areas,
@@ -91,17 +92,17 @@ def init_state(phi0, config: LevelConfig) -> State:
         mem=anderson.empty(config.memory, phi0),
         x_prev=phi0,
         f_prev=jnp.zeros_like(phi0),
-        fnorm_prev=jnp.asarray(jnp.inf, dtype),
-        energy_prev=jnp.asarray(jnp.inf, dtype),
-        k=jnp.asarray(0),
-        done=jnp.asarray(False),
-        code=jnp.asarray(MAX_ITERATIONS),
+        fnorm_prev=device_array(jnp.inf, dtype),
+        energy_prev=device_array(jnp.inf, dtype),
+        k=device_array(0),
+        done=device_array(False),
+        code=device_array(MAX_ITERATIONS),
         hist_energy=nanv,
         hist_variation=nanv,
-        cg_steps=jnp.asarray(0),
-        halvings=jnp.asarray(0),
-        best_variation=jnp.asarray(jnp.inf, dtype),
-        since_best=jnp.asarray(0),
+        cg_steps=device_array(0),
+        halvings=device_array(0),
+        best_variation=device_array(jnp.inf, dtype),
+        since_best=device_array(0),
         best_phi=phi0,
     )
 
@@ -122,8 +123,8 @@ def _safe_step(phi, d, periodic_s, min_area, max_halvings, fold_free=None):
         alpha = 0.5 * alpha
         return alpha, n + 1, fold_free(phi + alpha * d, min_area)
 
-    one = jnp.asarray(1.0, phi.dtype)
-    alpha, n, ok = lax.while_loop(cond, body, (one, jnp.asarray(0), fold_free(phi + d, min_area)))
+    one = device_array(1.0, phi.dtype)
+    alpha, n, ok = lax.while_loop(cond, body, (one, device_array(0), fold_free(phi + d, min_area)))
     alpha = jnp.where(ok, alpha, 0.0)
     return phi + alpha * d, n, ok
 
@@ -255,7 +256,7 @@ def advance(state: State, phi, f, loc, converged, finite, min_area, cg_steps, co
 def min_cell_area(geo: Geometry, config: RelaxConfig):
     ns, nt = config.ns, config.nt
     cell = (1.0 / (ns if config.periodic_s else ns - 1)) * (1.0 / (nt - 1))
-    return jnp.asarray(config.min_area_fraction * 0.5 * cell, geo.P.dtype)
+    return device_array(config.min_area_fraction * 0.5 * cell, geo.P.dtype)
 
 
 def run_level(reference, deformed, phi0, cons: Constraints, config: RelaxConfig, step=None):

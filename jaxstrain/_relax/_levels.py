@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 
 from .._surfaces._domain import parameter_grid
+from .._util.arrays import device_array
 from .._util.compile import fast_jit
 from ._core import (
     SUCCESS,
@@ -94,7 +95,7 @@ def _relax_traced(
     """
     dtype = jnp.result_type(float)
     phi = st_prev = None
-    code = jnp.asarray(SUCCESS)
+    code = device_array(SUCCESS)
     energies, variations, levels, iterations = [], [], [], []
     for lev, (ls, lt) in enumerate(sizes):
         st = parameter_grid(ls, lt, periodic, dtype=dtype)
@@ -155,8 +156,8 @@ def relax_levels(reference, deformed, cons_levels, configs, dtype):
     (ns, nt, 2), the combined result code (`combine_codes`) and the total iterations.
     """
     phi = st_prev = None
-    code = jnp.asarray(SUCCESS)
-    iterations = jnp.asarray(0)
+    code = device_array(SUCCESS)
+    iterations = device_array(0)
     for cons, config in zip(cons_levels, configs, strict=True):
         st = parameter_grid(config.ns, config.nt, config.periodic_s, dtype=dtype)
         if phi is None:

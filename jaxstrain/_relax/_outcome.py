@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from .._util.arrays import device_array
 from ._types import RelaxHistory, RelaxResult
 
 
@@ -13,9 +14,9 @@ def assemble(deformed, st, phi, periodic, measured, energies, variations, level_
     before, after, P, Q = measured
     phi_out = deformed.wrap(phi)
     history = RelaxHistory(
-        energy=jnp.concatenate([jnp.asarray(x) for x in energies]),
-        variation=jnp.concatenate([jnp.asarray(x) for x in variations]),
-        level=jnp.concatenate([jnp.asarray(x) for x in level_idx]),
+        energy=jnp.concatenate([device_array(x) for x in energies]),
+        variation=jnp.concatenate([device_array(x) for x in variations]),
+        level=jnp.concatenate([device_array(x) for x in level_idx]),
     )
     return RelaxResult(
         st=st,

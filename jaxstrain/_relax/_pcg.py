@@ -12,6 +12,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
+from .._util.arrays import device_array
 from .._util.linalg import inv2
 
 
@@ -80,7 +81,7 @@ def pcg(matvec, b, Minv, x0=None, rtol=1e-5, max_steps=200, project=None):
         return x, r, z, p, rz_new, k + 1, broke, rnorm, x_best, r_best
 
     r0 = jnp.sqrt(_dot(r, r))
-    init = (x, r, z, p, rz, jnp.asarray(0), jnp.asarray(False), r0, x, r0)
+    init = (x, r, z, p, rz, device_array(0), device_array(False), r0, x, r0)
     *_, k, _, _, x, rbest = lax.while_loop(cond, body, init)
     rel = rbest / jnp.where(bnorm > 0, bnorm, 1.0)
     return x, k, rel

@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import ArrayLike, Float
 
+from .._util.arrays import device_array
 from ._steps import Constraints, RelaxConfig
 
 BOUNDARIES = ("slide", "fixed", "slide-free")
@@ -164,10 +165,10 @@ def make_constraints(
     else:
         fi, fst, fw = np.zeros((0,), np.int64), np.zeros((0, 2)), np.zeros((0,))
     return Constraints(
-        mask=jnp.asarray(mask, dtype),
-        feat_index=jnp.asarray(fi, jnp.int32),
-        feat_st=jnp.asarray(fst, dtype),
-        feat_weight=jnp.asarray(fw, dtype),
+        mask=device_array(mask, dtype),
+        feat_index=device_array(fi, jnp.int32),
+        feat_st=device_array(fst, dtype),
+        feat_weight=device_array(fw, dtype),
     )
 
 

@@ -27,7 +27,10 @@ from .._strain._field import StrainField
 from .._surfaces._rotated import RotatedSphereSurface
 from .._surfaces._sphere import check_sphere_points, rotated_points
 from .._surfaces._surface import AbstractSurface
+from .._util.arrays import device_array
+from .._util.compile import glue_compile_options
 from .._util.precision import with_origin
+from .._util.programs import stored_jit
 from ._results import ACCEPTED, RESULT_MESSAGES, SUCCESS, combine_codes
 from ._setup import check_iteration_options, check_levels, check_tol
 from ._sphere_core import (
@@ -91,7 +94,7 @@ class SphereRelaxResult(eqx.Module):
         piecewise-linear interpolation of the aligned `phi` on the grid's triangulation,
         normalised, then the alignment rotation: deformed-surface parameters (..., 3)."""
         st = check_sphere_points(st, "st")
-        p = jnp.asarray(st, self.phi.dtype)
+        p = device_array(st, self.phi.dtype)
         aligned = rotated_points(self.rotation.T, self.phi)  # phi in the aligned frame
         q = interpolate_on_grid(aligned, self.interp, p)
         q = q / jnp.linalg.norm(q, axis=-1, keepdims=True)
@@ -125,10 +128,10 @@ def _constraints(N, x, pins, feats, dtype):
     else:
         fi, fst, fw = np.zeros((0,), np.int64), np.zeros((0, 3)), np.zeros((0,))
     return Constraints(
-        mask=jnp.asarray(mask, dtype),
-        feat_index=jnp.asarray(fi, jnp.int32),
-        feat_st=jnp.asarray(fst, dtype),
-        feat_weight=jnp.asarray(fw, dtype),
+        mask=device_array(mask, dtype),
+        feat_index=device_array(fi, jnp.int32),
+        feat_st=device_array(fst, dtype),
+        feat_weight=device_array(fw, dtype),
     )
 
 
@@ -231,8 +234,11 @@ def relax_sphere(
     for lev, ln in enumerate(sizes):
         g = sphere_grid(ln, dtype)
         cons = _constraints(g.size, np.asarray(g.x), pins_arr, feats, dtype)
-        pinned = jnp.all(cons.mask == 0, axis=-1, keepdims=True)
-        y0 = jnp.zeros((g.size, 2), dtype) if y is None else prolongate_sphere(y, g_prev, interp_prev, g, pinned)
+        if y is None:  # host arrays: an eager jnp op is a program to trace, lower and load per process
+            y0 = device_array(np.zeros((g.size, 2)), dtype)
+        else:
+            pinned = jnp.all(cons.mask == 0, axis=-1, keepdims=True)
+            y0 = prolongate_sphere(y, g_prev, interp_prev, g, pinned)
         config = SphereConfig(
             ln, max_iterations=int(max_iterations), rtol=rtol, atol=atol, memory=int(memory),
             tikhonov=float(tikhonov), keep_rotation=bool(keep_rotation), solver=solver,
@@ -260,15 +266,15 @@ def relax_sphere(
         measured = before_after(reference, work, y, g)
     before, after, P, Q = measured
     P, Q = with_origin(P, originals[0]), with_origin(Q, originals[1])
-    Rj = jnp.asarray(R, dtype)
+    Rj = device_array(R, dtype)
     history = RelaxHistory(
-        energy=jnp.asarray(np.concatenate(energies)),
-        variation=jnp.asarray(np.concatenate(variations)),
-        level=jnp.asarray(np.concatenate(level_idx)),
+        energy=device_array(np.concatenate(energies)),
+        variation=device_array(np.concatenate(variations)),
+        level=device_array(np.concatenate(level_idx)),
     )
     return SphereRelaxResult(
         st=g.x,
-        phi=rotated_points(Rj, to_sphere(y, g)),
+        phi=_rotated_map(Rj, y, g),
         ref_points=P,
         def_points=Q,
         strain_before=before,
@@ -283,6 +289,12 @@ def relax_sphere(
         grid_n=n,
         alignment=alignment,
     )
+
+
+@stored_jit(compiler_options=glue_compile_options)
+def _rotated_map(R, y, g):
+    """`phi` on the deformed surface's own sphere: the aligned map rotated back by `R`."""
+    return rotated_points(R, to_sphere(y, g))
 
 
 CHECK_N, CHECK_ITERATIONS = 8, 60  # the coarse relaxation that decides between alignments

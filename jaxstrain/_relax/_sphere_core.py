@@ -14,9 +14,9 @@ import numpy as np
 
 from .._strain._field import strain_from_F
 from .._surfaces._cubed_sphere import cubed_sphere
+from .._util.arrays import device_array
 from .._util.compile import fast_jit
 from ._core import advance, iterate_until_stop
-from ._sphere_gradient import sphere_gradient_step
 from ._sphere_grid import (
     SphereGrid,
     dual_dets,
@@ -51,6 +51,8 @@ def sphere_iterate(state, geo: SphereGeometry, deformed, cons: Constraints, feat
     dE = jnp.abs(E - state.energy_prev)
     converged = (state.k > 0) & (dE <= config.atol + config.rtol * jnp.abs(E))
     if config.solver == "gradient":  # optimistix Gauss–Newton on the frozen-target problem
+        from ._sphere_gradient import sphere_gradient_step  # imports optimistix (0.2-0.4 s)
+
         d, cg_steps = sphere_gradient_step(geo, deformed, loc, y, cons, feat_points, config)
     else:
         d, cg_steps = sphere_global_step(geo, loc, y, cons, feat_points, config)
@@ -102,7 +104,7 @@ def grid_interpolator(n: int, dtype=None):
 
     g = cubed_sphere(n)
     tris = interpolation_triangles(g.dual_quads, g.dual_triangles)
-    return build_sphere_locator(g.points, tris), jnp.asarray(tris, jnp.int32)
+    return build_sphere_locator(g.points, tris), device_array(tris, jnp.int32)
 
 
 def interpolate_on_grid(values, interp, P):

@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._surfaces._cubed_sphere import cubed_sphere
+from .._util.arrays import device_array
 from .._util.linalg import normalize
 
 MAX_CHART = float(np.tan(np.radians(60.0)))  # a step may not take |y_u| beyond tan(60 deg)
@@ -64,12 +65,12 @@ def sphere_grid(n: int, dtype=None) -> SphereGrid:
     dtype = jnp.result_type(float) if dtype is None else dtype
     i32 = jnp.int32
     return SphereGrid(
-        x=jnp.asarray(g.points, dtype),
-        B=jnp.asarray(g.frames, dtype),
-        nbr=jnp.asarray(g.neighbours, i32),
-        rev=jnp.asarray(g.reverse, i32),
-        w=jnp.asarray(g.weights, dtype),
-        tris=jnp.asarray(fold_triangles(g.dual_quads, g.dual_triangles), i32),
+        x=device_array(g.points, dtype),
+        B=device_array(g.frames, dtype),
+        nbr=device_array(g.neighbours, i32),
+        rev=device_array(g.reverse, i32),
+        w=device_array(g.weights, dtype),
+        tris=device_array(fold_triangles(g.dual_quads, g.dual_triangles), i32),
         n=int(n),
     )
 

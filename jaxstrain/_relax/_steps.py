@@ -12,6 +12,7 @@ import numpy as np
 
 from .._strain._field import strain_from_F
 from .._surfaces._surface import frame_from_jacobian
+from .._util.arrays import device_array
 from .._util.linalg import lstsq_map2, perp2, polar2, safe_sqrt, sym_eig2
 from ._grid import (
     OFFSETS,
@@ -92,7 +93,7 @@ def geometry(reference, st, periodic_s: bool) -> Geometry:
     P, Jf = reference.point_and_jacobian(st)
     Bref = frame_from_jacobian(Jf)
     ns, nt = st.shape[:2]
-    w = jnp.asarray(neighbour_weights(ns, nt, periodic_s), P.dtype)
+    w = device_array(neighbour_weights(ns, nt, periodic_s), P.dtype)
     X = project_edges(Bref, P)
     return Geometry(st, P, Bref, X, w)
 

@@ -10,6 +10,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from .._strain._field import StrainField
+from .._util.arrays import device_array
 from ._grid import bilinear, wrap_delta
 from ._results import RESULT_MESSAGES
 
@@ -89,7 +90,7 @@ class RelaxResult(eqx.Module):
 @functools.partial(jax.jit, static_argnames="periodic_s")
 def _map_points(phi, grid_st, st, periodic_s: bool):
     """`RelaxResult.map` as one program (eagerly, the interpolation was ~40 dispatches)."""
-    st = jnp.asarray(st).astype(phi.dtype)
+    st = device_array(st).astype(phi.dtype)
     disp = wrap_delta(phi - grid_st, periodic_s)
     out = st + bilinear(disp, st, periodic_s)
     if periodic_s:

@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._surfaces._gridsurface import GridSurface
+from .._util.arrays import device_array
 from ._plan import pair_distance
 
 
@@ -100,7 +101,7 @@ def run_chunk(pool, ref_idx, def_idx, cons, plan, devices=None):
     devices = _resolve_devices(devices)
     dtype = jnp.result_type(float)
     cons = jax.tree.map(
-        lambda x: jnp.asarray(x, dtype if jnp.issubdtype(x.dtype, jnp.floating) else None), cons
+        lambda x: device_array(x, dtype if jnp.issubdtype(x.dtype, jnp.floating) else None), cons
     )
     p = np.asarray(pool[ref_idx], dtype)
     q = np.asarray(pool[def_idx], dtype)

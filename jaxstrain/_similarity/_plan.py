@@ -29,6 +29,7 @@ from .._relax._setup import (
 from .._relax._steps import RelaxConfig, geometry, local_step
 from .._surfaces._gridsurface import GridSurface
 from .._surfaces._surface import AbstractSurface
+from .._util.arrays import device_array
 
 DEFAULT_GRID = (16, 11)
 
@@ -55,7 +56,7 @@ def _area_weights_from_jacobian(J, periodic_s: bool):
     dA = jnp.linalg.norm(jnp.cross(J[..., 0], J[..., 1]), axis=-1)
     ws = np.full(ns, 1.0 / ns) if periodic_s else _trapezoid(ns)
     wt = _trapezoid(nt)
-    return dA * jnp.asarray(np.outer(ws, wt), dA.dtype)
+    return dA * device_array(np.outer(ws, wt), dA.dtype)
 
 
 def _trapezoid(n: int) -> np.ndarray:

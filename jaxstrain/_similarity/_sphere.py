@@ -16,6 +16,7 @@ from .._mesh._align import ALIGN_MODES
 from .._relax._api import relax
 from .._relax._sphere_api import SphereRelaxResult, check_sphere_grid
 from .._surfaces._surface import AbstractSurface
+from .._util.arrays import device_array
 from ._matrix import assemble_matrix, pair_indices
 from ._plan import DEFAULT_GRID, DEFAULT_MAX_ITERATIONS, DEFAULT_TOL, _weighted_energy
 
@@ -27,7 +28,7 @@ def sphere_area_weights(reference: AbstractSurface, res: SphereRelaxResult) -> F
 
     J = reference.jacobian(res.st)
     density = jnp.linalg.norm(jnp.cross(J[..., 0], J[..., 1]), axis=-1)
-    return density * jnp.asarray(cubed_sphere(res.grid_n).cell_areas, density.dtype)
+    return density * device_array(cubed_sphere(res.grid_n).cell_areas, density.dtype)
 
 
 def sphere_grid_n(grid, surfaces) -> int:

@@ -8,6 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._surfaces._surface import AbstractSurface
+from .._util.arrays import device_array
 
 
 def _check_pair(reference, deformed):
@@ -54,7 +55,7 @@ def _check_broadcast(radius, st):
 def _check_radius(radius):
     """`radius` as an array; `ValueError` if concrete and not positive finite, `error_if` if traced."""
     if isinstance(radius, jax.core.Tracer):
-        r = jnp.asarray(radius, jnp.result_type(float))
+        r = device_array(radius, jnp.result_type(float))
         return eqx.error_if(r, ~jnp.all(jnp.isfinite(r) & (r > 0)), "radius must be positive and finite")
     try:
         r = np.asarray(radius, dtype=float)
@@ -62,4 +63,4 @@ def _check_radius(radius):
         raise ValueError(f"radius must be a positive number or array, got {radius!r}") from err
     if r.size == 0 or not np.all(np.isfinite(r)) or np.any(r <= 0):
         raise ValueError(f"radius must be positive and finite, got {radius!r}")
-    return jnp.asarray(r, jnp.result_type(float))
+    return device_array(r, jnp.result_type(float))

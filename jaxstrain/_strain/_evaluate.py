@@ -12,13 +12,14 @@ from jaxtyping import ArrayLike, Float
 
 from .._mesh._align import align_pair
 from .._surfaces._surface import AbstractSurface, check_regular, check_st
+from .._util.arrays import device_array
 from .._util.chunks import map_chunked, split_over_threads
 from .._util.linalg import safe_sqrt
 from ._checks import _check_broadcast, _check_pair, _check_radius, _check_samples
 from ._field import StrainField, strain_from_F
 from ._paper import _cross, _dot, paper_F
+from ._paper_kernel import aliased_device_array, host_paper_F
 from ._paper_kernel import available as _kernel_available
-from ._paper_kernel import device_array, host_paper_F
 
 Method = Literal["analytic", "neighbors", "paper"]
 METHODS = ("analytic", "neighbors", "paper")
@@ -81,7 +82,7 @@ def circle_offsets(Jf, B, radius, samples: int):
     """
     _, _, x00, x01, x11 = _frame_parts(Jf)
     cos, sin = _circle(samples, Jf.dtype)
-    r = jnp.asarray(radius, Jf.dtype)[..., None]
+    r = device_array(radius, Jf.dtype)[..., None]
     dt = r * sin / _nonzero(x11)[..., None]
     ds = (r * cos - x01[..., None] * dt) / _nonzero(x00)[..., None]
     return jnp.stack([ds, dt], axis=-1)
@@ -163,7 +164,7 @@ _strain_from_points = eqx.filter_jit(_field_from_points)
 @eqx.filter_jit
 def _strain(reference, deformed, st, method: str, radius, samples: int) -> StrainField:
     """One program: the evaluator at `st` in its JAX formulation (what runs under a trace)."""
-    st = jnp.asarray(st, dtype=jnp.result_type(float))
+    st = device_array(st, dtype=jnp.result_type(float))
     if method == "analytic":
         F, B, Bt = analytic_F(reference.jacobian(st), deformed.jacobian(st))
         return strain_from_F(F, B, Bt)
@@ -242,7 +243,7 @@ def strain(
         field = _strain(reference, deformed, st, method, radius, samples)
     else:  # sampled first: traced values may hide in a surface's function (a shape parameter
         # it closes over), and the sample points tell whether this runs under a trace
-        st = jnp.asarray(st, dtype=jnp.result_type(float))
+        st = device_array(st, dtype=jnp.result_type(float))
         field = _paper_field(*_sample_jit(reference, deformed, st, radius, samples))
     return check_regular(reference, st, field, "reference")  # a collapsing deformed surface is J = 0
 
@@ -268,10 +269,10 @@ def _paper_field(p, q, pt, qt, B, Bt) -> StrainField:
     if _kernel_available() and not any(isinstance(x, jax.core.Tracer) for x in arrays):
         F = host_paper_F(*(np.asarray(x) for x in arrays))
         dtype = jnp.result_type(float)
-        F = device_array(F, dtype)
-        B, Bt = jnp.asarray(B, dtype), jnp.asarray(Bt, dtype)
+        F = aliased_device_array(F, dtype)
+        B, Bt = device_array(B, dtype), device_array(Bt, dtype)
         return StrainField(F=F, frame_ref=B, frame_def=Bt, **_field_parts(F, B, Bt))
-    arrays = tuple(jnp.asarray(x) for x in arrays)
+    arrays = tuple(device_array(x) for x in arrays)
     return _over_flat_batch(split_over_threads, lambda *x: _strain_from_points(*x, "paper"), p.shape[:-1], *arrays)
 
 
@@ -305,7 +306,7 @@ def sample_circle(
     if radius is not None:
         radius = _check_radius(radius)
         _check_broadcast(radius, st)
-    st = jnp.asarray(st, dtype=jnp.result_type(float))
+    st = device_array(st, dtype=jnp.result_type(float))
     # the circle is laid out with the inverse reference Jacobian: undefined where it is singular
     return check_regular(reference, st, _sample_jit(reference, deformed, st, radius, samples), "reference")
 

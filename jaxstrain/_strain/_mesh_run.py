@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._mesh._checks import check_mesh, check_mesh_shapes, raise_or_error_if
+from .._util.arrays import device_array
 from .._util.precision import (
     SAFE_EXTENT,
     WARN_STRAIN_ERROR,
@@ -58,7 +59,7 @@ def _to_device(x, dtype):
     (a transfer, no conversion program to compile)."""
     if isinstance(x, np.ndarray):
         x = x.astype(dtype if dtype is not None else jnp.dtype(jnp.result_type(int)), copy=False)
-    return jnp.asarray(x, dtype=dtype)
+    return device_array(x, dtype=dtype)
 
 
 def run_checked(programs, V_ref, V_def, F):

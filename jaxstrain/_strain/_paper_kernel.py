@@ -74,7 +74,7 @@ def aligned_empty(shape, dtype) -> np.ndarray:
     return buf[off:off + size].view(dtype).reshape(shape)
 
 
-def device_array(x: np.ndarray, dtype):
+def aliased_device_array(x: np.ndarray, dtype):
     """A JAX array of `x` (a fresh NumPy result of this module, not used again) in `dtype`.
 
     An aligned array of the right dtype becomes a JAX CPU array in place
@@ -82,11 +82,12 @@ def device_array(x: np.ndarray, dtype):
     is copied.
     """
     import jax
-    import jax.numpy as jnp
 
     if x.dtype == np.dtype(dtype) and x.ctypes.data % ALIGN == 0 and x.flags.c_contiguous:
         return jax.device_put(x, may_alias=True)
-    return jnp.asarray(x, dtype)
+    from .._util.arrays import device_array
+
+    return device_array(x, dtype)
 
 
 def host_paper_F(p, q, pt, qt, B, Bt):
@@ -103,6 +104,6 @@ def host_paper_F(p, q, pt, qt, B, Bt):
         np.ascontiguousarray(np.asarray(x, dtype).reshape((-1,) + tail))
         for x, tail in ((p, (3,)), (q, (K, 3)), (pt, (3,)), (qt, (K, 3)), (B, (3, 2)), (Bt, (3, 2)))
     ]
-    out = aligned_empty((arrays[0].shape[0], 2, 2), dtype)  # device_array can take it without a copy
+    out = aligned_empty((arrays[0].shape[0], 2, 2), dtype)  # aliased_device_array can take it without a copy
     _run_rows(arrays, out, NEWTON.get(np.dtype(dtype).itemsize, 5))
     return out.reshape(batch + (2, 2))

@@ -6,6 +6,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .._util.arrays import device_array
+
 
 def grid_points(ns: int, nt: int, periodic_s: bool = False) -> np.ndarray:
     """Grid points `st` (ns, nt, 2) as a float64 NumPy array, without checks.
@@ -34,4 +36,4 @@ def parameter_grid(ns: int, nt: int, periodic_s: bool = False, dtype=None) -> Fl
             raise ValueError(f"grid: {name} must be an integer >= 3, got {n!r}")
     dtype = jnp.dtype(jnp.result_type(float) if dtype is None else dtype)
     # converted by NumPy: a transfer, no conversion program to compile
-    return jnp.asarray(grid_points(ns, nt, periodic_s).astype(dtype), dtype=dtype)
+    return device_array(grid_points(ns, nt, periodic_s).astype(dtype), dtype=dtype)

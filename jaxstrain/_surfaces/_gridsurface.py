@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
+from .._util.arrays import device_array
 from ._domain import grid_points
 from ._surface import AbstractSurface
 
@@ -188,7 +189,7 @@ class GridSurface(AbstractSurface):
         if not isinstance(points, jax.core.Tracer):
             _check_spread(np.asarray(points, dtype=np.float64))
             _warn_if_imprecise(np.asarray(points, dtype=np.float64))
-        self.points = jnp.asarray(points, dtype=jnp.result_type(float))
+        self.points = device_array(points, dtype=jnp.result_type(float))
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -215,7 +216,7 @@ class GridSurface(AbstractSurface):
             )
         st = grid_st(shape, surface.periodic_s)
         return cls(
-            surface(jnp.asarray(st, dtype=jnp.result_type(float))), periodic_s=surface.periodic_s
+            surface(device_array(st, dtype=jnp.result_type(float))), periodic_s=surface.periodic_s
         )
 
     @classmethod
@@ -232,7 +233,7 @@ class GridSurface(AbstractSurface):
         if len(kinds) > 1:
             raise ValueError(f"stack needs one grid shape and periodicity, got {sorted(kinds)}")
         dtype = jnp.result_type(float)
-        return jax.tree.map(lambda *p: jnp.stack([jnp.asarray(x, dtype) for x in p]), *surfaces)
+        return jax.tree.map(lambda *p: jnp.stack([device_array(x, dtype) for x in p]), *surfaces)
 
     def grid(self) -> np.ndarray:
         """Parameter points of the samples, shape (ms, mt, 2)."""
@@ -243,28 +244,28 @@ class GridSurface(AbstractSurface):
         return _coefficients(self.points, self.periodic_s)
 
     def _point(self, st):
-        return _evaluate(self.points, jnp.asarray(st), self.periodic_s, "point")
+        return _evaluate(self.points, device_array(st), self.periodic_s, "point")
 
     def _jacobian(self, st):
-        return _evaluate(self.points, jnp.asarray(st), self.periodic_s, "jacobian")
+        return _evaluate(self.points, device_array(st), self.periodic_s, "jacobian")
 
     def __call__(self, st: Float[ArrayLike, "... 2"]) -> Float[Array, "... 3"]:
         """Points `f(st)`, shape `st.shape[:-1] + (3,)`."""
-        return _evaluate(self.points, jnp.asarray(st), self.periodic_s, "point")
+        return _evaluate(self.points, device_array(st), self.periodic_s, "point")
 
     def jacobian(self, st: Float[ArrayLike, "... 2"]) -> Float[Array, "... 3 2"]:
         """Jacobians `[df/ds, df/dt]`, shape (..., 3, 2)."""
-        return _evaluate(self.points, jnp.asarray(st), self.periodic_s, "jacobian")
+        return _evaluate(self.points, device_array(st), self.periodic_s, "jacobian")
 
     def point_and_jacobian(self, st):
         """`(f(st), Jf(st))` in one pass."""
-        return _evaluate(self.points, jnp.asarray(st), self.periodic_s, "both")
+        return _evaluate(self.points, device_array(st), self.periodic_s, "both")
 
 
 def _coefficients(points, periodic: bool):
     ms, mt = points.shape[-3:-1]
-    Ps = jnp.asarray(_prefilter(ms, periodic), points.dtype)
-    Pt = jnp.asarray(_prefilter(mt, False), points.dtype)
+    Ps = device_array(_prefilter(ms, periodic), points.dtype)
+    Pt = device_array(_prefilter(mt, False), points.dtype)
     return jnp.einsum("ai,ijk,bj->abk", Ps, points, Pt)
 
 

@@ -6,6 +6,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from .._util.arrays import device_array
 from ._sphere import jacobian_in_frame, rotated_points, tangent_frame
 from ._surface import AbstractSurface
 
@@ -28,7 +29,7 @@ class RotatedSphereSurface(AbstractSurface):
     def __init__(self, base: AbstractSurface, matrix):
         if not isinstance(base, AbstractSurface) or base.domain != "sphere":
             raise ValueError("RotatedSphereSurface needs a surface on the sphere domain")
-        R = jnp.asarray(matrix, jnp.result_type(float))
+        R = device_array(matrix, jnp.result_type(float))
         if R.shape != (3, 3):
             raise ValueError(f"matrix must have shape (3, 3), got {R.shape}")
         self.base = base
@@ -44,15 +45,15 @@ class RotatedSphereSurface(AbstractSurface):
         return jacobian_in_frame(self.base._jacobian(q), q, self.matrix @ tangent_frame(st))
 
     def __call__(self, st):
-        return self.base(rotated_points(self.matrix, jnp.asarray(st)))
+        return self.base(rotated_points(self.matrix, device_array(st)))
 
     def jacobian(self, st):
-        st = jnp.asarray(st)
+        st = device_array(st)
         q = rotated_points(self.matrix, st)
         return jacobian_in_frame(self.base.jacobian(q), q, self.matrix @ tangent_frame(st))
 
     def point_and_jacobian(self, st):
-        st = jnp.asarray(st)
+        st = device_array(st)
         q = rotated_points(self.matrix, st)
         P, J = self.base.point_and_jacobian(q)
         return P, jacobian_in_frame(J, q, self.matrix @ tangent_frame(st))

@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._util.arrays import device_array
 from .._util.linalg import normalize
 from ._cubed_sphere import FACE_FRAMES
 
@@ -34,8 +35,8 @@ def tangent_frame(p):
     Columns `t1` (the cube face's `e1` projected onto the tangent plane) and `t2 = p x t1`; see
     the module docstring. `p` need not be exactly unit (its direction is used).
     """
-    p = jnp.asarray(p)
-    frames = jnp.asarray(FACE_FRAMES, p.dtype)
+    p = device_array(p)
+    frames = device_array(FACE_FRAMES, p.dtype)
     u = normalize(p)
     face = jnp.argmax(u @ frames[:, 0].T, axis=-1)
     e1 = frames[face, 1]
@@ -104,4 +105,4 @@ def check_sphere_points(p, name: str = "st"):
 
 def rotated_points(R, p):
     """`p @ R.T` for rotations (or reflections) `R` (3, 3) of points `p` (..., 3)."""
-    return jnp.einsum("ij,...j->...i", jnp.asarray(R, p.dtype), p)
+    return jnp.einsum("ij,...j->...i", device_array(R, p.dtype), p)

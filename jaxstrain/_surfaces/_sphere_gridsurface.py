@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .._util.arrays import device_array
 from ._cubed_sphere import FACE_FRAMES
 from ._gridsurface import _basis, _cell, _prefilter
 from ._sphere import tangent_frame
@@ -66,7 +67,7 @@ class SphereGridSurface(AbstractSurface):
             raise ValueError(f"points must have shape (6, m, m, 3) with m >= {2 * GHOST + 4}, got {shape}")
         if not isinstance(points, jax.core.Tracer) and not np.all(np.isfinite(np.asarray(points))):
             raise ValueError("points contains NaN or inf")
-        self.points = jnp.asarray(points, jnp.result_type(float))
+        self.points = device_array(points, jnp.result_type(float))
         self.periodic_s = False
         self.on_sphere = True
 
@@ -75,32 +76,32 @@ class SphereGridSurface(AbstractSurface):
         """Sample `surface` (on the sphere) at `patch_points(m)` and interpolate it."""
         if not isinstance(surface, AbstractSurface) or surface.domain != "sphere":
             raise ValueError("from_surface needs a surface on the sphere domain")
-        P = jnp.asarray(patch_points(int(m)).reshape(-1, 3), jnp.result_type(float))
-        return cls(jnp.asarray(surface(P)).reshape(6, m, m, 3))
+        P = device_array(patch_points(int(m)).reshape(6, m, m, 3), jnp.result_type(float))
+        return cls(surface(P))  # (6, m, m, 3): no eager reshape (a program of its own per process)
 
     @property
     def m(self) -> int:
         return self.points.shape[1]
 
     def _point(self, st):
-        return _evaluate(self.points, jnp.asarray(st)[None], "point")[0]
+        return _evaluate(self.points, device_array(st)[None], "point")[0]
 
     def _jacobian(self, st):
-        return _evaluate(self.points, jnp.asarray(st)[None], "jacobian")[0]
+        return _evaluate(self.points, device_array(st)[None], "jacobian")[0]
 
     def __call__(self, st):
-        return _evaluate(self.points, jnp.asarray(st), "point")
+        return _evaluate(self.points, device_array(st), "point")
 
     def jacobian(self, st):
-        return _evaluate(self.points, jnp.asarray(st), "jacobian")
+        return _evaluate(self.points, device_array(st), "jacobian")
 
     def point_and_jacobian(self, st):
-        return _evaluate(self.points, jnp.asarray(st), "both")
+        return _evaluate(self.points, device_array(st), "both")
 
 
 def _coefficients(points):
     m = points.shape[1]
-    P = jnp.asarray(_prefilter(m, False), points.dtype)
+    P = device_array(_prefilter(m, False), points.dtype)
     return jnp.einsum("ai,cijk,bj->cabk", P, points, P)
 
 
@@ -111,7 +112,7 @@ def _evaluate(points, p, what: str):
     coef = _coefficients(points)
     batch = p.shape[:-1]
     flat = p.reshape(-1, 3)
-    frames = jnp.asarray(FACE_FRAMES, points.dtype)
+    frames = device_array(FACE_FRAMES, points.dtype)
     T = tangent_frame(flat)
 
     def one(x, Tx):

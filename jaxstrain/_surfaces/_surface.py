@@ -11,13 +11,14 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
+from .._util.arrays import device_array
 from .._util.linalg import normalize
 from ._sphere import DOMAINS, check_sphere_points, offsets_on_sphere, sphere_jacobian
 
 
 def batched(fn, x, core_ndim: int = 1):
     """Apply a single-point function `fn` over any leading batch shape of `x` (vmap)."""
-    x = jnp.asarray(x)
+    x = device_array(x)
     batch = x.shape[: x.ndim - core_ndim]
     flat = x.reshape((-1,) + x.shape[x.ndim - core_ndim :])
     out = jax.vmap(fn)(flat)
@@ -81,7 +82,7 @@ class AbstractSurface(eqx.Module):
 
     def wrap(self, st: Float[ArrayLike, "... d"]) -> Float[Array, "... d"]:
         """Take `s` modulo 1 on a periodic surface, normalise on the sphere; otherwise return `st`."""
-        st = jnp.asarray(st)
+        st = device_array(st)
         if self.on_sphere:
             return normalize(st)
         if not self.periodic_s:
@@ -95,7 +96,7 @@ class AbstractSurface(eqx.Module):
         with `T` the canonical tangent frame at `st` (to first order, `f(chart_points(st, delta)) =
         f(st) + J(st) delta` in both cases).
         """
-        st = jnp.asarray(st)
+        st = device_array(st)
         if self.on_sphere:
             return offsets_on_sphere(st, delta)
         return self.wrap(st[..., None, :] + delta)
@@ -166,11 +167,11 @@ class ParametricSurface(AbstractSurface):
             raise ValueError(f"fn must return a point of shape (3,), got {shape}")
 
     def _point(self, st):
-        return jnp.asarray(self.fn(st))
+        return device_array(self.fn(st))
 
     def _jacobian(self, st):
         if self.on_sphere:
-            return sphere_jacobian(self.fn, jnp.asarray(st))
+            return sphere_jacobian(self.fn, device_array(st))
         return jax.jacfwd(self.fn)(st)
 
 
@@ -252,7 +253,7 @@ def degenerate_points(J: Float[ArrayLike, "... 3 2"]) -> jax.Array:
 
 @eqx.filter_jit
 def _degenerate_at(surface, st):
-    return degenerate_points(surface.jacobian(jnp.asarray(st, jnp.result_type(float))))
+    return degenerate_points(surface.jacobian(device_array(st, jnp.result_type(float))))
 
 
 def check_regular(surface: AbstractSurface, st, value, name: str = "reference"):
@@ -300,8 +301,8 @@ class TransformedSurface(AbstractSurface):
             raise ValueError(f"base must be a surface, got {type(base).__name__}")
         dtype = jnp.result_type(float)
         self.base = base
-        self.matrix = jnp.eye(3, dtype=dtype) if matrix is None else jnp.asarray(matrix, dtype)
-        self.offset = jnp.zeros(3, dtype) if offset is None else jnp.asarray(offset, dtype)
+        self.matrix = jnp.eye(3, dtype=dtype) if matrix is None else device_array(matrix, dtype)
+        self.offset = jnp.zeros(3, dtype) if offset is None else device_array(offset, dtype)
         self.periodic_s = base.periodic_s
         self.on_sphere = base.on_sphere
         if self.matrix.shape != (3, 3):

@@ -37,6 +37,9 @@ def _accepted(options: tuple) -> bool:
 
 
 def _if_accepted(options: dict) -> dict:
+    every = {**FAST_COMPILE, **ONE_SHOT_RELAX, **ONE_SHOT_GLUE}
+    if _accepted(tuple(sorted(every.items()))):  # one test compile a process when all are known
+        return dict(options)
     return dict(options) if _accepted(tuple(sorted(options.items()))) else {}
 
 

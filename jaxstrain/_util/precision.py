@@ -15,6 +15,8 @@ import warnings
 
 import numpy as np
 
+from .arrays import device_array
+
 FAR = 16.0  # centre coordinates whose largest magnitude exceeds FAR times their extent
 SAFE_EXTENT = (2.0**-20, 2.0**20)  # extents whose fourth powers float32 holds with room
 WARN_STRAIN_ERROR = 1e-3  # warn (library) / refuse (command line) above this rounding error
@@ -146,6 +148,5 @@ def with_origin(points, surface):
     origin = getattr(surface, "origin", None)
     if not (isinstance(origin, tuple) and len(origin) == 3):  # MeshSurface.origin, else nothing
         return points
-    import jax.numpy as jnp
 
-    return points + jnp.asarray(origin, dtype=jnp.asarray(points).dtype)
+    return points + device_array(origin, dtype=device_array(points).dtype)

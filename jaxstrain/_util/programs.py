@@ -41,9 +41,9 @@ from pathlib import Path
 
 import equinox as eqx
 import jax
-import jax.numpy as jnp
 import numpy as np
 
+from .arrays import device_array
 from .mode import in_trace, one_shot
 
 FORMAT = b"jaxstrain-program-1\n"
@@ -82,6 +82,7 @@ def _can_serialise() -> bool:
     return importlib.util.find_spec("flatbuffers") is not None
 
 
+@functools.cache
 def _version(dist: str) -> str:
     try:
         return metadata.version(dist)
@@ -308,7 +309,7 @@ def stored_jit(
             return plain_jit(*args, **kwargs)
         dyn, static = eqx.partition(args, eqx.is_array)
         leaves, dyn_tree = jax.tree.flatten(dyn)
-        leaves = [x if isinstance(x, jax.Array) else jnp.asarray(x) for x in leaves]  # NumPy
+        leaves = [x if isinstance(x, jax.Array) else device_array(x) for x in leaves]  # NumPy
         try:
             key = _call_key(name, options(), dyn_tree, leaves, static)
         except _NotStorable:
