@@ -28,7 +28,7 @@ from ._common import (
     stats,
 )
 from ._guards import reserve_output, same_surface_guard
-from ._holes import capped_inputs, capped_line, file_faces
+from ._holes import STRIP_SPREAD, capped_inputs, capped_line, file_faces, strip_spread
 from ._inputs import MeshInputs, load_pins, mesh_surfaces, write_mesh_fields
 from ._sphere import sphere_figure, sphere_grid_arg, write_sphere_output
 
@@ -46,18 +46,7 @@ def cmd_relax(args) -> int:
         if pins is not None:
             raise InputError("--pins are parameter points of the square or strip: not with --holes cap")
         inputs = capped_inputs(inputs)
-    result, landmarks, lines = _relax_inputs(args, inputs, pins)
-    retried = ""
-    if holes == "auto" and inputs.surfaces[0].domain == "strip" and pins is None and not bool(
-        np.asarray(result.converged)
-    ):  # a tube whose strip grid cannot follow the map (two boundary loops side by side)
-        try:
-            capped = capped_inputs(inputs)
-        except InputError as err:  # keep the strip's result (reported as not converged)
-            print(f"{PROG}: warning: not relaxed again with the holes capped: {err}", file=sys.stderr)
-        else:
-            retried, inputs = outcome(int(result.result)), capped
-            result, landmarks, lines = _relax_inputs(args, inputs, pins, strip_grid=True)
+    result, landmarks, lines, inputs, why = _relax_with_holes(args, inputs, pins, holes)
     ref, dfm = inputs.surfaces
     scale = inputs.scale
     sphere = ref.domain == "sphere"
@@ -137,6 +126,7 @@ def cmd_relax(args) -> int:
         "alignment": describe(alignment),
         "landmarks": 0 if landmarks is None else len(lines),
         "holes_capped": inputs.capped[0],
+        "holes_reason": why or None,
         "converged": converged,
         "result": code,
         "message": result.message,
@@ -154,7 +144,7 @@ def cmd_relax(args) -> int:
         f"  mean strain energy {summary['energy_before']['mean']:.4g} -> "
         f"{summary['energy_after']['mean']:.4g}" + (" (grid points off the caps)" if not real.all() else ""),
         *alignment_line(alignment),
-        *capped_line(inputs, retried),
+        *capped_line(inputs, why),
         f"wrote {out}" + ("" if args.no_figure else f" and {figure}"),
     ]
     emit(args, summary, lines)
@@ -165,6 +155,38 @@ def cmd_relax(args) -> int:
             file=sys.stderr,
         )
     return 3 if not converged and args.strict else 0
+
+
+def _relax_with_holes(args, inputs: MeshInputs, pins, holes: str):
+    """`relax` under `--holes auto`: a tube (two boundary loops) whose strip relaxation folds, or
+    is predicted to (`strip_spread`), is relaxed with its loops capped, on the sphere.
+    `(result, landmarks, landmark lines, the inputs relaxed, why they were capped or "")`."""
+    auto = holes == "auto" and inputs.surfaces[0].domain == "strip" and pins is None
+    if auto and (spread := strip_spread(inputs.surfaces[0])) > STRIP_SPREAD:
+        capped = _capped_or_warn(inputs)
+        auto = capped is not None  # capping failed: the strip's result stands, whatever it is
+        if capped is not None:
+            why = (
+                f"the strip parameterisation's cells vary in shape by a factor {spread:.0f} (above "
+                f"{STRIP_SPREAD:.0f} its grid cannot follow the map and the strip relaxation folds; "
+                "--holes keep tries it anyway)"
+            )
+            return (*_relax_inputs(args, capped, pins, strip_grid=True), capped, why)
+    result, landmarks, lines = _relax_inputs(args, inputs, pins)
+    if auto and not bool(np.asarray(result.converged)):  # the strip grid cannot follow the map
+        capped = _capped_or_warn(inputs)
+        if capped is not None:
+            why = f"the tube (strip) relaxation did not converge ({outcome(int(result.result))})"
+            return (*_relax_inputs(args, capped, pins, strip_grid=True), capped, why)
+    return result, landmarks, lines, inputs, ""
+
+
+def _capped_or_warn(inputs: MeshInputs) -> MeshInputs | None:
+    try:
+        return capped_inputs(inputs)
+    except InputError as err:  # keep the strip (its result is reported as it is)
+        print(f"{PROG}: warning: not relaxed with the holes capped: {err}", file=sys.stderr)
+        return None
 
 
 def _relax_inputs(args, inputs: MeshInputs, pins, strip_grid: bool = False):

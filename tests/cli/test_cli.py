@@ -284,6 +284,7 @@ def test_relax_raw_two_valve_lv_strict_converges(tmp_path, capsys, frame):
     assert code == 0, err
     summary = json.loads(stdout)
     assert summary["converged"] and summary["result"] in (0, 4) and summary["holes_capped"] == 2
+    assert "vary in shape by a factor" in summary["holes_reason"]  # capped without a strip attempt
     data = np.load(out)
     assert data["vertex_xyz"].shape == (1572, 3) and np.all(np.isfinite(data["vertex_xyz"]))
     assert np.all(data["vertex_face"] >= 0) and np.all(data["vertex_face"] < 3072)  # the file's faces
@@ -428,7 +429,7 @@ def test_relax_holes_auto_keeps_the_strip_result_when_capping_fails(tmp_path, ca
     monkeypatch.setattr(_relax_commands, "capped_inputs", refuse)
     out = tmp_path / "r.npz"
     code, _, err = _run(["relax", HEART0, HEART8, "-o", out, "--strict", "--no-figure", "--no-progress"], capsys)
-    assert code == 3 and "not relaxed again with the holes capped" in err and out.exists()
+    assert code == 3 and err.count("not relaxed with the holes capped") == 1 and out.exists()
 
 
 @pytest.mark.parametrize(
