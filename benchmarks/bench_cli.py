@@ -9,8 +9,9 @@ every command pays it.
 
 The pair is frames 000 -> 004 of the bundled left-ventricle endocardium, as
 the files come (two valve loops). `relax` runs with its defaults, as a user
-calls it: the strip relaxation stops on a fold there, and `--holes auto` then
-relaxes again with both loops capped, on the sphere (both are timed).
+calls it: `--holes auto` sees that the strip parameterisation's cells are too
+uneven for the strip grid (the strip relaxation stops on a fold there) and
+relaxes with both loops capped, on the sphere.
 """
 
 from __future__ import annotations

@@ -82,7 +82,8 @@ def _check(run: _Run, out_dir: Path):
 
 
 def _relax_argv(out_dir: Path, grid=(24, 20)):
-    return ["relax", HEART0, HEART8, "-o", out_dir / "r.npz", "--grid", *grid, "--no-progress"]
+    # --holes keep: the strip's level program at this grid (--holes auto caps the raw two-valve LV)
+    return ["relax", HEART0, HEART8, "-o", out_dir / "r.npz", "--grid", *grid, "--no-progress", "--holes", "keep"]
 
 
 @pytest.fixture
