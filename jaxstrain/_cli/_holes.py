@@ -35,9 +35,9 @@ def capped_inputs(inputs: MeshInputs) -> MeshInputs:
 
 
 # Above this `strip_spread`, `--holes auto` caps a tube without trying the strip. Measured: the raw
-# two-valve LV frames 000-020 1380-2480, every one of which folds on the strip; tubes that relax
+# two-valve LV frames 000-020 1370-2490, every one of which folds on the strip; tubes that relax
 # on the strip: cylinders 1-1.1, the LV cut below the valves (`ventricle_tube`) 10.6, a torus
-# section bent to 1.2x its tube radius 61, cones tapering 4x 13.6 and 33x 355 (they converge).
+# section bent to 1.2x its tube radius 60, cones tapering 4x 13.6 and 33x 355 (they converge).
 # Below it a tube that folds still gets the fallback (after a strip attempt, ~1 s on 2 cores).
 STRIP_SPREAD = 1000.0
 
@@ -48,14 +48,10 @@ def strip_spread(surface) -> float:
     its 99th percentile over its 1st. A uniform grid in `(s, t)` has cells of that aspect ratio
     (up to a common factor), so a large spread means cells that are needles somewhere; on the
     two-valve LV the ~40:1 cells of the aorto-mitral bridge stop the strip relaxation on a fold."""
-    from .._mesh._checks import unwrap_triangles
+    from .._mesh._distortion import face_jacobians
 
-    V, F = np.asarray(surface.V, np.float64), np.asarray(surface.F)
-    tri_uv, tri_face = unwrap_triangles(np.asarray(surface.uv, np.float64), F, surface.periodic_s)
-    X = V[F[tri_face]]
-    E = np.stack([X[:, 1] - X[:, 0], X[:, 2] - X[:, 0]], axis=-1)  # (nt, 3, 2) edges in 3D
-    D = np.stack([tri_uv[:, 1] - tri_uv[:, 0], tri_uv[:, 2] - tri_uv[:, 0]], axis=-1)  # in uv
-    lengths = np.linalg.norm(E @ np.linalg.inv(D), axis=1)  # |df/ds|, |df/dt| per face
+    J, _ = face_jacobians(np.asarray(surface.V), np.asarray(surface.F), np.asarray(surface.uv), surface.periodic_s)
+    lengths = np.linalg.norm(J, axis=1)  # |df/ds|, |df/dt| per face
     ratio = lengths[:, 0] / lengths[:, 1]
     lo, hi = np.percentile(ratio, [1, 99])
     return float(hi / lo) if lo > 0 else float("inf")

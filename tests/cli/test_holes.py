@@ -46,6 +46,6 @@ def test_tapered_tubes_stay_on_the_strip(taper, low, high):
 
 def test_raw_two_valve_lv_is_predicted_to_fold_and_the_cut_tube_is_not():
     V, F = load_mesh(heart_frame(0))
-    assert strip_spread(_surface(V, F)) > 1.5 * STRIP_SPREAD  # measured 2430
+    assert strip_spread(_surface(V, F)) > 1.5 * STRIP_SPREAD  # measured 2424
     keep, Ft = jaxstrain.ventricle_tube(V, F)
     assert strip_spread(_surface(V[keep], np.asarray(Ft))) < STRIP_SPREAD / 50  # measured 10.6
