@@ -110,7 +110,10 @@ def transfer_correspondence(
             phi = phi.map
         else:
             raise ValueError(f"phi must be callable (st -> st) or None, got {type(phi).__name__}")
-    deformed = _relaxed_surface(deformed, getattr(phi, "__self__", None))
+    owner = getattr(phi, "__self__", None)
+    deformed = _relaxed_surface(deformed, owner)
+    if callable(getattr(owner, "map_only", None)) and getattr(phi, "__func__", None) is getattr(type(owner), "map", None):
+        phi = owner.map_only().map  # a result's map: the program is keyed by the grid, not the run
     st, face, bary, xyz, inside, bad = _transfer(reference, deformed, phi)
 
     def explain():

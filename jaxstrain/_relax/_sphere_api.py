@@ -93,6 +93,22 @@ class SphereRelaxResult(eqx.Module):
         """Carry reference parameters (unit vectors (..., 3)) through the refined correspondence:
         piecewise-linear interpolation of the aligned `phi` on the grid's triangulation,
         normalised, then the alignment rotation: deformed-surface parameters (..., 3)."""
+        return self.map_only().map(st)
+
+    def map_only(self) -> SphereGridMap:
+        """The correspondence map alone (as `RelaxResult.map_only`)."""
+        return SphereGridMap(self.phi, self.rotation, self.interp)
+
+
+class SphereGridMap(eqx.Module):
+    """`SphereRelaxResult.map` without the rest of the result (see `GridMap`)."""
+
+    phi: Float[Array, "n 3"]
+    rotation: Float[Array, "3 3"]
+    interp: tuple
+
+    def map(self, st):
+        """As `SphereRelaxResult.map`."""
         st = check_sphere_points(st, "st")
         p = device_array(st, self.phi.dtype)
         aligned = rotated_points(self.rotation.T, self.phi)  # phi in the aligned frame

@@ -86,6 +86,24 @@ class RelaxResult(eqx.Module):
         """
         return _map_points(self.phi, self.st, st, self.periodic_s)
 
+    def map_only(self) -> GridMap:
+        """The correspondence map alone (`GridMap`: `phi`, `st`, `periodic_s`)."""
+        return GridMap(self.phi, self.st, self.periodic_s)
+
+
+class GridMap(eqx.Module):
+    """`RelaxResult.map` without the rest of the result. A compiled program that takes the map
+    (e.g. `transfer_correspondence`'s) is then keyed by the grid alone: a whole result would
+    key it by its iteration counts, outcome and alignment too, a new program for every run."""
+
+    phi: Float[Array, "ns nt 2"]
+    st: Float[Array, "ns nt 2"]
+    periodic_s: bool = eqx.field(static=True)
+
+    def map(self, st: Float[ArrayLike, "... 2"]) -> Float[Array, "... 2"]:
+        """As `RelaxResult.map`."""
+        return _map_points(self.phi, self.st, st, self.periodic_s)
+
 
 @functools.partial(jax.jit, static_argnames="periodic_s")
 def _map_points(phi, grid_st, st, periodic_s: bool):

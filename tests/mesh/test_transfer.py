@@ -92,3 +92,26 @@ def test_errors(meshes):
     flat = MeshSurface(np.c_[uv, np.zeros(4)], np.array([[0, 1, 2], [0, 2, 3]]), uv)
     with pytest.raises(ValueError, match="periodic_s"):
         transfer_correspondence(flat, b)
+
+
+def test_a_result_is_transferred_through_its_map_alone(meshes, tmp_path, monkeypatch):
+    # the stored transfer program is keyed by the grid, not by the run: two results that differ
+    # in their iteration counts and outcome share one program (a whole result in the key made
+    # a new program for every run of the command line, 0.8 s with a warm cache)
+    import equinox as eqx
+
+    from jaxstrain import relax
+    from jaxstrain._util import programs
+
+    a, b = meshes
+    result = relax(a, b.with_vertices(stretch(np.asarray(b.V))), grid=(10, 6), max_iterations=3, throw=False)
+    other = eqx.tree_at(lambda r: (r.iterations, r.converged, r.result), result, ((7,), True, 0))
+    lean = result.map_only()
+    st = np.asarray(a.uv)[:20]
+    np.testing.assert_array_equal(np.asarray(lean.map(st)), np.asarray(result.map(st)))
+    monkeypatch.setattr(programs, "_DIR", tmp_path)
+    c1 = transfer_correspondence(a, result.deformed, result)
+    c2 = transfer_correspondence(a, result.deformed, other.map)
+    np.testing.assert_array_equal(np.asarray(c1.xyz), np.asarray(c2.xyz))
+    stored = [p.name for p in tmp_path.iterdir() if p.name.startswith("_transfer-")]
+    assert len(stored) == 1, stored

@@ -108,6 +108,11 @@ def test_one_ellipsoid_meshed_two_ways():
     # the correspondence carries the reference vertices onto the deformed mesh
     c = js.transfer_correspondence(ref, dfm, res)
     assert bool(np.all(np.asarray(c.inside)))
+    # through the map alone (what the transfer compiles: keyed by the grid, not by the run)
+    x = random_directions(50)
+    np.testing.assert_array_equal(np.asarray(res.map_only().map(x)), np.asarray(res.map(x)))
+    lean = js.transfer_correspondence(ref, dfm, res.map_only().map)
+    np.testing.assert_array_equal(np.asarray(lean.xyz), np.asarray(c.xyz))
 
 
 @pytest.mark.slow
