@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
-from .._util.arrays import device_arange, device_array
+from .._util.arrays import device_arange, device_array, pad_rows, padded_length
 
 INSIDE_TOL = 1e-6  # distance in parameter units below which a point counts as covered
 TARGET_BUCKET = 16  # buckets holding more candidates are split into a sub-grid
@@ -38,7 +38,10 @@ class TriangleGrid(eqx.Module):
     candidate; `tri_id` (#T,) the caller's id of each triangle (the mesh face a
     shifted copy comes from); `top` (g, g, 2) first leaf and sub-grid size `n` of
     each bucket; `leaf` (#L, 2) start and count of each leaf's candidates in
-    `items` (#P,); `slots` (K,) = `arange(K)`, `K` the largest leaf count.
+    `items` (#P,); `slots` (K,) = `arange(K)`, `K` the largest leaf count. `#T`, `#L`, `#P`
+    and `K` are padded up to `padded_length` (copies of the first triangle and leaves that no
+    query reaches, slots that repeat a leaf's last candidate), so that meshes of one template
+    share shapes.
     """
 
     data: Float[Array, "nt 10"]
@@ -244,13 +247,17 @@ def build_grid(
     dtype = jnp.result_type(float)
     i32 = jnp.int32
     data = np.concatenate([tri_uv.reshape(nt, 6), np.linalg.inv(M).reshape(nt, 4)], axis=1)
+    # lengths that depend on the map are padded (`padded_length`: rows no query reaches, slots
+    # repeating a leaf's last candidate), so that meshes of one template share shapes
+    leaf = np.stack([lstart, lcount], axis=1)
+    rows = padded_length(nt)
     return TriangleGrid(
-        data=device_array(data, dtype=dtype),
-        tri_id=device_array(tri_id, dtype=i32),
+        data=device_array(pad_rows(data, rows), dtype=dtype),
+        tri_id=device_array(pad_rows(tri_id, rows), dtype=i32),
         top=device_array(np.stack([off, n], axis=1).reshape(g, g, 2), dtype=i32),
-        leaf=device_array(np.stack([lstart, lcount], axis=1), dtype=i32),
-        items=device_array(item, dtype=i32),
-        slots=device_arange(int(lcount.max()), i32),
+        leaf=device_array(pad_rows(leaf, padded_length(len(leaf)), (0, 1)), dtype=i32),
+        items=device_array(pad_rows(item, padded_length(len(item)), 0), dtype=i32),
+        slots=device_arange(padded_length(int(lcount.max()), steps=1), i32),
     )
 
 

@@ -33,7 +33,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from .._surfaces._cubed_sphere import FACE_FRAMES
-from .._util.arrays import device_arange, device_array
+from .._util.arrays import device_arange, device_array, pad_rows, padded_length
 from ._locate import _box_pairs  # the square grid's box splitter
 
 INSIDE_TOL = 1e-5  # smallest barycentric coordinate above -INSIDE_TOL counts as inside
@@ -49,7 +49,8 @@ class SphereLocator(eqx.Module):
     `_triangle_data`), stored as rows (one 1D gather per coefficient); `frames` (6, 3, 3) the
     cube-face frames; `top` (6, g, g, 2) first leaf and sub-grid size `n` of each bucket;
     `leaf` (#L, 2) start and count of each leaf's candidates in `items` (#P,); `slots` (K,)
-    `= arange(K)`, `slots_all` (Kmax,) `= arange(Kmax)`.
+    `= arange(K)`, `slots_all` (Kmax,) `= arange(Kmax)`. `#L`, `#P`, `K` and `Kmax` are padded
+    up to `padded_length` (rows no query reaches; slots that repeat a leaf's last candidate).
 
     Every query tests `K` candidates (`K` covers all but the fullest leaves, at most 0.1% of
     them, e.g. the leaf at a high-valence vertex, where every incident triangle is a candidate);
@@ -223,16 +224,19 @@ def build_sphere_locator(X, F, resolution: int | None = None) -> SphereLocator:
         lstart = lstart.copy()
         lstart[empty] = 0
         lcount[empty] = 1
-    kmax = int(lcount.max())
-    k1 = int(min(kmax, max(8, np.ceil(np.percentile(lcount, 99.9)))))
+    # lengths that depend on the map are padded (`padded_length`: unused leaves, unused items,
+    # candidate slots repeating a leaf's last one), so that meshes of one template share shapes
+    kmax = padded_length(int(lcount.max()), steps=1)
+    k1 = min(kmax, padded_length(max(8, int(np.ceil(np.percentile(lcount, 99.9)))), steps=1))
+    leaf = np.stack([lstart, lcount], axis=1)
     dtype = jnp.result_type(float)
     i32 = jnp.int32
     return SphereLocator(
         data=device_array(_triangle_data(X, F), dtype=dtype),
         frames=device_array(FACE_FRAMES, dtype=dtype),
         top=device_array(np.stack([off, n], axis=1).reshape(6, g, g, 2), dtype=i32),
-        leaf=device_array(np.stack([lstart, lcount], axis=1), dtype=i32),
-        items=device_array(item, dtype=i32),
+        leaf=device_array(pad_rows(leaf, padded_length(len(leaf)), (0, 1)), dtype=i32),
+        items=device_array(pad_rows(item, padded_length(len(item)), 0), dtype=i32),
         slots=device_arange(k1, i32),
         slots_all=device_arange(kmax, i32),
     )

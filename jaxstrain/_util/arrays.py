@@ -30,3 +30,33 @@ def device_array(x, dtype=None) -> jax.Array:
 def device_arange(n: int, dtype=jnp.int32) -> jax.Array:
     """`jnp.arange(n, dtype=dtype)` built on the host."""
     return device_array(np.arange(int(n)), dtype)
+
+
+def padded_length(n: int, steps: int = 2) -> int:
+    """`n` rounded up to the next length `ceil(2^(k/steps))` (`steps=2`: 8, 12, 16, 23, 32, 46,
+    64, ..., steps of at most 41%, lengths up to 8 kept; `steps=1`: powers of 2). Arrays whose length depends on the
+    data (a point locator's candidate lists) are padded to it, so that similar meshes (frames of
+    one template, an object meshed twice) give arrays of one shape and a compiled program that
+    takes them is reused, not compiled again for each mesh (a new LV frame cost 2 s of compiles
+    with a warm cache). With steps of 19% the six bundled LV frames gave three shapes; with
+    these (powers of 2 for the few candidate slots of a query), one."""
+    n = int(n)
+    if steps == 1:
+        return 1 << max(0, n - 1).bit_length()
+    if n <= 8:
+        return n
+    k = int(np.ceil(steps * np.log2(n)))
+    while int(np.ceil(2.0 ** (k / steps))) < n:  # rounding of log2
+        k += 1
+    while int(np.ceil(2.0 ** ((k - 1) / steps))) >= n:
+        k -= 1
+    return int(np.ceil(2.0 ** (k / steps)))
+
+
+def pad_rows(x: np.ndarray, n: int, fill=None) -> np.ndarray:
+    """`x` with rows appended up to `n` rows: copies of `fill` (default: `x`'s first row)."""
+    x = np.asarray(x)
+    if len(x) >= n:
+        return x
+    row = x[:1] if fill is None else np.broadcast_to(np.asarray(fill, x.dtype), (1,) + x.shape[1:])
+    return np.concatenate([x, np.repeat(row, n - len(x), axis=0)])

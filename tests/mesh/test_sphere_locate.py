@@ -131,3 +131,15 @@ def test_flipped_map_is_refused():
         build_sphere_locator(X, F)
     with pytest.raises(ValueError, match="unit vectors"):
         build_sphere_locator(2 * V, F)
+
+
+def test_frames_of_one_template_share_shapes():
+    # the locator's candidate lists depend on the map; padded, the bundled LV frames (one
+    # template) give one shape each, so a compiled program taking a mesh is reused across frames
+    # (unpadded, frame 0 had 6789 leaves and frame 8 more than 6889)
+    shapes = set()
+    for frame in (0, 8):
+        V, F = capped_lv(frame=frame)
+        loc = build_sphere_locator(sphere_parameterization(V, F), F)
+        shapes.add(tuple(leaf.shape for leaf in jax.tree.leaves(loc)))
+    assert len(shapes) == 1
