@@ -49,3 +49,25 @@ def test_raw_two_valve_lv_is_predicted_to_fold_and_the_cut_tube_is_not():
     assert strip_spread(_surface(V, F)) > 1.5 * STRIP_SPREAD  # measured 2424
     keep, Ft = jaxstrain.ventricle_tube(V, F)
     assert strip_spread(_surface(V[keep], np.asarray(Ft))) < STRIP_SPREAD / 50  # measured 10.6
+
+
+@pytest.mark.parametrize("n", [8, 24])
+def test_grid_points_on_the_caps_match_the_mesh_location(n):
+    """`grid_on_cap` is tested on the host against the cap faces only (no compiled program):
+    the same points as locating the grid among all faces of the capped LV (n = 24 has points
+    whose antipode lies in a cap, which a test of the barycentric signs alone takes for inside)."""
+    from jaxstrain._cli._holes import capped_inputs
+    from jaxstrain._cli._inputs import mesh_surfaces
+    from jaxstrain._cli._relax_commands import _grid_on_cap
+    from jaxstrain._relax._sphere_grid import sphere_grid
+
+    path = heart_frame(0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        inputs = capped_inputs(mesh_surfaces([path, path]))
+    ref, n_file = inputs.surfaces[0], len(inputs.uncapped.surfaces[0].F)
+    st = np.asarray(sphere_grid(n).x)
+    want = np.asarray(ref.locate(st)[0]).reshape(-1) >= n_file
+    got = _grid_on_cap(ref, st, n_file)
+    assert 0 < want.sum() < len(st)
+    np.testing.assert_array_equal(got, want)
