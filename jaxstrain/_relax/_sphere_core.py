@@ -62,10 +62,13 @@ def sphere_iterate(state, geo: SphereGeometry, deformed, cons: Constraints, feat
     )
 
 
-def run_sphere_level(reference, deformed, y0, cons: Constraints, grid: SphereGrid, config: SphereConfig):
-    """One level: `(y, stats)` from the start `y0` (N, 2); `stats` as `_core.run_level`'s."""
-    geo = sphere_geometry(reference, grid)
-    feat_points = deformed(cons.feat_st)
+def run_sphere_level(
+    reference, deformed, y0, cons: Constraints, grid: SphereGrid, config: SphereConfig, geo=None
+):
+    """One level: `(y, stats)` from the start `y0` (N, 2); `stats` as `_core.run_level`'s.
+    `geo`: the reference's `sphere_geometry` on `grid`, if the caller has it."""
+    geo = sphere_geometry(reference, grid) if geo is None else geo
+    feat_points = _feature_points(deformed, cons.feat_st)
     floor = min_det(geo, config)
 
     return iterate_until_stop(
@@ -73,10 +76,18 @@ def run_sphere_level(reference, deformed, y0, cons: Constraints, grid: SphereGri
     )
 
 
-def before_after(reference, deformed, y, grid: SphereGrid):
+def _feature_points(deformed, feat_st):
+    """The deformed surface at the features' targets (k, 3); without features no evaluation (a
+    surface evaluation is ~200 operations in every program that holds it)."""
+    if feat_st.shape[0] == 0:
+        return jnp.zeros((0, 3), feat_st.dtype)
+    return deformed(feat_st)
+
+
+def before_after(reference, deformed, y, grid: SphereGrid, geo=None):
     """Grid strain (8-neighbour least-squares `F`) of the identity and of `y`, the reference
-    grid points and the deformed points."""
-    geo = sphere_geometry(reference, grid)
+    grid points and the deformed points. `geo` as `run_sphere_level`'s."""
+    geo = sphere_geometry(reference, grid) if geo is None else geo
 
     def field(v):
         loc = sphere_local_step(geo, deformed, v)
@@ -92,9 +103,11 @@ run_sphere_level_jit = fast_jit(run_sphere_level)
 
 @fast_jit
 def relax_and_measure(reference, deformed, y0, cons, grid, config):
-    """The last level and `before_after` as one program (one compile instead of two)."""
-    y, stats = run_sphere_level(reference, deformed, y0, cons, grid, config)
-    return y, stats, before_after(reference, deformed, y, grid)
+    """The last level and `before_after` as one program (one compile instead of two), on one
+    reference geometry (the reference evaluated once)."""
+    geo = sphere_geometry(reference, grid)
+    y, stats = run_sphere_level(reference, deformed, y0, cons, grid, config, geo)
+    return y, stats, before_after(reference, deformed, y, grid, geo)
 
 
 def grid_interpolator(n: int, dtype=None):
