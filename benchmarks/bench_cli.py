@@ -4,7 +4,9 @@ Each row is `python -m jaxstrain ...` in a fresh process, timed from outside
 (interpreter start to exit), with jaxstrain's caches (compiled XLA programs and
 stored lowered programs) in a temporary `XDG_CACHE_HOME`: "empty cache" starts
 from an empty folder every run, "warm cache" reuses one that a first, untimed
-run filled. The floor row is `python -c "import jax.numpy"` on the same machine:
+run filled, and the "another pair" row times pairs of other frames on a cache
+that 000 -> 004 filled (a batch over frames: every compiled program must be
+keyed by the meshes' shapes, not by their data or the run). The floor row is `python -c "import jax.numpy"` on the same machine:
 every command pays it.
 
 The pair is frames 000 -> 004 of the bundled left-ventricle endocardium, as
@@ -30,19 +32,26 @@ NAME = "cli"
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "jaxstrain" / "data" / "heart-bivme"
 PAIR = ("patient1_LV_ENDOCARDIAL_000.obj", "patient1_LV_ENDOCARDIAL_004.obj")
-TARGET_S = {("relax", "warm"): 3.0, ("relax", "empty"): 8.0, ("strain", "warm"): 2.0}  # issue 18
+# "other pairs": the cache filled by PAIR, each timed run a pair not run before (a batch over
+# frames): programs keyed by a run's data rather than its shapes would compile again here
+OTHER_PAIRS = tuple(
+    (f"patient1_LV_ENDOCARDIAL_{a}.obj", f"patient1_LV_ENDOCARDIAL_{b}.obj")
+    for a, b in (("004", "008"), ("012", "016"), ("020", "000"))
+)
+TARGET_S = {("relax", "warm"): 3.0, ("relax", "other"): 3.0, ("relax", "empty"): 8.0, ("strain", "warm"): 2.0}  # issue 18
 
 
 def _env(cache: str) -> dict:
-    env = {k: v for k, v in os.environ.items() if k not in ("JAX_COMPILATION_CACHE_DIR", "JAXSTRAIN_COMPILATION_CACHE")}
+    dropped = ("JAX_COMPILATION_CACHE_DIR", "JAXSTRAIN_COMPILATION_CACHE", "PYTHONDONTWRITEBYTECODE")
+    env = {k: v for k, v in os.environ.items() if k not in dropped}
     env["XDG_CACHE_HOME"] = cache
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     env["MPLBACKEND"] = "Agg"
     return env
 
 
-def _command(cmd: str, out_dir: str) -> list[str]:
-    a, b = (str(DATA / name) for name in PAIR)
+def _command(cmd: str, out_dir: str, pair=PAIR) -> list[str]:
+    a, b = (str(DATA / name) for name in pair)
     if cmd == "relax":
         return [sys.executable, "-m", "jaxstrain", "relax", a, b, "-o", f"{out_dir}/r.npz", "--no-figure", "--overwrite"]
     if cmd == "strain":
@@ -67,29 +76,33 @@ def _timed(cmd: str, cache_mode: str, repeats: int) -> tuple[list[float], list[f
     walls, cpus = [], []
     with tempfile.TemporaryDirectory(prefix="jaxstrain-bench-cli-") as tmp:
         warm_cache = os.path.join(tmp, "warm")
-        if cache_mode == "warm":
+        if cache_mode != "empty":
             _once(_command(cmd, tmp), _env(warm_cache))  # fills the cache, untimed
         for k in range(repeats):
-            cache = warm_cache if cache_mode == "warm" else os.path.join(tmp, f"empty{k}")
-            wall, cpu = _once(_command(cmd, tmp), _env(cache))
+            cache = os.path.join(tmp, f"empty{k}") if cache_mode == "empty" else warm_cache
+            pair = OTHER_PAIRS[k % len(OTHER_PAIRS)] if cache_mode == "other" else PAIR
+            wall, cpu = _once(_command(cmd, tmp, pair), _env(cache))
             walls.append(wall)
             cpus.append(cpu)
     return walls, cpus
 
 
 def run(mode: str = "full", repeats: int = 7) -> list[dict]:
-    """Rows: the import floor, `strain` (warm), `relax` (warm and empty cache)."""
+    """Rows: the import floor, `strain` (warm, empty cache), `relax` (warm, another pair on the
+    warm cache, empty cache)."""
     n = 1 if mode == "tiny" else (2 if mode == "quick" else 3)
     cases = [("import", "warm"), ("strain", "warm"), ("relax", "warm")]
     if mode != "tiny":
-        cases += [("strain", "empty"), ("relax", "empty")]
+        cases += [("relax", "other"), ("strain", "empty"), ("relax", "empty")]
     rows = []
     for cmd, cache_mode in cases:
         walls, cpus = _timed(cmd, cache_mode, n)
         timing = {"median_s": statistics.median(walls), "min_s": min(walls), "times_s": walls, "warmup_s": 0.0}
         label = ("python -c 'import jax.numpy' (the floor of every command)" if cmd == "import" else
                  f"jaxstrain {cmd} LV 000 -> 004, 3072 faces{', --no-figure' if cmd == 'relax' else ''} "
-                 f"({cache_mode} cache)")
+                 f"({cache_mode} cache)" if cache_mode != "other" else
+                 "jaxstrain relax, another LV pair each run (004 -> 008, 012 -> 016, 020 -> 000), "
+                 "--no-figure (cache warmed by 000 -> 004)")
         rows.append(row(NAME, label, 3072, timing, unit="faces/s", baseline=cmd == "import",
                         target=TARGET_S.get((cmd, cache_mode)), target_kind="max_s", plot=False,
                         cpu_s=statistics.median(cpus)))
