@@ -224,12 +224,37 @@ def _relax_inputs(args, inputs: MeshInputs, pins, strip_grid: bool = False):
         kwargs["levels"] = args.levels
     if pins is not None:
         kwargs["pins"] = pins
+    if sphere and Path(args.output).suffix.lower() == ".npz":  # the vertices' correspondence
+        _prepare_sphere_transfer(ref, dfm, kwargs["grid"])
     try:
         return relax(ref, dfm, **kwargs), landmarks, lines
     except ValueError as err:
         if landmarks is not None and "landmark" in str(err):
             raise landmark_error(err, args.landmarks, lines) from err
         raise
+
+
+def _prepare_sphere_transfer(ref, dfm, grid) -> None:
+    """Compile the vertices' transfer (`_vertex_correspondence`) while the relaxation compiles:
+    through a map of the relaxation's grid (`SphereGridMap` of the same shapes as the result's)."""
+    import jax
+    import jax.numpy as jnp
+
+    from .._mesh._transfer import prepare_transfer
+    from .._relax._sphere_api import SphereGridMap, check_sphere_grid
+    from .._relax._sphere_core import grid_interpolator
+    from .._relax._sphere_grid import sphere_grid
+    from .._util.arrays import device_array
+
+    try:
+        n = check_sphere_grid(grid, ref, dfm)
+    except ValueError:  # relax reports it
+        return
+    dtype = jnp.result_type(float)
+    # phi committed to the device like the relaxation's output (a jit call is keyed by that too)
+    phi = jax.device_put(sphere_grid(n, dtype).x, jax.devices()[0])
+    identity = SphereGridMap(phi, device_array(np.eye(3), dtype), grid_interpolator(n, dtype))
+    prepare_transfer(ref, dfm, identity.map)
 
 
 def file_landmarks(args, inputs: MeshInputs):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 from typing import Any
 
@@ -110,6 +111,8 @@ def transfer_correspondence(
             phi = phi.map
         else:
             raise ValueError(f"phi must be callable (st -> st) or None, got {type(phi).__name__}")
+    while _PREPARING:  # a program compiled ahead (`prepare_transfer`) is in use below
+        _PREPARING.pop().join()
     owner = getattr(phi, "__self__", None)
     deformed = _relaxed_surface(deformed, owner)
     if callable(getattr(owner, "map_only", None)) and getattr(phi, "__func__", None) is getattr(type(owner), "map", None):
@@ -150,6 +153,28 @@ def _transfer(reference, deformed, phi):
     out = _evaluate(deformed, st, True, False)
     xyz = with_origin(out["point"], deformed)  # in the input coordinates
     return st, out["face"], out["bary"], xyz, out["inside"], bad
+
+
+_PREPARING: list[threading.Thread] = []
+
+
+def prepare_transfer(reference: MeshSurface, deformed: MeshSurface, phi) -> None:
+    """Compile the transfer of `reference`'s vertices onto `deformed` through maps like `phi`
+    (the same shapes and types: e.g. a `SphereGridMap` of the grid before the relaxation has
+    given one) on another thread, while the caller goes on; the next `transfer_correspondence`
+    waits for it. The command line prepares it during the relaxation's compile, which leaves
+    the second core mostly idle (0.4-0.6 s less with an empty cache). Its one run's result is
+    dropped; an error is left for the real call to report."""
+
+    def work():
+        try:
+            _transfer(reference, deformed, phi)
+        except Exception:  # noqa: BLE001 - the real call reports what is wrong
+            pass
+
+    thread = threading.Thread(target=work, name="prepare transfer", daemon=True)
+    thread.start()
+    _PREPARING.append(thread)
 
 
 def _relaxed_surface(deformed, result):

@@ -115,3 +115,25 @@ def test_a_result_is_transferred_through_its_map_alone(meshes, tmp_path, monkeyp
     np.testing.assert_array_equal(np.asarray(c1.xyz), np.asarray(c2.xyz))
     stored = [p.name for p in tmp_path.iterdir() if p.name.startswith("_transfer-")]
     assert len(stored) == 1, stored
+
+
+def test_a_transfer_prepared_on_another_thread_is_the_one_used(meshes, tmp_path, monkeypatch):
+    # `prepare_transfer` compiles the program on a thread (the command line does it while the
+    # relaxation compiles); the next transfer waits for it and exports nothing again
+    from jaxstrain._mesh._transfer import prepare_transfer
+    from jaxstrain._relax._types import GridMap
+    from jaxstrain._util import programs
+
+    a, _ = meshes
+    s, t = np.meshgrid(np.linspace(0, 1, 8, endpoint=False), np.linspace(0, 1, 5), indexing="ij")
+    grid = jnp.asarray(np.stack([s, t], -1), jnp.float32)
+    quarter = GridMap(grid + jnp.asarray([0.25, 0.0], jnp.float32), grid, True)
+    monkeypatch.setattr(programs, "_DIR", tmp_path)
+    exports = []
+    real_export = programs._export
+    monkeypatch.setattr(programs, "_export", lambda *x: (exports.append(1), real_export(*x))[1])
+    prepare_transfer(a, a, GridMap(grid, grid, True).map)  # another map of the same shapes
+    c = transfer_correspondence(a, a, quarter.map)
+    assert len(exports) == 1
+    V = np.asarray(a.V)
+    np.testing.assert_allclose(np.asarray(c.xyz), np.stack([-V[:, 1], V[:, 0], V[:, 2]], 1), atol=1e-5)
