@@ -34,6 +34,21 @@ from ._sphere import sphere_figure, sphere_grid_arg, write_sphere_output
 
 
 def cmd_relax(args) -> int:
+    """`jaxstrain relax`; the stored programs its last run used load on a second thread while
+    it reads the meshes (`_util.preload`)."""
+    from .._util import preload, programs
+
+    preload.start(programs.directory(), "relax", programs.preload_program)
+    done = False
+    try:
+        code = _relax(args)
+        done = True
+        return code
+    finally:
+        preload.finish(programs.directory(), "relax", write=done)
+
+
+def _relax(args) -> int:
     inputs = mesh_surfaces([args.reference, args.deformed])
     pins = load_pins(args.pins) if args.pins else None
     out = reserve_output(args, args.output, (".npz",) + FIELD_FORMATS)

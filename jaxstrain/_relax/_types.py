@@ -55,6 +55,10 @@ class RelaxResult(eqx.Module):
       gave the deformed mesh new uv (`deformed(phi)` is then `def_points`, not the input mesh at
       `phi`), else the deformed surface passed in. `transfer_correspondence(reference, deformed,
       result)` uses it in place of the input mesh (same vertices and faces).
+
+    `map(st)` carries reference parameters through the correspondence; `map_only()` is that
+    map without the rest of the result (a `GridMap`: pass `result.map_only().map` into your own
+    jitted functions so that they are keyed by the grid, not by the run's iteration counts).
     """
 
     st: Float[Array, "ns nt 2"]

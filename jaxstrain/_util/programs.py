@@ -34,6 +34,7 @@ import inspect
 import os
 import pickle
 import sys
+import threading
 import types
 from collections.abc import Callable
 from importlib import metadata
@@ -43,6 +44,7 @@ import equinox as eqx
 import jax
 import numpy as np
 
+from . import preload
 from .arrays import device_array
 from .mode import in_trace, one_shot
 
@@ -207,14 +209,41 @@ def _call_key(name: str, options: dict, dyn_tree, leaves, static) -> str:
 
 
 class _Program:
-    """A deserialised (or freshly exported) program and the skeleton of its output tree."""
+    """A deserialised (or freshly exported) program and the skeleton of its output tree.
+
+    Compiled ahead of time for the exported argument types (`compile`, once, under a lock), so
+    that the XLA cache key is the same whichever thread compiled it (`preload` loads programs on
+    a second thread) and whatever the arguments' placement (a `jax.jit` call is keyed by whether
+    each array is committed to a device too)."""
 
     def __init__(self, exported, out_tree, options):
-        self.call = jax.jit(exported.call, compiler_options=options or None)
+        self.exported = exported
+        self.options = options
         self.out_tree = out_tree
+        self.compiled = None
+        self.lock = threading.Lock()
+
+    def compile(self):
+        with self.lock:
+            if self.compiled is None:
+                call = jax.jit(self.exported.call, compiler_options=self.options or None)
+                self.compiled = call.lower(*self.exported.in_avals).compile()
+        return self.compiled
 
     def __call__(self, leaves):
-        return jax.tree.unflatten(self.out_tree, self.call(*leaves))
+        return jax.tree.unflatten(self.out_tree, self.compile()(*leaves))
+
+
+def preload_program(path: Path, options: dict):
+    """The compiled program of a stored file (for `preload`), or `None` when it is missing, from
+    other sources or damaged."""
+    stem, digest, key = (path.name[: -len(".jxp")].rsplit("-", 2) + ["", ""])[:3]
+    if not path.name.endswith(".jxp") or digest != _source_digest()[:8] or not stem:
+        return None
+    program = _load(path, key, options)
+    if program is not None:
+        program.compile()
+    return program
 
 
 def _load(path: Path, key: str, options: dict):
@@ -316,9 +345,11 @@ def stored_jit(
             return plain_jit(*args)
         if key not in programs:
             path = _DIR / f"{file_stem}-{_source_digest()[:8]}-{key}.jxp"
-            program = _load(path, key, options())
+            program = preload.take(path.name) or _load(path, key, options())
             if program is None:
                 program = _export(fn, dyn_tree, static, leaves, options(), path, key)
+            if program is not None:
+                preload.note_used(path.name, options())
             programs[key] = program
         program = programs[key]
         if program is None:  # not exportable: the ordinary jit

@@ -1,6 +1,7 @@
 """The store of lowered programs: the same results as the plain jit, a file per key that a new
 wrapper (a new process) loads instead of tracing, no storing of what has no stable key."""
 
+import json
 import subprocess
 import sys
 
@@ -130,3 +131,35 @@ def test_a_second_process_does_not_trace(tmp_path):
         assert r.returncode == 0, r.stderr
     assert "EXPORT" in runs[0].stdout and "EXPORT" not in runs[1].stdout
     assert runs[0].stdout.split("PHI")[1] == runs[1].stdout.split("PHI")[1]
+
+
+def test_a_command_loads_its_last_runs_programs_on_a_second_thread(store, monkeypatch):
+    # what `jaxstrain relax` does: the programs its last run used (a list beside them) load on
+    # a thread at its start, and a call finds its program there instead of loading the file
+    from jaxstrain._util import preload
+
+    args = _args()
+    preload.start(store, "test", programs.preload_program)  # no list yet: nothing to load
+    want = programs.stored_jit(_field)(*args)
+    preload.finish(store, "test")
+    listed = json.loads((store / "recent-test.txt").read_text())
+    assert [p.name for p in store.glob("*.jxp")] == list(listed)
+
+    fresh = programs.stored_jit(_field)  # a new process's wrapper
+    preload.start(store, "test", programs.preload_program)
+    preload._thread.join()  # loaded (the thread reads the file with `_load`)
+    monkeypatch.setattr(programs, "_load", lambda *a: pytest.fail("loaded the file again"))
+    monkeypatch.setattr(programs, "_export", lambda *a: pytest.fail("traced again"))
+    assert _equal(fresh(*args), want)
+    preload.finish(store, "test", write=False)
+
+
+def test_a_listed_program_that_is_gone_or_stale_is_loaded_as_usual(store):
+    from jaxstrain._util import preload
+
+    (store / "recent-test.txt").write_text(json.dumps({"_field-00000000-abc.jxp": {}, "x.jxp": {}}))
+    preload.start(store, "test", programs.preload_program)
+    args = _args()
+    assert _equal(programs.stored_jit(_field)(*args), eqx.filter_jit(_field)(*args))
+    preload.finish(store, "test")
+    assert list(json.loads((store / "recent-test.txt").read_text())) == [p.name for p in store.glob("*.jxp")]
