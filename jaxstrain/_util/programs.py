@@ -222,6 +222,7 @@ class _Program:
         self.out_tree = out_tree
         self.compiled = None
         self.lock = threading.Lock()
+        self.placed = jax.jit(exported.call, compiler_options=options or None)  # other devices
 
     def compile(self):
         with self.lock:
@@ -231,7 +232,19 @@ class _Program:
         return self.compiled
 
     def __call__(self, leaves):
-        return jax.tree.unflatten(self.out_tree, self.compile()(*leaves))
+        if _default_placement(leaves):
+            return jax.tree.unflatten(self.out_tree, self.compile()(*leaves))
+        return jax.tree.unflatten(self.out_tree, self.placed(*leaves))  # compiled for their device
+
+
+def _default_placement(leaves) -> bool:
+    """Whether the arrays run where the ahead-of-time program does: on the first device (or
+    not committed to one), with no `jax.default_device` set. Elsewhere a `jax.jit` of the
+    program compiles for their device."""
+    if jax.config.jax_default_device is not None:
+        return False
+    first = jax.devices()[0]
+    return all(not x.committed or x.sharding.device_set == {first} for x in leaves)
 
 
 def preload_program(path: Path, options: dict):

@@ -163,3 +163,21 @@ def test_a_listed_program_that_is_gone_or_stale_is_loaded_as_usual(store):
     assert _equal(programs.stored_jit(_field)(*args), eqx.filter_jit(_field)(*args))
     preload.finish(store, "test")
     assert list(json.loads((store / "recent-test.txt").read_text())) == [p.name for p in store.glob("*.jxp")]
+
+
+def test_arrays_on_another_device_run_there(tmp_path):
+    """A stored program compiles ahead of time for the first device; arrays committed to
+    another (or under `jax.default_device`) run through a jit of it on theirs instead."""
+    code = (
+        "import jax, jax.numpy as jnp, numpy as np, jaxstrain as js;"
+        "import trimesh; t = trimesh.creation.icosphere(2); s = js.MeshSurface(t.vertices, t.faces);"
+        "x = np.asarray(s.uv[:7]); d1 = jax.devices()[1]; p0 = s(x);"
+        "p1 = jax.device_put(s, d1)(jax.device_put(x, d1));"
+        "ctx = jax.default_device(d1); ctx.__enter__(); p2 = s(x); ctx.__exit__(None, None, None);"
+        "print('DEV', p1.devices() == {d1}, p2.devices() == {d1}, bool(jnp.all(jax.device_put(p0, d1) == p1)))"
+    )
+    env = {"XDG_CACHE_HOME": str(tmp_path), "JAX_PLATFORMS": "cpu", "PATH": "", "PYTHONPATH": ":".join(sys.path),
+           "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert "DEV True True True" in r.stdout
