@@ -45,6 +45,9 @@ def cmd_relax(args) -> int:
         done = True
         return code
     finally:
+        from .._mesh._transfer import wait_prepared
+
+        wait_prepared()  # no compile left running on a thread when the process exits
         preload.finish(programs.directory(), "relax", write=done)
 
 
@@ -252,7 +255,6 @@ def _relax_inputs(args, inputs: MeshInputs, pins, strip_grid: bool = False):
 def _prepare_sphere_transfer(ref, dfm, grid) -> None:
     """Compile the vertices' transfer (`_vertex_correspondence`) while the relaxation compiles:
     through a map of the relaxation's grid (`SphereGridMap` of the same shapes as the result's)."""
-    import jax
     import jax.numpy as jnp
 
     from .._mesh._transfer import prepare_transfer
@@ -266,9 +268,7 @@ def _prepare_sphere_transfer(ref, dfm, grid) -> None:
     except ValueError:  # relax reports it
         return
     dtype = jnp.result_type(float)
-    # phi committed to the device like the relaxation's output (a jit call is keyed by that too)
-    phi = jax.device_put(sphere_grid(n, dtype).x, jax.devices()[0])
-    identity = SphereGridMap(phi, device_array(np.eye(3), dtype), grid_interpolator(n, dtype))
+    identity = SphereGridMap(sphere_grid(n, dtype).x, device_array(np.eye(3), dtype), grid_interpolator(n, dtype))
     prepare_transfer(ref, dfm, identity.map)
 
 

@@ -111,8 +111,7 @@ def transfer_correspondence(
             phi = phi.map
         else:
             raise ValueError(f"phi must be callable (st -> st) or None, got {type(phi).__name__}")
-    while _PREPARING:  # a program compiled ahead (`prepare_transfer`) is in use below
-        _PREPARING.pop().join()
+    wait_prepared()  # a program compiled ahead (`prepare_transfer`) is in use below
     owner = getattr(phi, "__self__", None)
     deformed = _relaxed_surface(deformed, owner)
     if callable(getattr(owner, "map_only", None)) and getattr(phi, "__func__", None) is getattr(type(owner), "map", None):
@@ -162,9 +161,9 @@ def prepare_transfer(reference: MeshSurface, deformed: MeshSurface, phi) -> None
     """Compile the transfer of `reference`'s vertices onto `deformed` through maps like `phi`
     (the same shapes and types: e.g. a `SphereGridMap` of the grid before the relaxation has
     given one) on another thread, while the caller goes on; the next `transfer_correspondence`
-    waits for it. The command line prepares it during the relaxation's compile, which leaves
-    the second core mostly idle (0.4-0.6 s less with an empty cache). Its one run's result is
-    dropped; an error is left for the real call to report."""
+    waits for it (`wait_prepared`). The command line prepares it while the mesh sampling and
+    the relaxation compile (0.3 s less with an empty cache, LV 000 -> 004, one instrumented
+    run). Its one run's result is dropped; an error is left for the real call to report."""
 
     def work():
         try:
@@ -175,6 +174,12 @@ def prepare_transfer(reference: MeshSurface, deformed: MeshSurface, phi) -> None
     thread = threading.Thread(target=work, name="prepare transfer", daemon=True)
     thread.start()
     _PREPARING.append(thread)
+
+
+def wait_prepared() -> None:
+    """Wait for the transfers `prepare_transfer` started."""
+    while _PREPARING:
+        _PREPARING.pop().join()
 
 
 def _relaxed_surface(deformed, result):
