@@ -21,7 +21,9 @@ array containers): a function, say, has no stable value to key by, so such a cal
 under a trace, with `jax_disable_jit`, without `flatbuffers` (which `jax.export`'s
 serialisation needs), when the store is off, and when the program cannot be exported (host
 callbacks, e.g. `equinox.error_if`). A file that cannot be read or does not match its key
-is rebuilt; files are written atomically (a temporary file, then a rename).
+is rebuilt; files are written atomically (a temporary file, then a rename). A program compiles
+ahead of time for its exported argument types (one XLA key whichever thread compiles it: the
+command line loads programs on a second thread, `preload.py`).
 """
 
 from __future__ import annotations
