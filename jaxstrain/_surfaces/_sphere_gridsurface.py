@@ -124,7 +124,9 @@ def _evaluate(points, p, what: str):
         v = (jnp.arctan(b) + L) / (2 * L)
         i, fa, nu = _cell(u, m, False)
         j, fb, nv = _cell(v, m, False)
-        block = jax.lax.dynamic_slice(coef, (face, i, j, jnp.zeros_like(i)), (1, 4, 4, 3))[0]
+        # one index dtype (argmax gives int64 under jax_enable_x64, the cells int32)
+        start = tuple(k.astype(jnp.int32) for k in (face, i, j, jnp.zeros_like(i)))
+        block = jax.lax.dynamic_slice(coef, start, (1, 4, 4, 3))[0]
         (wu, dwu), (wv, dwv) = _basis(fa), _basis(fb)
         out = []
         if what in ("point", "both"):

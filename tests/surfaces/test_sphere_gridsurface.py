@@ -31,6 +31,22 @@ def test_reproduces_a_smooth_surface_and_its_jacobian(ellipsoid):
     assert np.abs(np.asarray(grid(S) - exact(S))).max() < 1e-5
 
 
+def test_float64():
+    """Under `jax_enable_x64` (`--float64`): the cube face index is int64 there, the cells int32
+    (a mixed-dtype `dynamic_slice` failed); float64 interpolation is as close as float32's."""
+    import jax
+
+    with jax.enable_x64(True):
+        exact = shapes.ellipsoid(1.0, 2.0, 3.0, domain="sphere")
+        grid = SphereGridSurface.from_surface(exact, 24)
+        P = jnp.asarray(random_directions(500, seed=3), jnp.float64)
+        p, J = grid.point_and_jacobian(P)
+        pe, Je = exact.point_and_jacobian(P)
+        assert p.dtype == jnp.float64 and J.dtype == jnp.float64
+        assert np.abs(np.asarray(p - pe)).max() < 2e-4
+        assert np.abs(np.asarray(J - Je)).max() < 5e-3
+
+
 def test_is_nearly_continuous_across_cube_edges(ellipsoid):
     _, grid = ellipsoid
     # points just either side of the edge between the +x and +z faces
