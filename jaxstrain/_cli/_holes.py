@@ -9,6 +9,44 @@ from ._common import InputError, one_line
 from ._inputs import MeshInputs, mesh_surfaces
 
 
+class RepairedMesh:
+    """A file's mesh repaired and centred as `MeshSurface` does it, without a parameterisation:
+    what capping needs (`V`, `F`, `origin`, `vertex_map`, `repair`) of a mesh that has no
+    parameter domain of its own (more than two boundary loops, e.g. the epicardium's four valve
+    openings)."""
+
+    domain = "open"
+
+    def __init__(self, V, F):
+        import jax.numpy as jnp
+
+        from .._mesh._surface_input import repaired_and_centred
+
+        self.V, self.F, self.origin, self.repair = repaired_and_centred(V, F, jnp.result_type(float))
+
+    @property
+    def vertex_map(self) -> np.ndarray:
+        return self.repair.vertex_map
+
+    def with_input_vertices(self, V) -> RepairedMesh:
+        """Another frame of this template, in the file's numbering (the same repair)."""
+        import jax.numpy as jnp
+
+        from .._mesh._surface_input import centred
+
+        other = RepairedMesh.__new__(RepairedMesh)
+        other.F, other.repair = self.F, self.repair
+        other.V, other.origin = centred(self.repair.apply(V), self.F, jnp.result_type(float))
+        return other
+
+
+def boundary_loops(V, F) -> int:
+    """The number of boundary loops of a mesh (0 for a closed one)."""
+    from .._mesh._param import mesh_topology
+
+    return len(mesh_topology(V, F).loops)
+
+
 def capped_inputs(inputs: MeshInputs) -> MeshInputs:
     """The meshes of `inputs` with every boundary loop closed by a fan (`cap_holes`: one centre
     vertex per loop, appended), as closed `MeshSurface`s on the sphere. What is capped is each

@@ -165,9 +165,10 @@ class MeshInputs:
         return np.arange(len(self.meshes[k][0]))
 
 
-def mesh_surfaces(paths, meshes=None) -> MeshInputs:
+def mesh_surfaces(paths, meshes=None, build=None) -> MeshInputs:
     """`MeshSurface`s of mesh files (or of `meshes`, their `(V, F)`, when given); meshes sharing
-    the first one's connectivity share its UV.
+    the first one's connectivity share its UV. `build(V, F)`: another kind of surface than
+    `MeshSurface` (`_holes.RepairedMesh`: repaired, not parameterised).
 
     Frames of one template (vertex i <-> vertex i) then start from that
     correspondence instead of from independent parameterisations.
@@ -189,7 +190,7 @@ def mesh_surfaces(paths, meshes=None) -> MeshInputs:
             if first is not None and np.array_equal(F, first_F) and V.shape == meshes[0][0].shape:
                 surfaces.append(first.with_input_vertices(Vc * scale))
                 continue
-            surface = mesh_surface(path, Vc * scale, Fc)
+            surface = mesh_surface(path, Vc * scale, Fc, build)
         except ValueError as err:
             raise InputError(
                 f"{path}: {one_line(err)}{note}{missing_faces_note(F, len(V))}"
@@ -236,16 +237,17 @@ def write_mesh_fields(path: Path, V, F, point_data: dict, cell_data: dict, overw
     write_mesh(path, V, F, point_data=point_data, cell_data=cell_data, overwrite=overwrite)
 
 
-def mesh_surface(path, V, F):
-    """`MeshSurface(V, F)` (repaired, balanced uv) of a file; its warnings (a repair) name the
-    file. Errors propagate to the caller, which names the file with its own notes."""
+def mesh_surface(path, V, F, build=None):
+    """`MeshSurface(V, F)` (repaired, balanced uv; or `build(V, F)`) of a file; its warnings (a
+    repair) name the file. Errors propagate to the caller, which names the file with its own
+    notes."""
     import warnings
 
     from .._mesh._surface import MeshSurface
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        surface = MeshSurface(V, F)
+        surface = (build or MeshSurface)(V, F)
     for w in caught:
         warnings.warn_explicit(f"{path}: {w.message}", w.category, w.filename, w.lineno)
     return surface

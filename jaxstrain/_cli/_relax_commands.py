@@ -28,8 +28,16 @@ from ._common import (
     stats,
 )
 from ._guards import reserve_output, same_surface_guard
-from ._holes import STRIP_SPREAD, capped_inputs, capped_line, file_faces, strip_spread
-from ._inputs import MeshInputs, load_pins, mesh_surfaces, write_mesh_fields
+from ._holes import (
+    STRIP_SPREAD,
+    RepairedMesh,
+    boundary_loops,
+    capped_inputs,
+    capped_line,
+    file_faces,
+    strip_spread,
+)
+from ._inputs import MeshInputs, load_mesh, load_pins, mesh_surfaces, write_mesh_fields
 from ._sphere import sphere_figure, sphere_grid_arg, write_sphere_output
 
 
@@ -52,7 +60,7 @@ def cmd_relax(args) -> int:
 
 
 def _relax(args) -> int:
-    inputs = mesh_surfaces([args.reference, args.deformed])
+    inputs, many_loops = _relax_inputs_of_files(args)
     pins = load_pins(args.pins) if args.pins else None
     out = reserve_output(args, args.output, (".npz",) + FIELD_FORMATS)
     figure = Path(args.figure) if args.figure else out.with_suffix(".png")
@@ -60,11 +68,15 @@ def _relax(args) -> int:
         reserve_output(args, figure, (".png",), "figure")
     holes = getattr(args, "holes", "keep")
     open_mesh = inputs.surfaces[0].domain != "sphere"
-    if holes == "cap" and open_mesh:
+    if (holes == "cap" and open_mesh) or inputs.capped[0]:
         if pins is not None:
-            raise InputError("--pins are parameter points of the square or strip: not with --holes cap")
-        inputs = capped_inputs(inputs)
+            raise InputError(
+                "--pins are parameter points of the square or strip: not with "
+                + ("--holes cap" if holes == "cap" else f"capped holes ({many_loops})")
+            )
+        inputs = capped_inputs(inputs) if open_mesh else inputs
     result, landmarks, lines, inputs, why = _relax_with_holes(args, inputs, pins, holes)
+    why = why or many_loops
     ref, dfm = inputs.surfaces
     scale = inputs.scale
     sphere = ref.domain == "sphere"
@@ -172,6 +184,28 @@ def _relax(args) -> int:
             file=sys.stderr,
         )
     return 3 if not converged and args.strict else 0
+
+
+def _relax_inputs_of_files(args) -> tuple[MeshInputs, str]:
+    """The two files' surfaces, and why they were capped ("" if not). Capped before any
+    parameterisation under `--holes cap` (the strip's or square's would be thrown away) and, under
+    `--holes auto`, when the reference has more than two boundary loops (no parameter domain of
+    its own: the epicardium's four valve openings)."""
+    holes = getattr(args, "holes", "keep")
+    paths = [args.reference, args.deformed]
+    meshes = [load_mesh(path) for path in paths]
+    try:
+        loops = boundary_loops(*meshes[0])
+    except ValueError:  # the parameterisation names what is wrong with the mesh
+        loops = 0
+    if loops and (holes == "cap" or (holes == "auto" and loops > 2)):
+        capped = capped_inputs(mesh_surfaces(paths, meshes, build=RepairedMesh))
+        why = "" if holes == "cap" else (
+            f"the reference has {loops} boundary loops, so no parameter domain of its own (a disk "
+            "has one, a tube two)"
+        )
+        return capped, why
+    return mesh_surfaces(paths, meshes), ""
 
 
 def _relax_with_holes(args, inputs: MeshInputs, pins, holes: str):

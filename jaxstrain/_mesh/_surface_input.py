@@ -35,6 +35,24 @@ def _repaired(V, F, repair: str, user_uv: bool, corners):
     return V2, F2, report
 
 
+def repaired_and_centred(V, F, dtype):
+    """`(V, F, origin, report)` of a mesh as `MeshSurface(V, F)` makes them before it
+    parameterises (`repair="auto"`, no `uv`; `V` centred and rounded to `dtype`): for the
+    command line's capping, which needs no parameterisation (a mesh with more than two holes
+    has none)."""
+    V2, F2, report = _repaired(V, F, "auto", False, None)
+    V2, F2 = check_mesh(V2, F2, "V", "F")
+    V2, origin = centred(V2, F2, dtype)
+    return V2, F2, origin, report
+
+
+def centred(V, F, dtype):
+    """`(V relative to its origin, origin or None)` as `MeshSurface` centres a far-away mesh,
+    `V` rounded to `dtype` (as `MeshSurface.V`)."""
+    V, origin = _centred(np.asarray(V, np.float64), F, dtype)
+    return np.asarray(V, dtype), origin
+
+
 def _outside_level() -> int:
     """`stacklevel` of the first frame outside this module and equinox (the user's call)."""
     import sys

@@ -71,3 +71,43 @@ def test_grid_points_on_the_caps_match_the_mesh_location(n):
     got = _grid_on_cap(ref, st, n_file)
     assert 0 < want.sum() < len(st)
     np.testing.assert_array_equal(got, want)
+
+
+def test_repaired_mesh_is_the_surface_capping_takes():
+    """`--holes cap` (and `auto` with more than two loops) caps `RepairedMesh`es, built without a
+    parameterisation: the same vertices, faces, origin and numbering as a `MeshSurface`'s, for a
+    frame and for another frame of the template (so the capped meshes are the same)."""
+    from jaxstrain._cli._holes import RepairedMesh
+
+    V0, F = load_mesh(heart_frame(0))
+    V8, _ = load_mesh(heart_frame(8))
+    mesh, surface = RepairedMesh(V0, F), _surface(V0, F)
+    for a, b in ((mesh, surface), (mesh.with_input_vertices(V8), surface.with_input_vertices(V8))):
+        np.testing.assert_array_equal(a.V, np.asarray(b.V))
+        np.testing.assert_array_equal(a.F, np.asarray(b.F))
+        np.testing.assert_array_equal(a.vertex_map, b.vertex_map)
+        assert a.origin == b.origin
+
+
+def test_a_mesh_with_four_holes_is_capped_and_relaxed(tmp_path, capsys):
+    """The epicardium has four valve openings: no parameter domain of its own. `--holes auto`
+    (the default) caps all four and relaxes on the sphere; `--holes keep` names the topology."""
+    import json
+
+    from jaxstrain._cli._main import main
+
+    epi0, epi8 = heart_frame(0, "EPICARDIAL"), heart_frame(8, "EPICARDIAL")
+    out = tmp_path / "r.npz"
+    code = main(["relax", str(epi0), str(epi8), "-o", str(out), "--grid", "6", "6", "--no-figure", "--json"])
+    summary = json.loads(capsys.readouterr().out)
+    assert code == 0 and summary["holes_capped"] == 4 and "4 boundary loops" in summary["holes_reason"]
+    data = np.load(out)
+    V8, F8 = load_mesh(epi8)
+    assert data["vertex_xyz"].shape == (len(load_mesh(epi0)[0]), 3)
+    face = data["vertex_face"]
+    assert face.min() >= 0 and face.max() < len(F8)  # faces of the deformed file, none on a cap
+    # the points lie on the deformed file's surface
+    rebuilt = np.einsum("nk,nkx->nx", data["vertex_bary"], V8[F8[face]])
+    np.testing.assert_allclose(rebuilt, data["vertex_xyz"], atol=1e-3)
+    code = main(["relax", str(epi0), str(epi8), "-o", str(tmp_path / "k.npz"), "--holes", "keep", "--no-figure"])
+    assert code == 2 and "boundary loop" in capsys.readouterr().err
