@@ -207,6 +207,11 @@ SLOW_CASES = {
     "surfaces/test_sphere_gridsurface.py::test_reproduces_a_smooth_surface_and_its_jacobian": 4,
     "test_transformations.py::test_face_to_vertex_jit_vmap_grad": 4,
     "test_transformations.py::test_strain_from_points_accepts_numpy_and_device_arrays_alike": 3,
+    # added with the shape-keyed programs (cold cache, one worker): the epicardium's capping
+    # (tests/cli/test_holes.py, 7 s) stays in the default set as its representative
+    "mesh/test_transfer.py::test_a_result_is_transferred_through_its_map_alone": 13,
+    "surfaces/test_sphere_gridsurface.py::test_float64": 5,
+    "_util/test_programs.py::test_arrays_on_another_device_run_there": 4,
 }
 
 
