@@ -41,10 +41,18 @@ class RepairedMesh:
 
 
 def boundary_loops(V, F) -> int:
-    """The number of boundary loops of a mesh (0 for a closed one)."""
+    """The number of boundary loops of a file's mesh once repaired as `MeshSurface` repairs it
+    (0 for a closed one): a file's duplicate vertices (an exporter's seam) would split or join
+    loops (a tube with a duplicated seam has one loop as written, two repaired). Quiet: the
+    caller's `mesh_surfaces` reports the repair, naming the file."""
+    import warnings
+
     from .._mesh._param import mesh_topology
 
-    return len(mesh_topology(V, F).loops)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        mesh = RepairedMesh(V, F)
+    return len(mesh_topology(mesh.V, mesh.F).loops)
 
 
 def capped_inputs(inputs: MeshInputs) -> MeshInputs:

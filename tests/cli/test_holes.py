@@ -111,3 +111,20 @@ def test_a_mesh_with_four_holes_is_capped_and_relaxed(tmp_path, capsys):
     np.testing.assert_allclose(rebuilt, data["vertex_xyz"], atol=1e-3)
     code = main(["relax", str(epi0), str(epi8), "-o", str(tmp_path / "k.npz"), "--holes", "keep", "--no-figure"])
     assert code == 2 and "boundary loop" in capsys.readouterr().err
+
+
+def test_boundary_loops_are_counted_on_the_repaired_mesh():
+    """A tube whose seam vertices the file duplicates has one boundary loop as written and two
+    repaired: `--holes` decides on the repaired count (what is capped or parameterised)."""
+    from jaxstrain._cli._holes import boundary_loops
+
+    V, F, uv = regular_cylinder()
+    seam = np.flatnonzero(np.isclose(uv[:, 0], 0))
+    copy = dict(zip(seam.tolist(), range(len(V), len(V) + len(seam)), strict=True))
+    centre = V[F].mean(1)
+    F2 = F.copy()
+    for f in np.flatnonzero(np.arctan2(centre[:, 1], centre[:, 0]) < 0):  # one side of the seam
+        F2[f] = [copy.get(int(v), int(v)) for v in F[f]]
+    V2 = np.concatenate([V, V[seam]])
+    assert boundary_loops(V, F) == 2
+    assert boundary_loops(V2, F2) == 2
