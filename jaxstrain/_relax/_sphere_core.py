@@ -8,6 +8,8 @@ keeps its orientation) in place of the square grid's.
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -112,7 +114,14 @@ def relax_and_measure(reference, deformed, y0, cons, grid, config):
 
 def grid_interpolator(n: int, dtype=None):
     """The triangulation of `cubed_sphere(n)`'s points (dual quads split, dual triangles) as a
-    sphere locator with its triangles: `(locator, triangles)` for `interpolate_on_grid`."""
+    sphere locator with its triangles: `(locator, triangles)` for `interpolate_on_grid`. Built
+    once per `n` and float type (16 ms at n = 8, 97 ms at n = 24; the command line needs it
+    before the relaxation, which needs it again)."""
+    return _grid_interpolator(int(n), jnp.dtype(jnp.result_type(float)))
+
+
+@functools.lru_cache(maxsize=16)
+def _grid_interpolator(n: int, dtype):  # `dtype`: the locator's float type (jax_enable_x64)
     from .._mesh._sphere_locate import build_sphere_locator
 
     g = cubed_sphere(n)

@@ -88,7 +88,7 @@ class RelaxResult(eqx.Module):
         in `s` where the surface is); returns deformed-surface parameters (..., 2)
         (`s` wrapped into [0, 1) on a periodic surface).
         """
-        return _map_points(self.phi, self.st, st, self.periodic_s)
+        return self.map_only().map(st)
 
     def map_only(self) -> GridMap:
         """The correspondence map alone (`GridMap`: `phi`, `st`, `periodic_s`)."""

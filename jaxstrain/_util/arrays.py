@@ -34,12 +34,13 @@ def device_arange(n: int, dtype=jnp.int32) -> jax.Array:
 
 def padded_length(n: int, steps: int = 2) -> int:
     """`n` rounded up to the next length `ceil(2^(k/steps))` (`steps=2`: 8, 12, 16, 23, 32, 46,
-    64, ..., steps of at most 41%, lengths up to 8 kept; `steps=1`: powers of 2). Arrays whose length depends on the
-    data (a point locator's candidate lists) are padded to it, so that similar meshes (frames of
-    one template, an object meshed twice) give arrays of one shape and a compiled program that
-    takes them is reused, not compiled again for each mesh (a new LV frame cost 2 s of compiles
-    with a warm cache). With steps of 19% the six bundled LV frames gave three shapes; with
-    these (powers of 2 for the few candidate slots of a query), one."""
+    64, ..., steps of at most 41%, lengths up to 8 kept; `steps=1`: powers of 2). Arrays whose
+    length depends on the data (a point locator's candidate lists) are padded to it, so that
+    similar meshes (frames of one template, an object meshed twice) give arrays of one shape
+    and a compiled program that takes them is reused, not compiled again for each mesh (a new
+    LV frame cost 2 s of compiles with a warm cache). With steps of 19% the six bundled LV
+    frames gave three shapes; with these (powers of 2 for the few candidate slots of a query),
+    one."""
     n = int(n)
     if steps == 1:
         return 1 << max(0, n - 1).bit_length()

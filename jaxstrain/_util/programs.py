@@ -220,23 +220,21 @@ class _Program:
 
     def __init__(self, exported, out_tree, options):
         self.exported = exported
-        self.options = options
         self.out_tree = out_tree
         self.compiled = None
         self.lock = threading.Lock()
-        self.placed = jax.jit(exported.call, compiler_options=options or None)  # other devices
+        self.jit = jax.jit(exported.call, compiler_options=options or None)  # other devices call it
 
     def compile(self):
         with self.lock:
             if self.compiled is None:
-                call = jax.jit(self.exported.call, compiler_options=self.options or None)
-                self.compiled = call.lower(*self.exported.in_avals).compile()
+                self.compiled = self.jit.lower(*self.exported.in_avals).compile()
         return self.compiled
 
     def __call__(self, leaves):
         if _default_placement(leaves):
             return jax.tree.unflatten(self.out_tree, self.compile()(*leaves))
-        return jax.tree.unflatten(self.out_tree, self.placed(*leaves))  # compiled for their device
+        return jax.tree.unflatten(self.out_tree, self.jit(*leaves))  # compiled for their device
 
 
 def _default_placement(leaves) -> bool:
