@@ -29,14 +29,16 @@ class RepairedMesh:
         return self.repair.vertex_map
 
     def with_input_vertices(self, V) -> RepairedMesh:
-        """Another frame of this template, in the file's numbering (the same repair)."""
+        """Another frame of this template, in the file's numbering: the same repair and, as
+        `MeshSurface.with_input_vertices`, the same origin (subtracted in float64, then rounded)."""
         import jax.numpy as jnp
 
-        from .._mesh._surface_input import centred
-
         other = RepairedMesh.__new__(RepairedMesh)
-        other.F, other.repair = self.F, self.repair
-        other.V, other.origin = centred(self.repair.apply(V), self.F, jnp.result_type(float))
+        other.F, other.repair, other.origin = self.F, self.repair, self.origin
+        V = np.asarray(self.repair.apply(V), np.float64)
+        if self.origin is not None:
+            V = V - np.asarray(self.origin)
+        other.V = V.astype(jnp.result_type(float))
         return other
 
 

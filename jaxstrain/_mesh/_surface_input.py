@@ -42,15 +42,8 @@ def repaired_and_centred(V, F, dtype):
     has none)."""
     V2, F2, report = _repaired(V, F, "auto", False, None)
     V2, F2 = check_mesh(V2, F2, "V", "F")
-    V2, origin = centred(V2, F2, dtype)
-    return V2, F2, origin, report
-
-
-def centred(V, F, dtype):
-    """`(V relative to its origin, origin or None)` as `MeshSurface` centres a far-away mesh,
-    `V` rounded to `dtype` (as `MeshSurface.V`)."""
-    V, origin = _centred(np.asarray(V, np.float64), F, dtype)
-    return np.asarray(V, dtype), origin
+    V2, origin = _centred(np.asarray(V2, np.float64), F2, dtype)
+    return np.asarray(V2, dtype), F2, origin, report
 
 
 def _outside_level() -> int:

@@ -73,14 +73,17 @@ def test_grid_points_on_the_caps_match_the_mesh_location(n):
     np.testing.assert_array_equal(got, want)
 
 
-def test_repaired_mesh_is_the_surface_capping_takes():
+@pytest.mark.parametrize("offset", [0.0, 1e6])
+def test_repaired_mesh_is_the_surface_capping_takes(offset):
     """`--holes cap` (and `auto` with more than two loops) caps `RepairedMesh`es, built without a
     parameterisation: the same vertices, faces, origin and numbering as a `MeshSurface`'s, for a
-    frame and for another frame of the template (so the capped meshes are the same)."""
+    frame and for another frame of the template (so the capped meshes are the same), also far
+    from the origin (the second frame keeps the first one's origin)."""
     from jaxstrain._cli._holes import RepairedMesh
 
     V0, F = load_mesh(heart_frame(0))
     V8, _ = load_mesh(heart_frame(8))
+    V0, V8 = V0 + offset, V8 + offset
     mesh, surface = RepairedMesh(V0, F), _surface(V0, F)
     for a, b in ((mesh, surface), (mesh.with_input_vertices(V8), surface.with_input_vertices(V8))):
         np.testing.assert_array_equal(a.V, np.asarray(b.V))
