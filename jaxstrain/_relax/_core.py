@@ -34,7 +34,7 @@ from .._util.arrays import device_array
 from . import _anderson as anderson
 from ._grid import (
     cell_areas,
-    grid_ok,
+    folded_points,
 )
 from ._results import DIVERGED, MAX_ITERATIONS, NONFINITE, STAGNATED, STALLED, SUCCESS
 from ._steps import (
@@ -107,26 +107,45 @@ def init_state(phi0, config: LevelConfig) -> State:
     )
 
 
-def _safe_step(phi, d, periodic_s, min_area, max_halvings, fold_free=None):
-    """`phi + alpha d` with alpha halved until the grid is fold-free and in D. Returns (phi_new, n_halvings, ok).
+def _safe_step(phi, d, max_halvings, folded):
+    """`phi + alpha_u d_u`, the step halved *at the points of folded cells* until no cell folds
+    and every point stays in D (the paper's halving, done locally). Returns
+    `(phi_new, n_halvings, ok)`.
 
-    `fold_free(phi, min_area) -> bool` replaces the square grid's test (`grid_ok`) on other grids."""
-    if fold_free is None:
-        fold_free = lambda p, m: grid_ok(p, periodic_s, m)  # noqa: E731
-
+    `folded(phi) -> (points,) bool` marks the corners of cells at or below the floor (and points
+    that left the domain). Halving only there keeps the rest of the grid moving: on the raw
+    two-valve LV's strip grid one point near a valve ring, in cells 24 mm by 0.3 mm, asked for a
+    step of 2.5 cells (0.8 mm in 3D, the median 3D step); halving the whole grid's step until
+    that point was safe stopped every other point too, and the relaxation ended "no step without a
+    fold-over" after 9 iterations (000 -> 004). After `max_halvings` rounds the points still in a
+    folded cell keep their place, round by round until no cell folds (at the latest when every
+    point keeps its place: the current grid is fold-free, the floor being at most half its smallest
+    cell); `ok` is False only where the current grid itself folds (NaN).
+    """
     def cond(c):
-        alpha, n, ok = c
-        return (~ok) & (n < max_halvings)
+        _, n, bad = c
+        return jnp.any(bad) & (n < max_halvings)
 
     def body(c):
-        alpha, n, _ = c
-        alpha = 0.5 * alpha
-        return alpha, n + 1, fold_free(phi + alpha * d, min_area)
+        alpha, n, bad = c
+        alpha = jnp.where(bad, 0.5 * alpha, alpha)
+        return alpha, n + 1, folded(phi + alpha[..., None] * d)
 
-    one = device_array(1.0, phi.dtype)
-    alpha, n, ok = lax.while_loop(cond, body, (one, device_array(0), fold_free(phi + d, min_area)))
+    def hold(c):  # the points of cells still folded keep their place; spreads until none folds
+        alpha, n, bad = c
+        alpha = jnp.where(bad, 0.0, alpha)
+        return alpha, n + 1, folded(phi + alpha[..., None] * d)
+
+    def cond_hold(c):
+        alpha, n, bad = c
+        return jnp.any(bad & (alpha > 0)) & (n < max_halvings + bad.size)
+
+    alpha0 = jnp.ones(phi.shape[:-1], phi.dtype)
+    c = lax.while_loop(cond, body, (alpha0, device_array(0), folded(phi + d)))
+    alpha, n, bad = lax.while_loop(cond_hold, hold, c)
+    ok = ~jnp.any(bad)
     alpha = jnp.where(ok, alpha, 0.0)
-    return phi + alpha * d, n, ok
+    return phi + alpha[..., None] * d, n, ok
 
 
 def iterate(state: State, geo: Geometry, deformed, cons: Constraints, feat_points, min_area, config: RelaxConfig):
@@ -148,16 +167,20 @@ def measure(state: State, geo: Geometry, deformed, min_area, config: RelaxConfig
     return phi, min_area, loc, converged, jnp.isfinite(E)
 
 
-def advance(state: State, phi, f, loc, converged, finite, min_area, cg_steps, config: LevelConfig, fold_free=None):
+def advance(state: State, phi, f, loc, converged, finite, min_area, cg_steps, config: LevelConfig, folded=None):
     """Take the fixed-point step `f` (the global step's displacement): Anderson-accelerated,
     fold-checked with halving, and record history. Shared by every global-step solver and by the
-    sphere's grid (`fold_free(phi, min_area) -> bool` replaces the square grid's `grid_ok`).
+    sphere's grid (`folded(phi, min_area) -> (points,) bool` replaces the square grid's
+    `folded_points`: the corners of cells at or below the floor, see `_safe_step`).
 
     Stops on: the energy settled (SUCCESS); no 0.1% gain of the best strain variation in
     STAGNATION_PATIENCE iterations, or the variation back above DIVERGENCE_FACTOR times its best
     after a gain (STAGNATED); NaN (NONFINITE); the variation above DIVERGENCE_FACTOR times its
     start without any gain (DIVERGED); no fold-free step (STALLED). Every stop but SUCCESS (and
     MAX_ITERATIONS) returns the map with the least variation seen."""
+    if folded is None:
+        folded = lambda p, m: folded_points(p, config.periodic_s, m)  # noqa: E731
+    fold = lambda p: folded(p, min_area)  # noqa: E731
     E = loc.energy
     k = state.k
     fnorm = jnp.sqrt(jnp.sum(f * f))
@@ -173,20 +196,14 @@ def advance(state: State, phi, f, loc, converged, finite, min_area, cg_steps, co
         )
         mem = jax.tree_util.tree_map(lambda a, b: jnp.where(grew, a, b), anderson.restart(mem), mem)
         cand = anderson.step(mem, phi, f)
-        cand_ok = (
-            grid_ok(cand, config.periodic_s, min_area) if fold_free is None else fold_free(cand, min_area)
-        )
-        plain, n_half, plain_ok = _safe_step(
-            phi, d, config.periodic_s, min_area, config.max_halvings, fold_free
-        )
+        cand_ok = ~jnp.any(fold(cand))
+        plain, n_half, plain_ok = _safe_step(phi, d, config.max_halvings, fold)
         new_phi = jnp.where(cand_ok, cand, plain)
         mem = jax.tree_util.tree_map(lambda a, b: jnp.where(cand_ok, a, b), mem, anderson.restart(mem))
         step_ok = cand_ok | plain_ok
         n_half = jnp.where(cand_ok, 0, n_half)
     else:
-        new_phi, n_half, step_ok = _safe_step(
-            phi, d, config.periodic_s, min_area, config.max_halvings, fold_free
-        )
+        new_phi, n_half, step_ok = _safe_step(phi, d, config.max_halvings, fold)
 
     # Also converged: the fixed-point step at rounding level (RMS below 4 eps in parameter
     # units) while the energy has settled to 100 rtol. In float32 the energy can keep

@@ -106,13 +106,27 @@ def cell_areas(phi, periodic_s: bool):
 
 def grid_ok(phi, periodic_s: bool, min_area, eps=1e-6):
     """`True` when no cell is inverted (every corner triangle area > `min_area`) and `phi` lies in D."""
-    areas = cell_areas(phi, periodic_s)
+    return ~jnp.any(folded_points(phi, periodic_s, min_area, eps))
+
+
+def folded_points(phi, periodic_s: bool, min_area, eps=1e-6):
+    """(ns, nt) `True` at the corners of every cell with a corner triangle of area `<= min_area`
+    (inverted or nearly so) and at the points outside D: where a step must be shortened."""
+    bad_cell = jnp.any(~(cell_areas(phi, periodic_s) > min_area), axis=-1)  # NaN counts as bad
+    ns, nt = phi.shape[:2]
+    if periodic_s:
+        below = bad_cell | jnp.roll(bad_cell, 1, axis=0)  # cells (i, j) and (i-1, j) at point (i, j)
+    else:
+        z = jnp.zeros((1, nt - 1), bool)
+        below = jnp.concatenate([bad_cell, z]) | jnp.concatenate([z, bad_cell])
+    z = jnp.zeros((ns, 1), bool)
+    bad = jnp.concatenate([below, z], axis=1) | jnp.concatenate([z, below], axis=1)
     t = phi[..., 1]
-    inside = jnp.all((t >= -eps) & (t <= 1 + eps))
+    out = (t < -eps) | (t > 1 + eps)
     if not periodic_s:
         s = phi[..., 0]
-        inside = inside & jnp.all((s >= -eps) & (s <= 1 + eps))
-    return jnp.all(areas > min_area) & inside
+        out = out | (s < -eps) | (s > 1 + eps)
+    return bad | out
 
 
 def bilinear(values, st, periodic_s: bool):

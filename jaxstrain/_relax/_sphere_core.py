@@ -2,8 +2,8 @@
 and the hierarchy's prolongation between cubed spheres.
 
 The iteration is `_core`'s: the same state, Anderson acceleration, stopping rules and result
-codes (`_core.advance`), with the sphere's fold check (`sphere_grid_ok`: every dual-cell triangle
-keeps its orientation) in place of the square grid's.
+codes (`_core.advance`), with the sphere's fold check (`sphere_folded_points`: every dual-cell
+triangle keeps its orientation) in place of the square grid's.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from ._sphere_grid import (
     dual_dets,
     from_sphere,
     interpolation_triangles,
-    sphere_grid_ok,
+    sphere_folded_points,
     to_sphere,
 )
 from ._sphere_steps import (
@@ -60,7 +60,7 @@ def sphere_iterate(state, geo: SphereGeometry, deformed, cons: Constraints, feat
         d, cg_steps = sphere_global_step(geo, loc, y, cons, feat_points, config)
     return advance(
         state, y, d, loc, converged, jnp.isfinite(E), floor, cg_steps, config,
-        fold_free=lambda v, m: sphere_grid_ok(v, g, m),
+        folded=lambda v, m: sphere_folded_points(v, g, m),
     )
 
 

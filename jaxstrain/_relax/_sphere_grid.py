@@ -124,8 +124,15 @@ def dual_dets(phi, g: SphereGrid):
 
 def sphere_grid_ok(y, g: SphereGrid, min_det):
     """`True` when every dual-cell triangle keeps `det > min_det` and every `|y_u| < MAX_CHART`."""
-    ok_chart = jnp.all(jnp.sum(y * y, axis=-1) < MAX_CHART**2)
-    return jnp.all(dual_dets(to_sphere(y, g), g) > min_det) & ok_chart
+    return ~jnp.any(sphere_folded_points(y, g, min_det))
+
+
+def sphere_folded_points(y, g: SphereGrid, min_det):
+    """(N,) `True` at the corners of every dual-cell triangle with `det <= min_det` and at the
+    points whose chart coordinate leaves `MAX_CHART`: where a step must be shortened."""
+    bad_tri = ~(dual_dets(to_sphere(y, g), g) > min_det)  # NaN counts as bad
+    bad = jnp.zeros(y.shape[0], bool).at[g.tris].max(jnp.broadcast_to(bad_tri[:, None], g.tris.shape))
+    return bad | ~(jnp.sum(y * y, axis=-1) < MAX_CHART**2)
 
 
 def rotation_fields(y, g: SphereGrid):
