@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._mesh._caps import STRIP_SPREAD as STRIP_SPREAD  # `--holes auto`'s threshold, the library's
 from ._common import InputError, one_line
 from ._inputs import MeshInputs, mesh_surfaces
 
@@ -82,27 +83,11 @@ def capped_inputs(inputs: MeshInputs) -> MeshInputs:
     return out
 
 
-# Above this `strip_spread`, `--holes auto` caps a tube without trying the strip. Measured: the raw
-# two-valve LV frames 000-020 1370-2490, every one of which folds on the strip; tubes that relax
-# on the strip: cylinders 1-1.1, the LV cut below the valves (`ventricle_tube`) 10.6, a torus
-# section bent to 1.2x its tube radius 60, cones tapering 4x 13.6 and 33x 355 (they converge).
-# Below it a tube that folds still gets the fallback (after a strip attempt, ~1 s on 2 cores).
-STRIP_SPREAD = 1000.0
-
-
 def strip_spread(surface) -> float:
-    """How unevenly the strip parameterisation of a tube (`MeshSurface` on the strip) shapes its
-    cells: over the faces, the ratio `|df/ds| / |df/dt|` of the 3D lengths per unit `s` and `t`,
-    its 99th percentile over its 1st. A uniform grid in `(s, t)` has cells of that aspect ratio
-    (up to a common factor), so a large spread means cells that are needles somewhere; on the
-    two-valve LV the ~40:1 cells of the aorto-mitral bridge stop the strip relaxation on a fold."""
-    from .._mesh._distortion import face_jacobians
+    """`_mesh._caps.strip_spread` of a tube's `MeshSurface` (its strip parameterisation)."""
+    from .._mesh._caps import strip_spread as spread
 
-    J, _ = face_jacobians(np.asarray(surface.V), np.asarray(surface.F), np.asarray(surface.uv), surface.periodic_s)
-    lengths = np.linalg.norm(J, axis=1)  # |df/ds|, |df/dt| per face
-    ratio = lengths[:, 0] / lengths[:, 1]
-    lo, hi = np.percentile(ratio, [1, 99])
-    return float(hi / lo) if lo > 0 else float("inf")
+    return spread(surface.V, surface.F, surface.uv, surface.periodic_s)
 
 
 def capped_line(inputs: MeshInputs, why: str) -> list[str]:

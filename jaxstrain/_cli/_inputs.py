@@ -238,16 +238,16 @@ def write_mesh_fields(path: Path, V, F, point_data: dict, cell_data: dict, overw
 
 
 def mesh_surface(path, V, F, build=None):
-    """`MeshSurface(V, F)` (repaired, balanced uv; or `build(V, F)`) of a file; its warnings (a
-    repair) name the file. Errors propagate to the caller, which names the file with its own
-    notes."""
+    """`MeshSurface(V, F, holes="keep")` (repaired, balanced uv; or `build(V, F)`) of a file; its
+    warnings (a repair) name the file. Errors propagate to the caller, which names the file with
+    its own notes. The command line caps holes itself (`relax --holes`, `_holes.py`)."""
     import warnings
 
     from .._mesh._surface import MeshSurface
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        surface = (build or MeshSurface)(V, F)
+        surface = build(V, F) if build is not None else MeshSurface(V, F, holes="keep")
     for w in caught:
         warnings.warn_explicit(f"{path}: {w.message}", w.category, w.filename, w.lineno)
     return surface

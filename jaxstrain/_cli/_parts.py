@@ -117,7 +117,7 @@ def _heart_uv(V, F):
 
     if not hasattr(jaxstrain, "MeshSurface"):
         return None
-    surface = jaxstrain.MeshSurface(V, F)
+    surface = jaxstrain.MeshSurface(V, F, holes="keep")  # the strip, for the figure's panels
     uv = getattr(surface, "uv", None)
     return None if uv is None else np.asarray(uv)
 

@@ -35,6 +35,11 @@ class RepairReport:
       repaired face with respect to the corners of its input face `F_in[face_source]`.
     - `corners`: on a disk, the repaired mesh's vertices for the square's corners (ears
       meeting at them are harmless and kept); `None` otherwise.
+    - `cap_loops`: the boundary loops closed by `MeshSurface(..., holes=...)` (vertex indices of
+      the repaired mesh); vertex `n_vertices_out - len(cap_loops) + k` is the centre (the mean)
+      of loop `k`, and the fan faces come last. `cap_owner` (#cap faces, 2): for each fan face
+      `(b, a, centre)` the mesh face with the boundary edge `a -> b` and the corner of `a` in it.
+      `cap_reason`: why they were capped.
     """
 
     n_vertices_in: int
@@ -51,6 +56,9 @@ class RepairReport:
     face_source: np.ndarray = field(default_factory=lambda: _EMPTY)
     face_bary: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 3)))
     corners: tuple | None = None
+    cap_loops: tuple = ()
+    cap_owner: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int64))
+    cap_reason: str = ""
 
     # value semantics: the report is a static field of `MeshSurface`, so two meshes repaired
     # the same way (or not at all) share one compiled program; compared by a digest
@@ -62,10 +70,10 @@ class RepairReport:
             repr(
                 (self.n_vertices_in, self.n_faces_in, self.n_vertices_out, self.n_faces_out)
                 + (self.merged_vertices, self.unreferenced_vertices, self.dropped_faces)
-                + (self.corners,)
+                + (self.corners, self.cap_loops)
             ).encode()
         )
-        for a in (self.reversed_faces, self.ear_faces, self.split_edges, self.vertex_map):
+        for a in (self.reversed_faces, self.ear_faces, self.split_edges, self.vertex_map, self.cap_owner):
             h.update(np.ascontiguousarray(a, dtype=np.int64).tobytes())
         h.update(np.ascontiguousarray(self.face_source, dtype=np.int64).tobytes())
         h.update(np.ascontiguousarray(self.face_bary, dtype=float).tobytes())
@@ -91,6 +99,7 @@ class RepairReport:
             or self.dropped_faces
             or self.reoriented_faces
             or len(self.split_edges)
+            or len(self.cap_loops)
         )
 
     @property
@@ -132,6 +141,8 @@ class RepairReport:
                 f"ears (faces {self.ear_faces[:5].tolist()}; {len(self.split_edges)} new vertices "
                 "at the end)"
             )
+        if self.cap_loops:
+            parts.append(self.describe_caps())
         if not parts:
             return f"mesh needed no repair ({self.n_vertices_in} vertices, {self.n_faces_in} faces)"
         return (
@@ -139,6 +150,18 @@ class RepairReport:
             + ", ".join(parts)
             + f"; {self.n_vertices_in} -> {self.n_vertices_out} "
             f"vertices, {self.n_faces_in} -> {self.n_faces_out} faces"
+        )
+
+    def describe_caps(self) -> str:
+        """One line saying which boundary loops were capped and why ("" if none)."""
+        if not self.cap_loops:
+            return ""
+        why = f" ({self.cap_reason})" if self.cap_reason else ""
+        return (
+            f"capped {len(self.cap_loops)} boundary loops{why}: a fan around each loop's centre "
+            f"({len(self.cap_loops)} new vertices and {len(self.cap_owner)} faces at the end), so "
+            "the closed mesh maps to the sphere; results come back on the input's vertices and "
+            "faces (holes='keep' keeps the loops open)"
         )
 
     def apply(self, V) -> np.ndarray:
@@ -149,12 +172,14 @@ class RepairReport:
             raise ValueError(
                 f"V must have shape ({self.n_vertices_in}, 3) like the repaired input, got {V.shape}"
             )
-        n_kept = self.n_vertices_out - len(self.split_edges)
+        n_kept = self.n_vertices_out - len(self.split_edges) - len(self.cap_loops)
         out = np.empty((n_kept, 3))
         keep = self.vertex_map >= 0
         out[self.vertex_map[keep]] = V[keep]  # duplicates write the same value
         for a, b in self.split_edges:  # in order: a later split may use an earlier midpoint
             out = np.concatenate([out, 0.5 * (out[a] + out[b])[None]])
+        if self.cap_loops:  # the caps' centres, as `cap_holes` places them
+            out = np.concatenate([out, np.stack([out[list(loop)].mean(axis=0) for loop in self.cap_loops])])
         return out
 
     def to_input(self, x, fill=np.nan) -> np.ndarray:
@@ -174,9 +199,14 @@ class RepairReport:
 
     def to_input_faces(self, face, bary) -> tuple[np.ndarray, np.ndarray]:
         """Points given as (face, barycentric) on the repaired mesh, as (input face, barycentric
-        coordinates with respect to the input face's corners): the same points."""
+        coordinates with respect to the input face's corners): the same points. A point on a cap
+        (`cap_loops`) moves to the boundary edge it borders (`uncap_points`)."""
         face = np.asarray(face)
         bary = np.asarray(bary)
+        if len(self.cap_loops):
+            from ._caps import uncap_points
+
+            face, bary, _ = uncap_points(self, face, bary)
         return self.face_source[face], np.einsum("...k,...kj->...j", bary, self.face_bary[face])
 
 

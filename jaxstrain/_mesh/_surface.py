@@ -16,7 +16,7 @@ from .._util.programs import stored_jit
 from ._checks import check_mesh, check_uv, check_uv_triangles, triangulate, unwrap_triangles
 from ._locate import TriangleGrid, build_grid, locate_flat
 from ._repair_report import RepairReport
-from ._surface_input import _centred, _check_st, _renumber, _repaired, _sphere_input
+from ._surface_input import _capped, _centred, _check_st, _renumber, _repaired, _sphere_input, capped_map_error
 
 
 class MeshSurface(AbstractSurface):
@@ -70,6 +70,17 @@ class MeshSurface(AbstractSurface):
       refers to). Vertex `i` of the input is vertex `self.vertex_map[i]` of the mesh
       (the identity unless vertices were merged or dropped); per-vertex arrays of the
       mesh map back with `self.repair.to_input(x)`.
+    - `holes`: what to do with boundary loops. `"auto"` (default): a tube (two loops) whose strip
+      parameterisation has needle cells somewhere (`strip_spread` above 1000: the raw two-valve
+      LV's mitral and aortic rings side by side give 1370-2490, which no strip grid can follow)
+      and any mesh with more than two loops (the epicardium's valve openings) are capped;
+      disks, other tubes and any call that gives `uv`, `periodic_s`, `corners` or `t0_vertex`
+      keep their loops. `"cap"`: every loop is closed by a fan around its centre (one vertex
+      appended per loop, the fan faces after the input's) and the closed mesh maps to the
+      sphere. `"keep"`: never cap. A warning says what was capped and why, and `self.repair`
+      records it (`cap_loops`): `transfer_correspondence` and `repair.to_input_faces` give
+      points on a cap back on the input's faces (moved to the boundary edge they border), and
+      `with_input_vertices` places the centres of another frame.
 
     Queries outside the UV cover (e.g. `t < 0`, or holes) use the nearest
     candidate triangle with linear extrapolation; `locate` reports them with
@@ -115,12 +126,15 @@ class MeshSurface(AbstractSurface):
         weights: str = "cotan",
         balance: bool = True,
         repair: str = "auto",
+        holes: str = "auto",
     ):
         F = triangulate(V, F)
         V_np, F_np, report = _repaired(V, F, repair, uv is not None, corners)
         V_np, F_np = check_mesh(V_np, F_np, "V", "F")
         dtype = jnp.result_type(float)
         V_np, origin = _centred(V_np, F_np, dtype)
+        options = dict(periodic_s=periodic_s, corners=corners, t0_vertex=t0_vertex, weights=weights, balance=balance)
+        V_np, F_np, report, strip = _capped(V_np, F_np, report, holes, uv is not None, options)
         sphere = _sphere_input(uv, F_np, periodic_s, corners, t0_vertex)
         if sphere:
             from ._sphere_surface import check_sphere_map, sphere_locator
@@ -128,14 +142,21 @@ class MeshSurface(AbstractSurface):
             if uv is None:
                 from ._sphere_param import sphere_parameterization
 
-                X = sphere_parameterization(V_np, F_np, weights=weights)
+                try:
+                    X = sphere_parameterization(V_np, F_np, weights=weights)
+                except ValueError as err:
+                    if not report.cap_loops:
+                        raise
+                    raise capped_map_error(report, err) from err
             else:
                 X = check_sphere_map(uv, F_np, V_np.shape[0])
             self.grid = sphere_locator(X, F_np, resolution)
             self.uv = device_array(X, dtype=dtype)
             periodic = False
         else:
-            if uv is None:
+            if strip is not None:  # made by holes="auto" to decide (and kept)
+                uv_np, periodic = strip
+            elif uv is None:
                 from ._param import parameterize
 
                 uv_np, periodic = parameterize(

@@ -46,6 +46,63 @@ def repaired_and_centred(V, F, dtype):
     return np.asarray(V2, dtype), F2, origin, report
 
 
+def _capped(V, F, report, holes: str, user_uv: bool, options: dict):
+    """`MeshSurface(holes=...)`: `(V, F, report, strip)`, the mesh capped where `holes` asks
+    (`_caps.cap_mesh`, with a warning) and, where `"auto"` parameterised a tube on the strip to
+    decide and kept it, that `(uv, periodic_s)` (else `None`)."""
+    import warnings
+
+    from ._caps import STRIP_SPREAD, boundary_loops, cap_mesh, check_holes, strip_spread
+
+    holes = check_holes(holes)
+    if holes == "keep":
+        return V, F, report, None
+    if user_uv:
+        if holes == "cap":
+            raise ValueError("holes='cap' needs uv=None (the caps add vertices a user uv has no values for)")
+        return V, F, report, None
+    loops = boundary_loops(F)
+    chosen = {k: v for k, v in options.items() if k in ("periodic_s", "corners", "t0_vertex") and v is not None}
+    if not loops or (holes == "auto" and (chosen or len(loops) == 1)) or _components(F) > 1:
+        return V, F, report, None  # (several components: the parameterisation names them)
+    strip, reason = None, "holes='cap'"
+    if holes == "auto" and len(loops) > 2:
+        reason = f"holes='auto': {len(loops)} boundary loops, more than a tube's two"
+    elif holes == "auto":
+        from ._param import parameterize
+
+        uv, periodic = parameterize(V, F, weights=options["weights"], balance=options["balance"])
+        spread = strip_spread(V, F, uv, periodic)
+        if spread <= STRIP_SPREAD:
+            return V, F, report, (uv, periodic)
+        reason = (
+            f"holes='auto': the tube's strip map shapes its cells {spread:.0f}x apart, above "
+            f"{STRIP_SPREAD:.0f}, which a strip grid cannot follow"
+        )
+    V2, F2, report = cap_mesh(V, F, report, reason)
+    warnings.warn(f"MeshSurface: {report.describe_caps()}", stacklevel=_outside_level())
+    return V2, F2, report, strip
+
+
+def _components(F) -> int:
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    F = np.asarray(F, np.int64)
+    n = int(F.max()) + 1
+    rows, cols = F[:, [0, 1, 2]].ravel(), F[:, [1, 2, 0]].ravel()
+    graph = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
+    return int(connected_components(graph, directed=False)[0])
+
+
+def capped_map_error(report, err: Exception) -> ValueError:
+    """The error of a capped mesh whose spherical map failed, saying it was capped."""
+    return ValueError(
+        f"{len(report.cap_loops)} boundary loops were capped ({report.cap_reason or 'holes=cap'}), "
+        f"but the closed mesh has no spherical map: {err}"
+    )
+
+
 def _outside_level() -> int:
     """`stacklevel` of the first frame outside this module and equinox (the user's call)."""
     import sys

@@ -75,7 +75,9 @@ def transfer_correspondence(
     - `numbering`: `"input"` (default): one row per vertex of the reference as it was
       given to `MeshSurface` (its repair, if any, undone: `reference.vertex_map`), faces
       and barycentric coordinates of the deformed mesh's input faces; `"mesh"`: rows of
-      `reference.V`, faces of `deformed.F`.
+      `reference.V`, faces of `deformed.F`. On a mesh capped by `MeshSurface(holes=...)`,
+      `"input"` gives no rows for the caps' centres, and a point on a cap of `deformed` is
+      moved to the boundary edge it borders (its face an input face, `inside=False`).
       Where `relax` aligned
       the meshes, its result's `phi` maps onto the aligned mesh
       (`RelaxResult.deformed`), which is then used in place of `deformed` (the
@@ -128,6 +130,14 @@ def transfer_correspondence(
     rep_r, rep_d = reference.repair, deformed.repair
     if numbering == "mesh" or not (rep_r.changed or rep_d.changed):  # no renumbering to undo
         return MeshCorrespondence(st=st, face=face, bary=bary, xyz=xyz, inside=inside, numbering=numbering)
+    if rep_d.cap_loops:  # points on a cap move to the boundary edge they border, and are outside
+        from ._caps import uncap_points
+
+        face, bary, on_cap = uncap_points(rep_d, face, bary)
+        V = np.asarray(with_origin(deformed.V, deformed), np.float64)
+        moved = np.einsum("nk,nkx->nx", bary, V[np.asarray(deformed.F)[face]])
+        xyz = np.where(on_cap[:, None], moved, np.asarray(xyz))
+        inside = np.asarray(inside) & ~on_cap
     face, bary = rep_d.to_input_faces(np.asarray(face), np.asarray(bary))
     out = {"st": st, "face": face, "bary": bary, "xyz": xyz, "inside": inside}
     fills = {"face": -1, "inside": False}

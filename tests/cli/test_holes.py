@@ -17,7 +17,7 @@ from tests.mesh_fixtures import jittered_cylinder, regular_cylinder
 def _surface(V, F):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # repairs of the raw frames
-        return jaxstrain.MeshSurface(V, F)
+        return jaxstrain.MeshSurface(V, F, holes="keep")  # the strip, whose spread is measured
 
 
 @pytest.mark.parametrize("make", [regular_cylinder, jittered_cylinder])

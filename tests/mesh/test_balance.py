@@ -189,9 +189,9 @@ def test_raw_lv_mesh_surface_is_balanced_by_default(lv):
     reports both, and relax's uneven-grid measure (chords of the grid points, or exact for a
     MeshSurface) is even too."""
     V, F, uv, out, _ = lv[0]
-    mesh = MeshSurface(V, F)
+    mesh = MeshSurface(V, F, holes="keep")  # the strip (holes='auto' caps the raw LV)
     np.testing.assert_allclose(np.asarray(mesh.uv), out, atol=1e-6)
-    harmonic = MeshSurface(V, F, balance=False)
+    harmonic = MeshSurface(V, F, balance=False, holes="keep")
     np.testing.assert_allclose(np.asarray(harmonic.uv), uv, atol=1e-6)
     d, h = mesh.distortion(), harmonic.distortion()
     keys = {"area_max", "area_min", "area_p01", "area_p99", "area_log_rms", "angle_max"}

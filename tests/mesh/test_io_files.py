@@ -207,7 +207,7 @@ def test_complex_refused_and_float16_warned():
 @pytest.mark.bad_shapes
 def test_mesh_surface_with_points_of_three_columns_is_a_value_error():
     """A JAX TypeError came from `MeshSurface(...)(np.zeros((4, 3)))`."""
-    mesh = js.MeshSurface(V0, F0)
+    mesh = js.MeshSurface(V0, F0, holes="keep")  # the strip: points (..., 2)
     for call in (mesh, mesh.jacobian, mesh.locate, mesh.point_and_jacobian):
         with pytest.raises(ValueError, match=r"st must have shape \(\.\.\., 2\).*\(4, 3\)"):
             call(np.zeros((4, 3)))

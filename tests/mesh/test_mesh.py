@@ -162,7 +162,7 @@ def test_heart_parameter_domain_strain_agrees_with_mesh_strain():
     """
     V0, F = heart(0)
     V8, _ = heart(8)
-    a = MeshSurface(V0, F)
+    a = MeshSurface(V0, F, holes="keep")  # the strip
     assert a.periodic_s
     b = a.with_vertices(V8)
     tri = np.asarray(a.grid.tri_uv)[: len(F)]

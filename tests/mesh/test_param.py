@@ -124,7 +124,7 @@ def test_heart_endocardium_periodic_strip():
     V, F = heart(0)
     topo = mesh_topology(V, F)
     assert topo.kind == "annulus" and sorted(len(lp) for lp in topo.loops) == [24, 48]
-    mesh = MeshSurface(V, F)  # raises on flips
+    mesh = MeshSurface(V, F, holes="keep")  # raises on flips
     uv = np.asarray(mesh.uv, dtype=float)
     assert mesh.periodic_s and _no_flips(uv, F, True)
     mitral = max(topo.loops, key=len)  # longer loop -> t = 0

@@ -272,7 +272,7 @@ def test_decimated_lv_repairs_parameterises_and_balances(decimated, target):
     with pytest.raises(ValueError, match="all three vertices on the boundary"):
         parameterize(U, G)
     with pytest.warns(UserWarning, match="boundary ears"):
-        mesh = MeshSurface(U, G)  # repaired and balanced by default
+        mesh = MeshSurface(U, G, holes="keep")  # repaired and balanced by default, on the strip
     rep = mesh.repair
     assert len(rep.split_edges) >= 1 and mesh.V.shape[0] == len(U) + len(rep.split_edges)
     np.testing.assert_array_equal(np.asarray(mesh.V)[: len(U)], U.astype(np.asarray(mesh.V).dtype))
@@ -291,7 +291,7 @@ def test_transfer_and_frames_in_the_input_numbering(lv0):
     Vs0, Vs8 = V0[F].reshape(-1, 3), V8[F].reshape(-1, 3)
     Fs = np.arange(len(Vs0)).reshape(-1, 3)
     with pytest.warns(UserWarning, match="merged"):
-        ref = MeshSurface(Vs0, Fs)
+        ref = MeshSurface(Vs0, Fs, holes="keep")
     assert ref.V.shape == V0.shape and ref.vertex_map.shape == (len(Vs0),)
     dfm = ref.with_input_vertices(Vs8)
     corr = transfer_correspondence(ref, dfm)  # identity map: each file vertex onto its frame-8 self

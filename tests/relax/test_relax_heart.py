@@ -246,13 +246,13 @@ def test_uneven_warning_measures_a_mesh_reference_exactly():
     from jaxstrain._relax._setup import warn_if_uneven
 
     (V0, F), _ = _frames()
-    harmonic = MeshSurface(V0, F, balance=False)
+    harmonic = MeshSurface(V0, F, balance=False, holes="keep")  # the strip
     P = np.asarray(harmonic(parameter_grid(24, 20, True)))
     with pytest.warns(UserWarning, match=r"very uneven: .*\((99|100)x its even share\)"):
         warn_if_uneven(P, True, harmonic)
     with pytest.warns(UserWarning, match=r"very uneven: .*\(4[0-9]x its even share\)"):
         warn_if_uneven(P, True)  # chords
-    balanced = MeshSurface(V0, F)
+    balanced = MeshSurface(V0, F, holes="keep")
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         warn_if_uneven(np.asarray(balanced(parameter_grid(24, 20, True))), True, balanced)
@@ -261,7 +261,7 @@ def test_uneven_warning_measures_a_mesh_reference_exactly():
 @pytest.mark.slow
 def test_relax_passes_the_mesh_reference_to_the_warning():
     (V0, F), _ = _frames()
-    harmonic = MeshSurface(V0, F, balance=False)
+    harmonic = MeshSurface(V0, F, balance=False, holes="keep")  # the strip
     with pytest.warns(UserWarning, match=r"very uneven: .*\((99|100)x its even share\)"):
         jaxstrain.relax(harmonic, harmonic, grid=(24, 20), max_iterations=1, throw=False)
 

@@ -1,0 +1,100 @@
+"""Open meshes closed for the sphere: `MeshSurface(..., holes=...)` caps boundary loops by fans,
+records the caps in the `RepairReport`, and maps points on a cap back to the input's faces.
+
+Why: a tube whose two boundary loops sit side by side (the left ventricle's mitral and aortic
+rings) has a strip parameterisation with needle cells (on the raw LV the cells of the aorto-mitral
+bridge are ~40:1, in shape ~1400-2500x apart over the mesh), which no strip grid can follow: the
+relaxation folds or diverges there. Capped, the same surface maps to the sphere, where it relaxes.
+A mesh with more than two loops (the epicardium's four valve openings) has no strip or square
+parameterisation at all.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+HOLES = ("auto", "keep", "cap")
+
+# Above this `strip_spread`, `holes="auto"` caps a tube. Measured: the raw two-valve LV frames
+# 000-020 1370-2490, every one of which folds on the strip; tubes that relax on the strip:
+# cylinders 1-1.1, the LV cut below the valves (`ventricle_tube`) 10.6, a torus section bent to
+# 1.2x its tube radius 60, cones tapering 4x 13.6 and 33x 355 (they converge).
+STRIP_SPREAD = 1000.0
+
+
+def strip_spread(V, F, uv, periodic_s: bool = True) -> float:
+    """How unevenly a strip parameterisation shapes its cells: over the faces, the ratio
+    `|df/ds| / |df/dt|` of the 3D lengths per unit `s` and `t`, its 99th percentile over its 1st.
+    A uniform grid in `(s, t)` has cells of that aspect ratio (up to a common factor), so a large
+    spread means cells that are needles somewhere."""
+    from ._distortion import face_jacobians
+
+    J, _ = face_jacobians(np.asarray(V), np.asarray(F), np.asarray(uv), periodic_s)
+    lengths = np.linalg.norm(J, axis=1)  # |df/ds|, |df/dt| per face
+    ratio = lengths[:, 0] / lengths[:, 1]
+    lo, hi = np.percentile(ratio, [1, 99])
+    return float(hi / lo) if lo > 0 else float("inf")
+
+
+def check_holes(holes) -> str:
+    if holes not in HOLES:
+        raise ValueError(f"holes must be one of {HOLES}, got {holes!r}")
+    return holes
+
+
+def boundary_loops(F) -> list:
+    """The boundary loops of `F` (vertex index lists, `igl.boundary_loop_all`'s order)."""
+    import igl
+
+    return [list(map(int, loop)) for loop in igl.boundary_loop_all(np.asarray(F, np.int64))]
+
+
+def cap_mesh(V, F, report, reason: str = ""):
+    """`(V2, F2, report2)`: every boundary loop of the repaired mesh `(V, F)` closed by a fan
+    around its centre (`cap_holes`: one vertex per loop, appended; fan faces appended), and
+    `report` extended so that `apply` adds the centres for another frame and `to_input_faces`
+    moves points on a cap to the boundary edge of the input face they border."""
+    from ._closed import cap_holes
+
+    loops = boundary_loops(F)
+    V2, F2 = cap_holes(V, F)
+    F = np.asarray(F, np.int64)
+    owner = {}  # directed edge a -> b of a mesh face: (face, corner of a)
+    for k in range(3):
+        for f, (p, q) in enumerate(zip(F[:, k].tolist(), F[:, (k + 1) % 3].tolist(), strict=True)):
+            owner[(p, q)] = (f, k)
+    cap_faces = np.asarray(F2)[len(F):]  # rows (b, a, centre): the twin of edge a -> b
+    cap_owner = np.asarray([owner[(a, b)] for b, a, _ in cap_faces.tolist()], np.int64).reshape(-1, 2)
+    report = dataclasses.replace(
+        report,
+        n_vertices_out=len(V2),
+        n_faces_out=len(F2),
+        face_source=np.concatenate([report.face_source, report.face_source[cap_owner[:, 0]]]),
+        face_bary=np.concatenate([report.face_bary, report.face_bary[cap_owner[:, 0]]]),
+        cap_loops=tuple(tuple(loop) for loop in loops),
+        cap_owner=cap_owner,
+        cap_reason=reason,
+    )
+    return V2, np.asarray(F2, np.int64), report
+
+
+def uncap_points(report, face, bary):
+    """Points (face, barycentric) on a capped mesh as points on the mesh before capping: a point
+    on a cap face `(b, a, centre)` moves to its boundary edge `a b` along the line from the centre
+    (the ring is where the input surface ends). **Returns:** `(face, bary, on_cap)`."""
+    face, bary = np.array(face, np.int64), np.array(bary, np.float64)
+    n0 = report.n_faces_out - len(report.cap_owner)
+    on_cap = face >= n0
+    if on_cap.any():
+        rows = np.flatnonzero(on_cap.ravel())
+        f_flat, b_flat = face.reshape(-1), bary.reshape(-1, 3)
+        f_own, k = report.cap_owner[f_flat[rows] - n0].T
+        w = np.clip(b_flat[rows, :2], 0.0, None)
+        w = w / np.maximum(w.sum(axis=1, keepdims=True), 1e-12)  # (w_b, w_a)
+        b_new = np.zeros((len(rows), 3))
+        b_new[np.arange(len(rows)), k] = w[:, 1]
+        b_new[np.arange(len(rows)), (k + 1) % 3] = w[:, 0]
+        f_flat[rows], b_flat[rows] = f_own, b_new
+    return face, bary, on_cap
