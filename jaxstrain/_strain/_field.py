@@ -7,6 +7,8 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
 from .._util.linalg import half_angle, safe_sqrt
+from . import _directional
+from ._directional import MIN_SINE, AxisStrain
 
 
 class StrainField(eqx.Module):
@@ -31,6 +33,8 @@ class StrainField(eqx.Module):
     - `J` (...): area ratio `det F` (= `lambda1 * lambda2` for an
       orientation-preserving map; negative where the map folds).
     - `frame_ref`, `frame_def` (..., 3, 2): the two tangent frames used.
+
+    Directional strains (`normal_strain`, `axis_components`) are methods.
     """
 
     F: Float[Array, "... 2 2"]
@@ -55,6 +59,66 @@ class StrainField(eqx.Module):
     def __getitem__(self, index) -> StrainField:
         """Index the batch dimensions, e.g. `field[mask]` or `field[:, 0]`."""
         return StrainField(**{k: getattr(self, k)[index] for k in _FIELDS})
+
+    def normal_strain(
+        self,
+        directions: Float[ArrayLike, "... 3"],
+        kind: str = "green",
+        *,
+        min_sine: float = MIN_SINE,
+    ) -> Float[Array, "..."]:
+        """Normal strain along tangent directions at the reference points.
+
+        Each 3D vector `a` is projected onto the reference tangent plane (`frame_ref`) and
+        normalised to the unit tangent `a_t`; its sign and length do not matter.
+
+        **Arguments:**
+
+        - `directions` (..., 3): 3D vectors, broadcast against the field's batch shape (one
+          vector `(3,)` for every point, or one per point).
+        - `kind`: which measure of the length change of a short segment along `a_t`, from its
+          reference length `L_0` to its deformed length `L`:
+            - `"green"` (default): the Green normal strain `E_aa = a_t^T E a_t =
+              (L^2 - L_0^2) / (2 L_0^2)`; `E_aa = E1` along `dir1`, `E2` along `dir2`;
+            - `"stretch"`: the stretch `L / L_0 = sqrt(1 + 2 E_aa)`;
+            - `"engineering"`: the engineering strain `L / L_0 - 1 = sqrt(1 + 2 E_aa) - 1`.
+              Clinical strain (e.g. global longitudinal strain, GLS, in percent) is this one.
+        - `min_sine`: where `a` is within this sine of the reference normal (its tangent
+          projection shorter than `min_sine |a|`; default 1e-3), the result is NaN.
+
+        **Returns:** (broadcast batch shape): the strain, dimensionless (the stretch is a ratio).
+
+        Works eagerly and under `jax.jit`, `jax.vmap` and `jax.grad`.
+        """
+        return _directional.normal_strain(self, directions, kind, min_sine)
+
+    def axis_components(
+        self,
+        axis: Float[ArrayLike, "... 3"],
+        *,
+        min_sine: float = MIN_SINE,
+    ) -> AxisStrain:
+        """Longitudinal, circumferential and shear Green strain relative to an axis.
+
+        `l` is the axis `u` projected onto the reference tangent plane and normalised (e.g. `u`
+        from the apex to the base of a ventricle: `l` points towards the base); `c = n x l`,
+        with `n = e1 x e2` the reference normal of the frame (the outward normal of a mesh
+        whose faces are counter-clockwise seen from outside).
+
+        **Arguments:**
+
+        - `axis` (..., 3): the axis `u` as a 3D vector (any length), broadcast against the
+          field's batch shape.
+        - `min_sine`: where `u` is within this sine of the normal (default 1e-3: the surface is
+          normal to the axis, e.g. at the apex), every component is NaN.
+
+        **Returns:** an `AxisStrain` with `E_ll`, `E_cc`, `E_lc` (Green strains,
+        dimensionless), the directions `l`, `c`, and the engineering strains
+        `engineering_ll`, `engineering_cc` (`sqrt(1 + 2 E) - 1`).
+
+        Works eagerly and under `jax.jit`, `jax.vmap` and `jax.grad`.
+        """
+        return _directional.axis_components(self, axis, min_sine)
 
     def as_dict(self) -> dict[str, Array]:
         """All fields by name (handy for writing files)."""
