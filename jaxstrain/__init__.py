@@ -35,13 +35,18 @@ _LAZY = {
     "relax": "._relax",
     "similarity": "._similarity",
     "similarity_matrix": "._similarity",
+    "AxisStrain": "._strain",
     "StrainField": "._strain",
+    "area_mean": "._strain",
     "mesh_principal_strains": "._strain",
     "mesh_strain": "._strain",
+    "peak": "._strain",
+    "region_means": "._strain",
     "sample_circle": "._strain",
     "strain": "._strain",
     "strain_from_F": "._strain",
     "strain_from_points": "._strain",
+    "strain_rate": "._strain",
     "write_strain": "._strain",
     "AbstractSurface": "._surfaces",
     "GridSurface": "._surfaces",
@@ -80,13 +85,18 @@ if _TYPE_CHECKING:  # imported on first use at run time (__getattr__); seen by t
     from ._similarity import similarity as similarity
     from ._similarity import similarity_matrix as similarity_matrix
     from ._similarity._implicit import relaxed_energy as relaxed_energy
+    from ._strain import AxisStrain as AxisStrain
     from ._strain import StrainField as StrainField
+    from ._strain import area_mean as area_mean
     from ._strain import mesh_principal_strains as mesh_principal_strains
     from ._strain import mesh_strain as mesh_strain
+    from ._strain import peak as peak
+    from ._strain import region_means as region_means
     from ._strain import sample_circle as sample_circle
     from ._strain import strain as strain
     from ._strain import strain_from_F as strain_from_F
     from ._strain import strain_from_points as strain_from_points
+    from ._strain import strain_rate as strain_rate
     from ._strain import write_strain as write_strain
     from ._surfaces import AbstractSurface as AbstractSurface
     from ._surfaces import GridSurface as GridSurface
