@@ -25,6 +25,7 @@ BENCHMARKS = {
     "align": "benchmarks.bench_align",
     "cli": "benchmarks.bench_cli",
     "sphere": "benchmarks.bench_sphere",
+    "cycle": "benchmarks.bench_cycle",
 }
 DEFAULT_OUT = Path(__file__).resolve().parent / "results"
 
