@@ -29,6 +29,7 @@ _entries: dict[str, _Entry] = {}  # file name -> the thread's copy, while it loa
 _used: dict[str, dict] = {}  # file name -> compiler options, of the programs this process used
 _stop = threading.Event()
 _thread: threading.Thread | None = None
+TAKE_TIMEOUT_S = 60.0  # the longest `take` waits for the thread; then the caller loads it itself
 
 
 class _Entry:
@@ -45,12 +46,12 @@ def note_used(name: str, options: dict) -> None:
 
 def take(name: str):
     """The program of file `name` as the preloading thread made it (waiting for it), or `None`
-    where that thread does not have it (not in its list, or it failed)."""
+    where that thread does not have it (not in its list, or it failed) or has not made it within
+    `TAKE_TIMEOUT_S` seconds (the caller then loads the file itself)."""
     with _lock:
         entry = _entries.pop(name, None)
-    if entry is None:
+    if entry is None or not entry.ready.wait(TAKE_TIMEOUT_S):
         return None
-    entry.ready.wait()
     return entry.program
 
 
@@ -72,18 +73,17 @@ def start(directory: Path | None, command: str, load: Callable[[Path, dict], obj
         items = [(str(n), dict(o)) for n, o in wanted.items()]
     except (OSError, ValueError, TypeError, AttributeError):  # no list yet, or a damaged one
         return
+    queue = [(name, options, _Entry()) for name, options in items]
     with _lock:
-        for name, _ in items:
-            _entries[name] = _Entry()
+        for name, _, entry in queue:
+            _entries[name] = entry
 
     def work():
-        for name, options in items:
-            with _lock:
-                entry = _entries.get(name)
-            if entry is None:  # `finish` cleared the list
-                continue
+        # the thread keeps its own copy of the entries: one that `take` has popped (and waits
+        # for) is still loaded, and every entry is set ready, also one skipped or failed
+        for name, options, entry in queue:
             try:
-                if not _stop.is_set():
+                if not _stop.is_set():  # `finish` stops it
                     entry.program = load(directory / name, options)
             except Exception:  # noqa: BLE001 - the caller loads or exports it itself
                 entry.program = None
