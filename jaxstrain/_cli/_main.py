@@ -282,10 +282,11 @@ def main(argv: list[str] | None = None, *, exit_on_interrupt: bool | None = None
 
     0: done; 1: unexpected failure; 2: usage or input error; 3: a relaxation
     did not converge and `--strict` was given; 130: interrupted (Ctrl-C), no
-    output written. The command runs in a worker thread while this thread
-    waits, so an interrupt is seen at once. `exit_on_interrupt` (default: when
-    `argv` is `None`, i.e. the console script) ends the process right away
-    with status 130 instead of returning, abandoning the worker.
+    output written; 143: terminated (SIGTERM), no output written. The command
+    runs in a worker thread while this thread waits, so a signal is seen at
+    once. `exit_on_interrupt` (default: when `argv` is `None`, i.e. the
+    console script) ends the process right away with status 130 or 143
+    instead of returning, abandoning the worker.
     """
     parser = build_parser()
     if exit_on_interrupt is None:
@@ -308,11 +309,14 @@ def main(argv: list[str] | None = None, *, exit_on_interrupt: bool | None = None
 
     worker = threading.Thread(target=work, name="jaxstrain-command", daemon=True)
     try:
-        worker.start()
-        while worker.is_alive():
-            worker.join(0.05)
+        with _sigterm_raises():
+            worker.start()
+            while worker.is_alive():
+                worker.join(0.05)
     except KeyboardInterrupt:
         return _interrupted(exit_on_interrupt)
+    except _Terminated:
+        return _interrupted(exit_on_interrupt, status=143, what="terminated")
     if "error" in box:
         if isinstance(box["error"], KeyboardInterrupt):
             return _interrupted(exit_on_interrupt)
@@ -320,20 +324,47 @@ def main(argv: list[str] | None = None, *, exit_on_interrupt: bool | None = None
     return box["status"]
 
 
-def _interrupted(exit_now: bool) -> int:
-    """Ctrl-C: remove every temporary output file, print one line, status 130."""
+class _Terminated(BaseException):
+    """SIGTERM (a timeout, a batch scheduler), raised in the main thread by its handler."""
+
+
+def _raise_terminated(signum, frame):
+    raise _Terminated
+
+
+@contextlib.contextmanager
+def _sigterm_raises():
+    """While the command runs, SIGTERM raises `_Terminated` in this (the main) thread, so that
+    it ends the run as Ctrl-C does; nothing where SIGTERM is ignored or off the main thread."""
+    try:
+        previous = signal.getsignal(signal.SIGTERM)
+        if previous is not signal.SIG_IGN:
+            signal.signal(signal.SIGTERM, _raise_terminated)
+    except ValueError:  # not the main thread: signals are not ours to handle
+        previous = None
+    try:
+        yield
+    finally:
+        if previous not in (None, signal.SIG_IGN):
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _interrupted(exit_now: bool, status: int = 130, what: str = "interrupted") -> int:
+    """Ctrl-C (status 130) or SIGTERM (`status` 143, `what` "terminated"): remove every
+    temporary output file, print one line, return or exit with `status`."""
     if exit_now:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut the cleanup
+        for sig in (signal.SIGINT, signal.SIGTERM):  # a second signal must not cut the cleanup
+            signal.signal(sig, signal.SIG_IGN)
     atomic = sys.modules.get("jaxstrain._util.atomic")
     if atomic is not None:
         atomic.discard_all()
     with contextlib.suppress(Exception):
         sys.stdout.flush()
     lead = "\n" if sys.stderr.isatty() else ""  # off the line of a progress bar or ^C
-    print(f"{lead}{PROG}: interrupted (no output written)", file=sys.stderr, flush=True)
+    print(f"{lead}{PROG}: {what} (no output written)", file=sys.stderr, flush=True)
     if exit_now:
-        os._exit(130)
-    return 130
+        os._exit(status)
+    return status
 
 
 def _execute(args) -> int:

@@ -63,9 +63,9 @@ class _Run:
             return 0
         return int(next(x.split()[1] for x in status.splitlines() if x.startswith("Threads:")))
 
-    def interrupt(self) -> tuple[int, float, list[str]]:
+    def interrupt(self, sig=signal.SIGINT) -> tuple[int, float, list[str]]:
         t0 = time.monotonic()
-        self.proc.send_signal(signal.SIGINT)
+        self.proc.send_signal(sig)
         self.proc.wait(timeout=60)
         seconds = time.monotonic() - t0
         self.reader.join(timeout=10)
@@ -121,3 +121,16 @@ def test_interrupt_while_the_relaxation_runs_without_progress(tmp_path, out_dir)
     time.sleep(1.0)
     assert run.proc.poll() is None  # still relaxing
     _check(run, out_dir)
+
+
+def test_sigterm_removes_the_temporaries_as_ctrl_c_does(tmp_path, out_dir):
+    """Issue 30, case 12: SIGTERM (a timeout, a batch scheduler) left the zero-byte temporaries
+    `.r.XXXX.npz` / `.r.XXXX.png` that the command reserves before computing. Now as Ctrl-C:
+    one line, no output, no temporary file, status 143 (128 + 15)."""
+    run = _Run(_relax_argv(out_dir, grid=(22, 18)), tmp_path)
+    reserved = run.wait_for(lambda r: len(list(out_dir.iterdir())) == 2)  # .npz and .png
+    assert reserved, (sorted(p.name for p in out_dir.iterdir()), run.lines[-20:])
+    code, _, lines = run.interrupt(signal.SIGTERM)
+    assert code == 143, (code, run.lines[-20:])
+    assert lines == ["jaxstrain: terminated (no output written)"], run.lines[-20:]
+    assert sorted(p.name for p in out_dir.iterdir()) == []
