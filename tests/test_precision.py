@@ -62,6 +62,39 @@ def test_relax_outputs_are_in_the_input_coordinates():
     assert np.abs(np.asarray(b.strain_after.E1) - np.asarray(a.strain_after.E1)).max() < 1e-3
 
 
+def _closed_pair():
+    """An ellipsoid (radius up to 1.2) and the same stretched by 1.2: one connectivity."""
+    from tests.sphere_fixtures import ellipsoid
+
+    V, F = ellipsoid(2, (1.0, 1.1, 1.2))
+    return V, 1.2 * V, F
+
+
+def _closed_relax_and_transfer(shift: float):
+    V, W, F = _closed_pair()
+    ref, dfm = js.MeshSurface(V + shift, F), js.MeshSurface(W + shift, F)
+    result = js.relax(ref, dfm, throw=False)
+    return result, js.transfer_correspondence(ref, dfm, result)
+
+
+def test_closed_pair_far_from_the_origin_keeps_its_positions():
+    """Issue 30, case 8: a closed pair offset by 1e6 gave `vertex_xyz` off by a median of
+    0.029 on a radius of 1.2 (measured here): the origin was added back in float32, whose
+    spacing at 1e6 is 0.06. Now in float64: the positions of the run without the offset,
+    plus the offset; float64 inputs give float64 positions."""
+    shift = 1e6
+    V, W, F = _closed_pair()
+    size = np.ptp(W, axis=0).max()
+    near, near_xyz = _closed_relax_and_transfer(0.0)
+    far, far_xyz = _closed_relax_and_transfer(shift)
+    for a, b in ((near_xyz.xyz, far_xyz.xyz), (near.ref_points, far.ref_points), (near.def_points, far.def_points)):
+        err = np.linalg.norm(np.asarray(b, np.float64) - shift - np.asarray(a, np.float64), axis=-1)
+        assert err.max() < 1e-4 * size, (np.median(err), err.max())
+        assert np.asarray(b).dtype == np.float64
+    moved = np.asarray(far_xyz.displacement(js.MeshSurface(V + shift, F)))
+    np.testing.assert_allclose(moved, np.asarray(near_xyz.xyz) - V, atol=1e-4 * size, rtol=0)
+
+
 def _tiny_triangles():
     """A triangle 1e-5 of the bounding box beside one big triangle (1e-7 is refused as zero-area)."""
     V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0.5, 0.5, 0], [0.5 + 1e-5, 0.5, 0], [0.5, 0.5 + 1e-5, 0]])

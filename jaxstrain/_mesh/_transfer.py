@@ -7,13 +7,14 @@ from collections.abc import Callable
 from typing import Any
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from .._util.arrays import device_array
 from .._util.compile import glue_compile_options
-from .._util.precision import with_origin
+from .._util.precision import float64_array, with_origin
 from .._util.programs import stored_jit
 from ._checks import raise_or_error_if
 from ._surface import MeshSurface, _evaluate
@@ -50,8 +51,11 @@ class MeshCorrespondence(eqx.Module):
         input coordinates: the meshes' `origin`s added back)."""
         V = with_origin(reference.V, reference)
         if self.numbering == "input":
-            return self.xyz - device_array(reference.repair.to_input(np.asarray(V)))
-        return self.xyz - V
+            V = reference.repair.to_input(np.asarray(V))
+        if isinstance(self.xyz, jax.core.Tracer) or isinstance(V, jax.core.Tracer):
+            return self.xyz - V
+        # on the host in the positions' type: float64 far from the origin (`with_origin`)
+        return _same_type(np.asarray(self.xyz) - np.asarray(V), self.xyz)
 
 
 def transfer_correspondence(
@@ -117,6 +121,7 @@ def transfer_correspondence(
     if callable(getattr(owner, "map_only", None)) and getattr(phi, "__func__", None) is getattr(type(owner), "map", None):
         phi = owner.map_only().map  # a result's map: the program is keyed by the grid, not the run
     st, face, bary, xyz, inside, bad = _transfer(reference, deformed, phi)
+    xyz = with_origin(xyz, deformed)  # in the input coordinates (float64 where far from 0)
 
     def explain():
         rows = np.flatnonzero(~np.all(np.isfinite(np.asarray(st)), axis=1))
@@ -131,10 +136,17 @@ def transfer_correspondence(
     face, bary = rep_d.to_input_faces(np.asarray(face), np.asarray(bary))
     out = {"st": st, "face": face, "bary": bary, "xyz": xyz, "inside": inside}
     fills = {"face": -1, "inside": False}
-    out = {
-        k: device_array(rep_r.to_input(np.asarray(v), fills.get(k, np.nan))) for k, v in out.items()
-    }
+    out = {k: rep_r.to_input(np.asarray(v), fills.get(k, np.nan)) for k, v in out.items()}
+    out = {k: _same_type(v, xyz) if k == "xyz" else device_array(v) for k, v in out.items()}
     return MeshCorrespondence(**out, numbering="input")
+
+
+def _same_type(value: np.ndarray, like):
+    """`value` as a JAX array of `like`'s float type: float64 stays float64 (`with_origin`'s
+    positions) also where `jax_enable_x64` is off."""
+    if like.dtype == np.float64:
+        return float64_array(value)
+    return device_array(value)
 
 
 @stored_jit(compiler_options=glue_compile_options)
@@ -150,8 +162,7 @@ def _transfer(reference, deformed, phi):
     bad = ~jnp.all(jnp.isfinite(st))[None]  # (1,) flags for raise_or_error_if
     st = deformed.wrap(st)
     out = _evaluate(deformed, st, True, False)
-    xyz = with_origin(out["point"], deformed)  # in the input coordinates
-    return st, out["face"], out["bary"], xyz, out["inside"], bad
+    return st, out["face"], out["bary"], out["point"], out["inside"], bad  # relative to its origin
 
 
 _PREPARING: list[threading.Thread] = []

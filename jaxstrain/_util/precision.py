@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import warnings
 
+import jax
 import numpy as np
 
 from .arrays import device_array
@@ -144,9 +145,24 @@ def prepare_pair(V_ref, V_def, dtype):
 
 
 def with_origin(points, surface):
-    """`points` (JAX or NumPy) plus the `origin` of a far-away `MeshSurface` (none: unchanged)."""
+    """`points` (JAX or NumPy) plus the `origin` of a far-away `MeshSurface` (none: unchanged).
+
+    The sum is made in float64 on the host and returned as a float64 JAX array, also without
+    `jax_enable_x64` (`float64_array`): in float32 an origin of 1e6 rounds the positions to
+    its spacing, 0.06 (a median error of 0.03 on a radius of 1.2). The origin is set only for
+    inputs more precise than the computing type (`prepare_pair`), so float64 inputs give
+    float64 positions. Under a trace (`jax.jit`, `jax.vmap`) in the points' own type.
+    """
     origin = getattr(surface, "origin", None)
     if not (isinstance(origin, tuple) and len(origin) == 3):  # MeshSurface.origin, else nothing
         return points
+    if isinstance(points, jax.core.Tracer):
+        return points + device_array(origin, dtype=points.dtype)
+    return float64_array(np.asarray(points, np.float64) + np.asarray(origin, np.float64))
 
-    return points + device_array(origin, dtype=device_array(points).dtype)
+
+def float64_array(x) -> jax.Array:
+    """`x` as a float64 JAX array, made in a `jax.enable_x64` context so that it stays float64
+    where `jax_enable_x64` is off (positions far from the origin, which float32 cannot hold)."""
+    with jax.enable_x64(True):
+        return jax.device_put(np.asarray(x, np.float64))

@@ -133,3 +133,24 @@ def test_similarity_of_closed_and_open_meshes_is_refused(small_closed, capsys):
     assert code == 2 and "cubed sphere" in _one_error_line(err)
     code, _, err = _run(["similarity", sphere, mild, "--grid", "2", "2"], capsys)
     assert code == 2 and "N >= 4" in _one_error_line(err)
+
+
+def test_relax_of_a_closed_pair_far_from_the_origin_keeps_its_positions(tmp_path, capsys):
+    """Issue 30, case 8: offset by 1e6, `vertex_xyz` (and the grid's points) were off by a
+    median of 0.029 on a radius of 1.2 (measured here): the origin was added back in float32.
+    Now the run without the offset, plus the offset, in float64."""
+    from tests.sphere_fixtures import ellipsoid
+
+    V, F = ellipsoid(2, (1.0, 1.1, 1.2))
+    shift, size = 1e6, np.ptp(1.2 * V, axis=0).max()
+    z = {}
+    for offset in (0.0, shift):
+        a = _write_obj(tmp_path / f"a{offset:g}.obj", (V + offset).tolist(), F)
+        b = _write_obj(tmp_path / f"b{offset:g}.obj", (1.2 * V + offset).tolist(), F)
+        out = tmp_path / f"r{offset:g}.npz"
+        code, _, err = _run(["relax", a, b, "-o", out, "--no-figure", "--no-progress"], capsys)
+        assert code == 0, err
+        z[offset] = np.load(out)
+    for key in ("vertex_xyz", "ref_points", "def_points"):
+        err = np.linalg.norm(z[shift][key] - shift - z[0.0][key], axis=-1)
+        assert err.max() < 1e-4 * size, (key, np.median(err), err.max())
