@@ -206,6 +206,32 @@ def _landmark_mismatch(Rs, lm):
     return np.arccos(np.clip(np.einsum("cki,ki->ck", Ra, b), -1.0, 1.0)).max(axis=1)
 
 
+def _contradiction(Rs, lm) -> ValueError:
+    """No candidate `Rs` (C, 3, 3) fits the landmarks `lm`: the error names a landmark (the
+    command line gives its line): the one pair without which a candidate fits the others, else
+    the one the closest candidate leaves furthest from its partner."""
+    a, b = lm
+    angles = np.arccos(np.clip(np.einsum("cij,kj,ki->ck", Rs, a, b), -1.0, 1.0))  # (C, k)
+    head = (
+        "landmarks: no rotation or reflection brings every landmark within "
+        f"{np.degrees(LANDMARK_TOL):.0f} degrees of its partner on the sphere"
+    )
+    culprits = [j for j in range(len(a)) if len(a) > 2 and _fits_without(angles, j)]
+    if len(culprits) == 1:
+        j = culprits[0]
+        return ValueError(f"{head}; landmark {j} contradicts the others (they fit without it; check the pair)")
+    best = angles[int(np.argmin(angles.max(axis=1)))]
+    j = int(np.argmax(best))
+    return ValueError(
+        f"{head}; the closest leaves landmark {j} {np.degrees(best[j]):.0f} degrees from it (check the pairs)"
+    )
+
+
+def _fits_without(angles, j: int) -> bool:
+    """Whether a candidate brings every landmark but `j` within `LANDMARK_TOL` (`angles` (C, k))."""
+    return bool((np.delete(angles, j, axis=1).max(axis=1) < LANDMARK_TOL).any())
+
+
 def _parse_landmarks(reference, deformed, landmarks):
     if landmarks is None:
         return None
@@ -269,10 +295,7 @@ def align_sphere(reference, deformed, landmarks=None, *, warn: bool = True):
     refl = np.arange(len(cands)) >= N_CANDIDATES
     ok = np.ones(len(cands), bool) if lm is None else _landmark_mismatch(cands, lm) < LANDMARK_TOL
     if not ok.any():
-        raise ValueError(
-            f"landmarks: no rotation or reflection brings every landmark within "
-            f"{np.degrees(LANDMARK_TOL):.0f} degrees of its partner on the sphere (check the pairs)"
-        )
+        raise _contradiction(cands, lm)
     scan = _Scorer(reference, deformed, SCAN_N)
     s = np.where(ok, scan.score(cands), np.inf)
     fine = _Scorer(reference, deformed, REFINE_N)

@@ -154,3 +154,21 @@ def test_relax_of_a_closed_pair_far_from_the_origin_keeps_its_positions(tmp_path
     for key in ("vertex_xyz", "ref_points", "def_points"):
         err = np.linalg.norm(z[shift][key] - shift - z[0.0][key], axis=-1)
         assert err.max() < 1e-4 * size, (key, np.median(err), err.max())
+
+
+def test_contradicting_landmarks_on_closed_meshes_name_the_line(tmp_path, capsys):
+    """Issue 30, case 13: the sphere's landmark contradiction named the file but no line."""
+    from tests.sphere_fixtures import ellipsoid
+
+    V, F = ellipsoid(2, (1.0, 1.5, 2.5))
+    W, G = ellipsoid(3, (1.0, 1.5, 2.5))
+    nearest = lambda p: int(np.argmin(np.linalg.norm(W - p, axis=1)))  # noqa: E731
+    a, b = _write_obj(tmp_path / "a.obj", V, F), _write_obj(tmp_path / "b.obj", 1.1 * W, G)
+    pairs = [(i, nearest(V[i])) for i in range(4)] + [(4, nearest(-V[4]))]  # the last: far side
+    path = tmp_path / "lm.txt"
+    path.write_text("# reference deformed\n" + "\n".join(f"{i} {j}" for i, j in pairs) + "\n")
+    for cmd, out in (("relax", "r.npz"), ("strain", "s.vtk")):
+        code, _, err = _run([cmd, a, b, "-o", tmp_path / out, "--landmarks", path], capsys)
+        lines = [x for x in err.splitlines() if x.startswith("jaxstrain: error:")]
+        assert code == 2 and len(lines) == 1, err
+        assert f"{path}: line 6: " in lines[0] and "landmark 4 contradicts" in lines[0], lines[0]

@@ -502,3 +502,26 @@ def test_similarity_and_matrix_align_by_default(cylinder):
     pairs = true_pairs(c, np.array([5, 300, 700]))
     d_sym = float(jaxstrain.similarity(ref, dfm, symmetric=True, landmarks=pairs, **kw))
     assert np.isfinite(d_sym) and d_sym > 0
+
+
+def _closed_pairs_with_one_contradiction():
+    """An ellipsoid meshed two ways, four true vertex pairs and a fifth paired with the far side."""
+    from tests.sphere_fixtures import ellipsoid
+
+    V, F = ellipsoid(2, (1.0, 1.5, 2.5))
+    W, G = ellipsoid(3, (1.0, 1.5, 2.5))
+    nearest = lambda p: int(np.argmin(np.linalg.norm(W - p, axis=1)))  # noqa: E731
+    pairs = np.array([(i, nearest(V[i])) for i in range(4)] + [(4, nearest(-V[4]))])
+    return MeshSurface(V, F), MeshSurface(1.1 * W, G), pairs
+
+
+def test_contradicting_landmarks_on_the_sphere_name_the_pair():
+    """Issue 30, case 13: on closed meshes the error named no landmark (so the command line named
+    no line of the file). Now the pair without which the others fit."""
+    from jaxstrain._mesh._sphere_align import align_sphere
+
+    ref, dfm, pairs = _closed_pairs_with_one_contradiction()
+    with pytest.raises(ValueError, match="landmark 4 contradicts the others"):
+        align_sphere(ref, dfm, landmarks=pairs)
+    _, chosen = align_sphere(ref, dfm, landmarks=pairs[:4])  # the others alone fit
+    assert chosen.rotation.shape == (3, 3)
