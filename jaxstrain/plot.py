@@ -163,14 +163,18 @@ def relax_figure(
     - `phi_before`, `phi_after` (ns, nt, 2): correspondence in the parameter
       domain, drawn as grid lines over the energy map.
 
+    E1 and E2 share one colour range (symmetric about 0), before and after.
+
     **Returns:** the matplotlib `Figure` (2 rows: before, after).
     """
     fig = plt.figure(figsize=(15, 7.2))
     norms = {
         "energy": field_norm(fields_before["energy"], fields_after["energy"], kind="sequential"),
-        "E1": field_norm(fields_before["E1"], fields_after["E1"], kind="diverging"),
-        "E2": field_norm(fields_before["E2"], fields_after["E2"], kind="diverging"),
+        "E1": field_norm(
+            *(f[k] for f in (fields_before, fields_after) for k in ("E1", "E2")), kind="diverging"
+        ),
     }
+    norms["E2"] = norms["E1"]  # one range for E1 and E2: the same value is the same colour
     cmaps = {"energy": SEQUENTIAL, "E1": DIVERGING, "E2": DIVERGING}
     rows = [
         ("before", points_before, fields_before, phi_before),
@@ -282,45 +286,60 @@ def mesh_strain_figure(
     return fig
 
 
-def plot_sphere_domain(ax, p, values, norm, cmap):
+def plot_sphere_domain(ax, p, values, norm, cmap, *, triangles, n_lat: int = 90):
     """Per-point `values` (N,) at unit vectors `p` (N, 3) on a Mollweide map of the sphere domain
-    (longitude `atan2(y, x)`, latitude `asin(z)`); `ax` needs `projection="mollweide"`."""
-    p = np.asarray(p, float)
-    lon = np.arctan2(p[:, 1], p[:, 0])
-    lat = np.arcsin(np.clip(p[:, 2], -1.0, 1.0))
-    size = max(2.0, 20000.0 / len(p))
-    m = ax.scatter(lon, lat, c=np.asarray(values, float), s=size, cmap=cmap, norm=norm, marker="s", linewidths=0)
+    (longitude `atan2(y, x)`, latitude `asin(z)`); `ax` needs `projection="mollweide"`.
+
+    The values are interpolated linearly on `triangles` (M, 3) of the points onto a
+    longitude/latitude grid of `n_lat` x `2 n_lat` cells, so every cell is filled (across the
+    antimeridian and at the poles). Returns the `QuadMesh`.
+    """
+    from ._util.sphere_map import lonlat_grid, resample
+
+    lon, lat, centres = lonlat_grid(n_lat)
+    grid = resample(values, p, triangles, centres)
+    m = ax.pcolormesh(lon, lat, grid, norm=norm, cmap=cmap, shading="flat", rasterized=True)
     ax.set_xticklabels([])
-    ax.grid(True, lw=0.3)
+    ax.set_yticks(np.radians([-60, -30, 0, 30, 60]))
+    ax.tick_params(axis="y", labelsize=7)
+    ax.grid(True, lw=0.3, color="0.4", alpha=0.6)
     return m
 
 
-def sphere_relax_figure(st, triangles, points_before, points_after, fields_before, fields_after, *, title=""):
+def sphere_relax_figure(
+    st, triangles, points_before, points_after, fields_before, fields_after, *, title=""
+):
     """Strain before and after a relaxation on the sphere: the deformed surface coloured by the
     energy (3D), and energy, E1, E2 on a Mollweide map of the sphere domain (reference parameters).
 
     **Arguments:** `st` (N, 3) grid points, `triangles` (M, 3) a triangulation of them,
     `points_before`/`points_after` (N, 3) the deformed points, `fields_*` dicts of per-point
-    `"E1"`, `"E2"`, `"energy"` (N,). **Returns:** the `Figure`.
+    `"E1"`, `"E2"`, `"energy"` (N,). E1 and E2 share one colour range. **Returns:** the `Figure`.
     """
-    fig = plt.figure(figsize=(16, 6.4))
+    fig = plt.figure(figsize=(16, 6.8))
     tri = np.asarray(triangles)
+    st = np.asarray(st, float)
+    strains = (fields_before["E1"], fields_after["E1"], fields_before["E2"], fields_after["E2"])
     norms = {
         "energy": field_norm(fields_before["energy"], fields_after["energy"], kind="sequential"),
-        "E1": field_norm(fields_before["E1"], fields_after["E1"], kind="diverging"),
-        "E2": field_norm(fields_before["E2"], fields_after["E2"], kind="diverging"),
+        "E1": field_norm(*strains, kind="diverging"),
     }
+    norms["E2"] = norms["E1"]
     cmaps = {"energy": SEQUENTIAL, "E1": DIVERGING, "E2": DIVERGING}
-    for r, (name, pts, fields) in enumerate([("before", points_before, fields_before), ("after", points_after, fields_after)]):
+    rows = [("before", points_before, fields_before), ("after", points_after, fields_after)]
+    for r, (name, pts, fields) in enumerate(rows):
         ax = fig.add_subplot(2, 4, 4 * r + 1, projection="3d")
         energy = np.asarray(fields["energy"], float)
-        m = plot_polys_3d(ax, np.asarray(pts, float)[tri], energy[tri].mean(axis=1), norms["energy"], cmaps["energy"], edges=False)
+        m = plot_polys_3d(
+            ax, np.asarray(pts, float)[tri], energy[tri].mean(axis=1), norms["energy"],
+            cmaps["energy"], edges=False,
+        )
         ax.set_title(f"{name}: deformed surface", fontsize=9)
         colorbar(fig, m, ax, LABELS["energy"])
         for c, key in enumerate(["energy", "E1", "E2"]):
             ax = fig.add_subplot(2, 4, 4 * r + 2 + c, projection="mollweide")
-            m = plot_sphere_domain(ax, st, fields[key], norms[key], cmaps[key])
-            ax.set_title(f"{name}: {key} on the sphere domain", fontsize=9)
+            m = plot_sphere_domain(ax, st, fields[key], norms[key], cmaps[key], triangles=tri)
+            ax.set_title(f"{name}: {key} on the sphere domain", fontsize=9, pad=14)
             colorbar(fig, m, ax, LABELS[key])
     if title:
         fig.suptitle(title, fontsize=11)

@@ -1,0 +1,87 @@
+"""Figures (`jaxstrain.plot`): what a reader sees is right — every cell of a map filled, E1 and E2
+on one colour range, clipped ranges said, caps and pins marked."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from jaxstrain import plot
+from jaxstrain._surfaces._cubed_sphere import cubed_sphere
+from jaxstrain._util.sphere_map import inside_any, lonlat_grid, locate, resample
+
+
+def _sphere_triangulation(n: int):
+    cs = cubed_sphere(n)
+    q = cs.dual_quads
+    return cs.points, np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]], cs.dual_triangles])
+
+
+@pytest.mark.parametrize("n", [4, 12])
+def test_resampling_fills_every_cell_poles_and_antimeridian(n):
+    """Every longitude/latitude cell lies in a face of the closed triangulation (the poles and the
+    antimeridian included) and a linear field is interpolated to within the chord's sagitta."""
+    points, tri = _sphere_triangulation(n)
+    _, _, p = lonlat_grid(60)
+    face, w = locate(p, points[tri])
+    assert np.all(face >= 0)
+    np.testing.assert_allclose(w.sum(axis=1), 1.0)
+    for axis in range(3):
+        got = resample(points[:, axis], points, tri, p)
+        assert np.abs(got - p[..., axis]).max() < 4.0 / n**2
+
+
+def _sphere_figure(**kwargs):
+    points, tri = _sphere_triangulation(6)
+    z = points[:, 2]
+    before = {"E1": 0.7 * z, "E2": 0.2 * z - 0.05, "energy": 0.53 * z**2}
+    after = {"E1": np.full_like(z, 0.22), "E2": np.full_like(z, 0.22), "energy": np.full_like(z, 0.1)}
+    fig = plot.sphere_relax_figure(points, tri, 1.2 * points, 1.2 * points, before, after, **kwargs)
+    maps = [ax for ax in fig.axes if ax.name == "mollweide"]
+    return fig, maps
+
+
+def test_sphere_maps_are_filled_and_share_one_strain_range():
+    import matplotlib.pyplot as plt
+
+    fig, maps = _sphere_figure()
+    try:
+        assert len(maps) == 6
+        clims = {}
+        for ax in maps:
+            mesh = ax.collections[0]
+            values = np.ma.asarray(mesh.get_array())
+            assert values.size == 90 * 180 and not np.ma.is_masked(values)
+            assert np.all(np.isfinite(values.data))
+            assert np.all(np.isfinite(mesh.get_facecolors()))
+            clims[ax.get_title()] = mesh.get_clim()
+        e1 = {v for k, v in clims.items() if ": E1 " in k}
+        e2 = {v for k, v in clims.items() if ": E2 " in k}
+        assert e1 == e2 and len(e1) == 1
+        lo, hi = e1.pop()
+        assert lo == -hi and hi == pytest.approx(0.7, rel=0.05)
+        # latitude labels stay clear of the titles: none at +-75 degrees
+        for ax in maps:
+            assert np.degrees(ax.get_yticks()).max() <= 60 + 1e-9
+    finally:
+        plt.close(fig)
+
+
+def test_relax_figure_shares_one_strain_range():
+    import matplotlib.pyplot as plt
+
+    s, t = np.meshgrid(np.linspace(0, 1, 6), np.linspace(0, 1, 5), indexing="ij")
+    st = np.stack([s, t], -1)
+    pts = np.concatenate([st, np.zeros_like(s)[..., None]], -1)
+    before = {"E1": 1.6 * s, "E2": -0.4 * t, "energy": s**2}
+    after = {"E1": 0.2 * s, "E2": -0.1 * t, "energy": 0.1 * s}
+    fig = plot.relax_figure(st, pts, pts, before, after)
+    try:
+        clims = {
+            ax.get_title(): ax.collections[0].get_clim()
+            for ax in fig.axes
+            if ax.name == "rectilinear" and ax.collections and ("E1" in ax.get_title() or "E2" in ax.get_title())
+        }
+        assert len(clims) == 4 and len(set(clims.values())) == 1
+    finally:
+        plt.close(fig)
