@@ -132,9 +132,38 @@ def plot_domain(ax, st, values, norm, cmap, *, phi=None, periodic_s: bool = Fals
     return mesh
 
 
-def colorbar(fig, mappable, ax, label: str):
-    """A labelled colour bar beside `ax`."""
-    cb = fig.colorbar(mappable, ax=ax, shrink=0.7, pad=0.04)
+def _ordinal(p: float) -> str:
+    n = f"{p:g}"
+    if not n.isdigit():
+        return f"{n}th"
+    k = int(n)
+    suffix = "th" if 10 <= k % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(k % 10, "th")
+    return f"{n}{suffix}"
+
+
+def colorbar(fig, mappable, ax, label: str, *, values=None, percentile: float | None = None):
+    """A labelled colour bar beside `ax`.
+
+    Given the `values` drawn and the `percentile` of |values| the range was set to
+    (`field_norm`): when values lie outside the range, the bar gets extend arrows on those sides
+    and the label says so, e.g. "E1 ... (colours clipped at the 99th percentile of |E|, 0.37;
+    max |E| 0.72)".
+    """
+    extend = "neither"
+    if values is not None:
+        v = np.asarray(values, float)
+        v = v[np.isfinite(v)]
+        norm = mappable.norm
+        over, under = bool(np.any(v > norm.vmax)), bool(np.any(v < norm.vmin))
+        extend = {(True, True): "both", (True, False): "max", (False, True): "min"}.get(
+            (over, under), "neither"
+        )
+        if extend != "neither":
+            what = f"the {_ordinal(percentile)} percentile of |E|" if percentile else "the range"
+            label += (
+                f"\n(colours clipped at {what}, {norm.vmax:.2g}; max |E| {np.abs(v).max():.2g})"
+            )
+    cb = fig.colorbar(mappable, ax=ax, shrink=0.7, pad=0.04, extend=extend)
     cb.set_label(label, fontsize=8)
     cb.ax.tick_params(labelsize=7)
     return cb
@@ -241,9 +270,21 @@ def surface_strain_figure(
 
 
 def mesh_strain_figure(
-    V, F, fields: dict, *, uv=None, title: str = "", view=(15, -60), surface: str = "deformed"
+    V,
+    F,
+    fields: dict,
+    *,
+    uv=None,
+    title: str = "",
+    view=(15, -60),
+    surface: str = "deformed",
+    percentile: float = 99.0,
 ):
     """Per-face E1, E2 on a triangle mesh (top) and, given `uv`, on the parameter domain (bottom).
+
+    E1 and E2 share one symmetric colour range, the `percentile` of |E| over both (a few
+    extreme faces do not wash out the rest); when values lie outside it the colour bars get
+    extend arrows and their labels name the percentile and the largest |E|.
 
     `V` (#V, 3) are the vertices drawn (named by `surface`), `F` (#F, 3)
     the triangles, `fields` per-face `"E1"`, `"E2"` (#F,). `uv` (#V, 2) are
@@ -254,12 +295,14 @@ def mesh_strain_figure(
     F = np.asarray(F)
     rows = 2 if uv is not None else 1
     fig = plt.figure(figsize=(10, 4.6 * rows))
-    norm = field_norm(fields["E1"], fields["E2"], kind="diverging", percentile=99.0)
+    norm = field_norm(fields["E1"], fields["E2"], kind="diverging", percentile=percentile)
+    both = np.concatenate([np.ravel(fields["E1"]), np.ravel(fields["E2"])])
+    clip = dict(values=both, percentile=percentile)  # both bars say the shared range's clipping
     for c, key in enumerate(["E1", "E2"]):
         ax = fig.add_subplot(rows, 2, 1 + c, projection="3d")
         m = plot_polys_3d(ax, V[F], fields[key], norm, DIVERGING, edges=False, view=view)
         ax.set_title(f"{key} per face ({surface} mesh)", fontsize=9)
-        colorbar(fig, m, ax, LABELS[key])
+        colorbar(fig, m, ax, LABELS[key], **clip)
         if uv is not None:
             uv = np.asarray(uv, float)
             span = np.ptp(uv[F][..., 0], axis=1)
@@ -279,7 +322,7 @@ def mesh_strain_figure(
             ax.set_xlabel("s")
             ax.set_ylabel("t")
             ax.set_title(f"{key} on the parameter domain", fontsize=9)
-            colorbar(fig, m, ax, LABELS[key])
+            colorbar(fig, m, ax, LABELS[key], **clip)
     if title:
         fig.suptitle(title, fontsize=11)
     fig.tight_layout()

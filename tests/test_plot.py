@@ -85,3 +85,41 @@ def test_relax_figure_shares_one_strain_range():
         assert len(clims) == 4 and len(set(clims.values())) == 1
     finally:
         plt.close(fig)
+
+
+def _colorbars(fig):
+    return [ax._colorbar for ax in fig.axes if getattr(ax, "_colorbar", None) is not None]
+
+
+def _mesh_figure(E1, E2, **kwargs):
+    V = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
+    F = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]])
+    return plot.mesh_strain_figure(V, F, {"E1": E1, "E2": E2}, **kwargs)
+
+
+def test_clipped_colour_range_is_said_on_the_bar():
+    """`strain --figure`: a range clipped at a percentile gets extend arrows and names it."""
+    import matplotlib.pyplot as plt
+
+    E1 = np.array([0.1, 0.2, 0.3, 0.1, 0.2, 0.3, 0.2, 0.72])  # one extreme face
+    E2 = -np.array([0.1, 0.2, 0.3, 0.1, 0.2, 0.3, 0.2, 0.1])
+    fig = _mesh_figure(E1, E2, percentile=50.0)
+    try:
+        bars = _colorbars(fig)
+        assert len(bars) == 2
+        for cb in bars:
+            assert cb.extend == "both"
+            label = cb.ax.get_ylabel()
+            assert "clipped at the 50th percentile of |E|" in label and "0.72" in label
+            assert cb.vmax < 0.72
+    finally:
+        plt.close(fig)
+    fig = _mesh_figure(E1, E2, percentile=100.0)  # the whole range: nothing to say
+    try:
+        for cb in _colorbars(fig):
+            assert cb.extend == "neither" and "clipped" not in cb.ax.get_ylabel()
+            assert cb.vmax == pytest.approx(0.72)
+    finally:
+        plt.close(fig)
+    assert plot._ordinal(99) == "99th" and plot._ordinal(98.5) == "98.5th"
+    assert plot._ordinal(1) == "1st" and plot._ordinal(2) == "2nd" and plot._ordinal(12) == "12th"
