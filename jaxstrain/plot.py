@@ -9,45 +9,44 @@ corresponding points, so the drawn grid is the correspondence itself.
 
 from __future__ import annotations
 
-import os
+import numpy as np
 
-import matplotlib
+from ._figures.base import (
+    CAP_COLOR,
+    CAP_HATCH,
+    CAP_LABEL,
+    DIVERGING,
+    LABELS,
+    SEQUENTIAL,
+    colorbar,
+    field_norm,
+    plot_polys_3d,
+    plt,
+    save_figure,
+)
+from ._figures.sphere import cap_legend, plot_sphere_domain, sphere_relax_figure
 
-if os.environ.get("MPLBACKEND") is None:
-    matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.colors import LightSource, Normalize  # noqa: E402
-from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
-
-DIVERGING = "RdBu_r"
-SEQUENTIAL = "viridis"
-
-LABELS = {
-    "E1": "E1 (Green strain, dimensionless)",
-    "E2": "E2 (Green strain, dimensionless)",
-    "energy": "strain energy E1² + E2² (dimensionless)",
-    "J": "area ratio J = λ1 λ2 (dimensionless)",
-}
-
-
-def field_norm(*arrays, kind: str, percentile: float = 100.0) -> Normalize:
-    """A colour normalisation shared by several arrays.
-
-    `kind="diverging"`: symmetric about 0 (`[-m, m]`, `m` the largest
-    magnitude, or its `percentile`); `kind="sequential"`: `[0, m]`. A field
-    that is all zero gets a tiny range so the colour bar still draws.
-    """
-    finite = [np.asarray(a, float)[np.isfinite(a)] for a in arrays]
-    values = np.concatenate([f.ravel() for f in finite]) if finite else np.zeros(1)
-    m = float(np.percentile(np.abs(values), percentile)) if values.size else 0.0
-    m = m if m > 0 else 1e-12
-    if kind == "diverging":
-        return Normalize(-m, m)
-    if kind == "sequential":
-        return Normalize(0.0, m)
-    raise ValueError(f"kind must be 'diverging' or 'sequential', got {kind!r}")
+__all__ = [
+    "CAP_COLOR",
+    "CAP_HATCH",
+    "CAP_LABEL",
+    "DIVERGING",
+    "LABELS",
+    "SEQUENTIAL",
+    "cap_legend",
+    "colorbar",
+    "field_norm",
+    "grid_cell_values",
+    "grid_quads",
+    "mesh_strain_figure",
+    "plot_domain",
+    "plot_polys_3d",
+    "plot_sphere_domain",
+    "relax_figure",
+    "save_figure",
+    "sphere_relax_figure",
+    "surface_strain_figure",
+]
 
 
 def grid_quads(points, periodic_s: bool) -> np.ndarray:
@@ -66,38 +65,6 @@ def grid_cell_values(values, periodic_s: bool) -> np.ndarray:
     if periodic_s:
         v = np.concatenate([v, v[:1]], axis=0)
     return (0.25 * (v[:-1, :-1] + v[1:, :-1] + v[1:, 1:] + v[:-1, 1:])).reshape(-1)
-
-
-def _set_equal_3d(ax, pts):
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    centre, half = 0.5 * (lo + hi), 0.5 * float(np.max(hi - lo)) or 1.0
-    ax.set_xlim(centre[0] - half, centre[0] + half)
-    ax.set_ylim(centre[1] - half, centre[1] + half)
-    ax.set_zlim(centre[2] - half, centre[2] + half)
-    ax.set_box_aspect((1, 1, 1))
-
-
-def plot_polys_3d(ax, polys, face_values, norm, cmap, *, edges: bool = True, view=(20, -60)):
-    """Draw polygons (#P, k, 3) coloured per face; returns the collection (a mappable)."""
-    polys = np.asarray(polys, float)
-    cmap = plt.get_cmap(cmap)
-    colors = cmap(norm(np.asarray(face_values, float)))
-    edge = np.broadcast_to(np.array([0.0, 0.0, 0.0, 0.3]), colors.shape) if edges else colors
-    coll = Poly3DCollection(
-        polys,
-        facecolors=colors,
-        edgecolors=edge,
-        linewidths=0.25 if edges else 0.1,
-        shade=True,
-        lightsource=LightSource(azdeg=300, altdeg=35),
-    )
-    ax.add_collection3d(coll)
-    _set_equal_3d(ax, polys.reshape(-1, 3))
-    ax.view_init(*view)
-    ax.set_axis_off()
-    mappable = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
-    mappable.set_array(np.asarray(face_values, float))
-    return mappable
 
 
 def plot_domain(ax, st, values, norm, cmap, *, phi=None, periodic_s: bool = False):
@@ -130,43 +97,6 @@ def plot_domain(ax, st, values, norm, cmap, *, phi=None, periodic_s: bool = Fals
     ax.set_xlabel("s")
     ax.set_ylabel("t")
     return mesh
-
-
-def _ordinal(p: float) -> str:
-    n = f"{p:g}"
-    if not n.isdigit():
-        return f"{n}th"
-    k = int(n)
-    suffix = "th" if 10 <= k % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(k % 10, "th")
-    return f"{n}{suffix}"
-
-
-def colorbar(fig, mappable, ax, label: str, *, values=None, percentile: float | None = None):
-    """A labelled colour bar beside `ax`.
-
-    Given the `values` drawn and the `percentile` of |values| the range was set to
-    (`field_norm`): when values lie outside the range, the bar gets extend arrows on those sides
-    and the label says so, e.g. "E1 ... (colours clipped at the 99th percentile of |E|, 0.37;
-    max |E| 0.72)".
-    """
-    extend = "neither"
-    if values is not None:
-        v = np.asarray(values, float)
-        v = v[np.isfinite(v)]
-        norm = mappable.norm
-        over, under = bool(np.any(v > norm.vmax)), bool(np.any(v < norm.vmin))
-        extend = {(True, True): "both", (True, False): "max", (False, True): "min"}.get(
-            (over, under), "neither"
-        )
-        if extend != "neither":
-            what = f"the {_ordinal(percentile)} percentile of |E|" if percentile else "the range"
-            label += (
-                f"\n(colours clipped at {what}, {norm.vmax:.2g}; max |E| {np.abs(v).max():.2g})"
-            )
-    cb = fig.colorbar(mappable, ax=ax, shrink=0.7, pad=0.04, extend=extend)
-    cb.set_label(label, fontsize=8)
-    cb.ax.tick_params(labelsize=7)
-    return cb
 
 
 def relax_figure(
@@ -327,73 +257,3 @@ def mesh_strain_figure(
         fig.suptitle(title, fontsize=11)
     fig.tight_layout()
     return fig
-
-
-def plot_sphere_domain(ax, p, values, norm, cmap, *, triangles, n_lat: int = 90):
-    """Per-point `values` (N,) at unit vectors `p` (N, 3) on a Mollweide map of the sphere domain
-    (longitude `atan2(y, x)`, latitude `asin(z)`); `ax` needs `projection="mollweide"`.
-
-    The values are interpolated linearly on `triangles` (M, 3) of the points onto a
-    longitude/latitude grid of `n_lat` x `2 n_lat` cells, so every cell is filled (across the
-    antimeridian and at the poles). Returns the `QuadMesh`.
-    """
-    from ._util.sphere_map import lonlat_grid, resample
-
-    lon, lat, centres = lonlat_grid(n_lat)
-    grid = resample(values, p, triangles, centres)
-    m = ax.pcolormesh(lon, lat, grid, norm=norm, cmap=cmap, shading="flat", rasterized=True)
-    ax.set_xticklabels([])
-    ax.set_yticks(np.radians([-60, -30, 0, 30, 60]))
-    ax.tick_params(axis="y", labelsize=7)
-    ax.grid(True, lw=0.3, color="0.4", alpha=0.6)
-    return m
-
-
-def sphere_relax_figure(
-    st, triangles, points_before, points_after, fields_before, fields_after, *, title=""
-):
-    """Strain before and after a relaxation on the sphere: the deformed surface coloured by the
-    energy (3D), and energy, E1, E2 on a Mollweide map of the sphere domain (reference parameters).
-
-    **Arguments:** `st` (N, 3) grid points, `triangles` (M, 3) a triangulation of them,
-    `points_before`/`points_after` (N, 3) the deformed points, `fields_*` dicts of per-point
-    `"E1"`, `"E2"`, `"energy"` (N,). E1 and E2 share one colour range. **Returns:** the `Figure`.
-    """
-    fig = plt.figure(figsize=(16, 6.8))
-    tri = np.asarray(triangles)
-    st = np.asarray(st, float)
-    strains = (fields_before["E1"], fields_after["E1"], fields_before["E2"], fields_after["E2"])
-    norms = {
-        "energy": field_norm(fields_before["energy"], fields_after["energy"], kind="sequential"),
-        "E1": field_norm(*strains, kind="diverging"),
-    }
-    norms["E2"] = norms["E1"]
-    cmaps = {"energy": SEQUENTIAL, "E1": DIVERGING, "E2": DIVERGING}
-    rows = [("before", points_before, fields_before), ("after", points_after, fields_after)]
-    for r, (name, pts, fields) in enumerate(rows):
-        ax = fig.add_subplot(2, 4, 4 * r + 1, projection="3d")
-        energy = np.asarray(fields["energy"], float)
-        m = plot_polys_3d(
-            ax, np.asarray(pts, float)[tri], energy[tri].mean(axis=1), norms["energy"],
-            cmaps["energy"], edges=False,
-        )
-        ax.set_title(f"{name}: deformed surface", fontsize=9)
-        colorbar(fig, m, ax, LABELS["energy"])
-        for c, key in enumerate(["energy", "E1", "E2"]):
-            ax = fig.add_subplot(2, 4, 4 * r + 2 + c, projection="mollweide")
-            m = plot_sphere_domain(ax, st, fields[key], norms[key], cmaps[key], triangles=tri)
-            ax.set_title(f"{name}: {key} on the sphere domain", fontsize=9, pad=14)
-            colorbar(fig, m, ax, LABELS[key])
-    if title:
-        fig.suptitle(title, fontsize=11)
-    fig.tight_layout()
-    return fig
-
-
-def save_figure(fig, path, *, dpi: int = 110) -> None:
-    """Save `fig` as PNG at `path` (atomically: temp file then rename) and close it."""
-    from ._util.atomic import atomic_path
-
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=dpi, format="png")
-    plt.close(fig)

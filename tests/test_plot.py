@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from jaxstrain import plot
+from jaxstrain._figures.base import _ordinal
 from jaxstrain._surfaces._cubed_sphere import cubed_sphere
 from jaxstrain._util.sphere_map import inside_any, lonlat_grid, locate, resample
 
@@ -34,7 +35,7 @@ def test_resampling_fills_every_cell_poles_and_antimeridian(n):
 def _sphere_figure(**kwargs):
     points, tri = _sphere_triangulation(6)
     z = points[:, 2]
-    before = {"E1": 0.7 * z, "E2": 0.2 * z - 0.05, "energy": 0.53 * z**2}
+    before = {"E1": 0.7 * z, "E2": 0.2 * z - 0.05, "energy": 0.25 * (1 + z) ** 2}
     after = {"E1": np.full_like(z, 0.22), "E2": np.full_like(z, 0.22), "energy": np.full_like(z, 0.1)}
     fig = plot.sphere_relax_figure(points, tri, 1.2 * points, 1.2 * points, before, after, **kwargs)
     maps = [ax for ax in fig.axes if ax.name == "mollweide"]
@@ -121,5 +122,46 @@ def test_clipped_colour_range_is_said_on_the_bar():
             assert cb.vmax == pytest.approx(0.72)
     finally:
         plt.close(fig)
-    assert plot._ordinal(99) == "99th" and plot._ordinal(98.5) == "98.5th"
-    assert plot._ordinal(1) == "1st" and plot._ordinal(2) == "2nd" and plot._ordinal(12) == "12th"
+    assert _ordinal(99) == "99th" and _ordinal(98.5) == "98.5th"
+    assert _ordinal(1) == "1st" and _ordinal(2) == "2nd" and _ordinal(12) == "12th"
+
+
+def test_caps_are_drawn_grey_and_hatched_and_left_out_of_the_ranges():
+    """Capped holes (relax --holes cap): the cap faces are grey on the surfaces, grey and hatched
+    on the maps, named in a legend, and their (not tissue's) strain sets no colour range."""
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import to_rgba
+
+    points, tri = _sphere_triangulation(6)
+    z0, r0 = 0.8, 0.6  # a fan of 3 faces around the north pole, down to latitude asin(0.8)
+    ring = [np.array([r0 * np.cos(a), r0 * np.sin(a), z0]) for a in (0.0, 2 * np.pi / 3, 4 * np.pi / 3)]
+    pole = np.array([0.0, 0.0, 1.0])
+    caps = np.array([[pole, ring[k], ring[(k + 1) % 3]] for k in range(3)])
+    centroid = points[tri].mean(axis=1)
+    n_cap_tri = int(inside_any(centroid / np.linalg.norm(centroid, axis=1, keepdims=True), caps).sum())
+    assert 0 < n_cap_tri < len(tri)
+    fig, maps = _sphere_figure(caps=caps)
+    try:
+        for ax in maps:
+            hatched = [c for c in ax.collections if any(getattr(c, "hatches", None) or [c.get_hatch()])]
+            assert hatched, ax.get_title()
+            layer = ax.collections[1]  # the caps' cells, grey (NaN, transparent, elsewhere)
+            drawn = np.isfinite(np.ma.filled(np.ma.asarray(layer.get_array(), float), np.nan))
+            assert 0 < drawn.sum() < 0.2 * drawn.size
+            assert np.allclose(layer.cmap(0.5), to_rgba(plot.CAP_COLOR))
+        (legend,) = fig.legends
+        assert [t.get_text() for t in legend.get_texts()] == [plot.CAP_LABEL]
+        for ax in fig.axes:
+            if ax.name != "3d":
+                continue
+            colours = ax.collections[0].get_facecolors()[:, :3]  # shaded, in drawing order
+            assert np.count_nonzero(np.ptp(colours, axis=1) < 1e-6) == n_cap_tri
+        # before: E1 = 0.7 z is largest on the north cap; off it z < 0.9 or so (the south pole
+        # sets |E1| = 0.7 otherwise)
+        lo, hi = next(ax.collections[0].get_clim() for ax in maps if "before: E1" in ax.get_title())
+        assert hi == pytest.approx(0.7, rel=0.03)
+        lo, hi = next(ax.collections[0].get_clim() for ax in maps if "energy" in ax.get_title())
+        tissue = ~inside_any(points, caps)  # energy (1 + z)^2 / 4: largest on the north cap
+        assert hi == pytest.approx((0.25 * (1 + points[tissue, 2]) ** 2).max()) and hi < 0.95
+    finally:
+        plt.close(fig)

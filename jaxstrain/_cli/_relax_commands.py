@@ -107,8 +107,10 @@ def _relax(args) -> int:
         **{f"{k}_after": v for k, v in after.items()},
     }
     real = np.ones(len(st.reshape(-1, st.shape[-1])), bool)  # grid points on the files' surface
+    caps = None
     if inputs.uncapped is not None:  # capped meshes: the points whose reference lies on a cap
-        arrays["grid_on_cap"] = _grid_on_cap(ref, st, len(inputs.uncapped.surfaces[0].F))
+        caps = _cap_faces(ref, len(inputs.uncapped.surfaces[0].F))
+        arrays["grid_on_cap"] = _grid_on_cap(caps, st)
         real = ~arrays["grid_on_cap"]
     if out.suffix.lower() == ".npz":  # the refined correspondence of every reference vertex
         arrays.update(_vertex_correspondence(inputs, ref, dfm, result))
@@ -125,7 +127,9 @@ def _relax(args) -> int:
             before,
             after,
             scale,
-            f"{Path(args.reference).name} -> {Path(args.deformed).name}: relaxed on the sphere",
+            f"{Path(args.reference).name} -> {Path(args.deformed).name}: relaxed on the sphere"
+            + (" (holes capped)" if caps is not None else ""),
+            caps=caps,
         )
     elif not args.no_figure:
         from ..plot import relax_figure, save_figure
@@ -232,14 +236,19 @@ def _relax_with_holes(args, inputs: MeshInputs, pins, holes: str):
     return result, landmarks, lines, inputs, ""
 
 
-def _grid_on_cap(ref, st, n_file_faces: int) -> np.ndarray:
-    """Which points `st` of the sphere grid lie on a cap: strictly inside one of the capped
-    reference mesh's faces after the file's `n_file_faces` (the cap fans), on its sphere
-    parameterisation (`det[p, x_i, x_j] > 0` over the three edges). Tested on the host against
-    the few cap faces (LV frames: 384 points x 72 faces, 2 ms): locating the points among all
-    faces is one more program to compile (0.5-0.7 s with an empty cache) for one call. A point
-    on a cap's boundary ring is off the cap (the file's face there holds it too)."""
-    X = np.asarray(ref.uv, np.float64)[np.asarray(ref.F)[n_file_faces:]]  # caps, 3 corners, 3
+def _cap_faces(ref, n_file_faces: int) -> np.ndarray:
+    """The cap faces (K, 3, 3) of the capped reference on its sphere parameterisation: its faces
+    after the file's `n_file_faces` (the cap fans)."""
+    return np.asarray(ref.uv, np.float64)[np.asarray(ref.F)[n_file_faces:]]
+
+
+def _grid_on_cap(X, st) -> np.ndarray:
+    """Which points `st` of the sphere grid lie on a cap: strictly inside one of the cap faces
+    `X` (K, 3, 3) (`_cap_faces`), on the sphere parameterisation (`det[p, x_i, x_j] > 0` over
+    the three edges). Tested on the host against the few cap faces (LV frames: 384 points x 72
+    faces, 2 ms): locating the points among all faces is one more program to compile (0.5-0.7 s
+    with an empty cache) for one call. A point on a cap's boundary ring is off the cap (the
+    file's face there holds it too)."""
     P = np.asarray(st, np.float64).reshape(-1, 3)
     normals = np.cross(X[:, [1, 2, 0]], X[:, [2, 0, 1]])  # x1 x x2, x2 x x0, x0 x x1
     return np.all(np.einsum("pd,kcd->pkc", P, normals) > 0, axis=2).any(axis=1)

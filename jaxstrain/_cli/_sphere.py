@@ -44,9 +44,12 @@ def write_sphere_output(out: Path, arrays: dict, result, overwrite: bool) -> Non
     write_mesh_fields(out, arrays["def_points"], arrays["grid_triangles"], point, {}, overwrite)
 
 
-def sphere_figure(path: Path, dfm, result, arrays, before, after, scale, title: str) -> None:
+def sphere_figure(
+    path: Path, dfm, result, arrays, before, after, scale, title: str, caps=None
+) -> None:
     """The before/after figure of a relaxation on the sphere (`plot.sphere_relax_figure`); points
-    in the input's units (`scale`, the deformed mesh's `origin` added back)."""
+    in the input's units (`scale`, the deformed mesh's `origin` added back); `caps` (K, 3, 3) the
+    reference's cap faces on the sphere domain, drawn grey."""
     from ..plot import save_figure, sphere_relax_figure
 
     st = np.asarray(result.st)
@@ -62,5 +65,6 @@ def sphere_figure(path: Path, dfm, result, arrays, before, after, scale, title: 
         before,
         after,
         title=title,
+        caps=caps,
     )
     save_figure(fig, path)

@@ -58,7 +58,7 @@ def test_grid_points_on_the_caps_match_the_mesh_location(n):
     whose antipode lies in a cap, which a test of the barycentric signs alone takes for inside)."""
     from jaxstrain._cli._holes import capped_inputs
     from jaxstrain._cli._inputs import mesh_surfaces
-    from jaxstrain._cli._relax_commands import _grid_on_cap
+    from jaxstrain._cli._relax_commands import _cap_faces, _grid_on_cap
     from jaxstrain._relax._sphere_grid import sphere_grid
 
     path = heart_frame(0)
@@ -68,7 +68,7 @@ def test_grid_points_on_the_caps_match_the_mesh_location(n):
     ref, n_file = inputs.surfaces[0], len(inputs.uncapped.surfaces[0].F)
     st = np.asarray(sphere_grid(n).x)
     want = np.asarray(ref.locate(st)[0]).reshape(-1) >= n_file
-    got = _grid_on_cap(ref, st, n_file)
+    got = _grid_on_cap(_cap_faces(ref, n_file), st)
     assert 0 < want.sum() < len(st)
     np.testing.assert_array_equal(got, want)
 
