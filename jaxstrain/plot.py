@@ -110,6 +110,9 @@ def relax_figure(
     phi_after=None,
     periodic_s: bool = False,
     title: str = "",
+    pins=None,
+    pin_points=None,
+    compare: dict | None = None,
 ):
     """Strain before and after relaxation: 3D energy, and E1, E2 on the parameter domain.
 
@@ -121,12 +124,19 @@ def relax_figure(
       `"energy"` (ns, nt).
     - `phi_before`, `phi_after` (ns, nt, 2): correspondence in the parameter
       domain, drawn as grid lines over the energy map.
+    - `pins` (k, 2): pinned parameter points, marked (black crosses) on the "after" panels and
+      the difference row; `pin_points` (k, 3) the same points on the deformed surface.
+    - `compare`: a third row, "after minus another relaxation", e.g. without the pins: a dict
+      with `"fields"` (per-node `"E1"`, `"E2"`, `"energy"`), `"phi"` (ns, nt, 2) and `"label"`
+      (what it is, e.g. `"without the pinned ring"`): the parameter motion |Δφ| and ΔE,
+      Δenergy on (s, t).
 
     E1 and E2 share one colour range (symmetric about 0), before and after.
 
-    **Returns:** the matplotlib `Figure` (2 rows: before, after).
+    **Returns:** the matplotlib `Figure` (2 rows: before, after; 3 with `compare`).
     """
-    fig = plt.figure(figsize=(15, 7.2))
+    n_rows = 2 if compare is None else 3
+    fig = plt.figure(figsize=(15, 3.6 * n_rows))
     norms = {
         "energy": field_norm(fields_before["energy"], fields_after["energy"], kind="sequential"),
         "E1": field_norm(
@@ -140,7 +150,7 @@ def relax_figure(
         ("after", points_after, fields_after, phi_after),
     ]
     for r, (name, pts, fields, phi) in enumerate(rows):
-        ax = fig.add_subplot(2, 4, 4 * r + 1, projection="3d")
+        ax = fig.add_subplot(n_rows, 4, 4 * r + 1, projection="3d")
         m = plot_polys_3d(
             ax,
             grid_quads(pts, periodic_s),
@@ -148,10 +158,13 @@ def relax_figure(
             norms["energy"],
             cmaps["energy"],
         )
+        if pin_points is not None and name == "after":
+            q = np.asarray(pin_points, float).reshape(-1, 3)
+            ax.plot(q[:, 0], q[:, 1], q[:, 2], "kx", ms=4, mew=1.0, label="pinned", zorder=10)
         ax.set_title(f"{name}: deformed surface", fontsize=9)
         colorbar(fig, m, ax, LABELS["energy"])
         for c, key in enumerate(["energy", "E1", "E2"]):
-            ax = fig.add_subplot(2, 4, 4 * r + 2 + c)
+            ax = fig.add_subplot(n_rows, 4, 4 * r + 2 + c)
             m = plot_domain(
                 ax,
                 st,
@@ -164,10 +177,43 @@ def relax_figure(
             sub = " and map φ" if key == "energy" and phi is not None else ""
             ax.set_title(f"{name}: {key}{sub} on (s, t)", fontsize=9)
             colorbar(fig, m, ax, LABELS[key])
+            if name == "after":
+                _mark_pins(ax, pins)
+    if compare is not None:
+        _difference_row(fig, st, phi_after, fields_after, compare, periodic_s, pins)
     if title:
         fig.suptitle(title, fontsize=11)
     fig.tight_layout()
     return fig
+
+
+def _mark_pins(ax, pins):
+    if pins is not None:
+        q = np.asarray(pins, float).reshape(-1, 2)
+        ax.plot(q[:, 0], q[:, 1], "kx", ms=4, mew=1.0, label="pinned", clip_on=False)
+
+
+def _difference_row(fig, st, phi, fields, compare, periodic_s, pins):
+    """Row 3 of `relax_figure`: this relaxation minus `compare`'s, on (s, t)."""
+    label = compare.get("label", "the other relaxation")
+    d = np.asarray(phi, float) - np.asarray(compare["phi"], float)
+    if periodic_s:
+        d[..., 0] = (d[..., 0] + 0.5) % 1.0 - 0.5
+    motion = np.linalg.norm(d, axis=-1)
+    ax = fig.add_subplot(3, 4, 9)
+    m = plot_domain(ax, st, motion, field_norm(motion, kind="sequential"), SEQUENTIAL, periodic_s=periodic_s)
+    ax.set_title(f"|Δφ|: after minus {label}", fontsize=9)
+    colorbar(fig, m, ax, "parameter motion |Δφ| (units of s, t)")
+    _mark_pins(ax, pins)
+    delta = {k: np.asarray(fields[k], float) - np.asarray(compare["fields"][k], float) for k in LABELS if k in fields}
+    norms = {"energy": field_norm(delta["energy"], kind="diverging")}
+    norms["E1"] = norms["E2"] = field_norm(delta["E1"], delta["E2"], kind="diverging")
+    for c, key in enumerate(["energy", "E1", "E2"]):
+        ax = fig.add_subplot(3, 4, 10 + c)
+        m = plot_domain(ax, st, delta[key], norms[key], DIVERGING, periodic_s=periodic_s)
+        ax.set_title(f"Δ{key}: after minus {label}", fontsize=9)
+        colorbar(fig, m, ax, f"Δ{key} (dimensionless)")
+        _mark_pins(ax, pins)
 
 
 def surface_strain_figure(

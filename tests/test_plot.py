@@ -165,3 +165,33 @@ def test_caps_are_drawn_grey_and_hatched_and_left_out_of_the_ranges():
         assert hi == pytest.approx((0.25 * (1 + points[tissue, 2]) ** 2).max()) and hi < 0.95
     finally:
         plt.close(fig)
+
+
+def test_pinned_points_are_marked_and_the_difference_row_is_drawn():
+    """fig10: the pins are marked on the "after" panels and a third row shows the pinned
+    relaxation minus the one without pins (|Δφ|, Δenergy, ΔE1, ΔE2; ΔE1 and ΔE2 on one range)."""
+    import matplotlib.pyplot as plt
+
+    s, t = np.meshgrid(np.arange(8) / 8, np.linspace(0, 1, 5), indexing="ij")
+    st = np.stack([s, t], -1)
+    pts = np.stack([np.cos(2 * np.pi * s), np.sin(2 * np.pi * s), t], -1)
+    after = {"E1": 0.2 + 0 * s, "E2": -0.1 + 0 * t, "energy": 0.05 + 0 * s}
+    free = {"E1": 0.1 + 0 * s, "E2": -0.1 + 0.02 * t, "energy": 0.04 + 0 * s}
+    phi_free = st + np.array([0.01, 0.0])
+    pins = st[:, 2]
+    fig = plot.relax_figure(
+        st, pts, pts, after, after, phi_before=st, phi_after=st, periodic_s=True, pins=pins,
+        pin_points=pts[:, 2], compare={"fields": free, "phi": phi_free, "label": "without the pins"},
+    )
+    try:
+        panels = [ax for ax in fig.axes if ax.get_title()]
+        assert len(panels) == 12
+        marked = [ax.get_title() for ax in panels if any(l.get_label() == "pinned" for l in ax.lines)]
+        assert all(t.startswith(("after", "|Δφ|", "Δ")) for t in marked) and len(marked) == 8
+        diff = {ax.get_title().split(":")[0]: ax.collections[0] for ax in panels[8:]}
+        assert set(diff) == {"|Δφ|", "Δenergy", "ΔE1", "ΔE2"}
+        np.testing.assert_allclose(np.asarray(diff["|Δφ|"].get_array()).max(), 0.01, rtol=1e-6)
+        np.testing.assert_allclose(np.asarray(diff["ΔE1"].get_array()), 0.1, rtol=1e-6)
+        assert diff["ΔE1"].get_clim() == diff["ΔE2"].get_clim()
+    finally:
+        plt.close(fig)

@@ -27,7 +27,8 @@ DESCRIPTIONS = {
     "relaxed on the cubed sphere back to the exact map",
     "fig8": "paper Fig. 8: cylinder mapped to itself through a skewed grid, relaxed with rings fixed",
     "fig9": "paper Fig. 9: bent and twisted cylinder, relaxed with the end rings sliding",
-    "fig10": "paper Fig. 10: as Fig. 9 with the middle ring pinned",
+    "fig10": "paper Fig. 10: as Fig. 9 with the middle ring pinned; a row of differences from "
+    "the same relaxation without the pins",
     "fig12": "paper Fig. 12 analogue: tube meshes from contours, open -> closing, uneven sampling",
     "heart": "real LV endocardium, frame 000 -> 008, exact per-face strain (mesh_strain)",
 }

@@ -135,8 +135,10 @@ def _relax_part(
     align="auto",
     progress: bool,
     title: str,
+    figure_extra=None,
 ) -> tuple[dict, object]:
-    """Run `relax`, draw before/after, and return (numbers, result)."""
+    """Run `relax`, draw before/after, and return (numbers, result); `figure_extra(result)`
+    gives more `relax_figure` arguments (pins marked, a difference row)."""
     import jaxstrain
 
     from ..plot import relax_figure, save_figure
@@ -161,6 +163,7 @@ def _relax_part(
         phi_after=np.asarray(result.phi),
         periodic_s=reference.periodic_s,
         title=title,
+        **(figure_extra(result) if figure_extra else {}),
     )
     path = out / FIGURES[key]
     save_figure(fig, path)
@@ -246,10 +249,29 @@ def part_fig9(out: Path, quick: bool, progress: bool) -> dict:
 
 def part_fig10(out: Path, quick: bool, progress: bool) -> dict:
     """As Fig. 9 with the middle ring pinned: the ring stays, both halves relax."""
+    import jaxstrain
+
     reference, deformed = _bent_twisted()
     grid = (24, 21)  # odd nt: a grid ring at t = 0.5; coarser grids fold here
     ns = grid[0]
     pins = np.stack([np.arange(ns) / ns, np.full(ns, 0.5)], axis=-1)
+    # the same relaxation without the pins, on the same grid: what the pinned ring changed
+    free = jaxstrain.relax(
+        reference, deformed, grid=grid, boundary="slide", align="auto", progress=progress, throw=False
+    )
+
+    def figure_extra(result) -> dict:
+        mid = int(np.argmin(np.abs(np.asarray(result.st)[0, :, 1] - 0.5)))
+        return {
+            "pins": pins,
+            "pin_points": np.asarray(result.def_points)[:, mid],
+            "compare": {
+                "fields": _fields(free.strain_after),
+                "phi": np.asarray(free.phi),
+                "label": "without the pins",
+            },
+        }
+
     numbers, result = _relax_part(
         out,
         "fig10",
@@ -259,13 +281,19 @@ def part_fig10(out: Path, quick: bool, progress: bool) -> dict:
         boundary="slide",
         pins=pins,
         progress=progress,
-        title="Fig. 10: as Fig. 9 with the middle ring (t = 0.5) pinned",
+        title="Fig. 10: as Fig. 9 with the middle ring (t = 0.5) pinned (black crosses); "
+        "bottom row: the pinned relaxation minus the same one without the pins",
+        figure_extra=figure_extra,
     )
     st, phi = np.asarray(result.st), np.asarray(result.phi)
     mid = int(np.argmin(np.abs(st[0, :, 1] - 0.5)))
     d = phi[:, mid] - st[:, mid]
     d[:, 0] = (d[:, 0] + 0.5) % 1.0 - 0.5
     numbers["pinned_ring_max_parameter_motion"] = float(np.abs(d).max())
+    dphi = phi - np.asarray(free.phi)
+    dphi[..., 0] = (dphi[..., 0] + 0.5) % 1.0 - 0.5
+    numbers["max_parameter_change_by_the_pins"] = float(np.linalg.norm(dphi, axis=-1).max())
+    numbers["mean_energy_without_pins"] = float(np.asarray(free.strain_after.energy).mean())
     numbers.update(_outer_inner(result))
     return numbers
 

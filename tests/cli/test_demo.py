@@ -81,6 +81,7 @@ def test_all_parts_quick(quick_demo_all):
         assert parts[key]["variation_ratio_before_over_after"] > 1.0
     assert parts["fig9"]["mean_energy_outer"] > parts["fig9"]["mean_energy_inner"]
     assert parts["fig10"]["pinned_ring_max_parameter_motion"] < 1e-6
+    assert parts["fig10"]["max_parameter_change_by_the_pins"] > 1e-3  # the difference row shows it
 
 
 @pytest.mark.slow
