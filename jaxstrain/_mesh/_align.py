@@ -110,13 +110,35 @@ class Alignment:
         }
 
 
+def transform_words(domain: str, transform) -> str:
+    """A candidate transform `(shift, reflected, swapped)` in words, e.g. "s shifted by 0.5508,
+    s reflected, loops swapped" (tube) or "boundary offset 0.2500, reversed" (disk)."""
+    if transform is None:
+        return "none"
+    shift, reflected, swapped = transform
+    if domain == "tube":
+        words = [f"s shifted by {float(shift):.4f}"]
+        words += ["s reflected (s -> -s)"] if reflected else ["s not reflected"]
+        words += ["loops swapped (t -> 1 - t)"] if swapped else ["loops not swapped"]
+    else:
+        words = [f"boundary offset {float(shift):.4f}"]
+        words += ["boundary reversed"] if reflected else ["boundary in the same direction"]
+    return ", ".join(words)
+
+
 def _warn_ambiguous(al: Alignment):
+    gap = 100 * al.gap
+    if gap >= 0:
+        closeness = f"scores within {gap:.1f}% of it"
+    else:  # the deformed mesh's own uv were kept, scoring as well as the best within tolerance
+        closeness = f"scores {-gap:.1f}% better (the deformed mesh's own uv were kept)"
     warnings.warn(
-        f"the alignment of the two parameterisations is ambiguous: the best candidate "
-        f"({al.describe()}) and the runner-up {al.runner_up_transform} (shift, reflected, swapped) "
-        f"score within {100 * al.gap:.1f}% (threshold {100 * AMBIGUOUS_GAP:.0f}%), e.g. because the "
-        "shape is (nearly) symmetric; pass landmarks=[(reference vertex, deformed vertex), ...] "
-        "(two or more, spread out) to settle it",
+        f"the alignment of the two parameterisations is ambiguous: the chosen one ({al.describe()}) "
+        f"and the runner-up ({transform_words(al.domain, al.runner_up_transform)}), which "
+        f"{closeness} ({al.criterion} {al.score:.4g} vs {al.runner_up:.4g}; ambiguous below a "
+        f"{100 * AMBIGUOUS_GAP:.0f}% difference), e.g. because the shape is (nearly) symmetric; "
+        "pass landmarks=[(reference vertex, deformed vertex), ...] (two or more, spread out) to "
+        "settle it",
         stacklevel=_caller_level(),
     )
 

@@ -502,3 +502,31 @@ def test_similarity_and_matrix_align_by_default(cylinder):
     pairs = true_pairs(c, np.array([5, 300, 700]))
     d_sym = float(jaxstrain.similarity(ref, dfm, symmetric=True, landmarks=pairs, **kw))
     assert np.isfinite(d_sym) and d_sym > 0
+
+
+def test_ambiguous_alignment_warning_says_the_runner_up_in_words():
+    """The warning names the runner-up's transform in words (no raw `(0.55078125, True, True)`
+    tuple, no "within -0.1%"), on one line."""
+    import warnings
+
+    from jaxstrain._mesh._align import Alignment, _warn_ambiguous, transform_words
+
+    al = Alignment(
+        "tube", 0.0, False, False, "procrustes", 0.01001, 0.01, (0.55078125, True, True), True,
+        kept=True,
+    )
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        _warn_ambiguous(al)
+    (w,) = caught
+    text = str(w.message)
+    assert "\n" not in text and "(0.55078125, True, True)" not in text and "-0." not in text
+    assert "s shifted by 0.5508, s reflected (s -> -s), loops swapped (t -> 1 - t)" in text
+    assert "scores 0.1% better (the deformed mesh's own uv were kept)" in text
+    assert "procrustes 0.01001 vs 0.01" in text
+    assert transform_words("disk", (0.25, False, False)) == (
+        "boundary offset 0.2500, boundary in the same direction"
+    )
+    assert transform_words("tube", (0.5, False, False)) == (
+        "s shifted by 0.5000, s not reflected, loops not swapped"
+    )
