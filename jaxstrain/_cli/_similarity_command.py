@@ -80,8 +80,11 @@ def cmd_similarity(args) -> int:
     D = np.asarray(D, float)
     codes = np.asarray(info.get("result", np.zeros_like(D))).astype(int)
     off = ~np.eye(len(surfaces), dtype=bool)
-    failed = off & ~np.isin(codes, [int(c) for c in ACCEPTED])
-    not_converged = int(np.count_nonzero(failed))
+    accepted = [int(c) for c in ACCEPTED]
+    failed = off & ~np.isin(codes, accepted)  # entries (with --symmetric: either direction)
+    directed = np.asarray(info.get("result_directed", codes)).astype(int)  # each relaxation's
+    failed_runs = [(i, j, directed[i, j]) for i, j in np.argwhere(off & ~np.isin(directed, accepted))]
+    not_converged = len(failed_runs)
     names = [str(p) for p in args.shapes]
     _similarity_guard(inputs, D, names)
     pairs = [
@@ -109,7 +112,8 @@ def cmd_similarity(args) -> int:
         "csv": args.csv,
         "symmetric": args.symmetric,
         "alignment": None if alignments is None else [describe(a) for a in alignments],
-        "not_converged": not_converged,
+        "not_converged": not_converged,  # relaxations, not matrix entries
+        "relaxations": int(np.count_nonzero(off)),
         "units": "area-weighted mean strain energy (dimensionless)",
     }
     if args.matrix:
@@ -124,13 +128,25 @@ def cmd_similarity(args) -> int:
         lines.append(f"wrote {args.csv}")
     emit(args, result, lines)
     if not_converged:
-        why = "; ".join(f"{p['a']} -> {p['b']}: {p['message']}" for p in pairs if "message" in p)
-        print(
-            f"{PROG}: warning: {not_converged} relaxations did not converge (values reported "
-            f"anyway): {why}",
-            file=sys.stderr,
-        )
+        for line in not_converged_lines(names, failed_runs, int(np.count_nonzero(off)), args.symmetric):
+            print(line, file=sys.stderr)
     return 3 if not_converged and args.strict else 0
+
+
+def not_converged_lines(names, failed_runs, relaxations: int, symmetric: bool) -> list[str]:
+    """The warning for relaxations that did not converge: a count of relaxations (not of matrix
+    entries: with `--symmetric` each entry averages two), then one line per relaxation with short
+    names (`[index] file name`) and its outcome."""
+    from pathlib import Path
+
+    short = [f"[{i}] {Path(n).name}" for i, n in enumerate(names)]
+    how = " (each pair relaxed both ways, the entries averaged)" if symmetric else ""
+    lines = [
+        f"{PROG}: warning: {len(failed_runs)} of {relaxations} relaxations{how} did not converge; "
+        "their distances are reported anyway:"
+    ]
+    lines += [f"  {short[i]} -> {short[j]}: {outcome(code)}" for i, j, code in failed_runs]
+    return lines
 
 
 def _similarity_guard(inputs: MeshInputs, D, names) -> None:

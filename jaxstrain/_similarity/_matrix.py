@@ -23,6 +23,26 @@ def pair_indices(n: int, m: int | None, symmetric: bool):
     return ii, jj, ref_idx, def_idx
 
 
+def relaxation_results(n: int, m: int, ii, jj, code) -> dict:
+    """Each relaxation's own result code (not combined over directions as `result` is with
+    `symmetric`): `"result_directed"` (n, m), `[i, j]` the relaxation of the entry's direction
+    (all pairs: `shapes[i] -> shapes[j]`, so with `symmetric` the entry `[i, j]` of `result`
+    combines `[i, j]` and `[j, i]` here), -1 where none ran; with targets and `symmetric` also
+    `"result_reverse"`, `[i, j]` the relaxation `targets[j] -> shapes[i]`."""
+    k = len(ii)
+    code = np.asarray(code)
+
+    def matrix(c):
+        R = np.full((n, m), -1, dtype=np.int64)
+        R[ii, jj] = c
+        return R
+
+    out = {"result_directed": matrix(code[:k])}
+    if len(code) > k:
+        out["result_reverse"] = matrix(code[k:])
+    return out
+
+
 def assemble_matrix(n: int, m: int, ii, jj, values, symmetric: bool, all_pairs: bool, throw: bool):
     """`(D, result, iterations)` (n, m) from the per-pair `values` `(distance, result,
     iterations)` in the order of `_pair_indices` (-1 codes and iterations on the diagonal);

@@ -16,7 +16,7 @@ from .._relax._setup import (
 )
 from .._surfaces._gridsurface import GridSurface
 from .._surfaces._surface import AbstractSurface
-from ._matrix import assemble_matrix, pair_indices
+from ._matrix import assemble_matrix, pair_indices, relaxation_results
 from ._plan import (
     DEFAULT_GRID,
     DEFAULT_MAX_ITERATIONS,
@@ -236,7 +236,8 @@ def similarity_matrix(
       pairs are computed); otherwise return the values anyway.
     - `return_info`: also return a dict with per-entry `result` codes and `iterations`
       (-1 on the diagonal), and `alignment` (each shape's and target's `Alignment` to the
-      first shape, `None` where nothing was aligned).
+      first shape, `None` where nothing was aligned); `result_directed` (and with targets and
+      `symmetric` `result_reverse`): each relaxation's own code (`relaxation_results`).
     - `align`: `"auto"` (default): when the first shape is a `MeshSurface`, every other
       `MeshSurface` (shapes and targets) is aligned to it once (`jaxstrain.align`), so that all
       pairs start from aligned parameterisations; `None`: as given.
@@ -294,7 +295,8 @@ def similarity_matrix(
     dist, code, its = run_pairs(pool, ref_idx, def_idx, cons, plan, devices=devices, **run)
     D, R, IT = assemble_matrix(n, m, ii, jj, (dist, code, its), symmetric, targets is None, throw)
     if return_info:
-        return D, {"result": R, "iterations": IT, "alignment": alignments}
+        info = {"result": R, "iterations": IT, "alignment": alignments}
+        return D, {**info, **relaxation_results(n, m, ii, jj, code)}
     return D
 
 

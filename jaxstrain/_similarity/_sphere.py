@@ -17,7 +17,7 @@ from .._relax._api import relax
 from .._relax._sphere_api import SphereRelaxResult, check_sphere_grid
 from .._surfaces._surface import AbstractSurface
 from .._util.arrays import device_array
-from ._matrix import assemble_matrix, pair_indices
+from ._matrix import assemble_matrix, pair_indices, relaxation_results
 from ._plan import DEFAULT_GRID, DEFAULT_MAX_ITERATIONS, DEFAULT_TOL, _weighted_energy
 
 
@@ -128,6 +128,7 @@ def sphere_matrix(
         return out
 
     info = {"result": R, "iterations": IT, "alignment": objects(al[:k]), "grid": n_grid}
+    info.update(relaxation_results(n, m, ii, jj, code))
     if targets is not None and symmetric:
         info["alignment_reverse"] = objects(al[k:])
     return D, info
