@@ -21,7 +21,9 @@ from ._figures.base import (
     colorbar,
     field_norm,
     plot_polys_3d,
+    figure_fingerprint,
     plt,
+    read_fingerprint,
     save_figure,
 )
 from ._figures.sphere import cap_legend, plot_sphere_domain, sphere_relax_figure
@@ -36,12 +38,14 @@ __all__ = [
     "cap_legend",
     "colorbar",
     "field_norm",
+    "figure_fingerprint",
     "grid_cell_values",
     "grid_quads",
     "mesh_strain_figure",
     "plot_domain",
     "plot_polys_3d",
     "plot_sphere_domain",
+    "read_fingerprint",
     "relax_figure",
     "save_figure",
     "sphere_relax_figure",
@@ -255,6 +259,8 @@ def mesh_strain_figure(
     view=(15, -60),
     surface: str = "deformed",
     percentile: float = 99.0,
+    landmarks: dict | None = None,
+    axis_labels: tuple[str, str] = ("s", "t"),
 ):
     """Per-face E1, E2 on a triangle mesh (top) and, given `uv`, on the parameter domain (bottom).
 
@@ -264,8 +270,10 @@ def mesh_strain_figure(
 
     `V` (#V, 3) are the vertices drawn (named by `surface`), `F` (#F, 3)
     the triangles, `fields` per-face `"E1"`, `"E2"` (#F,). `uv` (#V, 2) are
-    parameter coordinates; triangles crossing a periodic seam are skipped in
-    the parameter-domain view.
+    parameter coordinates; triangles crossing a periodic seam (an `s` span over 1/2) are drawn
+    unwrapped on both sides of it, so no cell is left blank. `landmarks` {name: vertex index}
+    are marked and named on every panel (e.g. the apex); `axis_labels` name what `s` and `t` are
+    (e.g. anatomically).
     """
     V = np.asarray(V, float)
     F = np.asarray(F)
@@ -279,27 +287,48 @@ def mesh_strain_figure(
         m = plot_polys_3d(ax, V[F], fields[key], norm, DIVERGING, edges=False, view=view)
         ax.set_title(f"{key} per face ({surface} mesh)", fontsize=9)
         colorbar(fig, m, ax, LABELS[key], **clip)
+        for name, k in (landmarks or {}).items():
+            ax.scatter(*V[k], c="k", s=14, depthshade=False, zorder=10)
+            ax.text(*V[k], f"  {name}", fontsize=8, zorder=10)
         if uv is not None:
             uv = np.asarray(uv, float)
-            span = np.ptp(uv[F][..., 0], axis=1)
-            keep = span < 0.5
+            tri, values = _unwrapped_triangles(uv[F], np.asarray(fields[key]))
             ax = fig.add_subplot(rows, 2, 3 + c)
             m = ax.tripcolor(
-                uv[:, 0],
-                uv[:, 1],
-                F[keep],
-                facecolors=np.asarray(fields[key])[keep],
+                tri[..., 0].ravel(),
+                tri[..., 1].ravel(),
+                np.arange(3 * len(tri)).reshape(-1, 3),
+                facecolors=values,
                 norm=norm,
                 cmap=DIVERGING,
             )
+            for name, k in (landmarks or {}).items():
+                ax.plot(*uv[k], "ko", ms=4)
+                ax.annotate(name, uv[k], xytext=(4, 4), textcoords="offset points", fontsize=8)
             ax.set_xlim(0, 1)
             ax.set_ylim(0, 1)
             ax.set_aspect("equal")
-            ax.set_xlabel("s")
-            ax.set_ylabel("t")
+            ax.set_xlabel(axis_labels[0], fontsize=8)
+            ax.set_ylabel(axis_labels[1], fontsize=8)
             ax.set_title(f"{key} on the parameter domain", fontsize=9)
             colorbar(fig, m, ax, LABELS[key], **clip)
     if title:
         fig.suptitle(title, fontsize=11)
     fig.tight_layout()
     return fig
+
+
+def _unwrapped_triangles(tri, values):
+    """Triangles (#F, 3, 2) of a parameter domain and their values, those crossing the periodic
+    seam (`s` span over 1/2) unwrapped and drawn twice, at `s` and `s - 1`."""
+    s = tri[..., 0]
+    cross = np.ptp(s, axis=1) > 0.5
+    if not cross.any():
+        return tri, values
+    wrapped = tri[cross].copy()
+    wrapped[..., 0] = np.where(wrapped[..., 0] < 0.5, wrapped[..., 0] + 1.0, wrapped[..., 0])
+    shifted = wrapped - np.array([1.0, 0.0])
+    keep = ~cross
+    out = np.concatenate([tri[keep], wrapped, shifted])
+    return out, np.concatenate([values[keep], values[cross], values[cross]])
+

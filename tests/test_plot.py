@@ -195,3 +195,14 @@ def test_pinned_points_are_marked_and_the_difference_row_is_drawn():
         assert diff["ΔE1"].get_clim() == diff["ΔE2"].get_clim()
     finally:
         plt.close(fig)
+
+
+def test_triangles_across_the_seam_are_drawn_on_both_sides():
+    """The heart's parameter-domain panels: no blank column at the periodic seam."""
+    from jaxstrain.plot import _unwrapped_triangles
+
+    tri = np.array([[[0.95, 0.0], [0.05, 0.0], [0.95, 0.1]], [[0.2, 0.0], [0.3, 0.0], [0.2, 0.1]]])
+    out, values = _unwrapped_triangles(tri, np.array([1.0, 2.0]))
+    assert len(out) == 3 and list(values) == [2.0, 1.0, 1.0]
+    np.testing.assert_allclose(out[1][:, 0], [0.95, 1.05, 0.95])
+    np.testing.assert_allclose(out[2][:, 0], [-0.05, 0.05, -0.05])

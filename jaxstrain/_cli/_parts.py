@@ -88,15 +88,21 @@ def part_heart(out: Path, quick: bool, progress: bool) -> dict:
     area0 = face_areas(V0, F)
     E1, E2, J = (np.asarray(x) for x in (field.E1, field.E2, field.J))
     uv = _heart_uv(V0, F)
+    anatomy = heart_anatomy(V0, F, uv)
     fig = mesh_strain_figure(
         V8,
         F,
         {"E1": E1, "E2": E2},
         uv=uv,
-        title="LV endocardium, end-diastole (frame 000) -> end-systole (frame 008), per-face Green strain\n(colour range: 99th percentile of |E|)",
+        title="LV endocardium, end-diastole (frame 000) -> end-systole (frame 008), per-face "
+        "Green strain\n(s runs around the ventricle; t from the "
+        f"{anatomy['t0']} over the apex to the {anatomy['t1']})",
+        landmarks={"apex": anatomy["apex"]},
+        axis_labels=anatomy["axis_labels"],
     )
     path = out / FIGURES["heart"]
-    save_figure(fig, path)
+    data = {"E1": E1, "E2": E2, "V": V8} | ({} if uv is None else {"uv": uv})
+    save_figure(fig, path, data=data)
     return {
         "vertices": int(V0.shape[0]),
         "faces": int(F.shape[0]),
@@ -107,8 +113,34 @@ def part_heart(out: Path, quick: bool, progress: bool) -> dict:
         "total_area_ratio": float(face_areas(V8, F).sum() / area0.sum()),
         "fraction_faces_E2_negative": float(np.mean(E2 < 0)),
         "parameter_domain_view": uv is not None,
+        "parameter_directions": {"s": anatomy["axis_labels"][0], "t": anatomy["axis_labels"][1]},
+        "apex_vertex": anatomy["apex"],
         "figures": [str(path)],
     }
+
+
+def heart_anatomy(V, F, uv) -> dict:
+    """Where the LV endocardium's parameters run anatomically: its two boundary loops are the
+    mitral annulus (the larger) and the aortic annulus (the smaller), at `t = 0` and `t = 1`;
+    the apex is the vertex farthest from the loops' vertices' centroid. Returns the names of
+    the loops at `t = 0` and `t = 1`, the apex's vertex index, and labels for the `s` and `t`
+    axes."""
+    F = np.asarray(F)
+    edges = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    unique, count = np.unique(edges, axis=0, return_counts=True)
+    b = np.unique(unique[count == 1])  # the boundary loops' vertices
+    apex = int(np.argmax(np.linalg.norm(V - V[b].mean(axis=0), axis=1)))
+    if uv is None:
+        return {"t0": "valves", "t1": "valves", "apex": apex, "axis_labels": ("s", "t")}
+    uv = np.asarray(uv)
+    low, high = b[uv[b, 1] < 0.5], b[uv[b, 1] >= 0.5]
+    size = [np.ptp(V[loop], axis=0).max() if len(loop) else 0.0 for loop in (low, high)]
+    t0, t1 = ("mitral annulus", "aortic annulus") if size[0] >= size[1] else ("aortic annulus", "mitral annulus")
+    labels = (
+        "s: around the LV (periodic)",
+        f"t: {t0.split()[0]} (0) -> apex ({uv[apex, 1]:.2f}) -> {t1.split()[0]} (1)",
+    )
+    return {"t0": t0, "t1": t1, "apex": apex, "axis_labels": labels}
 
 
 def _heart_uv(V, F):

@@ -120,10 +120,45 @@ def colorbar(fig, mappable, ax, label: str, *, values=None, percentile: float | 
     return cb
 
 
-def save_figure(fig, path, *, dpi: int = 110) -> None:
-    """Save `fig` as PNG at `path` (atomically: temp file then rename) and close it."""
+FINGERPRINT_KEY = "jaxstrain-figure"  # the PNG text chunk that `save_figure` writes
+
+
+def figure_fingerprint(fig, data: dict | None = None) -> dict:
+    """What a figure shows, independent of how matplotlib renders it: its texts (suptitle, panel
+    titles, axis and colour-bar labels) and, per array of `data`, its shape and summary numbers
+    (min, max, mean, std, 5/50/95th percentiles of the finite values, 6 significant digits)."""
+    texts = [fig._suptitle.get_text()] if getattr(fig, "_suptitle", None) else []
+    for ax in fig.axes:
+        texts += [t for t in (ax.get_title(), ax.get_xlabel(), ax.get_ylabel()) if t]
+    arrays = {}
+    for key, value in (data or {}).items():
+        a = np.asarray(value, float)
+        f = a[np.isfinite(a)]
+        numbers = [f.min(), f.max(), f.mean(), f.std(), *np.percentile(f, [5, 50, 95])] if f.size else []
+        arrays[key] = {"shape": list(a.shape), "summary": [float(f"{x:.6g}") for x in numbers]}
+    return {"texts": texts, "arrays": arrays}
+
+
+def read_fingerprint(path) -> dict | None:
+    """The fingerprint a PNG written by `save_figure` carries (None if it has none)."""
+    import json
+
+    from PIL import Image
+
+    with Image.open(path) as im:
+        text = getattr(im, "text", {}).get(FINGERPRINT_KEY)
+    return None if text is None else json.loads(text)
+
+
+def save_figure(fig, path, *, dpi: int = 110, data: dict | None = None) -> None:
+    """Save `fig` as PNG at `path` (atomically: temp file then rename) and close it. The PNG
+    carries the figure's fingerprint (`figure_fingerprint(fig, data)`, a text chunk), so that a
+    committed figure can be checked against the code without comparing pixels."""
+    import json
+
     from .._util.atomic import atomic_path
 
+    meta = {FINGERPRINT_KEY: json.dumps(figure_fingerprint(fig, data), ensure_ascii=False)}
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=dpi, format="png")
+        fig.savefig(tmp, dpi=dpi, format="png", metadata=meta)
     plt.close(fig)

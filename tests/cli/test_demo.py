@@ -63,6 +63,10 @@ def test_heart_numbers(quick_demo):
     assert heart["area_weighted_mean_J"] == pytest.approx(heart["total_area_ratio"], rel=1e-5)
     assert heart["total_area_ratio"] == pytest.approx(0.593, abs=1e-3)
     assert heart["E2"]["median"] < 0 and heart["fraction_faces_E2_negative"] > 0.9
+    if heart["parameter_domain_view"]:  # the figure says where s and t run anatomically
+        t = heart["parameter_directions"]["t"]
+        assert t.startswith("t: mitral (0) -> apex (0.") and t.endswith("-> aortic (1)")
+        assert "around the LV" in heart["parameter_directions"]["s"]
 
 
 @pytest.mark.skipif(not relax_available(), reason="needs jaxstrain.relax")
