@@ -9,45 +9,48 @@ corresponding points, so the drawn grid is the correspondence itself.
 
 from __future__ import annotations
 
-import os
+import numpy as np
 
-import matplotlib
+from ._figures.base import (
+    CAP_COLOR,
+    CAP_HATCH,
+    CAP_LABEL,
+    DIVERGING,
+    LABELS,
+    SEQUENTIAL,
+    colorbar,
+    field_norm,
+    plot_polys_3d,
+    figure_fingerprint,
+    plt,
+    read_fingerprint,
+    save_figure,
+)
+from ._figures.sphere import cap_legend, plot_sphere_domain, sphere_relax_figure
 
-if os.environ.get("MPLBACKEND") is None:
-    matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.colors import LightSource, Normalize  # noqa: E402
-from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
-
-DIVERGING = "RdBu_r"
-SEQUENTIAL = "viridis"
-
-LABELS = {
-    "E1": "E1 (Green strain, dimensionless)",
-    "E2": "E2 (Green strain, dimensionless)",
-    "energy": "strain energy E1² + E2² (dimensionless)",
-    "J": "area ratio J = λ1 λ2 (dimensionless)",
-}
-
-
-def field_norm(*arrays, kind: str, percentile: float = 100.0) -> Normalize:
-    """A colour normalisation shared by several arrays.
-
-    `kind="diverging"`: symmetric about 0 (`[-m, m]`, `m` the largest
-    magnitude, or its `percentile`); `kind="sequential"`: `[0, m]`. A field
-    that is all zero gets a tiny range so the colour bar still draws.
-    """
-    finite = [np.asarray(a, float)[np.isfinite(a)] for a in arrays]
-    values = np.concatenate([f.ravel() for f in finite]) if finite else np.zeros(1)
-    m = float(np.percentile(np.abs(values), percentile)) if values.size else 0.0
-    m = m if m > 0 else 1e-12
-    if kind == "diverging":
-        return Normalize(-m, m)
-    if kind == "sequential":
-        return Normalize(0.0, m)
-    raise ValueError(f"kind must be 'diverging' or 'sequential', got {kind!r}")
+__all__ = [
+    "CAP_COLOR",
+    "CAP_HATCH",
+    "CAP_LABEL",
+    "DIVERGING",
+    "LABELS",
+    "SEQUENTIAL",
+    "cap_legend",
+    "colorbar",
+    "field_norm",
+    "figure_fingerprint",
+    "grid_cell_values",
+    "grid_quads",
+    "mesh_strain_figure",
+    "plot_domain",
+    "plot_polys_3d",
+    "plot_sphere_domain",
+    "read_fingerprint",
+    "relax_figure",
+    "save_figure",
+    "sphere_relax_figure",
+    "surface_strain_figure",
+]
 
 
 def grid_quads(points, periodic_s: bool) -> np.ndarray:
@@ -66,38 +69,6 @@ def grid_cell_values(values, periodic_s: bool) -> np.ndarray:
     if periodic_s:
         v = np.concatenate([v, v[:1]], axis=0)
     return (0.25 * (v[:-1, :-1] + v[1:, :-1] + v[1:, 1:] + v[:-1, 1:])).reshape(-1)
-
-
-def _set_equal_3d(ax, pts):
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    centre, half = 0.5 * (lo + hi), 0.5 * float(np.max(hi - lo)) or 1.0
-    ax.set_xlim(centre[0] - half, centre[0] + half)
-    ax.set_ylim(centre[1] - half, centre[1] + half)
-    ax.set_zlim(centre[2] - half, centre[2] + half)
-    ax.set_box_aspect((1, 1, 1))
-
-
-def plot_polys_3d(ax, polys, face_values, norm, cmap, *, edges: bool = True, view=(20, -60)):
-    """Draw polygons (#P, k, 3) coloured per face; returns the collection (a mappable)."""
-    polys = np.asarray(polys, float)
-    cmap = plt.get_cmap(cmap)
-    colors = cmap(norm(np.asarray(face_values, float)))
-    edge = np.broadcast_to(np.array([0.0, 0.0, 0.0, 0.3]), colors.shape) if edges else colors
-    coll = Poly3DCollection(
-        polys,
-        facecolors=colors,
-        edgecolors=edge,
-        linewidths=0.25 if edges else 0.1,
-        shade=True,
-        lightsource=LightSource(azdeg=300, altdeg=35),
-    )
-    ax.add_collection3d(coll)
-    _set_equal_3d(ax, polys.reshape(-1, 3))
-    ax.view_init(*view)
-    ax.set_axis_off()
-    mappable = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
-    mappable.set_array(np.asarray(face_values, float))
-    return mappable
 
 
 def plot_domain(ax, st, values, norm, cmap, *, phi=None, periodic_s: bool = False):
@@ -132,14 +103,6 @@ def plot_domain(ax, st, values, norm, cmap, *, phi=None, periodic_s: bool = Fals
     return mesh
 
 
-def colorbar(fig, mappable, ax, label: str):
-    """A labelled colour bar beside `ax`."""
-    cb = fig.colorbar(mappable, ax=ax, shrink=0.7, pad=0.04)
-    cb.set_label(label, fontsize=8)
-    cb.ax.tick_params(labelsize=7)
-    return cb
-
-
 def relax_figure(
     st,
     points_before,
@@ -151,6 +114,9 @@ def relax_figure(
     phi_after=None,
     periodic_s: bool = False,
     title: str = "",
+    pins=None,
+    pin_points=None,
+    compare: dict | None = None,
 ):
     """Strain before and after relaxation: 3D energy, and E1, E2 on the parameter domain.
 
@@ -162,22 +128,33 @@ def relax_figure(
       `"energy"` (ns, nt).
     - `phi_before`, `phi_after` (ns, nt, 2): correspondence in the parameter
       domain, drawn as grid lines over the energy map.
+    - `pins` (k, 2): pinned parameter points, marked (black crosses) on the "after" panels and
+      the difference row; `pin_points` (k, 3) the same points on the deformed surface.
+    - `compare`: a third row, "after minus another relaxation", e.g. without the pins: a dict
+      with `"fields"` (per-node `"E1"`, `"E2"`, `"energy"`), `"phi"` (ns, nt, 2) and `"label"`
+      (what it is, e.g. `"without the pinned ring"`): the parameter motion |Δφ| and ΔE,
+      Δenergy on (s, t).
 
-    **Returns:** the matplotlib `Figure` (2 rows: before, after).
+    E1 and E2 share one colour range (symmetric about 0), before and after.
+
+    **Returns:** the matplotlib `Figure` (2 rows: before, after; 3 with `compare`).
     """
-    fig = plt.figure(figsize=(15, 7.2))
+    n_rows = 2 if compare is None else 3
+    fig = plt.figure(figsize=(15, 3.6 * n_rows))
     norms = {
         "energy": field_norm(fields_before["energy"], fields_after["energy"], kind="sequential"),
-        "E1": field_norm(fields_before["E1"], fields_after["E1"], kind="diverging"),
-        "E2": field_norm(fields_before["E2"], fields_after["E2"], kind="diverging"),
+        "E1": field_norm(
+            *(f[k] for f in (fields_before, fields_after) for k in ("E1", "E2")), kind="diverging"
+        ),
     }
+    norms["E2"] = norms["E1"]  # one range for E1 and E2: the same value is the same colour
     cmaps = {"energy": SEQUENTIAL, "E1": DIVERGING, "E2": DIVERGING}
     rows = [
         ("before", points_before, fields_before, phi_before),
         ("after", points_after, fields_after, phi_after),
     ]
     for r, (name, pts, fields, phi) in enumerate(rows):
-        ax = fig.add_subplot(2, 4, 4 * r + 1, projection="3d")
+        ax = fig.add_subplot(n_rows, 4, 4 * r + 1, projection="3d")
         m = plot_polys_3d(
             ax,
             grid_quads(pts, periodic_s),
@@ -185,10 +162,13 @@ def relax_figure(
             norms["energy"],
             cmaps["energy"],
         )
+        if pin_points is not None and name == "after":
+            q = np.asarray(pin_points, float).reshape(-1, 3)
+            ax.plot(q[:, 0], q[:, 1], q[:, 2], "kx", ms=4, mew=1.0, label="pinned", zorder=10)
         ax.set_title(f"{name}: deformed surface", fontsize=9)
         colorbar(fig, m, ax, LABELS["energy"])
         for c, key in enumerate(["energy", "E1", "E2"]):
-            ax = fig.add_subplot(2, 4, 4 * r + 2 + c)
+            ax = fig.add_subplot(n_rows, 4, 4 * r + 2 + c)
             m = plot_domain(
                 ax,
                 st,
@@ -201,10 +181,43 @@ def relax_figure(
             sub = " and map φ" if key == "energy" and phi is not None else ""
             ax.set_title(f"{name}: {key}{sub} on (s, t)", fontsize=9)
             colorbar(fig, m, ax, LABELS[key])
+            if name == "after":
+                _mark_pins(ax, pins)
+    if compare is not None:
+        _difference_row(fig, st, phi_after, fields_after, compare, periodic_s, pins)
     if title:
         fig.suptitle(title, fontsize=11)
     fig.tight_layout()
     return fig
+
+
+def _mark_pins(ax, pins):
+    if pins is not None:
+        q = np.asarray(pins, float).reshape(-1, 2)
+        ax.plot(q[:, 0], q[:, 1], "kx", ms=4, mew=1.0, label="pinned", clip_on=False)
+
+
+def _difference_row(fig, st, phi, fields, compare, periodic_s, pins):
+    """Row 3 of `relax_figure`: this relaxation minus `compare`'s, on (s, t)."""
+    label = compare.get("label", "the other relaxation")
+    d = np.asarray(phi, float) - np.asarray(compare["phi"], float)
+    if periodic_s:
+        d[..., 0] = (d[..., 0] + 0.5) % 1.0 - 0.5
+    motion = np.linalg.norm(d, axis=-1)
+    ax = fig.add_subplot(3, 4, 9)
+    m = plot_domain(ax, st, motion, field_norm(motion, kind="sequential"), SEQUENTIAL, periodic_s=periodic_s)
+    ax.set_title(f"|Δφ|: after minus {label}", fontsize=9)
+    colorbar(fig, m, ax, "parameter motion |Δφ| (units of s, t)")
+    _mark_pins(ax, pins)
+    delta = {k: np.asarray(fields[k], float) - np.asarray(compare["fields"][k], float) for k in LABELS if k in fields}
+    norms = {"energy": field_norm(delta["energy"], kind="diverging")}
+    norms["E1"] = norms["E2"] = field_norm(delta["E1"], delta["E2"], kind="diverging")
+    for c, key in enumerate(["energy", "E1", "E2"]):
+        ax = fig.add_subplot(3, 4, 10 + c)
+        m = plot_domain(ax, st, delta[key], norms[key], DIVERGING, periodic_s=periodic_s)
+        ax.set_title(f"Δ{key}: after minus {label}", fontsize=9)
+        colorbar(fig, m, ax, f"Δ{key} (dimensionless)")
+        _mark_pins(ax, pins)
 
 
 def surface_strain_figure(
@@ -237,101 +250,85 @@ def surface_strain_figure(
 
 
 def mesh_strain_figure(
-    V, F, fields: dict, *, uv=None, title: str = "", view=(15, -60), surface: str = "deformed"
+    V,
+    F,
+    fields: dict,
+    *,
+    uv=None,
+    title: str = "",
+    view=(15, -60),
+    surface: str = "deformed",
+    percentile: float = 99.0,
+    landmarks: dict | None = None,
+    axis_labels: tuple[str, str] = ("s", "t"),
 ):
     """Per-face E1, E2 on a triangle mesh (top) and, given `uv`, on the parameter domain (bottom).
 
+    E1 and E2 share one symmetric colour range, the `percentile` of |E| over both (a few
+    extreme faces do not wash out the rest); when values lie outside it the colour bars get
+    extend arrows and their labels name the percentile and the largest |E|.
+
     `V` (#V, 3) are the vertices drawn (named by `surface`), `F` (#F, 3)
     the triangles, `fields` per-face `"E1"`, `"E2"` (#F,). `uv` (#V, 2) are
-    parameter coordinates; triangles crossing a periodic seam are skipped in
-    the parameter-domain view.
+    parameter coordinates; triangles crossing a periodic seam (an `s` span over 1/2) are drawn
+    unwrapped on both sides of it, so no cell is left blank. `landmarks` {name: vertex index}
+    are marked and named on every panel (e.g. the apex); `axis_labels` name what `s` and `t` are
+    (e.g. anatomically).
     """
     V = np.asarray(V, float)
     F = np.asarray(F)
     rows = 2 if uv is not None else 1
     fig = plt.figure(figsize=(10, 4.6 * rows))
-    norm = field_norm(fields["E1"], fields["E2"], kind="diverging", percentile=99.0)
+    norm = field_norm(fields["E1"], fields["E2"], kind="diverging", percentile=percentile)
+    both = np.concatenate([np.ravel(fields["E1"]), np.ravel(fields["E2"])])
+    clip = dict(values=both, percentile=percentile)  # both bars say the shared range's clipping
     for c, key in enumerate(["E1", "E2"]):
         ax = fig.add_subplot(rows, 2, 1 + c, projection="3d")
         m = plot_polys_3d(ax, V[F], fields[key], norm, DIVERGING, edges=False, view=view)
         ax.set_title(f"{key} per face ({surface} mesh)", fontsize=9)
-        colorbar(fig, m, ax, LABELS[key])
+        colorbar(fig, m, ax, LABELS[key], **clip)
+        for name, k in (landmarks or {}).items():
+            ax.scatter(*V[k], c="k", s=14, depthshade=False, zorder=10)
+            ax.text(*V[k], f"  {name}", fontsize=8, zorder=10)
         if uv is not None:
             uv = np.asarray(uv, float)
-            span = np.ptp(uv[F][..., 0], axis=1)
-            keep = span < 0.5
+            tri, values = _unwrapped_triangles(uv[F], np.asarray(fields[key]))
             ax = fig.add_subplot(rows, 2, 3 + c)
             m = ax.tripcolor(
-                uv[:, 0],
-                uv[:, 1],
-                F[keep],
-                facecolors=np.asarray(fields[key])[keep],
+                tri[..., 0].ravel(),
+                tri[..., 1].ravel(),
+                np.arange(3 * len(tri)).reshape(-1, 3),
+                facecolors=values,
                 norm=norm,
                 cmap=DIVERGING,
             )
+            for name, k in (landmarks or {}).items():
+                ax.plot(*uv[k], "ko", ms=4)
+                ax.annotate(name, uv[k], xytext=(4, 4), textcoords="offset points", fontsize=8)
             ax.set_xlim(0, 1)
             ax.set_ylim(0, 1)
             ax.set_aspect("equal")
-            ax.set_xlabel("s")
-            ax.set_ylabel("t")
+            ax.set_xlabel(axis_labels[0], fontsize=8)
+            ax.set_ylabel(axis_labels[1], fontsize=8)
             ax.set_title(f"{key} on the parameter domain", fontsize=9)
-            colorbar(fig, m, ax, LABELS[key])
+            colorbar(fig, m, ax, LABELS[key], **clip)
     if title:
         fig.suptitle(title, fontsize=11)
     fig.tight_layout()
     return fig
 
 
-def plot_sphere_domain(ax, p, values, norm, cmap):
-    """Per-point `values` (N,) at unit vectors `p` (N, 3) on a Mollweide map of the sphere domain
-    (longitude `atan2(y, x)`, latitude `asin(z)`); `ax` needs `projection="mollweide"`."""
-    p = np.asarray(p, float)
-    lon = np.arctan2(p[:, 1], p[:, 0])
-    lat = np.arcsin(np.clip(p[:, 2], -1.0, 1.0))
-    size = max(2.0, 20000.0 / len(p))
-    m = ax.scatter(lon, lat, c=np.asarray(values, float), s=size, cmap=cmap, norm=norm, marker="s", linewidths=0)
-    ax.set_xticklabels([])
-    ax.grid(True, lw=0.3)
-    return m
+def _unwrapped_triangles(tri, values):
+    """Triangles (#F, 3, 2) of a parameter domain and their values, those crossing the periodic
+    seam (`s` span over 1/2) unwrapped and drawn twice, at `s` and `s - 1`."""
+    s = tri[..., 0]
+    cross = np.ptp(s, axis=1) > 0.5
+    if not cross.any():
+        return tri, values
+    wrapped = tri[cross].copy()
+    wrapped[..., 0] = np.where(wrapped[..., 0] < 0.5, wrapped[..., 0] + 1.0, wrapped[..., 0])
+    shifted = wrapped - np.array([1.0, 0.0])
+    keep = ~cross
+    out = np.concatenate([tri[keep], wrapped, shifted])
+    return out, np.concatenate([values[keep], values[cross], values[cross]])
 
-
-def sphere_relax_figure(st, triangles, points_before, points_after, fields_before, fields_after, *, title=""):
-    """Strain before and after a relaxation on the sphere: the deformed surface coloured by the
-    energy (3D), and energy, E1, E2 on a Mollweide map of the sphere domain (reference parameters).
-
-    **Arguments:** `st` (N, 3) grid points, `triangles` (M, 3) a triangulation of them,
-    `points_before`/`points_after` (N, 3) the deformed points, `fields_*` dicts of per-point
-    `"E1"`, `"E2"`, `"energy"` (N,). **Returns:** the `Figure`.
-    """
-    fig = plt.figure(figsize=(16, 6.4))
-    tri = np.asarray(triangles)
-    norms = {
-        "energy": field_norm(fields_before["energy"], fields_after["energy"], kind="sequential"),
-        "E1": field_norm(fields_before["E1"], fields_after["E1"], kind="diverging"),
-        "E2": field_norm(fields_before["E2"], fields_after["E2"], kind="diverging"),
-    }
-    cmaps = {"energy": SEQUENTIAL, "E1": DIVERGING, "E2": DIVERGING}
-    for r, (name, pts, fields) in enumerate([("before", points_before, fields_before), ("after", points_after, fields_after)]):
-        ax = fig.add_subplot(2, 4, 4 * r + 1, projection="3d")
-        energy = np.asarray(fields["energy"], float)
-        m = plot_polys_3d(ax, np.asarray(pts, float)[tri], energy[tri].mean(axis=1), norms["energy"], cmaps["energy"], edges=False)
-        ax.set_title(f"{name}: deformed surface", fontsize=9)
-        colorbar(fig, m, ax, LABELS["energy"])
-        for c, key in enumerate(["energy", "E1", "E2"]):
-            ax = fig.add_subplot(2, 4, 4 * r + 2 + c, projection="mollweide")
-            m = plot_sphere_domain(ax, st, fields[key], norms[key], cmaps[key])
-            ax.set_title(f"{name}: {key} on the sphere domain", fontsize=9)
-            colorbar(fig, m, ax, LABELS[key])
-    if title:
-        fig.suptitle(title, fontsize=11)
-    fig.tight_layout()
-    return fig
-
-
-def save_figure(fig, path, *, dpi: int = 110) -> None:
-    """Save `fig` as PNG at `path` (atomically: temp file then rename) and close it."""
-    from ._util.atomic import atomic_path
-
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=dpi, format="png")
-    plt.close(fig)

@@ -88,15 +88,21 @@ def part_heart(out: Path, quick: bool, progress: bool) -> dict:
     area0 = face_areas(V0, F)
     E1, E2, J = (np.asarray(x) for x in (field.E1, field.E2, field.J))
     uv = _heart_uv(V0, F)
+    anatomy = heart_anatomy(V0, F, uv)
     fig = mesh_strain_figure(
         V8,
         F,
         {"E1": E1, "E2": E2},
         uv=uv,
-        title="LV endocardium, end-diastole (frame 000) -> end-systole (frame 008), per-face Green strain\n(colour range: 99th percentile of |E|)",
+        title="LV endocardium, end-diastole (frame 000) -> end-systole (frame 008), per-face "
+        "Green strain\n(s runs around the ventricle; t from the "
+        f"{anatomy['t0']} over the apex to the {anatomy['t1']})",
+        landmarks={"apex": anatomy["apex"]},
+        axis_labels=anatomy["axis_labels"],
     )
     path = out / FIGURES["heart"]
-    save_figure(fig, path)
+    data = {"E1": E1, "E2": E2, "V": V8} | ({} if uv is None else {"uv": uv})
+    save_figure(fig, path, data=data)
     return {
         "vertices": int(V0.shape[0]),
         "faces": int(F.shape[0]),
@@ -107,8 +113,34 @@ def part_heart(out: Path, quick: bool, progress: bool) -> dict:
         "total_area_ratio": float(face_areas(V8, F).sum() / area0.sum()),
         "fraction_faces_E2_negative": float(np.mean(E2 < 0)),
         "parameter_domain_view": uv is not None,
+        "parameter_directions": {"s": anatomy["axis_labels"][0], "t": anatomy["axis_labels"][1]},
+        "apex_vertex": anatomy["apex"],
         "figures": [str(path)],
     }
+
+
+def heart_anatomy(V, F, uv) -> dict:
+    """Where the LV endocardium's parameters run anatomically: its two boundary loops are the
+    mitral annulus (the larger) and the aortic annulus (the smaller), at `t = 0` and `t = 1`;
+    the apex is the vertex farthest from the loops' vertices' centroid. Returns the names of
+    the loops at `t = 0` and `t = 1`, the apex's vertex index, and labels for the `s` and `t`
+    axes."""
+    F = np.asarray(F)
+    edges = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    unique, count = np.unique(edges, axis=0, return_counts=True)
+    b = np.unique(unique[count == 1])  # the boundary loops' vertices
+    apex = int(np.argmax(np.linalg.norm(V - V[b].mean(axis=0), axis=1)))
+    if uv is None:
+        return {"t0": "valves", "t1": "valves", "apex": apex, "axis_labels": ("s", "t")}
+    uv = np.asarray(uv)
+    low, high = b[uv[b, 1] < 0.5], b[uv[b, 1] >= 0.5]
+    size = [np.ptp(V[loop], axis=0).max() if len(loop) else 0.0 for loop in (low, high)]
+    t0, t1 = ("mitral annulus", "aortic annulus") if size[0] >= size[1] else ("aortic annulus", "mitral annulus")
+    labels = (
+        "s: around the LV (periodic)",
+        f"t: {t0.split()[0]} (0) -> apex ({uv[apex, 1]:.2f}) -> {t1.split()[0]} (1)",
+    )
+    return {"t0": t0, "t1": t1, "apex": apex, "axis_labels": labels}
 
 
 def _heart_uv(V, F):
@@ -135,8 +167,10 @@ def _relax_part(
     align="auto",
     progress: bool,
     title: str,
+    figure_extra=None,
 ) -> tuple[dict, object]:
-    """Run `relax`, draw before/after, and return (numbers, result)."""
+    """Run `relax`, draw before/after, and return (numbers, result); `figure_extra(result)`
+    gives more `relax_figure` arguments (pins marked, a difference row)."""
     import jaxstrain
 
     from ..plot import relax_figure, save_figure
@@ -161,6 +195,7 @@ def _relax_part(
         phi_after=np.asarray(result.phi),
         periodic_s=reference.periodic_s,
         title=title,
+        **(figure_extra(result) if figure_extra else {}),
     )
     path = out / FIGURES[key]
     save_figure(fig, path)
@@ -246,10 +281,29 @@ def part_fig9(out: Path, quick: bool, progress: bool) -> dict:
 
 def part_fig10(out: Path, quick: bool, progress: bool) -> dict:
     """As Fig. 9 with the middle ring pinned: the ring stays, both halves relax."""
+    import jaxstrain
+
     reference, deformed = _bent_twisted()
     grid = (24, 21)  # odd nt: a grid ring at t = 0.5; coarser grids fold here
     ns = grid[0]
     pins = np.stack([np.arange(ns) / ns, np.full(ns, 0.5)], axis=-1)
+    # the same relaxation without the pins, on the same grid: what the pinned ring changed
+    free = jaxstrain.relax(
+        reference, deformed, grid=grid, boundary="slide", align="auto", progress=progress, throw=False
+    )
+
+    def figure_extra(result) -> dict:
+        mid = int(np.argmin(np.abs(np.asarray(result.st)[0, :, 1] - 0.5)))
+        return {
+            "pins": pins,
+            "pin_points": np.asarray(result.def_points)[:, mid],
+            "compare": {
+                "fields": _fields(free.strain_after),
+                "phi": np.asarray(free.phi),
+                "label": "without the pins",
+            },
+        }
+
     numbers, result = _relax_part(
         out,
         "fig10",
@@ -259,13 +313,19 @@ def part_fig10(out: Path, quick: bool, progress: bool) -> dict:
         boundary="slide",
         pins=pins,
         progress=progress,
-        title="Fig. 10: as Fig. 9 with the middle ring (t = 0.5) pinned",
+        title="Fig. 10: as Fig. 9 with the middle ring (t = 0.5) pinned (black crosses); "
+        "bottom row: the pinned relaxation minus the same one without the pins",
+        figure_extra=figure_extra,
     )
     st, phi = np.asarray(result.st), np.asarray(result.phi)
     mid = int(np.argmin(np.abs(st[0, :, 1] - 0.5)))
     d = phi[:, mid] - st[:, mid]
     d[:, 0] = (d[:, 0] + 0.5) % 1.0 - 0.5
     numbers["pinned_ring_max_parameter_motion"] = float(np.abs(d).max())
+    dphi = phi - np.asarray(free.phi)
+    dphi[..., 0] = (dphi[..., 0] + 0.5) % 1.0 - 0.5
+    numbers["max_parameter_change_by_the_pins"] = float(np.linalg.norm(dphi, axis=-1).max())
+    numbers["mean_energy_without_pins"] = float(np.asarray(free.strain_after.energy).mean())
     numbers.update(_outer_inner(result))
     return numbers
 
