@@ -99,8 +99,27 @@ def _one_way(a, b, grid, relax_kwargs):
     if a.domain == "sphere" or b.domain == "sphere":  # closed surfaces: cubed-sphere grid
         return sphere_one_way(a, b, grid, relax_kwargs)[0]
     kwargs = {"tol": DEFAULT_TOL, "max_iterations": DEFAULT_MAX_ITERATIONS, **relax_kwargs}
+    a, b, kwargs = _sampled_as_the_matrix(a, b, grid, kwargs)
     res = relax(a, b, grid=grid, **kwargs)
     return _weighted_energy(res.strain_after, area_weights(a, res.st))
+
+
+def _sampled_as_the_matrix(a, b, grid, kwargs):
+    """Two meshes (strip or square) aligned as `relax` would align them, then sampled on the grid
+    `similarity_matrix` samples them on (`as_grid_surfaces`: twice as fine as `grid`), so that a
+    pair's distance is the matrix entry (measured on three LV tube frames: up to 7.3% apart when the
+    pair relaxed each mesh's own smooth surface, `MeshSurface.to_grid_surface()`). With landmarks,
+    or under a trace, the meshes go to `relax` as they are."""
+    from .._util.mode import in_trace
+
+    meshes = isinstance(a, MeshSurface) and isinstance(b, MeshSurface)
+    if not meshes or kwargs.get("landmarks") is not None or in_trace():
+        return a, b, kwargs
+    b, _ = align_pair(a, b, kwargs.get("align", "auto"))
+    samples = _default_samples(grid, bool(a.periodic_s))
+    ga, gb = GridSurface.from_surface(a, samples), GridSurface.from_surface(b, samples)
+    kwargs = {k: v for k, v in kwargs.items() if k not in ("align", "landmarks")}
+    return ga, gb, {**kwargs, "align": None}
 
 
 # ---------------------------------------------------------------------------------------------

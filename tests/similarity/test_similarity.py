@@ -248,3 +248,25 @@ def test_pair_value_does_not_depend_on_its_batch():
     assert not np.isin(info16["result"][off], [STALLED, NONFINITE, DIVERGED]).any(), info16["result"]
     # the distance grows with the difference in bend (row 0: 16 against 10, 7, 5, 4)
     assert np.all(np.diff(D16[0, 1:]) > 0), D16[0]
+
+
+def test_pair_of_meshes_equals_its_matrix_entry():
+    """Issue 26: `similarity` of two meshes relaxed each mesh's own smooth surface while the
+    matrix samples every shape on one grid (up to 7.3% apart on LV tube frames); now a pair is
+    sampled as the matrix samples it, so the entries of the first row agree."""
+    import warnings
+
+    from tests.mesh_fixtures import jittered_cylinder, regular_cylinder
+
+    V, F, _ = regular_cylinder(24, 9)
+    W, G, _ = jittered_cylinder(23, 9, seed=1)
+    W = W * np.array([1.1, 1.1, 0.95])  # wider and shorter, another triangulation
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        a, b = jaxstrain.MeshSurface(V, F), jaxstrain.MeshSurface(W, G)
+        D = jaxstrain.similarity_matrix([a, b], **KW)
+        one = float(jaxstrain.similarity(a, b, **ONE))
+        both = float(jaxstrain.similarity(a, b, symmetric=True, **ONE))
+    assert one > 1e-3
+    np.testing.assert_allclose(one, D[0, 1], rtol=1e-3)
+    assert np.isfinite(both) and both > 0
