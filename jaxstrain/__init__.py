@@ -33,6 +33,8 @@ _LAZY = {
     "RelaxResult": "._relax",
     "SphereRelaxResult": "._relax",
     "relax": "._relax",
+    "Track": "._sequence",
+    "track": "._sequence",
     "similarity": "._similarity",
     "similarity_matrix": "._similarity",
     "AxisStrain": "._strain",
@@ -82,6 +84,8 @@ if _TYPE_CHECKING:  # imported on first use at run time (__getattr__); seen by t
     from ._relax import RelaxResult as RelaxResult
     from ._relax import SphereRelaxResult as SphereRelaxResult
     from ._relax import relax as relax
+    from ._sequence import Track as Track
+    from ._sequence import track as track
     from ._similarity import similarity as similarity
     from ._similarity import similarity_matrix as similarity_matrix
     from ._similarity._implicit import relaxed_energy as relaxed_energy

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "jaxstrain"
-STAGES = ("_util", "_surfaces", "_strain", "_mesh", "_relax", "_similarity", "_figures", "_cli")
+STAGES = ("_util", "_surfaces", "_strain", "_mesh", "_relax", "_similarity", "_sequence", "_figures", "_cli")
 MAX_LINES = 400
 
 

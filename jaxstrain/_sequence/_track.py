@@ -1,0 +1,235 @@
+"""`track`: every frame of a sequence of surfaces in correspondence with a reference frame."""
+
+from __future__ import annotations
+
+import time
+import warnings
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._strain import mesh_strain
+from ._frames import as_frames
+from ._maps import leg_order, median_distance, miss, positions, relax_leg
+from ._types import Track
+
+METHODS = ("direct", "frame-to-frame")
+
+
+def track(
+    surfaces,
+    times=None,
+    *,
+    reference: int = 0,
+    periodic: bool = False,
+    method: str = "direct",
+    period: float | None = None,
+    drift: bool = False,
+    progress: bool = False,
+    **relax_options,
+) -> Track:
+    """Put every frame of a sequence of surfaces in correspondence with a reference frame.
+
+    **Arguments:**
+
+    - `surfaces`: T >= 2 frames, each a `MeshSurface` or a `(V, F)` pair (e.g. `read_mesh`'s).
+      Pairs with the reference's faces are frames of one template: they become
+      `reference.with_input_vertices(V)` (the same uv, so relaxation starts from the template's
+      vertex i <-> vertex i and needs no alignment); other frames (other meshings, vertex orders,
+      placements) get their own `MeshSurface` and are aligned as pairs are by `relax`.
+    - `times` (T,): strictly increasing frame times (default `0, 1, ..., T-1`).
+    - `reference`: the reference frame's index (e.g. end-diastole).
+    - `periodic`: the sequence is a cycle (a heart beat): frame T-1 is followed by frame 0.
+    - `method`:
+      - `"direct"` (default): relax `reference -> k` for every frame k.
+      - `"frame-to-frame"`: relax `k -> k+1` (around the cycle from the reference, or out from
+        it both ways) and compose: the reference vertices' parameter points are carried leg by leg.
+    - `period`: the cycle's length in the unit of `times` (periodic only). Default: T with frame
+      numbers; with `times`, `t[-1] - t[0]` plus the smallest spacing (frame 0 repeats one
+      spacing after the last frame).
+    - `drift`: also run the other method, and report `Track.drift`, the per-frame median distance
+      between the composed frame-to-frame positions and the direct ones.
+    - `progress`: a tqdm bar over the frames.
+    - `relax_options`: passed to every `relax` (`grid`, `levels`, `tol`, `max_iterations`, ...);
+      `throw` is always False (each frame's outcome is in `Track.converged` / `Track.result`).
+
+    **Closure** (periodic): the reference vertices follow the frame-to-frame maps once around the
+    cycle, `r -> r+1 -> ... -> r-1 -> r`, and `Track.closure` is the median distance (surface
+    units) at which they land from where they started on the reference. The last leg
+    `r-1 -> r` is always a relaxation of its own, from where the method put the points on frame
+    r-1. Frame-to-frame: every leg is relaxed. Direct: the legs up to frame r-1 are the direct
+    maps' own, `m_{k->k+1} = m_{r->k+1} o m_{r->k}^{-1}` (the reference vertices go from where
+    `r -> k` put them to where `r -> k+1` puts them), and those telescope, so the closure of a
+    direct track measures how far the direct map `r -> r-1` and an independent relaxation back
+    `r-1 -> r` disagree: the inverse consistency of the correspondence.
+
+    **Which default:** measured on the shipped LV cycle (22 frames of one template, 2-core CPU,
+    docs/sequences.md): both methods track the template's vertices to a median of about 1 mm;
+    the direct maps are independent per frame (an error stays in its frame) while the composed
+    maps accumulate theirs over the legs. See the docs page for the numbers.
+
+    **Returns:** a `Track`.
+    """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    relax_options.pop("throw", None)
+    start = time.perf_counter()
+    frames, V_ref, F_ref = as_frames(surfaces, reference)
+    n = len(frames)
+    times, period = _times(times, n, periodic, period)
+    run = _direct if method == "direct" else _frame_to_frame
+    xyz, info, back = run(frames, reference, periodic, relax_options, progress)
+    closure = (None, None) if back is None else miss(back[0], V_ref)
+    drift_curve = None
+    if drift:
+        other = _frame_to_frame if method == "direct" else _direct
+        xyz_other = other(frames, reference, False, relax_options, progress)[0]
+        drift_curve = median_distance(xyz_other, xyz) if method == "direct" else median_distance(xyz, xyz_other)
+    xyz[reference] = V_ref
+    strain = _strain(V_ref, xyz, F_ref)
+    return Track(
+        vertex_xyz=xyz, strain=strain, reference_V=V_ref, reference_F=np.asarray(F_ref, np.int64),
+        face_areas=_areas(V_ref, F_ref), times=times, period=period, periodic=bool(periodic),
+        reference=int(reference), method=method, converged=info["converged"], result=info["result"],
+        iterations=info["iterations"], results=tuple(info["results"]), closure=closure[0],
+        closure_max=closure[1], closure_result=None if back is None else back[1], drift=drift_curve,
+        seconds=time.perf_counter() - start,
+    )
+
+
+def _bar(total, progress, desc):
+    if not progress:
+        return None
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=desc, unit="frame")
+
+
+def _record(n):
+    return dict(converged=np.ones(n, bool), result=np.zeros(n, np.int64), iterations=np.zeros(n, np.int64),
+                results=[None] * n)
+
+
+def _note(info, k, result):
+    info["converged"][k] = bool(result.converged)
+    info["result"][k] = int(result.result)
+    info["iterations"][k] = int(np.sum(result.iterations))
+    info["results"][k] = result
+
+
+def _direct(frames, r, periodic, options, progress):
+    """Relax `r -> k` for every frame; the closing leg `r-1 -> r` from the direct map's points."""
+    ref = frames[r]
+    n = len(frames)
+    xyz = np.full((n, ref.repair.n_vertices_in, 3), np.nan)
+    info, points = _record(n), [None] * n
+    bar = _bar(n - 1 + bool(periodic), progress, "track")
+    try:
+        for k in range(n):
+            if k == r:
+                points[k], surface = ref.uv, ref
+            else:
+                result, points[k], surface = relax_leg(ref, frames[k], ref.uv, options)
+                _note(info, k, result)
+            xyz[k] = positions(ref, surface, points[k])
+            _tick(bar)
+        back = _close(frames, r, points[(r - 1) % n], options, bar) if periodic else None
+    finally:
+        if bar is not None:
+            bar.close()
+    return xyz, info, back
+
+
+def _frame_to_frame(frames, r, periodic, options, progress):
+    """Relax each leg `k -> k+1` (`leg_order`) and carry the reference vertices' points along."""
+    ref = frames[r]
+    n = len(frames)
+    xyz = np.full((n, ref.repair.n_vertices_in, 3), np.nan)
+    info = _record(n)
+    points, surfaces = {r: ref.uv}, {r: ref}
+    xyz[r] = positions(ref, ref, ref.uv)
+    legs = leg_order(n, r, periodic)
+    bar = _bar(len(legs) + bool(periodic), progress, "track")
+    try:
+        for a, b in legs:
+            result, points[b], surfaces[b] = relax_leg(surfaces[a], frames[b], points[a], options)
+            _note(info, b, result)
+            xyz[b] = positions(ref, surfaces[b], points[b])
+            _tick(bar)
+        back = None
+        if periodic:
+            last = (r - 1) % n
+            back = _close({last: surfaces[last], r: ref}, r, points[last], options, bar, last)
+    finally:
+        if bar is not None:
+            bar.close()
+    return xyz, info, back
+
+
+def _close(frames, r, points, options, bar, last=None):
+    """The closing leg `r-1 -> r`: `(positions on the reference, result code)`."""
+    last = (r - 1) % len(frames) if last is None else last
+    ref = frames[r]
+    result, back, surface = relax_leg(frames[last], ref, points, options)
+    _tick(bar)
+    return positions(ref, surface, back), int(result.result)
+
+
+def _tick(bar):
+    if bar is not None:
+        bar.update(1)
+
+
+def _times(times, n, periodic, period):
+    if times is None:
+        t = np.arange(n, dtype=np.float64)
+    else:
+        t = np.asarray(times, np.float64)
+        if t.shape != (n,):
+            raise ValueError(f"times must have one entry per frame ({n},), got {t.shape}")
+        if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+            raise ValueError(f"times must be finite and strictly increasing, got {t}")
+    if not periodic:
+        return t, None
+    if period is None:
+        period = float(n) if times is None else float(t[-1] - t[0] + np.min(np.diff(t)))
+    if not float(period) > t[-1] - t[0]:
+        raise ValueError(f"period {period} must exceed the span of the times, {t[-1] - t[0]}")
+    return t, float(period)
+
+
+def _areas(V, F):
+    F = np.asarray(F)
+    return 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+
+
+def _strain(V_ref, xyz, F):
+    """The exact per-face strain of every frame (T, #F); NaN for a frame whose tracked mesh has a
+    zero-area face (warned)."""
+    used = np.zeros(len(V_ref), bool)
+    used[np.asarray(F).ravel()] = True
+    fields, rounding = [], []
+    for k, X in enumerate(xyz):
+        X = np.where(used[:, None], X, V_ref)  # input vertices in no face: any finite value
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            try:
+                fields.append(mesh_strain(V_ref, X, F))
+            except ValueError as err:
+                warnings.warn(f"track: frame {k}: no strain ({err}); NaN", UserWarning, stacklevel=3)
+                fields.append(None)
+        for w in caught:  # the float32 rounding note once for the whole sequence, not per frame
+            (rounding.append(k) if "represented" in str(w.message) else warnings.warn_explicit(
+                w.message, w.category, w.filename, w.lineno))
+    if rounding:
+        warnings.warn(
+            f"track: float32 rounding of the tracked positions gives per-face strain errors of about "
+            f"1e-3 on the shortest edges in {len(rounding)} of {len(xyz)} frames; compute in float64 "
+            "(jax.config.update('jax_enable_x64', True); --float64 on the command line) for more",
+            UserWarning, stacklevel=3,
+        )
+    like = next(f for f in fields if f is not None)
+    nan = jax.tree.map(lambda a: jnp.full_like(a, jnp.nan), like)
+    fields = [nan if f is None else f for f in fields]
+    return jax.tree.map(lambda *a: jnp.stack(a), *fields)

@@ -1,0 +1,107 @@
+"""`jaxstrain.track` on a synthetic sequence with known strain: a sphere scaled by s(t), moved."""
+
+import numpy as np
+import pytest
+
+import jaxstrain
+from tests.sphere_fixtures import icosphere
+
+SCALES = np.array([1.0, 1.1, 1.25, 1.15, 0.95])
+
+
+@pytest.fixture(scope="module")
+def frames():
+    V, F = icosphere(2)
+    shift = np.array([0.3, -0.2, 0.1])
+    return [(s * V + k * shift, F) for k, s in enumerate(SCALES)], V, F
+
+
+@pytest.fixture(scope="module")
+def periodic_track(frames):
+    return jaxstrain.track(frames[0], times=0.1 * np.arange(len(SCALES)), periodic=True, period=0.5)
+
+
+def test_uniform_scaling_gives_exact_positions_and_curves(frames, periodic_track):
+    seq, V, F = frames
+    tr = periodic_track
+    assert tr.vertex_xyz.shape == (len(SCALES), len(V), 3)
+    assert tr.strain.shape == (len(SCALES), len(F))
+    assert tr.all_converged
+    truth = np.stack([X for X, _ in seq])
+    err = np.linalg.norm(tr.vertex_xyz - truth, axis=-1)
+    assert err.max() < 2e-3 * SCALES.max()  # float32 relaxation of a uniform (fixed-point) strain
+    c = tr.curves()
+    np.testing.assert_allclose(np.asarray(c["E1"]), (SCALES**2 - 1) / 2, atol=2e-3)
+    np.testing.assert_allclose(np.asarray(c["E2"]), (SCALES**2 - 1) / 2, atol=2e-3)
+    np.testing.assert_allclose(np.asarray(c["J"]), SCALES**2, atol=4e-3)
+
+
+def test_periodic_closure_is_zero_for_a_uniform_cycle(periodic_track):
+    assert periodic_track.closure is not None and periodic_track.closure < 2e-3
+    assert periodic_track.closure_max < 1e-2
+    assert periodic_track.period == 0.5
+
+
+def test_peak_and_rate_use_the_times(periodic_track):
+    tr = periodic_track
+    value, when = tr.peak(tr.curves()["E1"])
+    assert int(np.argmax(SCALES)) == 2
+    np.testing.assert_allclose(float(value), (1.25**2 - 1) / 2, atol=2e-3)
+    np.testing.assert_allclose(float(when), 0.2, atol=1e-6)
+    rate = np.asarray(tr.rate(tr.curves()["J"]))
+    # central difference of J = s^2 over the uniform times, wrapping around the cycle
+    J = SCALES**2
+    expected = (np.roll(J, -1) - np.roll(J, 1)) / 0.2
+    np.testing.assert_allclose(rate, expected, atol=0.05)
+
+
+def test_axis_and_regions(frames, periodic_track):
+    _, V, F = frames
+    tr = periodic_track
+    labels = (V[:, 2] > 0).astype(int)  # per vertex: two hemispheres
+    c = tr.curves(axis=[0, 0, 1], labels=labels)
+    iso = (SCALES**2 - 1) / 2  # isotropic: every direction strains the same
+    np.testing.assert_allclose(np.asarray(c["E_ll"]), iso, atol=3e-3)
+    np.testing.assert_allclose(np.asarray(c["E_cc"]), iso, atol=3e-3)
+    np.testing.assert_allclose(np.asarray(c["E_lc"]), 0, atol=3e-3)
+    assert c["E1_regions"].shape == (len(SCALES), 2)
+    np.testing.assert_allclose(np.asarray(c["E1_regions"]), np.repeat(iso[:, None], 2, 1), atol=3e-3)
+    assert set(np.unique(tr.face_labels(labels))) == {0, 1}
+
+
+def test_frame_to_frame_matches_direct_on_the_uniform_cycle(frames, periodic_track):
+    tr = jaxstrain.track(frames[0], periodic=True, method="frame-to-frame", drift=True)
+    assert tr.method == "frame-to-frame" and tr.all_converged
+    np.testing.assert_allclose(tr.vertex_xyz, periodic_track.vertex_xyz, atol=3e-3)
+    assert tr.drift.shape == (len(SCALES),) and np.all(tr.drift < 3e-3)
+    assert tr.closure < 3e-3
+
+
+def test_the_reference_frame_is_the_reference(frames):
+    seq, V, F = frames
+    tr = jaxstrain.track(seq[:3], reference=1)
+    np.testing.assert_array_equal(tr.vertex_xyz[1], seq[1][0])
+    assert tr.result[1] == 0 and tr.results[1] is None and tr.iterations[1] == 0
+    assert tr.closure is None and tr.drift is None and tr.period is None
+    np.testing.assert_allclose(np.asarray(tr.strain.E1[1]), 0, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(method="blend"), "method must be one of"),
+        (dict(reference=7), "reference must be a frame index"),
+        (dict(times=[0, 1, 1]), "strictly increasing"),
+        (dict(times=[0, 1]), "one entry per frame"),
+        (dict(periodic=True, times=[0, 1, 2], period=1.5), "must exceed the span"),
+    ],
+)
+def test_bad_arguments(frames, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        jaxstrain.track(frames[0][:3], **kwargs)
+
+
+def test_a_frame_that_is_not_a_mesh_is_named(frames):
+    seq = frames[0]
+    with pytest.raises(ValueError, match="frame 1"):
+        jaxstrain.track([seq[0], "not a mesh"])
