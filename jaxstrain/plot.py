@@ -26,6 +26,7 @@ from ._figures.base import (
     read_fingerprint,
     save_figure,
 )
+from ._figures.sequence import track_curves_figure, track_strip_figure
 from ._figures.sphere import cap_legend, plot_sphere_domain, sphere_relax_figure
 
 __all__ = [
@@ -50,6 +51,8 @@ __all__ = [
     "save_figure",
     "sphere_relax_figure",
     "surface_strain_figure",
+    "track_curves_figure",
+    "track_strip_figure",
 ]
 
 
