@@ -1,4 +1,4 @@
-"""The `jaxstrain` command line: `demo`, `strain`, `relax`, `similarity`.
+"""The `jaxstrain` command line: `demo`, `strain`, `relax`, `similarity`, `track`.
 
 Every subcommand has `--help`, `--json` (machine-readable result on stdout)
 and `--overwrite`; outputs are written atomically and an existing output is
@@ -18,6 +18,7 @@ import threading
 import warnings
 
 from ._common import PROG, one_line
+from ._track_command import add_track_parser
 
 # Nothing heavy is imported before `main` runs the command in a worker thread: the main thread
 # only waits for it, so Ctrl-C is seen at once at every stage (imports, reading, XLA compilation,
@@ -259,6 +260,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_align_arguments(p)
     p.set_defaults(func=cmd_similarity)
+    add_track_parser(sub, common)
     return parser
 
 
