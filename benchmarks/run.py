@@ -26,6 +26,7 @@ BENCHMARKS = {
     "cli": "benchmarks.bench_cli",
     "sphere": "benchmarks.bench_sphere",
     "cycle": "benchmarks.bench_cycle",
+    "sequence": "benchmarks.bench_sequence",
 }
 DEFAULT_OUT = Path(__file__).resolve().parent / "results"
 

@@ -1,0 +1,77 @@
+"""The shipped LV cycle tracked (issue 28): `jaxstrain.track` of the 22 bundled frames of one
+template, periodic, both methods. Each row: per-frame result codes and iterations, the per-frame
+median distance from the template's correspondence (vertex i <-> vertex i), the cycle closure,
+the warm total time, and the warm time of one pair (`relax(ref, ref.with_input_vertices(V_k))`,
+000 -> 008) for the ratio total / pair.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+
+import numpy as np
+
+from benchmarks._timing import measure, row
+
+NAME = "sequence"
+FRAMES = (0, 1, 2, 3, 4, 6, 7, 8, 9, 11, 12, 13, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24)
+METHODS = {"full": ("direct", "frame-to-frame"), "quick": ("direct",), "tiny": ("direct",)}
+
+
+def _meshes():
+    from importlib.resources import files
+
+    import jaxstrain
+
+    heart = files("jaxstrain") / "data" / "heart-bivme"
+    return [jaxstrain.read_mesh(str(heart / f"patient1_LV_ENDOCARDIAL_{k:03d}.obj")) for k in FRAMES]
+
+
+def _pair_seconds(meshes, repeats):
+    import jaxstrain
+
+    ref = jaxstrain.MeshSurface(*meshes[0])
+    dfm = ref.with_input_vertices(meshes[FRAMES.index(8)][0])
+    return measure(lambda: jaxstrain.relax(ref, dfm, throw=False), repeats=repeats, budget=10.0)["median_s"]
+
+
+def _case(meshes, method, pair_s):
+    import jaxstrain
+
+    def run():
+        return jaxstrain.track(meshes, times=FRAMES, periodic=True, period=25, method=method)
+
+    t0 = time.perf_counter()
+    run()  # warm-up: every program compiled
+    warm = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    tr = run()
+    total = time.perf_counter() - t0
+    truth = np.stack([V for V, _ in meshes])
+    err = np.median(np.linalg.norm(tr.vertex_xyz - truth, axis=-1), axis=1)
+    timing = {"median_s": total, "min_s": total, "times_s": [total], "warmup_s": warm}
+    extra = dict(
+        method=method, frames=len(FRAMES), result=tr.result.tolist(), iterations=tr.iterations.tolist(),
+        all_converged=tr.all_converged, median_error_mm=err.round(3).tolist(), max_frame_error_mm=float(err.max()),
+        closure_mm=tr.closure, closure_max_mm=tr.closure_max, pair_s=pair_s, ratio_to_pair=total / pair_s,
+    )
+    return row(NAME, f"LV cycle {method}", len(FRAMES), timing, unit="frames/s", **extra), tr
+
+
+def run(mode: str = "full", repeats: int = 3) -> list[dict]:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the caps' line and float32 rounding notes
+        meshes = _meshes()
+        pair_s = _pair_seconds(meshes, min(repeats, 3))
+        rows, tracks = [], {}
+        for method in METHODS[mode]:
+            r, tracks[method] = _case(meshes, method, pair_s)
+            rows.append(r)
+            print(f"  {r['case']}: {r['median_s']:.1f} s ({r['ratio_to_pair']:.1f} pairs), closure "
+                  f"{r['closure_mm']:.3f} mm, worst frame median error {r['max_frame_error_mm']:.2f} mm", flush=True)
+        if len(tracks) == 2:  # drift: composed frame-to-frame against direct, per frame
+            d = np.median(np.linalg.norm(tracks["frame-to-frame"].vertex_xyz - tracks["direct"].vertex_xyz, axis=-1), axis=1)
+            rows[-1]["drift_mm"] = d.round(3).tolist()
+            print(f"  drift (frame-to-frame vs direct): max over frames {d.max():.2f} mm", flush=True)
+    return rows
