@@ -80,6 +80,7 @@ nav:
       - Meshes and parameterisation: meshes.md
       - Closed surfaces (the sphere): closed-surfaces.md
       - Similarity and Dask: similarity.md
+      - Sequences of surfaces: sequences.md
       - Differentiability: differentiability.md
       - Command line: cli.md
   - Benchmarks:
@@ -93,6 +94,7 @@ nav:
       - Relaxation: api-relax.md
       - Meshes: api-meshes.md
       - Similarity and gradients: api-similarity.md
+      - Sequences: api-sequences.md
       - Utilities: api-utilities.md
   - How to cite: citing.md
   - Data licence: data-licence.md

@@ -64,10 +64,11 @@ def track(
     direct track measures how far the direct map `r -> r-1` and an independent relaxation back
     `r-1 -> r` disagree: the inverse consistency of the correspondence.
 
-    **Which default:** measured on the shipped LV cycle (22 frames of one template, 2-core CPU,
-    docs/sequences.md): both methods track the template's vertices to a median of about 1 mm;
-    the direct maps are independent per frame (an error stays in its frame) while the composed
-    maps accumulate theirs over the legs. See the docs page for the numbers.
+    **Which default:** `"direct"`, from the shipped LV cycle (22 frames of one template,
+    periodic, float32, 2-core CPU; docs/sequences.md): the per-frame median distance from the
+    template's correspondence is at most 2.37 mm with direct maps against 4.40 mm composed (the
+    composition accumulates its legs' errors: drift 4.3 mm by the last frame), the closure 0.03 mm
+    against 4.24 mm, at the same time (3.8 s warm for the cycle).
 
     **Returns:** a `Track`.
     """
