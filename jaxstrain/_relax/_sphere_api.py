@@ -194,7 +194,7 @@ def relax_sphere(
     smooth_meshes: bool = True,
     align: bool | None = None,
     landmarks=None,
-    keep_rotation: bool = False,
+    keep_rotation: bool | None = None,
 ) -> SphereRelaxResult:
     """`relax` for two surfaces on the sphere (see `relax` and the module docstring).
 
@@ -204,9 +204,14 @@ def relax_sphere(
     vectors (`p_def` in the deformed surface's own parameters); `align` (default: on unless the
     two surfaces share their parameterisation, e.g. `with_vertices` of one mesh, or either is not
     a mesh), `landmarks` for the alignment; `keep_rotation` holds the mean rotation of the
-    parameters in every global step (off by default: measured on a star seen through a twist and
-    a 0.05 rad tilt, holding kept the tilt, max error 0.075, energy 7e-4; free recovered the map
-    to 8e-6). `boundary` must stay `"slide"` (a closed surface has no boundary); `solver`
+    parameters in every global step. Default (`None`): held where no alignment was searched (the
+    two share their parameterisation, e.g. frames of one template, or `align=False`): the start
+    is then trusted, and a rotation of the map is a near-neutral direction it drifts along
+    (measured on the shipped LV cycle, 21 frames 000 -> k of one template, capped: worst median
+    distance from the template 2.37 mm free, 1.63 mm held; 6 frames above 1.5 mm free, 1 held);
+    free after a search, whose rotation is an estimate the relaxation may correct (measured on a
+    star seen through a twist and a 0.05 rad tilt, holding kept the tilt, max error 0.075, energy
+    7e-4; free recovered the map to 8e-6). `boundary` must stay `"slide"` (a closed surface has no boundary); `solver`
     `"linear"` or `"gradient"` (`_sphere_gradient`); `smooth_meshes` relaxes meshes through `MeshSurface.to_grid_surface()`
     (one bicubic patch per cube face), as on the square; `progress` shows no bar on the sphere.
     """
@@ -231,6 +236,7 @@ def relax_sphere(
     del progress
     if align is None:
         align = landmarks is not None or not _shared(reference, deformed)
+    hold = (not align) if keep_rotation is None else bool(keep_rotation)
     alignment, R = None, np.eye(3)
     if align:
         _, alignment = align_sphere(reference, deformed, landmarks, warn=False)
@@ -257,7 +263,7 @@ def relax_sphere(
             y0 = prolongate_sphere(y, g_prev, interp_prev, g, pinned)
         config = SphereConfig(
             ln, max_iterations=int(max_iterations), rtol=rtol, atol=atol, memory=int(memory),
-            tikhonov=float(tikhonov), keep_rotation=bool(keep_rotation), solver=solver,
+            tikhonov=float(tikhonov), keep_rotation=hold, solver=solver,
         )
         if lev == len(sizes) - 1:
             y, stats, measured = relax_and_measure(reference, work, y0, cons, g, config)

@@ -145,3 +145,16 @@ def test_library_relaxes_the_epicardium_with_four_openings():
     dfm = _quiet(V8, F8)
     result = jaxstrain.relax(ref, dfm)
     assert result.converged and result.result != 2
+
+
+def test_frames_of_one_template_hold_the_rotation_and_stay_near_it():
+    """A capped pair of one template starts at the template correspondence; free, the map drifted
+    along the sphere's near-neutral rotations (LV 000 -> 022: median 2.37 mm from the template);
+    held by default where no alignment was searched: 0.58 mm."""
+    V0, F = heart(0)
+    V22, _ = heart(22)
+    ref = _quiet(V0, F)
+    dfm = ref.with_input_vertices(V22)
+    result = jaxstrain.relax(ref, dfm)
+    err = np.linalg.norm(np.asarray(transfer_correspondence(ref, dfm, result).xyz) - V22, axis=1)
+    assert np.median(err) < 1.2
