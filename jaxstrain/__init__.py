@@ -40,6 +40,7 @@ _LAZY = {
     "AxisStrain": "._strain",
     "StrainField": "._strain",
     "area_mean": "._strain",
+    "correspondence_strain": "._strain",
     "mesh_principal_strains": "._strain",
     "mesh_strain": "._strain",
     "peak": "._strain",
@@ -92,6 +93,7 @@ if _TYPE_CHECKING:  # imported on first use at run time (__getattr__); seen by t
     from ._strain import AxisStrain as AxisStrain
     from ._strain import StrainField as StrainField
     from ._strain import area_mean as area_mean
+    from ._strain import correspondence_strain as correspondence_strain
     from ._strain import mesh_principal_strains as mesh_principal_strains
     from ._strain import mesh_strain as mesh_strain
     from ._strain import peak as peak

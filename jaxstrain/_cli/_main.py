@@ -175,8 +175,9 @@ def build_parser() -> argparse.ArgumentParser:
         "after aligning their spherical maps). Writes the refined "
         "correspondence and strain before/after (.npz arrays, including for every "
         "reference vertex its corresponding point on DEF: vertex_xyz, vertex_face, "
-        "vertex_bary; or the deformed grid as .ply/.vtk with point fields) and a "
-        "before/after figure.",
+        "vertex_bary, and the strain of the reference mesh before and after, per face and per "
+        "vertex; or that mesh with those fields as .vtk/.vtu/.ply, --mesh grid for the "
+        "deformed grid) and a before/after figure.",
     )
     p.add_argument("reference", metavar="REF", help="reference mesh")
     p.add_argument("deformed", metavar="DEF", help="deformed mesh")
@@ -226,6 +227,14 @@ def build_parser() -> argparse.ArgumentParser:
         "the sphere (any number of loops); 'auto' (default) is 'keep', and for a tube (two "
         "boundary loops) whose strip relaxation does not converge relaxes again capped (the "
         "LV's two valve rings, side by side, leave the strip grid no room to follow the map)",
+    )
+    p.add_argument(
+        "--mesh",
+        choices=["reference", "grid"],
+        default="reference",
+        help="what a .vtk/.vtu/.ply OUT holds: 'reference' (default): the reference file's mesh "
+        "with the strain before and after the relaxation per face and per vertex and each "
+        "vertex's corresponding point; 'grid': the relaxation's grid at its deformed points",
     )
     p.add_argument("--figure", metavar="PNG", help="figure path (default: OUT with .png)")
     p.add_argument("--no-figure", action="store_true", help="do not draw the figure")

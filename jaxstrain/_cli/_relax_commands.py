@@ -112,9 +112,15 @@ def _relax(args) -> int:
         caps = _cap_faces(ref, len(inputs.uncapped.surfaces[0].F))
         arrays["grid_on_cap"] = _grid_on_cap(caps, st)
         real = ~arrays["grid_on_cap"]
-    if out.suffix.lower() == ".npz":  # the refined correspondence of every reference vertex
-        arrays.update(_vertex_correspondence(inputs, ref, dfm, result))
-    if sphere:
+    on_reference = _on_reference(args)
+    reference = None
+    if on_reference:  # the correspondence and strain of every vertex and face of the reference file
+        arrays.update(_vertex_correspondence(inputs, ref, dfm, result.map))
+        reference = _reference_strain(inputs, ref, dfm, result, arrays["vertex_xyz"])
+        arrays.update(reference["arrays"])
+    if on_reference and out.suffix.lower() != ".npz":
+        _write_reference_mesh(out, arrays, reference, args.overwrite)
+    elif sphere:
         write_sphere_output(out, arrays, result, args.overwrite)
     else:
         _write_relax_output(out, arrays, ref.periodic_s, args.overwrite)
@@ -166,6 +172,8 @@ def _relax(args) -> int:
         "iterations": np.asarray(result.iterations).tolist(),
         "energy_before": stats(np.asarray(before["energy"]).reshape(-1)[real]),  # off the caps
         "energy_after": stats(np.asarray(after["energy"]).reshape(-1)[real]),
+        "reference_energy_before": None if reference is None else reference["mean_before"],
+        "reference_energy_after": None if reference is None else reference["mean_after"],
         "output": str(out),
         "figure": None if args.no_figure else str(figure),
     }
@@ -176,6 +184,14 @@ def _relax(args) -> int:
         f"after {summary['iterations']} iterations ({outcome(code)})",
         f"  mean strain energy {summary['energy_before']['mean']:.4g} -> "
         f"{summary['energy_after']['mean']:.4g}" + (" (grid points off the caps)" if not real.all() else ""),
+        *(
+            []
+            if reference is None
+            else [
+                f"  on the reference mesh: area-weighted mean strain energy per face "
+                f"{reference['mean_before']:.4g} -> {reference['mean_after']:.4g}"
+            ]
+        ),
         *alignment_line(alignment),
         *capped_line(inputs, why),
         f"wrote {out}" + ("" if args.no_figure else f" and {figure}"),
@@ -285,7 +301,7 @@ def _relax_inputs(args, inputs: MeshInputs, pins, strip_grid: bool = False):
         kwargs["levels"] = args.levels
     if pins is not None:
         kwargs["pins"] = pins
-    if sphere and Path(args.output).suffix.lower() == ".npz":  # the vertices' correspondence
+    if sphere and _on_reference(args):  # the vertices' correspondence
         _prepare_sphere_transfer(ref, dfm, kwargs["grid"])
     try:
         return relax(ref, dfm, **kwargs), landmarks, lines
@@ -326,12 +342,49 @@ def file_landmarks(args, inputs: MeshInputs):
     return landmarks, lines
 
 
-def _vertex_correspondence(inputs: MeshInputs, ref, dfm, result) -> dict:
+def _on_reference(args) -> bool:
+    """Whether the output has the reference file's vertices and faces: `.npz` (with the grid's
+    arrays) and mesh formats under `--mesh reference` (the default)."""
+    return Path(args.output).suffix.lower() == ".npz" or getattr(args, "mesh", "reference") == "reference"
+
+
+def _reference_strain(inputs: MeshInputs, ref, dfm, result, xyz_after) -> dict:
+    """The strain of the reference file's mesh before (the correspondence the relaxation
+    started from, `initial_map`) and after (`xyz_after`: `vertex_xyz`), per face and per vertex
+    (`reference_strain_arrays`); `{"arrays", "V", "F", "mean_before", "mean_after"}`."""
+    from .._strain._correspondence import initial_map, reference_strain_arrays
+
+    V, F = (inputs if inputs.uncapped is None else inputs.uncapped).meshes[0]  # the file's
+    xyz_before = _vertex_correspondence(inputs, ref, dfm, initial_map(result).map)["vertex_xyz"]
+    arrays, means = {"faces": np.asarray(F)}, {}
+    for when, xyz in (("before", xyz_before), ("after", xyz_after)):
+        face, vertex, means[when] = reference_strain_arrays(V, F, xyz, f"_{when}")
+        arrays.update({f"face_{k}": v for k, v in face.items()})
+        arrays.update({f"vertex_{k}": v for k, v in vertex.items()})
+    return {"arrays": arrays, "V": V, "F": F, "mean_before": means["before"], "mean_after": means["after"]}
+
+
+def _write_reference_mesh(out: Path, arrays: dict, reference: dict, overwrite: bool) -> None:
+    """The reference file's mesh with the point fields (`vertex_*`: corresponding point,
+    displacement, strain) and the cell fields (`face_*`: strain), names without the prefix."""
+    V = np.asarray(reference["V"], np.float64)
+    point = {
+        "xyz_deformed": arrays["vertex_xyz"],
+        "displacement": arrays["vertex_xyz"] - V,
+        "inside": arrays["vertex_inside"].astype(np.float64),
+    }
+    point.update({k[len("vertex_"):]: v for k, v in arrays.items() if k.startswith("vertex_") and k.endswith(("_before", "_after"))})
+    cell = {k[len("face_"):]: v for k, v in arrays.items() if k.startswith("face_") and k.endswith(("_before", "_after"))}
+    write_mesh_fields(out, V, reference["F"], point, cell, overwrite)
+
+
+def _vertex_correspondence(inputs: MeshInputs, ref, dfm, phi) -> dict:
     """`vertex_*` arrays for every vertex of the reference file (NaN, -1, False for vertices in
-    no face), positions in the input's units; `dfm`: the (aligned) deformed surface."""
+    no face), positions in the input's units; `dfm`: the (aligned) deformed surface; `phi`: the
+    map (`result.map`, or `initial_map(result).map`)."""
     from .._mesh._transfer import transfer_correspondence
 
-    corr = transfer_correspondence(ref, dfm, result.map)
+    corr = transfer_correspondence(ref, dfm, phi)
     nv, keep = len(inputs.meshes[0][0]), inputs.keeps[0]
     to_mesh = inputs.file_map(0)  # the file's vertices (capped meshes: in the repaired mesh)
     values = {key: np.asarray(getattr(corr, key)) for key in ("st", "face", "bary", "xyz", "inside")}

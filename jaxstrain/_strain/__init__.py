@@ -1,5 +1,6 @@
 """Strain between two surfaces: the strain field, the three point evaluators, per-face mesh strain."""
 
+from ._correspondence import correspondence_strain as correspondence_strain
 from ._evaluate import sample_circle as sample_circle
 from ._evaluate import strain as strain
 from ._evaluate import strain_from_points as strain_from_points
