@@ -2,6 +2,8 @@ site_name: jaxstrain
 site_description: Mechanical strain between surfaces in 3D, strain-relaxed correspondence and strain-based shape similarity, in JAX.
 docs_dir: docs
 strict: true
+# page.html rather than page/index.html: the built site also works opened from disk (file://)
+use_directory_urls: false
 
 theme:
   name: material
@@ -27,10 +29,23 @@ markdown_extensions:
   - tables
   - toc:
       permalink: true
+  - pymdownx.arithmatex:
+      generic: true
   - pymdownx.details
+  - pymdownx.snippets:
+      base_path: [docs]
+      check_paths: true
   - pymdownx.highlight
   - pymdownx.inlinehilite
   - pymdownx.superfences
+
+# math: pymdownx.arithmatex marks $...$ and $$...$$, KaTeX renders it in the browser
+extra_javascript:
+  - javascripts/katex.js
+  - https://unpkg.com/katex@0.16.9/dist/katex.min.js
+  - https://unpkg.com/katex@0.16.9/dist/contrib/auto-render.min.js
+extra_css:
+  - https://unpkg.com/katex@0.16.9/dist/katex.min.css
 
 validation:
   links:
@@ -44,6 +59,15 @@ validation:
 
 plugins:
   - search
+  # The notebooks (stored without outputs) are executed when the site is built, so their pages
+  # show the figures and numbers; `docs/notebooks` is a link to `notebooks/`.
+  # JAXSTRAIN_DOCS_EXECUTE=false builds them as stored (tests/docs/test_docs.py does: the test
+  # suite runs the notebooks itself).
+  - mkdocs-jupyter:
+      execute: !ENV [JAXSTRAIN_DOCS_EXECUTE, true]
+      allow_errors: false
+      kernel_name: python3
+      include_source: true
   - mkdocstrings:
       default_handler: python
       handlers:
@@ -62,6 +86,7 @@ plugins:
             members_order: source
             merge_init_into_class: true
             separate_signature: true
+            line_length: 88  # signatures wrapped (formatted by ruff, of the docs extra)
             show_signature_annotations: true
             signature_crossrefs: false
             show_bases: false
@@ -86,6 +111,12 @@ nav:
   - Benchmarks:
       - Summary: benchmarks.md
       - Full results: benchmark-results.md
+  - Notebooks:
+      - Strain on analytic surfaces: notebooks/01_strain_on_analytic_surfaces.ipynb
+      - Relaxation (Figs. 8 to 10): notebooks/02_relaxation_figs_8_to_10.ipynb
+      - A real heart: notebooks/03_real_heart.ipynb
+      - Fitting a shape parameter: notebooks/04_fit_shape_parameter.ipynb
+      - Closed surfaces: notebooks/05_closed_surfaces.ipynb
   - Validation: validation.md
   - Algorithm notes: algorithm.md
   - API:

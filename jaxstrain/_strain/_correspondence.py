@@ -59,6 +59,12 @@ def correspondence_strain(
     mesh (`reference.F`: the input's faces when `MeshSurface` repaired nothing; a capped
     mesh's cap fans come last). `face_to_vertex` or `write_strain` take it to the vertices.
 
+    On a mesh capped by `MeshSurface` (`holes`), a corresponding point may lie on a cap of
+    `deformed` (a fan, not the input's surface); `transfer_correspondence(reference,
+    deformed, phi).xyz` (the input's numbering) moves such points to the boundary edge they
+    border, and `mesh_strain(V, xyz, F)` on the input's `V, F` is then the strain on the
+    input's faces (what `jaxstrain relax` writes).
+
     A face that the correspondence flattens (a zero-area image, e.g. reference vertices
     whose points fall on one boundary edge) gets its strain from the edge lengths, as every
     face does: `J` about 0 and `E2` about -1/2 there; `mesh_strain` itself refuses such a

@@ -57,7 +57,8 @@ def test_mkdocs_build_strict(tmp_path):
     pytest.importorskip(
         "mkdocstrings", reason="mkdocstrings is not installed: pip install -e '.[docs]'"
     )
-    env = dict(os.environ, NO_MKDOCS_2_WARNING="1")
+    # the notebooks are built as stored: tests/test_notebooks.py runs them (CI's build executes them)
+    env = dict(os.environ, NO_MKDOCS_2_WARNING="1", JAXSTRAIN_DOCS_EXECUTE="false")
     proc = subprocess.run(
         [sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(tmp_path / "site")],
         cwd=REPO,
