@@ -14,8 +14,8 @@ Run: `python examples/similarity_heart.py [figure.png]` (about 15-40 s on 2 CPU 
   not with the parameterisation.
 
 Entries whose relaxation did not converge are marked with an x: their value is the
-last iterate. Measured: every entry is accepted (heart: 18 converged, 12 stagnated
-of 30; tubes: 16 converged, 4 stagnated of 20); the heart distances follow the
+last iterate. The script prints how many entries were accepted (`counts`); what one run
+measured is in docs/similarity.md, with its date and commit. The heart distances follow the
 cycle (000 -> 008, end-diastole to end-systole, is the largest). Without the cut
 (the two-valve strip) the relaxation diverges on these frames: the strip squeezes
 the apex into a few cells of the domain (`tests/test_relax_heart.py`).
@@ -80,6 +80,19 @@ def show(ax, D, labels, title, result):
     plt.colorbar(im, ax=ax, fraction=0.046, label="mean strain energy (E1² + E2²)")
 
 
+def counts(result) -> str:
+    """'N of M entries accepted (a converged, b stagnated; c not converged: codes)' of the
+    off-diagonal result codes (-1 on the diagonal)."""
+    r = np.asarray(result)[np.asarray(result) >= 0]
+    bad = r[(r != 0) & (r != 4)]
+    line = (f"{int(np.sum(r == 0) + np.sum(r == 4))} of {r.size} entries accepted "
+            f"({int(np.sum(r == 0))} converged, {int(np.sum(r == 4))} stagnated")
+    if bad.size:
+        codes = ", ".join(f"{int(np.sum(bad == c))} with result {int(c)}" for c in np.unique(bad))
+        line += f"; not converged: {codes}"
+    return line + ")"
+
+
 def main(out="similarity_heart.png"):
     grids, heart_labels = heart_frames()
     kw = dict(grid=GRID, symmetric=True, throw=False, return_info=True, progress=True)
@@ -91,9 +104,11 @@ def main(out="similarity_heart.png"):
     print(D_heart)
     print("result codes (0 converged, 4 stagnated: accepted; 1 max iterations, 2 stalled on fold-over, 5 diverged)")
     print(info_heart["result"])
+    print("heart:", counts(info_heart["result"]))
     print("tubes", tube_labels)
     print(D_tubes)
     print(info_tubes["result"])
+    print("tubes:", counts(info_tubes["result"]))
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.5), constrained_layout=True)
     show(axes[0], D_heart, heart_labels, "LV endocardium, frame vs frame", info_heart["result"])
     show(axes[1], D_tubes, tube_labels, "bent tubes (bend radius / tube radius)", info_tubes["result"])
