@@ -39,13 +39,14 @@ markdown_extensions:
   - pymdownx.inlinehilite
   - pymdownx.superfences
 
-# math: pymdownx.arithmatex marks $...$ and $$...$$, KaTeX renders it in the browser
+# math: pymdownx.arithmatex marks $...$ and $$...$$, KaTeX (vendored in docs/javascripts/katex,
+# so the site renders offline and from file://) renders it in the browser
 extra_javascript:
+  - javascripts/katex/katex.min.js
+  - javascripts/katex/contrib/auto-render.min.js
   - javascripts/katex.js
-  - https://unpkg.com/katex@0.16.9/dist/katex.min.js
-  - https://unpkg.com/katex@0.16.9/dist/contrib/auto-render.min.js
 extra_css:
-  - https://unpkg.com/katex@0.16.9/dist/katex.min.css
+  - javascripts/katex/katex.min.css
 
 validation:
   links:

@@ -169,7 +169,7 @@ SLOW_CASES = {
     "test_differentiability.py::test_grad_shape_parameters[analytic-float32-True]": 6,
     "test_differentiability.py::test_mesh_strain_grad_vertices[float32]": 9,
     "test_differentiability.py::test_mesh_strain_grad_vertices[float64]": 11,
-    "test_notebooks.py::test_notebook_runs[03_real_heart.ipynb]": 8,
+    # 03_real_heart.ipynb (8 s) stays in the default set: one notebook runs there (README)
     "test_precision.py::test_mesh_surface_far_from_the_origin_is_centred_in_float64": 5,
     "test_properties.py::test_evaluators_agree_on_a_smooth_map": 6,
     "test_properties.py::test_frame_indifference_both_surfaces_moved": 6,

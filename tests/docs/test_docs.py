@@ -140,3 +140,29 @@ def test_no_tracked_file_cites_outside_the_repository():
                 if pattern in line:
                     hits.append(f"{path.relative_to(REPO)}:{lineno}: {pattern!r}")
     assert not hits, "tracked files cite paths outside the repository:\n" + "\n".join(hits)
+
+
+def test_code_blocks_do_not_scroll_sideways():
+    """No line of a fenced code block in the docs pages is longer than 88 characters (long
+    trailing comments go on their own line above the code)."""
+    long = []
+    for page in sorted(DOCS.glob("*.md")):
+        inside = False
+        for lineno, line in enumerate(page.read_text().splitlines(), 1):
+            if line.lstrip().startswith("```"):
+                inside = not inside
+            elif inside and len(line) > 88:
+                long.append(f"{page.name}:{lineno}: {len(line)} characters")
+    assert not long, long
+
+
+def test_readme_says_which_notebooks_run_in_the_default_tests():
+    """The README names the notebooks that the default `pytest` runs: those not in SLOW_CASES."""
+    from tests.conftest import SLOW_CASES
+
+    names = {p.stem for p in (REPO / "notebooks").glob("*.ipynb")}
+    slow = {n for n in names if f"test_notebooks.py::test_notebook_runs[{n}.ipynb]" in SLOW_CASES}
+    text = (REPO / "README.md").read_text()
+    said = set(re.findall(r"`(\w+)` in the default `pytest`", text))
+    assert names - slow, "at least one notebook runs in the default set"
+    assert said == names - slow, (said, names - slow)
