@@ -228,14 +228,9 @@ def build_parser() -> argparse.ArgumentParser:
         "boundary loops) whose strip relaxation does not converge relaxes again capped (the "
         "LV's two valve rings, side by side, leave the strip grid no room to follow the map)",
     )
-    p.add_argument(
-        "--mesh",
-        choices=["reference", "grid"],
-        default="reference",
-        help="what a .vtk/.vtu/.ply OUT holds: 'reference' (default): the reference file's mesh "
-        "with the strain before and after the relaxation per face and per vertex and each "
-        "vertex's corresponding point; 'grid': the relaxation's grid at its deformed points",
-    )
+    p.add_argument("--mesh", choices=["reference", "grid"], default="reference", help="what a "
+                   ".vtk/.vtu/.ply OUT holds: REF's mesh with the strain before and after, per face "
+                   "and vertex (default), or the relaxation's deformed grid")
     p.add_argument("--figure", metavar="PNG", help="figure path (default: OUT with .png)")
     p.add_argument("--no-figure", action="store_true", help="do not draw the figure")
     _add_align_arguments(p)

@@ -38,6 +38,7 @@ from ._holes import (
     strip_spread,
 )
 from ._inputs import MeshInputs, load_mesh, load_pins, mesh_surfaces, write_mesh_fields
+from ._reference import on_reference, reference_strain, write_reference_mesh
 from ._sphere import sphere_figure, sphere_grid_arg, write_sphere_output
 
 
@@ -112,14 +113,14 @@ def _relax(args) -> int:
         caps = _cap_faces(ref, len(inputs.uncapped.surfaces[0].F))
         arrays["grid_on_cap"] = _grid_on_cap(caps, st)
         real = ~arrays["grid_on_cap"]
-    on_reference = _on_reference(args)
+    on_ref = on_reference(args)
     reference = None
-    if on_reference:  # the correspondence and strain of every vertex and face of the reference file
+    if on_ref:  # the correspondence and strain of every vertex and face of the reference file
         arrays.update(_vertex_correspondence(inputs, ref, dfm, result.map))
-        reference = _reference_strain(inputs, ref, dfm, result, arrays["vertex_xyz"])
+        reference = reference_strain(inputs, ref, dfm, result, arrays["vertex_xyz"], _vertex_correspondence)
         arrays.update(reference["arrays"])
-    if on_reference and out.suffix.lower() != ".npz":
-        _write_reference_mesh(out, arrays, reference, args.overwrite)
+    if on_ref and out.suffix.lower() != ".npz":
+        write_reference_mesh(out, arrays, reference, args.overwrite)
     elif sphere:
         write_sphere_output(out, arrays, result, args.overwrite)
     else:
@@ -301,7 +302,7 @@ def _relax_inputs(args, inputs: MeshInputs, pins, strip_grid: bool = False):
         kwargs["levels"] = args.levels
     if pins is not None:
         kwargs["pins"] = pins
-    if sphere and _on_reference(args):  # the vertices' correspondence
+    if sphere and on_reference(args):  # the vertices' correspondence
         _prepare_sphere_transfer(ref, dfm, kwargs["grid"])
     try:
         return relax(ref, dfm, **kwargs), landmarks, lines
@@ -340,42 +341,6 @@ def file_landmarks(args, inputs: MeshInputs):
     except ValueError as err:
         raise landmark_error(err, args.landmarks, lines) from err
     return landmarks, lines
-
-
-def _on_reference(args) -> bool:
-    """Whether the output has the reference file's vertices and faces: `.npz` (with the grid's
-    arrays) and mesh formats under `--mesh reference` (the default)."""
-    return Path(args.output).suffix.lower() == ".npz" or getattr(args, "mesh", "reference") == "reference"
-
-
-def _reference_strain(inputs: MeshInputs, ref, dfm, result, xyz_after) -> dict:
-    """The strain of the reference file's mesh before (the correspondence the relaxation
-    started from, `initial_map`) and after (`xyz_after`: `vertex_xyz`), per face and per vertex
-    (`reference_strain_arrays`); `{"arrays", "V", "F", "mean_before", "mean_after"}`."""
-    from .._strain._correspondence import initial_map, reference_strain_arrays
-
-    V, F = (inputs if inputs.uncapped is None else inputs.uncapped).meshes[0]  # the file's
-    xyz_before = _vertex_correspondence(inputs, ref, dfm, initial_map(result).map)["vertex_xyz"]
-    arrays, means = {"faces": np.asarray(F)}, {}
-    for when, xyz in (("before", xyz_before), ("after", xyz_after)):
-        face, vertex, means[when] = reference_strain_arrays(V, F, xyz, f"_{when}")
-        arrays.update({f"face_{k}": v for k, v in face.items()})
-        arrays.update({f"vertex_{k}": v for k, v in vertex.items()})
-    return {"arrays": arrays, "V": V, "F": F, "mean_before": means["before"], "mean_after": means["after"]}
-
-
-def _write_reference_mesh(out: Path, arrays: dict, reference: dict, overwrite: bool) -> None:
-    """The reference file's mesh with the point fields (`vertex_*`: corresponding point,
-    displacement, strain) and the cell fields (`face_*`: strain), names without the prefix."""
-    V = np.asarray(reference["V"], np.float64)
-    point = {
-        "xyz_deformed": arrays["vertex_xyz"],
-        "displacement": arrays["vertex_xyz"] - V,
-        "inside": arrays["vertex_inside"].astype(np.float64),
-    }
-    point.update({k[len("vertex_"):]: v for k, v in arrays.items() if k.startswith("vertex_") and k.endswith(("_before", "_after"))})
-    cell = {k[len("face_"):]: v for k, v in arrays.items() if k.startswith("face_") and k.endswith(("_before", "_after"))}
-    write_mesh_fields(out, V, reference["F"], point, cell, overwrite)
 
 
 def _vertex_correspondence(inputs: MeshInputs, ref, dfm, phi) -> dict:

@@ -18,17 +18,31 @@ REFERENCE_FIELDS = ("E1", "E2", "J", "energy")
 
 def initial_map(result):
     """The correspondence a relaxation started from, as a map of the same kind (and compiled
-    program) as `result.map_only()`: on the square or strip the identity on the aligned
-    deformed surface (`GridMap` with `phi = st`), on the sphere the alignment's rotation alone
-    (`SphereGridMap` of the unrelaxed grid). `result.strain_before` is its strain on the grid."""
-    if hasattr(result, "rotation") and hasattr(result, "interp"):  # SphereRelaxResult
-        from .._relax._sphere_api import SphereGridMap
-        from .._surfaces._sphere import rotated_points
+    program) as `result.map_only()`, its `phi` replaced: on the square or strip the identity on
+    the aligned deformed surface (`phi = st`), on the sphere the alignment's rotation alone
+    (the unrelaxed grid, rotated). `result.strain_before` is its strain on the grid."""
+    import equinox as eqx
 
-        return SphereGridMap(rotated_points(result.rotation, result.st), result.rotation, result.interp)
-    from .._relax._types import GridMap
+    from .._surfaces._sphere import rotated_points
 
-    return GridMap(result.st, result.st, result.periodic_s)
+    start = result.map_only()
+    rotation = getattr(start, "rotation", None)
+    phi = result.st if rotation is None else rotated_points(rotation, result.st)
+    return eqx.tree_at(lambda m: m.phi, start, phi)
+
+
+def _relaxed_target(deformed, result):
+    """The mesh `result.phi` maps onto (`result.deformed`, the aligned mesh: the same vertices
+    and faces as `deformed`, other uv), else `deformed` (as `transfer_correspondence` does for
+    a result's own map)."""
+    surface = getattr(result, "deformed", None)
+    if surface is None or surface is deformed or not hasattr(surface, "uv"):
+        return deformed
+    same = surface.V.shape == deformed.V.shape and surface.F.shape == deformed.F.shape
+    if same and np.array_equal(np.asarray(surface.F), np.asarray(deformed.F)):
+        if np.array_equal(np.asarray(surface.V), np.asarray(deformed.V)):
+            return surface
+    return deformed
 
 
 def correspondence_strain(
@@ -70,13 +84,13 @@ def correspondence_strain(
     face does: `J` about 0 and `E2` about -1/2 there; `mesh_strain` itself refuses such a
     pair of meshes.
     """
-    from .._mesh._transfer import _relaxed_surface, transfer_correspondence
+    from .._mesh._transfer import transfer_correspondence
     from .._util.precision import with_origin
 
     if initial:
         if not callable(getattr(phi, "map_only", None)):
             raise ValueError("initial=True needs the relaxation's result as phi")
-        deformed = _relaxed_surface(deformed, phi)
+        deformed = _relaxed_target(deformed, phi)
         phi = initial_map(phi).map
     corr = transfer_correspondence(reference, deformed, phi, numbering="mesh")
     V = np.asarray(with_origin(reference.V, reference), np.float64)
