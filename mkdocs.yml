@@ -63,7 +63,8 @@ plugins:
   # The notebooks (stored without outputs) are executed when the site is built, so their pages
   # show the figures and numbers; `docs/notebooks` is a link to `notebooks/`.
   # JAXSTRAIN_DOCS_EXECUTE=false builds them as stored (tests/docs/test_docs.py does: the test
-  # suite runs the notebooks itself).
+  # suite runs the notebooks itself). Leave MPLBACKEND unset when building: with Agg the
+  # kernel shows no figures (plt.show draws nothing).
   - mkdocs-jupyter:
       execute: !ENV [JAXSTRAIN_DOCS_EXECUTE, true]
       allow_errors: false
