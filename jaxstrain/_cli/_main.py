@@ -175,8 +175,9 @@ def build_parser() -> argparse.ArgumentParser:
         "after aligning their spherical maps). Writes the refined "
         "correspondence and strain before/after (.npz arrays, including for every "
         "reference vertex its corresponding point on DEF: vertex_xyz, vertex_face, "
-        "vertex_bary; or the deformed grid as .ply/.vtk with point fields) and a "
-        "before/after figure.",
+        "vertex_bary, and the strain of the reference mesh before and after, per face and per "
+        "vertex; or that mesh with those fields as .vtk/.vtu/.ply, --mesh grid for the "
+        "deformed grid) and a before/after figure.",
     )
     p.add_argument("reference", metavar="REF", help="reference mesh")
     p.add_argument("deformed", metavar="DEF", help="deformed mesh")
@@ -227,6 +228,9 @@ def build_parser() -> argparse.ArgumentParser:
         "boundary loops) whose strip relaxation does not converge relaxes again capped (the "
         "LV's two valve rings, side by side, leave the strip grid no room to follow the map)",
     )
+    p.add_argument("--mesh", choices=["reference", "grid"], default="reference", help="what a "
+                   ".vtk/.vtu/.ply OUT holds: REF's mesh with the strain before and after, per face "
+                   "and vertex (default), or the relaxation's deformed grid")
     p.add_argument("--figure", metavar="PNG", help="figure path (default: OUT with .png)")
     p.add_argument("--no-figure", action="store_true", help="do not draw the figure")
     _add_align_arguments(p)

@@ -38,6 +38,7 @@ from ._holes import (
     strip_spread,
 )
 from ._inputs import MeshInputs, load_mesh, load_pins, mesh_surfaces, write_mesh_fields
+from ._reference import on_reference, reference_strain, write_reference_mesh
 from ._sphere import sphere_figure, sphere_grid_arg, write_sphere_output
 
 
@@ -112,9 +113,15 @@ def _relax(args) -> int:
         caps = _cap_faces(ref, len(inputs.uncapped.surfaces[0].F))
         arrays["grid_on_cap"] = _grid_on_cap(caps, st)
         real = ~arrays["grid_on_cap"]
-    if out.suffix.lower() == ".npz":  # the refined correspondence of every reference vertex
-        arrays.update(_vertex_correspondence(inputs, ref, dfm, result))
-    if sphere:
+    on_ref = on_reference(args)
+    reference = None
+    if on_ref:  # the correspondence and strain of every vertex and face of the reference file
+        arrays.update(_vertex_correspondence(inputs, ref, dfm, result.map))
+        reference = reference_strain(inputs, ref, dfm, result, arrays["vertex_xyz"], _vertex_correspondence)
+        arrays.update(reference["arrays"])
+    if on_ref and out.suffix.lower() != ".npz":
+        write_reference_mesh(out, arrays, reference, args.overwrite)
+    elif sphere:
         write_sphere_output(out, arrays, result, args.overwrite)
     else:
         _write_relax_output(out, arrays, ref.periodic_s, args.overwrite)
@@ -166,6 +173,8 @@ def _relax(args) -> int:
         "iterations": np.asarray(result.iterations).tolist(),
         "energy_before": stats(np.asarray(before["energy"]).reshape(-1)[real]),  # off the caps
         "energy_after": stats(np.asarray(after["energy"]).reshape(-1)[real]),
+        "reference_energy_before": None if reference is None else reference["mean_before"],
+        "reference_energy_after": None if reference is None else reference["mean_after"],
         "output": str(out),
         "figure": None if args.no_figure else str(figure),
     }
@@ -176,6 +185,14 @@ def _relax(args) -> int:
         f"after {summary['iterations']} iterations ({outcome(code)})",
         f"  mean strain energy {summary['energy_before']['mean']:.4g} -> "
         f"{summary['energy_after']['mean']:.4g}" + (" (grid points off the caps)" if not real.all() else ""),
+        *(
+            []
+            if reference is None
+            else [
+                f"  on the reference mesh: area-weighted mean strain energy per face "
+                f"{reference['mean_before']:.4g} -> {reference['mean_after']:.4g}"
+            ]
+        ),
         *alignment_line(alignment),
         *capped_line(inputs, why),
         f"wrote {out}" + ("" if args.no_figure else f" and {figure}"),
@@ -285,7 +302,7 @@ def _relax_inputs(args, inputs: MeshInputs, pins, strip_grid: bool = False):
         kwargs["levels"] = args.levels
     if pins is not None:
         kwargs["pins"] = pins
-    if sphere and Path(args.output).suffix.lower() == ".npz":  # the vertices' correspondence
+    if sphere and on_reference(args):  # the vertices' correspondence
         _prepare_sphere_transfer(ref, dfm, kwargs["grid"])
     try:
         return relax(ref, dfm, **kwargs), landmarks, lines
@@ -326,12 +343,13 @@ def file_landmarks(args, inputs: MeshInputs):
     return landmarks, lines
 
 
-def _vertex_correspondence(inputs: MeshInputs, ref, dfm, result) -> dict:
+def _vertex_correspondence(inputs: MeshInputs, ref, dfm, phi) -> dict:
     """`vertex_*` arrays for every vertex of the reference file (NaN, -1, False for vertices in
-    no face), positions in the input's units; `dfm`: the (aligned) deformed surface."""
+    no face), positions in the input's units; `dfm`: the (aligned) deformed surface; `phi`: the
+    map (`result.map`, or `initial_map(result).map`)."""
     from .._mesh._transfer import transfer_correspondence
 
-    corr = transfer_correspondence(ref, dfm, result.map)
+    corr = transfer_correspondence(ref, dfm, phi)
     nv, keep = len(inputs.meshes[0][0]), inputs.keeps[0]
     to_mesh = inputs.file_map(0)  # the file's vertices (capped meshes: in the repaired mesh)
     values = {key: np.asarray(getattr(corr, key)) for key in ("st", "face", "bary", "xyz", "inside")}
