@@ -274,7 +274,7 @@ class MeshSurface(AbstractSurface):
         """(#V_input,) the mesh vertex of each input vertex (`-1`: dropped, in no face)."""
         return self.repair.vertex_map
 
-    def distortion(self, grid: tuple[int, int] = (24, 20)) -> dict:
+    def distortion(self, grid: tuple[int, int] | int = (24, 20)) -> dict:
         """Area and angle distortion of the parameterisation (the map `uv -> 3D`, per face).
 
         With `s1 >= s2` the singular values of a face's Jacobian and `c` the ratio of the
@@ -287,8 +287,18 @@ class MeshSurface(AbstractSurface):
         `angle_median`, `angle_mean`; `cell_share_max`: the largest cell of a relaxation
         grid `grid` (`relax`'s convention) as a multiple of its even share, clipped
         exactly per triangle; `flipped`: faces whose uv orientation is against the majority.
+        On the sphere (a closed mesh) the same numbers with spherical areas (`sphere_distortion`):
+        `grid` is then the cubed sphere's `n` (an integer; default `relax`'s for this mesh), and
+        `cell_share_max` counts each face in the cell nearest its centroid.
         """
         from ._distortion import uv_distortion
+
+        if self.on_sphere:
+            from .._surfaces._cubed_sphere import default_sphere_n
+            from ._sphere_distortion import sphere_distortion
+
+            n = grid if isinstance(grid, (int, np.integer)) else default_sphere_n(self)
+            return sphere_distortion(np.asarray(self.V), np.asarray(self.F), np.asarray(self.uv), n)
 
         return uv_distortion(
             np.asarray(self.V), np.asarray(self.F), np.asarray(self.uv), self.periodic_s, grid=grid

@@ -16,6 +16,7 @@ import numpy as np
 
 from .._strain._field import strain_from_F
 from .._surfaces._cubed_sphere import cubed_sphere
+from .._surfaces._cubed_sphere import default_sphere_n as default_sphere_n  # noqa: F401 (its home was here)
 from .._util.arrays import device_array
 from .._util.compile import fast_jit
 from ._core import advance, iterate_until_stop
@@ -162,12 +163,3 @@ def level_sizes_sphere(n: int, levels: int) -> list[int]:
             )
         sizes.insert(0, c)
     return sizes
-
-
-def default_sphere_n(*surfaces) -> int:
-    """A grid size from the meshes: `6 n^2` near a quarter of the smaller vertex count, `n` in
-    [8, 32]; 16 when no surface is a mesh."""
-    counts = [int(s.V.shape[0]) for s in surfaces if hasattr(s, "V") and hasattr(s, "F")]
-    if not counts:
-        return 16
-    return int(np.clip(round(np.sqrt(min(counts) / 24.0)), 8, 32))

@@ -245,3 +245,12 @@ def cubed_sphere(n: int) -> CubedSphere:
         dual_quads=np.asarray(quads, dtype=np.int64).reshape(-1, 4),
         dual_triangles=np.asarray(tris, dtype=np.int64).reshape(-1, 3),
     )
+
+
+def default_sphere_n(*surfaces) -> int:
+    """A grid size from the meshes: `6 n^2` near a quarter of the smaller vertex count, `n` in
+    [8, 32]; 16 when no surface is a mesh."""
+    counts = [int(s.V.shape[0]) for s in surfaces if hasattr(s, "V") and hasattr(s, "F")]
+    if not counts:
+        return 16
+    return int(np.clip(round(np.sqrt(min(counts) / 24.0)), 8, 32))
