@@ -233,30 +233,30 @@ def _fits_without(angles, j: int) -> bool:
 
 
 def _parse_landmarks(reference, deformed, landmarks):
+    """Landmarks as unit vectors `(a, b)` (k, 3) on the two parameter spheres (`b` in the deformed
+    surface's own parameters), or `None`.
+
+    Two `MeshSurface`s: vertex pairs in the input's numbering (`MeshSurface.vertex_map`: the
+    vertices as given, before any repair merged or dropped some), or 3D points snapped to each
+    mesh (closest point on its triangles, refused when far from it), their parameters the
+    spherical map interpolated there (issue 30, items 1 and 2), as on disks and tubes. Other
+    surfaces: `(p_ref, p_def)` parameter points on the sphere."""
     if landmarks is None:
         return None
-    if isinstance(landmarks, tuple) and len(landmarks) == 2:
-        a, b = (np.asarray(x, np.float64) for x in landmarks)
-    else:
-        idx = np.asarray(landmarks)
-        if idx.ndim != 2 or idx.shape[1] != 2 or not np.issubdtype(idx.dtype, np.integer):
-            raise ValueError(
-                "landmarks must be an integer array (k, 2) of (reference vertex, deformed vertex) "
-                "pairs or a pair (p_ref (k, 3), p_def (k, 3)) of parameter points on the sphere"
-            )
-        for name, surf, col in (("reference", reference, 0), ("deformed", deformed, 1)):
-            if (
-                not hasattr(surf, "uv")
-                or idx[:, col].min() < 0
-                or idx[:, col].max() >= surf.uv.shape[0]
-            ):
-                raise ValueError(
-                    f"landmarks: {name} vertex indices out of range (or {name} is not a mesh)"
-                )
-        a, b = (
-            np.asarray(reference.uv, np.float64)[idx[:, 0]],
-            np.asarray(deformed.uv, np.float64)[idx[:, 1]],
+    from ._landmarks import interp_uv, parse_landmarks
+    from ._surface import MeshSurface
+
+    if isinstance(reference, MeshSurface) and isinstance(deformed, MeshSurface):
+        lm = parse_landmarks(reference, deformed, landmarks)
+        a = np.asarray(lm.st_ref, np.float64)
+        b = interp_uv(np.asarray(deformed.uv, np.float64), lm.def_vertices, lm.def_bary, False)
+        return a / np.linalg.norm(a, axis=1, keepdims=True), b / np.linalg.norm(b, axis=1, keepdims=True)
+    if not (isinstance(landmarks, tuple) and len(landmarks) == 2):
+        raise ValueError(
+            "landmarks: vertex pairs need two MeshSurfaces; for other surfaces on the sphere pass "
+            "a pair (p_ref (k, 3), p_def (k, 3)) of parameter points (unit vectors)"
         )
+    a, b = (np.asarray(x, np.float64) for x in landmarks)
     if (
         a.ndim != 2
         or a.shape[1] != 3
@@ -276,10 +276,12 @@ def align_sphere(reference, deformed, landmarks=None, *, warn: bool = True):
     """Choose the rotation (or reflection) `R` of the sphere for which `deformed(R p)` best matches
     `reference(p)` (module docstring), so that the identity is a good start for `relax`.
 
-    **Arguments:** `reference`, `deformed` surfaces on the sphere; `landmarks` `None`, an integer
-    array (k, 2) of (reference vertex, deformed vertex) pairs (meshes), or `(p_ref, p_def)` (k, 3)
-    parameter points: only candidates bringing every `p_ref` within `LANDMARK_TOL` of its partner
-    are allowed; `warn`: warn when ambiguous.
+    **Arguments:** `reference`, `deformed` surfaces on the sphere; `landmarks` `None`, or for two
+    `MeshSurface`s an integer array (k, 2) of (reference vertex, deformed vertex) pairs in the
+    input's numbering, or `(points_ref, points_def)` (k, 3) 3D points snapped to each mesh; for
+    other surfaces `(p_ref, p_def)` (k, 3) parameter points: only candidates bringing every
+    landmark within `LANDMARK_TOL` of its partner on the sphere are allowed; `warn`: warn when
+    ambiguous.
 
     **Returns:** `(deformed_aligned, alignment)`: `RotatedSphereSurface(deformed, R)` and a
     `SphereAlignment`.

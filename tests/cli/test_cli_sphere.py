@@ -172,3 +172,25 @@ def test_contradicting_landmarks_on_closed_meshes_name_the_line(tmp_path, capsys
         lines = [x for x in err.splitlines() if x.startswith("jaxstrain: error:")]
         assert code == 2 and len(lines) == 1, err
         assert f"{path}: line 6: " in lines[0] and "landmark 4 contradicts" in lines[0], lines[0]
+
+
+def test_vertex_landmarks_of_a_triangle_soup_are_read_in_the_file_numbering(tmp_path, capsys):
+    """Issue 30, item 2: a closed triangle soup (3,840 vertices merged to 642) with landmarks in the
+    file's numbering. Before: 'reference vertex indices out of range' (indices >= 642) or another
+    vertex read."""
+    from tests.relax.test_sphere_landmarks import AXES, DIRS, FLIP, _ellipsoid_case, _soup
+
+    (A, Fa), (B, Fb), move, _ = _ellipsoid_case()
+    Vs, Fs = _soup(A, Fa)
+    P = DIRS / np.linalg.norm(DIRS, axis=1, keepdims=True) * AXES
+    near = lambda V, X: np.argmin(np.linalg.norm(V[None] - X[:, None], axis=2), axis=1)  # noqa: E731
+    iv = near(A, P)
+    soup_idx = [int(np.flatnonzero(np.all(Vs == A[i], axis=1)).max()) for i in iv]
+    assert max(soup_idx) >= len(A)
+    path = tmp_path / "lm.txt"
+    path.write_text("".join(f"{i} {j}\n" for i, j in zip(soup_idx, near(B, move(A[iv], FLIP)), strict=True)))
+    a, b = _write_obj(tmp_path / "soup.obj", Vs, Fs), _write_obj(tmp_path / "b.obj", B, Fb)
+    code, out, err = _run(["strain", a, b, "-o", tmp_path / "s.vtk", "--landmarks", path, "--json"], capsys)
+    assert code == 0, err
+    al = json.loads(out)["alignment"]
+    assert al["n_landmarks"] == 4 and np.degrees(al["landmark_max"]) < 10, al

@@ -1,0 +1,93 @@
+"""Landmarks on closed meshes (issue 30, items 1-3 and 6; issue 26, item 4): 3D points snapped to
+each mesh, vertex pairs in the input's numbering, attraction during the relaxation, frames of one
+connectivity paired vertex i with vertex i, and symmetric copies decided by landmarks."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+import jaxstrain as js
+from tests.sphere_fixtures import icosphere, uv_sphere
+
+AXES = np.array([1.0, 2.0, 3.0])  # three distinct axes: symmetric under diag(+-1, +-1, +-1)
+STRETCH = 1.2  # the deformed copy is stretched uniformly: E1 = E2 = (1.2^2 - 1) / 2 = 0.22
+TRUE_E = (STRETCH**2 - 1) / 2
+# reference directions of four landmarks, spread so that no symmetry of the ellipsoid keeps them
+DIRS = np.array([[0.6, 0.5, 0.62], [-0.3, 0.8, -0.5], [0.2, -0.7, 0.68], [-0.9, -0.2, 0.3]])
+FLIP = np.diag([-1.0, -1.0, 1.0])  # a symmetry of the ellipsoid (the 180-degree turn about z)
+
+
+def _ellipsoid_case(seed=0):
+    """The ellipsoid as an icosphere (reference) and as a UV sphere (deformed: vertices permuted,
+    rotated by Q, stretched by STRETCH, moved by t)."""
+    rng = np.random.default_rng(seed)
+    Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    Q *= np.sign(np.linalg.det(Q))
+    t = np.array([3.0, -1.0, 2.0])
+    Vi, Fi = icosphere(3)
+    Vu, Fu = uv_sphere((32, 24))
+    A = Vi / np.linalg.norm(Vi, axis=1, keepdims=True) * AXES
+    B = Vu / np.linalg.norm(Vu, axis=1, keepdims=True) * AXES
+    perm = rng.permutation(len(B))
+    B = STRETCH * B[perm] @ Q.T + t
+    Fu = np.argsort(perm)[Fu]
+    move = lambda X, S=np.eye(3): STRETCH * (np.asarray(X) @ S.T) @ Q.T + t  # noqa: E731
+    return (A, Fi), (B, Fu), move, float(np.ptp(A, axis=0).max())
+
+
+def _map_error(res, move, S, diam):
+    """Distance (fraction of the diameter) of the relaxed map from the copy `x -> move(S x)`."""
+    P, D = np.asarray(res.ref_points, np.float64), np.asarray(res.def_points, np.float64)
+    return np.linalg.norm(D - move(P, S), axis=1) / diam
+
+
+def test_point_landmarks_on_closed_meshes_are_snapped_and_decide_the_copy():
+    """Issue 30, item 1; issue 26, item 4. Four true point pairs that choose the symmetric copy
+    `x -> move(FLIP x)`: the points are snapped to each mesh. Before, they were read as directions
+    on the parameter sphere ("no rotation or reflection brings every landmark within 30 degrees")."""
+    (A, Fa), (B, Fb), move, diam = _ellipsoid_case()
+    ref, dfm = js.MeshSurface(A, Fa), js.MeshSurface(B, Fb)
+    P = DIRS / np.linalg.norm(DIRS, axis=1, keepdims=True) * AXES
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # landmarks decide: no ambiguity warning
+        res = js.relax(ref, dfm, landmarks=(P, move(P, FLIP)), grid=8, throw=False)
+    assert res.alignment.n_landmarks == 4 and not res.alignment.ambiguous
+    err = _map_error(res, move, FLIP, diam)
+    other = min(np.median(_map_error(res, move, S, diam)) for S in (np.eye(3), np.diag([1.0, -1, -1])))
+    assert np.median(err) < 0.01, np.median(err)
+    assert other > 0.1  # far from the other copies
+    E1, E2 = np.asarray(res.strain_after.E1), np.asarray(res.strain_after.E2)
+    assert abs(np.median(E1) - TRUE_E) < 0.01 and abs(np.median(E2) - TRUE_E) < 0.01
+    # a point far from its mesh is refused, naming the landmark
+    far = move(P, FLIP)
+    far[2] += 2.0 * diam
+    with pytest.raises(ValueError, match="landmark 2: the deformed point lies .* from its mesh"):
+        js.relax(ref, dfm, landmarks=(P, far), grid=8)
+
+
+def _soup(V, F):
+    """The mesh as a triangle soup: three vertices of its own per face (as some exporters write)."""
+    return np.asarray(V)[np.asarray(F)].reshape(-1, 3), np.arange(3 * len(F)).reshape(-1, 3)
+
+
+def test_vertex_landmarks_on_a_repaired_closed_mesh_use_the_input_numbering():
+    """Issue 30, item 2. A triangle soup (3 x 1280 vertices, merged to 642): vertex pairs in the
+    soup's numbering. Before: 'reference vertex indices out of range' for an index >= 642, and
+    another vertex read for the others."""
+    from jaxstrain._mesh._sphere_align import align_sphere
+
+    (A, Fa), (B, Fb), move, diam = _ellipsoid_case()
+    Vs, Fs = _soup(A, Fa)
+    ref, dfm = js.MeshSurface(Vs, Fs), js.MeshSurface(B, Fb)
+    assert ref.V.shape[0] == len(A) < len(Vs)
+    P = DIRS / np.linalg.norm(DIRS, axis=1, keepdims=True) * AXES
+    near = lambda V, X: np.argmin(np.linalg.norm(V[None] - X[:, None], axis=2), axis=1)  # noqa: E731
+    iv = near(A, P)  # reference vertices; in the soup, the last corner that is each of them
+    soup_idx = np.array([np.flatnonzero(np.all(Vs == A[i], axis=1)).max() for i in iv])
+    assert soup_idx.max() >= len(A)
+    pairs = np.stack([soup_idx, near(B, move(A[iv], FLIP))], 1)
+    _, al = align_sphere(ref, dfm, pairs, warn=False)
+    assert al.n_landmarks == 4 and np.degrees(al.landmark_max) < 10, np.degrees(al.landmark_max)
