@@ -141,6 +141,10 @@ def _constraints(N, x, pins, feats, dtype):
         mask[_snap(pins, x)] = 0
     if feats is not None and len(feats[0]):
         fi, fst, fw = _snap(feats[0], x), feats[1], feats[2]
+        if len(feats) > 3 and np.any(feats[3]):  # landmark rows: the target moved as the start
+            fst = fst.copy()
+            sel = np.asarray(feats[3], bool)
+            fst[sel] = _carried(feats[0][sel], np.asarray(x, np.float64)[fi[sel]], fst[sel])
     else:
         fi, fst, fw = np.zeros((0,), np.int64), np.zeros((0, 3)), np.zeros((0,))
     return Constraints(
@@ -149,6 +153,33 @@ def _constraints(N, x, pins, feats, dtype):
         feat_st=device_array(fst, dtype),
         feat_weight=device_array(fw, dtype),
     )
+
+
+def _carried(a, g, b):
+    """`b` (k, 3) turned by the smallest rotation taking `a` to `g` (unit vectors (k, 3)): a
+    landmark's target moved as far as its reference point was snapped to the grid point `g`
+    (first order: after the alignment the start is near the identity), so that the pull is not
+    off by up to half a grid cell (as `landmark_features` does on the square)."""
+    v, c = np.cross(a, g), np.einsum("ki,ki->k", a, g)
+    out = b + np.cross(v, b) + np.cross(v, np.cross(v, b)) / (1.0 + c)[:, None]
+    return out / np.linalg.norm(out, axis=1, keepdims=True)
+
+
+def _landmark_rows(lm, R, weight):
+    """Landmark pairs `lm = (a, b)` (unit vectors, `b` in the deformed surface's own parameters)
+    as feature rows in the aligned frame, flagged to be carried with the grid snap."""
+    if lm is None:
+        return None
+    a, b = lm
+    return a, b @ np.asarray(R), np.full(len(a), float(weight)), np.ones(len(a), bool)
+
+
+def _joined(feats, rows):
+    """User features and landmark rows as one `(a, b, w, carried)` set (either may be `None`)."""
+    parts = [f if len(f) > 3 else (*f, np.zeros(len(f[0]), bool)) for f in (feats, rows) if f is not None]
+    if not parts:
+        return None
+    return tuple(np.concatenate([p[i] for p in parts]) for i in range(4))
 
 
 def _points(x, name):
@@ -203,14 +234,18 @@ def relax_sphere(
     surfaces); `pins` (k, 3) and `features` `(p_ref (k, 3), p_def (k, 3), weight)` are unit
     vectors (`p_def` in the deformed surface's own parameters); `align` (default: on unless the
     two surfaces share their parameterisation, e.g. `with_vertices` of one mesh, or either is not
-    a mesh), `landmarks` for the alignment; `keep_rotation` holds the mean rotation of the
+    a mesh; landmarks do not force a search), `landmarks` (two `MeshSurface`s: vertex pairs in
+    the input's numbering or 3D points snapped to each mesh) fix the alignment and attract each
+    other during the relaxation (feature rows of weight `LANDMARK_WEIGHT`, added to `features`;
+    each target moved with its reference point's snap to the grid); `keep_rotation` holds the mean rotation of the
     parameters in every global step (off by default: measured on a star seen through a twist and
     a 0.05 rad tilt, holding kept the tilt, max error 0.075, energy 7e-4; free recovered the map
     to 8e-6). `boundary` must stay `"slide"` (a closed surface has no boundary); `solver`
     `"linear"` or `"gradient"` (`_sphere_gradient`); `smooth_meshes` relaxes meshes through `MeshSurface.to_grid_surface()`
     (one bicubic patch per cube face), as on the square; `progress` shows no bar on the sphere.
     """
-    from .._mesh._sphere_align import align_sphere
+    from .._mesh._landmarks import LANDMARK_WEIGHT
+    from .._mesh._sphere_align import _parse_landmarks, align_sphere
 
     for name, s in (("reference", reference), ("deformed", deformed)):
         if not isinstance(s, AbstractSurface):
@@ -229,8 +264,9 @@ def relax_sphere(
     rtol, atol = check_tol(tol)
     check_iteration_options(max_iterations, memory, tikhonov)
     del progress
-    if align is None:
-        align = landmarks is not None or not _shared(reference, deformed)
+    lm = _parse_landmarks(reference, deformed, landmarks)  # validated even where not aligned
+    if align is None:  # frames of one parameterisation need no search, landmarks or not
+        align = not _shared(reference, deformed)
     alignment, R = None, np.eye(3)
     if align:
         _, alignment = align_sphere(reference, deformed, landmarks, warn=False)
@@ -243,7 +279,7 @@ def relax_sphere(
         R = alignment.rotation
     work = deformed if not align else RotatedSphereSurface(deformed, R)
     pins_arr = None if pins is None else _points(pins, "pins")
-    feats = _features(features, R)
+    feats = _joined(_features(features, R), _landmark_rows(lm, R, LANDMARK_WEIGHT))
     dtype = jnp.result_type(float)
     y = g_prev = interp_prev = measured = None
     energies, variations, level_idx, iterations, codes = [], [], [], [], []

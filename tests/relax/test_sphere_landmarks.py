@@ -91,3 +91,24 @@ def test_vertex_landmarks_on_a_repaired_closed_mesh_use_the_input_numbering():
     pairs = np.stack([soup_idx, near(B, move(A[iv], FLIP))], 1)
     _, al = align_sphere(ref, dfm, pairs, warn=False)
     assert al.n_landmarks == 4 and np.degrees(al.landmark_max) < 10, np.degrees(al.landmark_max)
+
+
+def test_landmarks_attract_on_the_sphere_without_a_rotation_search_on_one_template():
+    """Issue 30, item 3. Frames of one parameterisation (`with_vertices`): not aligned, with
+    landmarks or without (before, landmarks forced a rotation search), and the landmarks attract:
+    three pairs whose partner is another vertex 3% of the diameter away. Measured at n = 8: the
+    map at each landmark ends 0.07-0.26 of that offset from its partner; before (landmarks only
+    choosing the alignment) 1.1-1.3."""
+    V, F = icosphere(3)
+    A = V * AXES
+    Vd = A * [1.2, 1.0, 0.9] * (1 + 0.1 * V[:, [0]] * V[:, [2]])
+    ref = js.MeshSurface(A, F)
+    dfm = ref.with_vertices(Vd)
+    idx = np.array([10, 200, 400])
+    diam = float(np.ptp(A, axis=0).max())
+    partner = np.array([np.argmin(np.abs(np.linalg.norm(Vd - Vd[i], axis=1) - 0.03 * diam)) for i in idx])
+    res = js.relax(ref, dfm, landmarks=np.stack([idx, partner], 1), grid=8, throw=False)
+    assert res.alignment is None and res.converged
+    x = np.asarray(js.transfer_correspondence(ref, dfm, res).xyz)
+    pulled = np.linalg.norm(x[idx] - Vd[partner], axis=1) / np.linalg.norm(Vd[idx] - Vd[partner], axis=1)
+    assert pulled.max() < 0.5, pulled
