@@ -259,6 +259,10 @@ def relax_sphere(
         raise ValueError(f"a closed surface has no boundary: boundary must be 'slide' (the default), got {boundary!r}")
     if solver not in ("linear", "gradient"):
         raise ValueError(f"solver must be 'linear' or 'gradient', got {solver!r}")
+    own = None  # frames of one connectivity, each with its own spherical map: vertex i <-> i
+    if _same_template(reference, deformed):
+        own = (deformed, _on_reference_map(reference, deformed))  # (its own map, the shared one)
+        deformed = own[1]
     n = check_sphere_grid(grid, reference, deformed)
     sizes = level_sizes_sphere(n, check_levels(levels))
     rtol, atol = check_tol(tol)
@@ -279,7 +283,10 @@ def relax_sphere(
         R = alignment.rotation
     work = deformed if not align else RotatedSphereSurface(deformed, R)
     pins_arr = None if pins is None else _points(pins, "pins")
-    feats = _joined(_features(features, R), _landmark_rows(lm, R, LANDMARK_WEIGHT))
+    user = _features(features, R)
+    if user is not None and own is not None:  # p_def given in the deformed mesh's own map
+        user = (user[0], np.asarray(_carried_map(own[0], own[1], user[1]), np.float64), user[2])
+    feats = _joined(user, _landmark_rows(lm, R, LANDMARK_WEIGHT))
     dtype = jnp.result_type(float)
     y = g_prev = interp_prev = measured = None
     energies, variations, level_idx, iterations, codes = [], [], [], [], []
@@ -324,9 +331,12 @@ def relax_sphere(
         variation=device_array(np.concatenate(variations)),
         level=device_array(np.concatenate(level_idx)),
     )
+    phi = _rotated_map(Rj, y, g)
+    if own is not None:  # phi in the deformed mesh's own parameters, as for any other pair
+        phi = _carried_map(own[1], own[0], phi)
     return SphereRelaxResult(
         st=g.x,
-        phi=_rotated_map(Rj, y, g),
+        phi=phi,
         ref_points=P,
         def_points=Q,
         strain_before=before,
@@ -403,6 +413,40 @@ def _smooth_if_mesh(surface):
     from .._mesh._surface import MeshSurface
 
     return surface.to_grid_surface() if isinstance(surface, MeshSurface) else surface
+
+
+def _same_template(reference, deformed) -> bool:
+    """Two `MeshSurface`s with the same faces (frames of one template) but each its own spherical
+    map (built separately): vertex i of one is vertex i of the other (issue 30, item 6; as
+    `align` pairs them on disks and tubes and the command line does)."""
+    from .._mesh._align import _same_faces, _tracer
+    from .._mesh._surface import MeshSurface
+
+    if not (isinstance(reference, MeshSurface) and isinstance(deformed, MeshSurface)):
+        return False
+    if _tracer(reference.V, reference.F, reference.uv, deformed.V, deformed.F, deformed.uv):
+        return False
+    return _same_faces(reference, deformed) and not _shared(reference, deformed)
+
+
+def _on_reference_map(reference, deformed):
+    """`deformed`'s vertices on the reference's connectivity and spherical map (in float64 with
+    its origin added back: `with_vertices` takes the input's coordinates)."""
+    V = np.asarray(deformed.V, np.float64)
+    if deformed.origin is not None:
+        V = V + np.asarray(deformed.origin, np.float64)
+    return reference.with_vertices(V)
+
+
+def _carried_map(shared, own, phi):
+    """Parameters `phi` (N, 3) of the mesh `shared` (the reference's map) carried to the same
+    mesh with its own map `own`: the same point of the surface (face and barycentrics), in
+    `own`'s parameters."""
+    face, bary, _ = shared.locate(phi)
+    idx = np.asarray(own.F, np.int64)[np.asarray(face)]
+    b = np.asarray(bary, np.float64)
+    q = np.einsum("nk,nkd->nd", b, np.asarray(own.uv, np.float64)[idx])
+    return device_array(q / np.linalg.norm(q, axis=1, keepdims=True), phi.dtype)
 
 
 def _shared(reference, deformed) -> bool:

@@ -112,3 +112,24 @@ def test_landmarks_attract_on_the_sphere_without_a_rotation_search_on_one_templa
     x = np.asarray(js.transfer_correspondence(ref, dfm, res).xyz)
     pulled = np.linalg.norm(x[idx] - Vd[partner], axis=1) / np.linalg.norm(Vd[idx] - Vd[partner], axis=1)
     assert pulled.max() < 0.5, pulled
+
+
+def test_closed_frames_of_one_connectivity_built_separately_pair_vertex_i_with_vertex_i():
+    """Issue 30, item 6: `MeshSurface(V0, F)` and `MeshSurface(V1, F)` built each on its own (two
+    spherical maps) pair vertex i with vertex i, as `with_vertices` does and as on disks and tubes.
+    Before: a rotation search over the two maps. `phi` stays in the deformed mesh's own
+    parameters (the transfer to the reference vertices lands on the partner vertices)."""
+    V, F = icosphere(3)
+    A = V * AXES
+    Vd = A * [1.2, 1.0, 0.9] * (1 + 0.1 * V[:, [0]] * V[:, [2]]) + [10.0, 0.0, 0.0]
+    ref = js.MeshSurface(A, F)
+    apart, shared = js.MeshSurface(Vd, F), ref.with_vertices(Vd)
+    assert not np.allclose(np.asarray(apart.uv), np.asarray(ref.uv), atol=1e-3)  # two maps
+    res = js.relax(ref, apart, grid=8, throw=False)
+    assert res.alignment is None and res.converged
+    base = js.relax(ref, shared, grid=8, throw=False)
+    np.testing.assert_allclose(np.asarray(res.def_points), np.asarray(base.def_points), atol=1e-4)
+    x = np.asarray(js.transfer_correspondence(ref, apart, res).xyz)
+    x0 = np.asarray(js.transfer_correspondence(ref, shared, base).xyz)
+    diam = float(np.ptp(A, axis=0).max())
+    assert np.median(np.linalg.norm(x - x0, axis=1)) < 1e-3 * diam
