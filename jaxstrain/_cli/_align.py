@@ -134,11 +134,20 @@ def align_sphere_meshes(args, ref, dfm, same: bool, landmarks=None, lines=()):
     if align_mode(args) is None or (same and landmarks is None):
         return dfm, None
     try:
-        return align_sphere(ref, dfm, landmarks)
+        aligned, alignment = align_sphere(ref, dfm, landmarks, warn=landmarks is not None)
     except ValueError as err:
         if landmarks is not None and "landmark" in str(err):
             raise landmark_error(err, args.landmarks, list(lines)) from err
         raise
+    if landmarks is not None:
+        return aligned, alignment
+    # as relax decides (and warns about a tie): the least strain energy after a coarse relaxation
+    # from each close alternative, so that a symmetric shape is never passed off as certain
+    from .._relax._sphere_api import _smooth_if_mesh, choose_by_relaxation
+    from .._surfaces._rotated import RotatedSphereSurface
+
+    alignment = choose_by_relaxation(_smooth_if_mesh(ref), _smooth_if_mesh(dfm), alignment)
+    return RotatedSphereSurface(dfm, alignment.rotation), alignment
 
 
 def describe(alignment) -> dict | None:

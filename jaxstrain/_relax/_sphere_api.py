@@ -375,6 +375,8 @@ def choose_by_relaxation(reference, deformed, alignment):
 
     cands = [R for R, sc in alignment.alternatives if sc <= CHECK_FACTOR * alignment.score]
     if len(cands) < 2:
+        if alignment.ambiguous:  # the Procrustes scores tie and nothing else decided
+            warnings.warn(ambiguity_words(alignment), UserWarning, stacklevel=3)
         return alignment
     dtype = jnp.result_type(float)
     g = sphere_grid(CHECK_N, dtype)
@@ -398,14 +400,35 @@ def choose_by_relaxation(reference, deformed, alignment):
         relaxed_energies=tuple(energies),
     )
     if ambiguous:
-        warnings.warn(
-            f"relax: the alignment over the sphere's rotations is ambiguous: {len(cands)} "
-            f"candidates relax to similar strain energies {np.round(energies, 8).tolist()} (a "
-            "symmetric shape); pass landmarks to decide",
-            UserWarning,
-            stacklevel=3,
-        )
+        warnings.warn(ambiguity_words(out, cands[int(order[1])]), UserWarning, stacklevel=3)
     return out
+
+
+def ambiguity_words(alignment, other=None) -> str:
+    """One line, in words: which alignments tie (the chosen one and `other`, by default the
+    Procrustes runner-up) and what decides (issue 26, item 4)."""
+    from .._mesh._sphere_align import MIRROR, rotation_angle
+
+    R = alignment.rotation
+    R2 = alignment.runner_up_rotation if other is None else np.asarray(other)
+    if alignment.decided_by == "relaxation":
+        e = sorted(alignment.relaxed_energies)
+        tie = f"{len(e)} alignments relax to similar strain energies ({e[0]:.3g} and {e[1]:.3g})"
+    else:
+        tie = f"two alignments fit equally well (Procrustes {alignment.score:.4g} and {alignment.runner_up:.4g})"
+    other = ""
+    if np.all(np.isfinite(R2)):
+        D = R.T @ R2
+        refl = np.linalg.det(D) < 0
+        angle = np.degrees(rotation_angle(D @ MIRROR if refl else D))
+        other = f"; the other one is the chosen one turned by {angle:.0f} degrees" + (
+            " with a reflection" if refl else ""
+        )
+    return (
+        f"the alignment of the closed surfaces is ambiguous: {tie}, so the shape is (nearly) "
+        f"symmetric and the correspondence may be one of its symmetric copies{other}; pass "
+        "landmarks (two or more pairs, spread out) to decide"
+    )
 
 
 def _smooth_if_mesh(surface):

@@ -194,3 +194,26 @@ def test_vertex_landmarks_of_a_triangle_soup_are_read_in_the_file_numbering(tmp_
     assert code == 0, err
     al = json.loads(out)["alignment"]
     assert al["n_landmarks"] == 4 and np.degrees(al["landmark_max"]) < 10, al
+
+
+def test_a_symmetric_closed_shape_is_not_passed_off_as_certain(tmp_path, capsys):
+    """Issue 26, item 4: an ellipsoid with three distinct axes meshed twice (icosphere, UV sphere
+    permuted, rotated, stretched). `strain` chose one symmetric copy silently (its Procrustes
+    runner-up 8% behind, above the 2% tie); now it decides as `relax` does and warns in one line.
+    Landmarks decide: no warning, and the copy they name."""
+    from tests.relax.test_sphere_landmarks import AXES, DIRS, FLIP, _ellipsoid_case
+
+    (A, Fa), (B, Fb), move, _ = _ellipsoid_case()
+    a, b = _write_obj(tmp_path / "a.obj", A, Fa), _write_obj(tmp_path / "b.obj", B, Fb)
+    code, _, err = _run(["strain", a, b, "-o", tmp_path / "s.vtk"], capsys)
+    assert code == 0, err
+    warned = [x for x in err.splitlines() if "ambiguous" in x]
+    assert len(warned) == 1 and warned[0].startswith("jaxstrain: warning: ") and "symmetric" in warned[0], err
+    P = DIRS / np.linalg.norm(DIRS, axis=1, keepdims=True) * AXES
+    Q = move(P, FLIP)
+    path = tmp_path / "lm.txt"
+    path.write_text("".join(" ".join(f"{x:.9g}" for x in (*p, *q)) + "\n" for p, q in zip(P, Q, strict=True)))
+    code, out, err = _run(["strain", a, b, "-o", tmp_path / "t.vtk", "--landmarks", path, "--json"], capsys)
+    assert code == 0 and "ambiguous" not in err, err
+    al = json.loads(out)["alignment"]
+    assert al["n_landmarks"] == 4 and np.degrees(al["landmark_max"]) < 5, al

@@ -133,3 +133,13 @@ def test_closed_frames_of_one_connectivity_built_separately_pair_vertex_i_with_v
     x0 = np.asarray(js.transfer_correspondence(ref, shared, base).xyz)
     diam = float(np.ptp(A, axis=0).max())
     assert np.median(np.linalg.norm(x - x0, axis=1)) < 1e-3 * diam
+
+
+def test_relax_warns_in_one_line_that_a_symmetric_shape_is_ambiguous():
+    """Issue 26, item 4 (library): without landmarks the ellipsoid's symmetric copies relax to the
+    same strain energy: one warning, one line, in words (with landmarks: none, see above)."""
+    (A, Fa), (B, Fb), _, _ = _ellipsoid_case()
+    with pytest.warns(UserWarning, match="ambiguous") as record:
+        js.relax(js.MeshSurface(A, Fa), js.MeshSurface(B, Fb), grid=8, throw=False)
+    msgs = [str(w.message) for w in record if "ambiguous" in str(w.message)]
+    assert len(msgs) == 1 and "\n" not in msgs[0] and "symmetric" in msgs[0] and "landmarks" in msgs[0]
