@@ -18,7 +18,7 @@ from .._relax._sphere_api import SphereRelaxResult, check_sphere_grid
 from .._surfaces._surface import AbstractSurface
 from .._util.arrays import device_array
 from ._matrix import assemble_matrix, pair_indices, relaxation_results
-from ._plan import DEFAULT_GRID, DEFAULT_MAX_ITERATIONS, DEFAULT_TOL, _weighted_energy
+from ._plan import DEFAULT_GRID, _weighted_energy
 
 
 def sphere_area_weights(reference: AbstractSurface, res: SphereRelaxResult) -> Float[Array, " n"]:
@@ -38,10 +38,19 @@ def sphere_grid_n(grid, surfaces) -> int:
     return check_sphere_grid(None if grid == DEFAULT_GRID else grid, *surfaces)
 
 
+# On the sphere every pair is its own relaxation from an aligned start that is not the identity
+# of one grid: similarity's (1e-5, 1e-12) and 100 iterations stopped some starts early, so one
+# pair gave 0.01487 or 0.02336 by vertex numbering and pose, both "converged" (issue 30, item 7).
+# relax's defaults: 0.0238 for both.
+SPHERE_TOL = (1e-6, 1e-12)
+SPHERE_MAX_ITERATIONS = 500
+
+
 def sphere_one_way(a, b, grid, relax_kwargs) -> tuple[Float[Array, ""], SphereRelaxResult]:
-    """`(distance, relax result)` of `a -> b` on the sphere (`similarity`'s defaults for `tol`
-    and `max_iterations`; `grid` the cubed sphere's `n`, `None` or 16 x 11 for the default)."""
-    kwargs = {"tol": DEFAULT_TOL, "max_iterations": DEFAULT_MAX_ITERATIONS, **relax_kwargs}
+    """`(distance, relax result)` of `a -> b` on the sphere (`relax`'s defaults for `tol` and
+    `max_iterations`, `SPHERE_TOL`, `SPHERE_MAX_ITERATIONS`, unless given; `grid` the cubed
+    sphere's `n`, `None` or 16 x 11 for the default)."""
+    kwargs = {"tol": SPHERE_TOL, "max_iterations": SPHERE_MAX_ITERATIONS, **relax_kwargs}
     res = relax(a, b, grid=None if grid == DEFAULT_GRID else grid, **kwargs)
     return _weighted_energy(res.strain_after, sphere_area_weights(a, res)), res
 

@@ -115,3 +115,30 @@ def test_independently_meshed_shapes_are_aligned_per_pair():
     assert D[0, 1] == pytest.approx(pair, rel=1e-6)
     # about the 20% stretch along one axis seen through the shared map (measured 0.0124)
     assert 0.005 < D[0, 1] < 0.03
+
+
+def test_closed_similarity_runs_to_relax_tolerance_and_ignores_numbering_and_pose():
+    """Issue 30, item 7: on the sphere similarity stopped at its own tol=1e-5 (measured here: 20
+    iterations where relax ran 23, or 57 at XLA's default optimisation), so the distance depended on where a start happened to stop
+    (vertex numbering, pose). Now relax's defaults: the same distance as the relaxation, and a
+    renumbered, moved copy within 2%."""
+    from jaxstrain._similarity._sphere import sphere_area_weights
+    from jaxstrain._similarity._plan import _weighted_energy
+    from tests.align_cases import random_rigid
+    from tests.sphere_fixtures import icosphere, uv_sphere
+
+    V, F = icosphere(2)
+    Vu, Fu = uv_sphere((16, 12))
+    B = Vu / np.linalg.norm(Vu, axis=1, keepdims=True) * [1.0, 1.4, 2.0]
+    a, b = jaxstrain.MeshSurface(V, F), jaxstrain.MeshSurface(B, Fu)
+    res = jaxstrain.relax(a, b, throw=False)
+    D, info = jaxstrain.similarity_matrix([a], targets=[b], return_info=True, throw=False)
+    assert int(info["iterations"][0, 0]) == res.iterations[-1]  # the relaxation's own stop
+    d = float(jaxstrain.similarity(a, b))
+    assert float(D[0, 0]) == pytest.approx(d, rel=1e-6)
+    assert d == pytest.approx(float(_weighted_energy(res.strain_after, sphere_area_weights(a, res))), rel=1e-3)
+    rng = np.random.default_rng(3)
+    perm = rng.permutation(len(B))
+    R, t = random_rigid(rng, 5.0)
+    b2 = jaxstrain.MeshSurface(B[perm] @ R.T + t, np.argsort(perm)[Fu])
+    assert float(jaxstrain.similarity(a, b2)) == pytest.approx(d, rel=0.02)
