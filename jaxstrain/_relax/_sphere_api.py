@@ -141,6 +141,10 @@ def _constraints(N, x, pins, feats, dtype):
         mask[_snap(pins, x)] = 0
     if feats is not None and len(feats[0]):
         fi, fst, fw = _snap(feats[0], x), feats[1], feats[2]
+        if len(feats) > 3 and np.any(feats[3]):  # landmark rows: the target moved as the start
+            fst = fst.copy()
+            sel = np.asarray(feats[3], bool)
+            fst[sel] = _carried(feats[0][sel], np.asarray(x, np.float64)[fi[sel]], fst[sel])
     else:
         fi, fst, fw = np.zeros((0,), np.int64), np.zeros((0, 3)), np.zeros((0,))
     return Constraints(
@@ -149,6 +153,33 @@ def _constraints(N, x, pins, feats, dtype):
         feat_st=device_array(fst, dtype),
         feat_weight=device_array(fw, dtype),
     )
+
+
+def _carried(a, g, b):
+    """`b` (k, 3) turned by the smallest rotation taking `a` to `g` (unit vectors (k, 3)): a
+    landmark's target moved as far as its reference point was snapped to the grid point `g`
+    (first order: after the alignment the start is near the identity), so that the pull is not
+    off by up to half a grid cell (as `landmark_features` does on the square)."""
+    v, c = np.cross(a, g), np.einsum("ki,ki->k", a, g)
+    out = b + np.cross(v, b) + np.cross(v, np.cross(v, b)) / (1.0 + c)[:, None]
+    return out / np.linalg.norm(out, axis=1, keepdims=True)
+
+
+def _landmark_rows(lm, R, weight):
+    """Landmark pairs `lm = (a, b)` (unit vectors, `b` in the deformed surface's own parameters)
+    as feature rows in the aligned frame, flagged to be carried with the grid snap."""
+    if lm is None:
+        return None
+    a, b = lm
+    return a, b @ np.asarray(R), np.full(len(a), float(weight)), np.ones(len(a), bool)
+
+
+def _joined(feats, rows):
+    """User features and landmark rows as one `(a, b, w, carried)` set (either may be `None`)."""
+    parts = [f if len(f) > 3 else (*f, np.zeros(len(f[0]), bool)) for f in (feats, rows) if f is not None]
+    if not parts:
+        return None
+    return tuple(np.concatenate([p[i] for p in parts]) for i in range(4))
 
 
 def _points(x, name):
@@ -203,19 +234,24 @@ def relax_sphere(
     surfaces); `pins` (k, 3) and `features` `(p_ref (k, 3), p_def (k, 3), weight)` are unit
     vectors (`p_def` in the deformed surface's own parameters); `align` (default: on unless the
     two surfaces share their parameterisation, e.g. `with_vertices` of one mesh, or either is not
-    a mesh), `landmarks` for the alignment; `keep_rotation` holds the mean rotation of the
-    parameters in every global step. Default (`None`): held where no alignment was searched (the
-    two share their parameterisation, e.g. frames of one template, or `align=False`): the start
-    is then trusted, and a rotation of the map is a near-neutral direction it drifts along
-    (measured on the shipped LV cycle, 21 frames 000 -> k of one template, capped: worst median
-    distance from the template 2.37 mm free, 1.63 mm held; 6 frames above 1.5 mm free, 1 held);
-    free after a search, whose rotation is an estimate the relaxation may correct (measured on a
-    star seen through a twist and a 0.05 rad tilt, holding kept the tilt, max error 0.075, energy
-    7e-4; free recovered the map to 8e-6). `boundary` must stay `"slide"` (a closed surface has no boundary); `solver`
+    a mesh; landmarks do not force a search), `landmarks` (two `MeshSurface`s: vertex pairs in
+    the input's numbering or 3D points snapped to each mesh) fix the alignment and attract each
+    other during the relaxation (feature rows of weight `LANDMARK_WEIGHT`, added to `features`;
+    each target moved with its reference point's snap to the grid); `keep_rotation` holds the
+    mean rotation of the parameters in every global step. Default (`None`): held where no
+    alignment was searched (the two share their parameterisation, e.g. frames of one template,
+    or `align=False`): the start is then trusted, and a rotation of the map is a near-neutral
+    direction it drifts along (measured on the shipped LV cycle, 21 frames 000 -> k of one
+    template, capped: worst median distance from the template 2.37 mm free, 1.63 mm held; 6
+    frames above 1.5 mm free, 1 held); free after a search, whose rotation is an estimate the
+    relaxation may correct (measured on a star seen through a twist and a 0.05 rad tilt,
+    holding kept the tilt, max error 0.075, energy 7e-4; free recovered the map to 8e-6).
+    `boundary` must stay `"slide"` (a closed surface has no boundary); `solver`
     `"linear"` or `"gradient"` (`_sphere_gradient`); `smooth_meshes` relaxes meshes through `MeshSurface.to_grid_surface()`
     (one bicubic patch per cube face), as on the square; `progress` shows no bar on the sphere.
     """
-    from .._mesh._sphere_align import align_sphere
+    from .._mesh._landmarks import LANDMARK_WEIGHT
+    from .._mesh._sphere_align import _parse_landmarks, align_sphere
 
     for name, s in (("reference", reference), ("deformed", deformed)):
         if not isinstance(s, AbstractSurface):
@@ -229,13 +265,18 @@ def relax_sphere(
         raise ValueError(f"a closed surface has no boundary: boundary must be 'slide' (the default), got {boundary!r}")
     if solver not in ("linear", "gradient"):
         raise ValueError(f"solver must be 'linear' or 'gradient', got {solver!r}")
+    own = None  # frames of one connectivity, each with its own spherical map: vertex i <-> i
+    if _same_template(reference, deformed):
+        own = (deformed, _on_reference_map(reference, deformed))  # (its own map, the shared one)
+        deformed = own[1]
     n = check_sphere_grid(grid, reference, deformed)
     sizes = level_sizes_sphere(n, check_levels(levels))
     rtol, atol = check_tol(tol)
     check_iteration_options(max_iterations, memory, tikhonov)
     del progress
-    if align is None:
-        align = landmarks is not None or not _shared(reference, deformed)
+    lm = _parse_landmarks(reference, deformed, landmarks)  # validated even where not aligned
+    if align is None:  # frames of one parameterisation need no search, landmarks or not
+        align = not _shared(reference, deformed)
     hold = (not align) if keep_rotation is None else bool(keep_rotation)
     alignment, R = None, np.eye(3)
     if align:
@@ -249,7 +290,10 @@ def relax_sphere(
         R = alignment.rotation
     work = deformed if not align else RotatedSphereSurface(deformed, R)
     pins_arr = None if pins is None else _points(pins, "pins")
-    feats = _features(features, R)
+    user = _features(features, R)
+    if user is not None and own is not None:  # p_def given in the deformed mesh's own map
+        user = (user[0], np.asarray(_carried_map(own[0], own[1], user[1]), np.float64), user[2])
+    feats = _joined(user, _landmark_rows(lm, R, LANDMARK_WEIGHT))
     dtype = jnp.result_type(float)
     y = g_prev = interp_prev = measured = None
     energies, variations, level_idx, iterations, codes = [], [], [], [], []
@@ -294,9 +338,12 @@ def relax_sphere(
         variation=device_array(np.concatenate(variations)),
         level=device_array(np.concatenate(level_idx)),
     )
+    phi = _rotated_map(Rj, y, g)
+    if own is not None:  # phi in the deformed mesh's own parameters, as for any other pair
+        phi = _carried_map(own[1], own[0], phi)
     return SphereRelaxResult(
         st=g.x,
-        phi=_rotated_map(Rj, y, g),
+        phi=phi,
         ref_points=P,
         def_points=Q,
         strain_before=before,
@@ -335,6 +382,8 @@ def choose_by_relaxation(reference, deformed, alignment):
 
     cands = [R for R, sc in alignment.alternatives if sc <= CHECK_FACTOR * alignment.score]
     if len(cands) < 2:
+        if alignment.ambiguous:  # the Procrustes scores tie and nothing else decided
+            warnings.warn(ambiguity_words(alignment), UserWarning, stacklevel=3)
         return alignment
     dtype = jnp.result_type(float)
     g = sphere_grid(CHECK_N, dtype)
@@ -358,14 +407,35 @@ def choose_by_relaxation(reference, deformed, alignment):
         relaxed_energies=tuple(energies),
     )
     if ambiguous:
-        warnings.warn(
-            f"relax: the alignment over the sphere's rotations is ambiguous: {len(cands)} "
-            f"candidates relax to similar strain energies {np.round(energies, 8).tolist()} (a "
-            "symmetric shape); pass landmarks to decide",
-            UserWarning,
-            stacklevel=3,
-        )
+        warnings.warn(ambiguity_words(out, cands[int(order[1])]), UserWarning, stacklevel=3)
     return out
+
+
+def ambiguity_words(alignment, other=None) -> str:
+    """One line, in words: which alignments tie (the chosen one and `other`, by default the
+    Procrustes runner-up) and what decides (issue 26, item 4)."""
+    from .._mesh._sphere_align import MIRROR, rotation_angle
+
+    R = alignment.rotation
+    R2 = alignment.runner_up_rotation if other is None else np.asarray(other)
+    if alignment.decided_by == "relaxation":
+        e = sorted(alignment.relaxed_energies)
+        tie = f"{len(e)} alignments relax to similar strain energies ({e[0]:.3g} and {e[1]:.3g})"
+    else:
+        tie = f"two alignments fit equally well (Procrustes {alignment.score:.4g} and {alignment.runner_up:.4g})"
+    other = ""
+    if np.all(np.isfinite(R2)):
+        D = R.T @ R2
+        refl = np.linalg.det(D) < 0
+        angle = np.degrees(rotation_angle(D @ MIRROR if refl else D))
+        other = f"; the other one is the chosen one turned by {angle:.0f} degrees" + (
+            " with a reflection" if refl else ""
+        )
+    return (
+        f"the alignment of the closed surfaces is ambiguous: {tie}, so the shape is (nearly) "
+        f"symmetric and the correspondence may be one of its symmetric copies{other}; pass "
+        "landmarks (two or more pairs, spread out) to decide"
+    )
 
 
 def _smooth_if_mesh(surface):
@@ -373,6 +443,40 @@ def _smooth_if_mesh(surface):
     from .._mesh._surface import MeshSurface
 
     return surface.to_grid_surface() if isinstance(surface, MeshSurface) else surface
+
+
+def _same_template(reference, deformed) -> bool:
+    """Two `MeshSurface`s with the same faces (frames of one template) but each its own spherical
+    map (built separately): vertex i of one is vertex i of the other (issue 30, item 6; as
+    `align` pairs them on disks and tubes and the command line does)."""
+    from .._mesh._align import _same_faces, _tracer
+    from .._mesh._surface import MeshSurface
+
+    if not (isinstance(reference, MeshSurface) and isinstance(deformed, MeshSurface)):
+        return False
+    if _tracer(reference.V, reference.F, reference.uv, deformed.V, deformed.F, deformed.uv):
+        return False
+    return _same_faces(reference, deformed) and not _shared(reference, deformed)
+
+
+def _on_reference_map(reference, deformed):
+    """`deformed`'s vertices on the reference's connectivity and spherical map (in float64 with
+    its origin added back: `with_vertices` takes the input's coordinates)."""
+    V = np.asarray(deformed.V, np.float64)
+    if deformed.origin is not None:
+        V = V + np.asarray(deformed.origin, np.float64)
+    return reference.with_vertices(V)
+
+
+def _carried_map(shared, own, phi):
+    """Parameters `phi` (N, 3) of the mesh `shared` (the reference's map) carried to the same
+    mesh with its own map `own`: the same point of the surface (face and barycentrics), in
+    `own`'s parameters."""
+    face, bary, _ = shared.locate(phi)
+    idx = np.asarray(own.F, np.int64)[np.asarray(face)]
+    b = np.asarray(bary, np.float64)
+    q = np.einsum("nk,nkd->nd", b, np.asarray(own.uv, np.float64)[idx])
+    return device_array(q / np.linalg.norm(q, axis=1, keepdims=True), phi.dtype)
 
 
 def _shared(reference, deformed) -> bool:
