@@ -79,13 +79,11 @@ def read_landmarks(args):
     return load_landmarks(args.landmarks)
 
 
-def in_surface_units(landmarks, keeps, sizes, scale, file_maps=None):
+def in_surface_units(landmarks, keeps, sizes, scale):
     """Landmarks of the files as the `MeshSurface`s built from them see them: vertex indices
     renumbered past the vertices in no face (`keeps[i]`: the vertices of mesh i that faces use,
     `sizes[i]`: its number of vertices), points multiplied by the meshes' common `scale`.
-    With `file_maps` (capped meshes), file `i`'s vertex `j` is first taken to vertex
-    `file_maps[i][j]` of mesh i (-1: in no face). An index out of range or a vertex in no face
-    is a `ValueError` naming the landmark."""
+    An index out of range or a vertex in no face is a `ValueError` naming the landmark."""
     if landmarks is None:
         return None
     if isinstance(landmarks, tuple):
@@ -95,9 +93,6 @@ def in_surface_units(landmarks, keeps, sizes, scale, file_maps=None):
         keep, nv = keeps[col], int(sizes[col])
         new = np.full(nv, -1, np.int64)
         new[keep] = np.arange(len(keep))
-        if file_maps is not None:  # file numbers -> mesh numbers -> surface numbers
-            to_mesh = np.asarray(file_maps[col])
-            nv, new = len(to_mesh), np.where(to_mesh >= 0, new[np.maximum(to_mesh, 0)], -1)
         bad = np.flatnonzero((L[:, col] < 0) | (L[:, col] >= nv))
         if bad.size:
             k = int(bad[0])

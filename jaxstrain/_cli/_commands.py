@@ -102,7 +102,7 @@ def cmd_strain(args) -> int:
     unused = warn_unused(args.reference, F_ref, len(V_ref))
     if not same:
         warn_unused(args.deformed, F_def, len(V_def))
-    uv, alignment = None, None
+    uv, alignment, capped = None, None, (0, "")
     if method == "faces":
         if getattr(args, "landmarks", None):
             raise InputError(
@@ -111,7 +111,7 @@ def cmd_strain(args) -> int:
         field = mesh_strain(V_ref, V_def, F_ref)
         V_fig = V_def
     else:
-        field, uv, V_fig, alignment = _domain_strain(
+        field, uv, V_fig, alignment, capped = _domain_strain(
             args, (V_ref, F_ref), (V_def, F_def), same, note
         )
     faces = field_arrays(field)
@@ -145,6 +145,8 @@ def cmd_strain(args) -> int:
         "method": method,
         "alignment": describe(alignment),
         "faces": int(F_ref.shape[0]),
+        "holes_capped": capped[0],
+        "holes_reason": capped[1] or None,
         "output": str(out),
         "figure": figure,
         "E1": stats(faces["E1"]),
@@ -158,6 +160,11 @@ def cmd_strain(args) -> int:
         f"{result['E1']['max']:.4g}]; E2 median {result['E2']['median']:.4g} "
         f"[{result['E2']['min']:.4g}, {result['E2']['max']:.4g}] (Green strain, dimensionless)",
         *alignment_line(alignment),
+        *(
+            [f"  holes: {capped[0]} boundary loops capped ({capped[1] or '--holes cap'}), the closed "
+             "meshes corresponding through the sphere; the strain is of the file's faces"]
+            if capped[0] else []
+        ),
         f"wrote {out}" + (f" and {figure}" if figure else ""),
     ]
     emit(args, result, lines)
@@ -170,15 +177,16 @@ def _domain_strain(args, ref_mesh, def_mesh, same: bool, note: str):
     The meshes are scaled by one power of 4 (float32 range), vertices in no face are left
     out of the surfaces (faces keep their numbers), and two copies of one surface must give
     about zero strain (`same_surface_guard`). `--align`/`--landmarks` align the deformed mesh
-    first. Returns `(field, uv, (V, F), alignment)`: the field per reference face, the
-    reference's used vertices, faces and UV for the figure, and the `Alignment` (or `None`).
+    first. Returns `(field, uv, (V, F), alignment, caps)`: the field per reference face, the
+    reference's used vertices, faces and UV for the figure, the `Alignment` (or `None`) and
+    `(boundary loops capped, why)` (`--holes`: `MeshSurface(holes=...)`).
     """
     from .._strain._evaluate import strain
 
     scale = common_scale([ref_mesh, def_mesh])
     (Vr, Fr, keep_r), (Vd, Fd, keep_d) = compact(*ref_mesh), compact(*def_mesh)
     try:
-        ref = mesh_surface(args.reference, Vr * scale, Fr)
+        ref = mesh_surface(args.reference, Vr * scale, Fr, getattr(args, "holes", "auto"))
     except ValueError as err:
         raise InputError(
             f"{args.reference}: {one_line(err)}{note}{missing_faces_note(ref_mesh[1], len(ref_mesh[0]))}"
@@ -187,7 +195,7 @@ def _domain_strain(args, ref_mesh, def_mesh, same: bool, note: str):
         if same:  # same connectivity: vertex i <-> vertex i, through the reference UV
             dfm = ref.with_input_vertices(Vd * scale)  # the reference's repair and UV
         else:
-            dfm = mesh_surface(args.deformed, Vd * scale, Fd)
+            dfm = mesh_surface(args.deformed, Vd * scale, Fd, getattr(args, "holes", "auto"))
     except ValueError as err:
         raise InputError(
             f"{args.deformed}: {one_line(err)}{note}{missing_faces_note(def_mesh[1], len(def_mesh[0]))}"
@@ -217,7 +225,8 @@ def _domain_strain(args, ref_mesh, def_mesh, same: bool, note: str):
             (field.E1, field.E2),
             "per-face strain",
         )
-    return field, uv, (Vr, Fr), alignment
+    caps = (len(ref.repair.cap_loops), ref.repair.cap_reason.replace("holes='auto': ", "").replace("holes='cap'", ""))
+    return field, uv, (Vr, Fr), alignment, caps
 
 
 from ._relax_commands import cmd_relax as cmd_relax  # noqa: E402

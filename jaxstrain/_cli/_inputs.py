@@ -144,31 +144,21 @@ def load_pins(path) -> np.ndarray:
 
 class MeshInputs:
     """Meshes read for `relax` / `similarity`: the files' `(V, F)`, the `MeshSurface`s (of the
-    vertices some face uses, all scaled by one power of 4 `scale`) and the used vertices."""
+    vertices some face uses, all scaled by one power of 4 `scale`, holes treated as the library's
+    `MeshSurface(holes=...)` treats them) and the used vertices."""
 
     def __init__(self, paths, surfaces, meshes, keeps, scale):
-        self.paths, self.surfaces, self.meshes, self.keeps, self.scale = (
-            paths,
-            surfaces,
-            meshes,
-            keeps,
-            scale,
-        )
-        self.file_maps = None  # capped meshes: per file, file vertex -> mesh vertex (-1: unused)
-        self.capped = [0] * len(paths)  # cap vertices (closed boundary loops) of each mesh
-        self.uncapped: MeshInputs | None = None  # capped meshes: the inputs they were made from
+        self.paths, self.surfaces, self.meshes, self.keeps, self.scale = paths, surfaces, meshes, keeps, scale
 
-    def file_map(self, k: int) -> np.ndarray:
-        """File `k`'s vertex `i` is vertex `file_map(k)[i]` of `meshes[k]` (-1: in no face)."""
-        if self.file_maps is not None:
-            return self.file_maps[k]
-        return np.arange(len(self.meshes[k][0]))
+    @property
+    def capped(self) -> int:
+        """The boundary loops the first surface's mesh capped (0 if none)."""
+        return len(self.surfaces[0].repair.cap_loops)
 
 
-def mesh_surfaces(paths, meshes=None, build=None) -> MeshInputs:
-    """`MeshSurface`s of mesh files (or of `meshes`, their `(V, F)`, when given); meshes sharing
-    the first one's connectivity share its UV. `build(V, F)`: another kind of surface than
-    `MeshSurface` (`_holes.RepairedMesh`: repaired, not parameterised).
+def mesh_surfaces(paths, meshes=None, holes: str = "keep") -> MeshInputs:
+    """`MeshSurface(V, F, holes=holes)`s of mesh files (or of `meshes`, their `(V, F)`, when
+    given); meshes sharing the first one's connectivity share its UV (and its caps).
 
     Frames of one template (vertex i <-> vertex i) then start from that
     correspondence instead of from independent parameterisations.
@@ -190,7 +180,7 @@ def mesh_surfaces(paths, meshes=None, build=None) -> MeshInputs:
             if first is not None and np.array_equal(F, first_F) and V.shape == meshes[0][0].shape:
                 surfaces.append(first.with_input_vertices(Vc * scale))
                 continue
-            surface = mesh_surface(path, Vc * scale, Fc, build)
+            surface = mesh_surface(path, Vc * scale, Fc, holes)
         except ValueError as err:
             raise InputError(
                 f"{path}: {one_line(err)}{note}{missing_faces_note(F, len(V))}"
@@ -198,11 +188,10 @@ def mesh_surfaces(paths, meshes=None, build=None) -> MeshInputs:
         if first is None:
             first, first_F = surface, F
         surfaces.append(surface)
-    if len(paths) > 2 and len({s.domain for s in surfaces}) > 1:
+    if len(paths) > 2 and len({_topology(s) for s in surfaces}) > 1:
         groups = {}
         for path, surface in zip(paths, surfaces, strict=True):
-            kind = DOMAIN_NAMES.get(surface.domain, surface.domain)
-            groups.setdefault(kind, []).append(str(path))
+            groups.setdefault(_topology(surface), []).append(str(path))
         raise InputError(
             "the meshes have different topology ("
             + "; ".join(f"{kind}: {', '.join(names)}" for kind, names in groups.items())
@@ -220,13 +209,20 @@ DOMAIN_NAMES = {
 }
 
 
+def _topology(surface) -> str:
+    """The surface's domain in words, with the boundary loops its mesh capped."""
+    caps = len(surface.repair.cap_loops)
+    kind = DOMAIN_NAMES.get(surface.domain, surface.domain)
+    return f"{caps} boundary loops, capped: {kind}" if caps else kind
+
+
 def same_domain(path_a, path_b, a, b, note: str = "") -> None:
-    """`InputError` unless the surfaces of two files share the parameter domain."""
-    if a.domain != b.domain:
+    """`InputError` unless the surfaces of two files share the parameter domain (and, capped, the
+    number of capped loops: a tube capped is no disk capped)."""
+    if _topology(a) != _topology(b):
         raise InputError(
-            f"{path_a} and {path_b} have different topology ({path_a}: "
-            f"{DOMAIN_NAMES.get(a.domain, a.domain)}, {path_b}: {DOMAIN_NAMES.get(b.domain, b.domain)}); "
-            f"no common parameter domain{note}"
+            f"{path_a} and {path_b} have different topology ({path_a}: {_topology(a)}, "
+            f"{path_b}: {_topology(b)}); no common parameter domain{note}"
         )
 
 
@@ -237,17 +233,20 @@ def write_mesh_fields(path: Path, V, F, point_data: dict, cell_data: dict, overw
     write_mesh(path, V, F, point_data=point_data, cell_data=cell_data, overwrite=overwrite)
 
 
-def mesh_surface(path, V, F, build=None):
-    """`MeshSurface(V, F, holes="keep")` (repaired, balanced uv; or `build(V, F)`) of a file; its
-    warnings (a repair) name the file. Errors propagate to the caller, which names the file with
-    its own notes. The command line caps holes itself (`relax --holes`, `_holes.py`)."""
+def mesh_surface(path, V, F, holes: str = "keep"):
+    """`MeshSurface(V, F, holes=holes)` (repaired, balanced uv, boundary loops capped where
+    `holes` asks) of a file; its warnings (a repair) name the file, but not the capping's, which
+    the commands report in their own lines. Errors propagate to the caller, which names the file
+    with its own notes."""
     import warnings
 
     from .._mesh._surface import MeshSurface
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        surface = build(V, F) if build is not None else MeshSurface(V, F, holes="keep")
+        surface = MeshSurface(V, F, holes=holes)
+    caps = f"MeshSurface: {surface.repair.describe_caps()}"
     for w in caught:
-        warnings.warn_explicit(f"{path}: {w.message}", w.category, w.filename, w.lineno)
+        if not (surface.repair.cap_loops and str(w.message) == caps):
+            warnings.warn_explicit(f"{path}: {w.message}", w.category, w.filename, w.lineno)
     return surface

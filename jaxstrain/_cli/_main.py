@@ -59,6 +59,19 @@ def _add_align_arguments(p) -> None:
     )
 
 
+def _add_holes_argument(p, more: str = "") -> None:
+    p.add_argument(
+        "--holes",
+        choices=["auto", "keep", "cap"],
+        default="auto",
+        help="open meshes, as the library's MeshSurface(V, F, holes=...): 'keep' maps a tube to the "
+        "strip and a disk to the square; 'cap' closes every boundary loop by a fan around its "
+        "centre and maps the closed mesh to the sphere (any number of loops); 'auto' (default) "
+        "caps meshes with more than two loops and tubes whose strip map has needle cells (the "
+        "LV's two valve rings, side by side), and keeps the rest" + more,
+    )
+
+
 def _version() -> str:
     from .. import __version__
 
@@ -163,6 +176,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="which vertex positions the output mesh carries (default: reference)",
     )
     p.add_argument("--figure", metavar="PNG", help="also draw E1, E2 into this PNG")
+    _add_holes_argument(p, " (with --method domain)")
     _add_align_arguments(p)
     p.set_defaults(func=cmd_strain)
 
@@ -218,16 +232,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="relax on the piecewise-flat meshes themselves (default: on smooth bicubic "
         "surfaces through samples of each mesh, which the relaxation's linearisation needs)",
     )
-    p.add_argument(
-        "--holes",
-        choices=["auto", "keep", "cap"],
-        default="auto",
-        help="open meshes: 'keep' relaxes a tube on the strip and a disk on the square; 'cap' "
-        "closes every boundary loop by a fan around its centre and relaxes the closed meshes on "
-        "the sphere (any number of loops); 'auto' (default) is 'keep', and for a tube (two "
-        "boundary loops) whose strip relaxation does not converge relaxes again capped (the "
-        "LV's two valve rings, side by side, leave the strip grid no room to follow the map)",
-    )
+    _add_holes_argument(p, "; and a tube kept on the strip whose strip relaxation does not converge is "
+                        "relaxed again capped (the library's relax does the same)")
     p.add_argument("--mesh", choices=["reference", "grid"], default="reference", help="what a "
                    ".vtk/.vtu/.ply OUT holds: REF's mesh with the strain before and after, per face "
                    "and vertex (default), or the relaxation's deformed grid")
@@ -262,6 +268,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--symmetric", action="store_true", help="average both directions (a symmetric matrix)"
     )
+    _add_holes_argument(p)
     _add_align_arguments(p)
     p.set_defaults(func=cmd_similarity)
     add_track_parser(sub, common)

@@ -22,7 +22,7 @@ def reference_strain(inputs, ref, dfm, result, xyz_after, vertex_correspondence)
     (`reference_strain_arrays`); `{"arrays", "V", "F", "mean_before", "mean_after"}`."""
     from .._strain._correspondence import initial_map, reference_strain_arrays
 
-    V, F = (inputs if inputs.uncapped is None else inputs.uncapped).meshes[0]  # the file's
+    V, F = inputs.meshes[0]  # the file's
     xyz_before = vertex_correspondence(inputs, ref, dfm, initial_map(result).map)["vertex_xyz"]
     arrays, means = {"faces": np.asarray(F)}, {}
     for when, xyz in (("before", xyz_before), ("after", xyz_after)):

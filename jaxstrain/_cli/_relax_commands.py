@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._mesh._caps import cap_faces_uv, grid_on_cap
 from .._mesh._io import FIELD_FORMATS
 from ._align import (
     align_mode,
@@ -28,16 +29,7 @@ from ._common import (
     stats,
 )
 from ._guards import reserve_output, same_surface_guard
-from ._holes import (
-    STRIP_SPREAD,
-    RepairedMesh,
-    boundary_loops,
-    capped_inputs,
-    capped_line,
-    file_faces,
-    strip_spread,
-)
-from ._inputs import MeshInputs, load_mesh, load_pins, mesh_surfaces, write_mesh_fields
+from ._inputs import MeshInputs, load_pins, mesh_surfaces, write_mesh_fields
 from ._reference import on_reference, reference_strain, write_reference_mesh
 from ._sphere import sphere_figure, sphere_grid_arg, write_sphere_output
 
@@ -61,23 +53,23 @@ def cmd_relax(args) -> int:
 
 
 def _relax(args) -> int:
-    inputs, many_loops = _relax_inputs_of_files(args)
+    holes = getattr(args, "holes", "auto")
+    inputs = mesh_surfaces([args.reference, args.deformed], holes=holes)
     pins = load_pins(args.pins) if args.pins else None
     out = reserve_output(args, args.output, (".npz",) + FIELD_FORMATS)
     figure = Path(args.figure) if args.figure else out.with_suffix(".png")
     if not args.no_figure:
         reserve_output(args, figure, (".png",), "figure")
-    holes = getattr(args, "holes", "keep")
-    open_mesh = inputs.surfaces[0].domain != "sphere"
-    if (holes == "cap" and open_mesh) or inputs.capped[0]:
-        if pins is not None:
-            raise InputError(
-                "--pins are parameter points of the square or strip: not with "
-                + ("--holes cap" if holes == "cap" else f"capped holes ({many_loops})")
-            )
-        inputs = capped_inputs(inputs) if open_mesh else inputs
-    result, landmarks, lines, inputs, why = _relax_with_holes(args, inputs, pins, holes)
-    why = why or many_loops
+    if pins is not None and inputs.capped:
+        raise InputError(
+            "--pins are parameter points of the square or strip: not with "
+            + ("--holes cap" if holes == "cap" else f"capped holes ({_reason(inputs.surfaces[0])}; --holes keep keeps them)")
+        )
+    # a tube that --holes auto capped gets the sphere's default grid (--grid was meant for the strip)
+    result, landmarks, lines = _relax_inputs(args, inputs, pins, strip_grid=holes == "auto" and inputs.capped == 2)
+    if getattr(result, "holes", ""):  # the library relaxed the tubes again capped
+        inputs.surfaces = [result.reference, result.deformed]
+    why = "" if holes == "cap" else _reason(inputs.surfaces[0])
     ref, dfm = inputs.surfaces
     scale = inputs.scale
     sphere = ref.domain == "sphere"
@@ -109,9 +101,9 @@ def _relax(args) -> int:
     }
     real = np.ones(len(st.reshape(-1, st.shape[-1])), bool)  # grid points on the files' surface
     caps = None
-    if inputs.uncapped is not None:  # capped meshes: the points whose reference lies on a cap
-        caps = _cap_faces(ref, len(inputs.uncapped.surfaces[0].F))
-        arrays["grid_on_cap"] = _grid_on_cap(caps, st)
+    if inputs.capped:  # capped meshes: the points whose reference lies on a cap
+        caps = cap_faces_uv(ref)
+        arrays["grid_on_cap"] = grid_on_cap(ref, st)
         real = ~arrays["grid_on_cap"]
     on_ref = on_reference(args)
     reference = None
@@ -165,7 +157,7 @@ def _relax(args) -> int:
         "levels": int(len(np.atleast_1d(result.iterations))),
         "alignment": describe(alignment),
         "landmarks": 0 if landmarks is None else len(lines),
-        "holes_capped": inputs.capped[0],
+        "holes_capped": inputs.capped,
         "holes_reason": why or None,
         "converged": converged,
         "result": code,
@@ -194,7 +186,7 @@ def _relax(args) -> int:
             ]
         ),
         *alignment_line(alignment),
-        *capped_line(inputs, why),
+        *capped_line(inputs.capped, why),
         f"wrote {out}" + ("" if args.no_figure else f" and {figure}"),
     ]
     emit(args, summary, lines)
@@ -207,82 +199,29 @@ def _relax(args) -> int:
     return 3 if not converged and args.strict else 0
 
 
-def _relax_inputs_of_files(args) -> tuple[MeshInputs, str]:
-    """The two files' surfaces, and why they were capped ("" if not). Capped before any
-    parameterisation under `--holes cap` (the strip's or square's would be thrown away) and, under
-    `--holes auto`, when the reference has more than two boundary loops (no parameter domain of
-    its own: the epicardium's four valve openings)."""
-    holes = getattr(args, "holes", "keep")
-    paths = [args.reference, args.deformed]
-    meshes = [load_mesh(path) for path in paths]
-    try:
-        loops = boundary_loops(*meshes[0])
-    except ValueError:  # the parameterisation names what is wrong with the mesh
-        loops = 0
-    if loops and (holes == "cap" or (holes == "auto" and loops > 2)):
-        capped = capped_inputs(mesh_surfaces(paths, meshes, build=RepairedMesh))
-        why = "" if holes == "cap" else (
-            f"the reference has {loops} boundary loops, so no parameter domain of its own (a disk "
-            "has one, a tube two)"
-        )
-        return capped, why
-    return mesh_surfaces(paths, meshes), ""
+def _reason(surface) -> str:
+    """Why the library capped the surface's loops ("" if not), in the command line's words."""
+    return surface.repair.cap_reason.replace("holes='auto': ", "")
 
 
-def _relax_with_holes(args, inputs: MeshInputs, pins, holes: str):
-    """`relax` under `--holes auto`: a tube (two boundary loops) whose strip relaxation folds, or
-    is predicted to (`strip_spread`), is relaxed with its loops capped, on the sphere.
-    `(result, landmarks, landmark lines, the inputs relaxed, why they were capped or "")`."""
-    auto = holes == "auto" and inputs.surfaces[0].domain == "strip" and pins is None
-    if auto and (spread := strip_spread(inputs.surfaces[0])) > STRIP_SPREAD:
-        capped = _capped_or_warn(inputs)
-        auto = capped is not None  # capping failed: the strip's result stands, whatever it is
-        if capped is not None:
-            why = (
-                f"the strip parameterisation's cells vary in shape by a factor {spread:.0f} (above "
-                f"{STRIP_SPREAD:.0f} its grid cannot follow the map and the strip relaxation folds; "
-                "--holes keep tries it anyway)"
-            )
-            return (*_relax_inputs(args, capped, pins, strip_grid=True), capped, why)
-    result, landmarks, lines = _relax_inputs(args, inputs, pins)
-    if auto and not bool(np.asarray(result.converged)):  # the strip grid cannot follow the map
-        capped = _capped_or_warn(inputs)
-        if capped is not None:
-            why = f"the tube (strip) relaxation did not converge ({outcome(int(result.result))})"
-            return (*_relax_inputs(args, capped, pins, strip_grid=True), capped, why)
-    return result, landmarks, lines, inputs, ""
-
-
-def _cap_faces(ref, n_file_faces: int) -> np.ndarray:
-    """The cap faces (K, 3, 3) of the capped reference on its sphere parameterisation: its faces
-    after the file's `n_file_faces` (the cap fans)."""
-    return np.asarray(ref.uv, np.float64)[np.asarray(ref.F)[n_file_faces:]]
-
-
-def _grid_on_cap(X, st) -> np.ndarray:
-    """Which points `st` of the sphere grid lie on a cap: strictly inside one of the cap faces
-    `X` (K, 3, 3) (`_cap_faces`), on the sphere parameterisation (`det[p, x_i, x_j] > 0` over
-    the three edges). Tested on the host against the few cap faces (LV frames: 384 points x 72
-    faces, 2 ms): locating the points among all faces is one more program to compile (0.5-0.7 s
-    with an empty cache) for one call. A point on a cap's boundary ring is off the cap (the
-    file's face there holds it too)."""
-    P = np.asarray(st, np.float64).reshape(-1, 3)
-    normals = np.cross(X[:, [1, 2, 0]], X[:, [2, 0, 1]])  # x1 x x2, x2 x x0, x0 x x1
-    return np.all(np.einsum("pd,kcd->pkc", P, normals) > 0, axis=2).any(axis=1)
-
-
-def _capped_or_warn(inputs: MeshInputs) -> MeshInputs | None:
-    try:
-        return capped_inputs(inputs)
-    except InputError as err:  # keep the strip (its result is reported as it is)
-        print(f"{PROG}: warning: not relaxed with the holes capped: {err}", file=sys.stderr)
-        return None
+def capped_line(capped: int, why: str) -> list[str]:
+    """The line saying that the meshes were closed for the relaxation (none if not); `why`: the
+    reason `--holes auto` capped them ("" under `--holes cap`)."""
+    if not capped:
+        return []
+    why = f"{why}, so " if why else ""
+    return [
+        f"  holes: {why}each mesh's {capped} boundary loops were capped (a fan around "
+        "each loop's centre) and the closed meshes relaxed on the sphere; vertex outputs are "
+        "the file's vertices; the grid covers the caps too (grid_on_cap marks them)"
+    ]
 
 
 def _relax_inputs(args, inputs: MeshInputs, pins, strip_grid: bool = False):
     """`relax` of the two surfaces of `inputs` with the command's options:
-    `(result, landmarks, landmark lines)`. `strip_grid`: `--grid` was meant for the strip (the
-    capped meshes relaxed after it did not converge get the sphere's default `n`)."""
+    `(result, landmarks, landmark lines)`. `strip_grid`: `--grid` was meant for the strip (a
+    tube capped by `--holes auto` gets the sphere's default `n`; so does the library's second
+    relaxation, capped, of tubes whose strip relaxation did not converge)."""
     from .._relax._api import relax
 
     ref, dfm = inputs.surfaces
@@ -336,8 +275,7 @@ def file_landmarks(args, inputs: MeshInputs):
     """`(landmarks, lines)` of `--landmarks` in the units and numbering of `inputs.surfaces`."""
     landmarks, lines = read_landmarks(args)
     try:
-        landmarks = in_surface_units(landmarks, inputs.keeps[:2], [len(V) for V, _ in inputs.meshes[:2]],
-                                     inputs.scale, inputs.file_maps)
+        landmarks = in_surface_units(landmarks, inputs.keeps[:2], [len(V) for V, _ in inputs.meshes[:2]], inputs.scale)
     except ValueError as err:
         raise landmark_error(err, args.landmarks, lines) from err
     return landmarks, lines
@@ -349,12 +287,9 @@ def _vertex_correspondence(inputs: MeshInputs, ref, dfm, phi) -> dict:
     map (`result.map`, or `initial_map(result).map`)."""
     from .._mesh._transfer import transfer_correspondence
 
-    corr = transfer_correspondence(ref, dfm, phi)
+    corr = transfer_correspondence(ref, dfm, phi)  # the files' numbering; points on a cap moved to its ring
     nv, keep = len(inputs.meshes[0][0]), inputs.keeps[0]
-    to_mesh = inputs.file_map(0)  # the file's vertices (capped meshes: in the repaired mesh)
     values = {key: np.asarray(getattr(corr, key)) for key in ("st", "face", "bary", "xyz", "inside")}
-    if inputs.uncapped is not None:  # faces of the deformed file; a point on a cap is on none
-        values.update(file_faces(inputs.uncapped.surfaces[1], inputs.meshes[1][1], values))
     out = {}
     for key in ("st", "face", "bary", "xyz", "inside"):
         value = values[key]
@@ -364,9 +299,7 @@ def _vertex_correspondence(inputs: MeshInputs, ref, dfm, phi) -> dict:
         dtype = value.dtype if key in ("face", "inside") else np.float64
         full = np.full((nv,) + value.shape[1:], fill, dtype=dtype)
         full[keep] = value
-        per_file = full[np.maximum(to_mesh, 0)]
-        per_file[to_mesh < 0] = fill
-        out[f"vertex_{key}"] = per_file
+        out[f"vertex_{key}"] = full
     return out
 
 

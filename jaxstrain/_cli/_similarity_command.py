@@ -34,7 +34,7 @@ def cmd_similarity(args) -> int:
 
     if len(args.shapes) < 2:
         raise InputError("similarity needs at least two mesh files")
-    inputs = mesh_surfaces(args.shapes)
+    inputs = mesh_surfaces(args.shapes, holes=getattr(args, "holes", "auto"))
     surfaces = inputs.surfaces
     sphere = surfaces[0].domain == "sphere"
     if sphere:  # closed meshes: one cubed sphere for every pair (`--grid N N` or from the meshes)

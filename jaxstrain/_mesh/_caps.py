@@ -98,3 +98,24 @@ def uncap_points(report, face, bary):
         b_new[np.arange(len(rows)), (k + 1) % 3] = w[:, 0]
         f_flat[rows], b_flat[rows] = f_own, b_new
     return face, bary, on_cap
+
+
+def grid_on_cap(mesh, st) -> np.ndarray:
+    """Which parameter points `st` (..., 3) of a capped `MeshSurface` (on the sphere) lie on a
+    cap: strictly inside one of its fan faces on the sphere map (`det[p, x_i, x_j] > 0` over the
+    three edges; a point on a cap's boundary ring is off the cap, the input's face there holds
+    it too). Flat `(N,)` booleans, all `False` for a mesh without caps. Tested on the host
+    against the few cap faces (the LV: 384 points x 72 faces, 2 ms): locating the points among
+    all faces is one more program to compile for one call."""
+    P = np.asarray(st, np.float64).reshape(-1, 3)
+    X = cap_faces_uv(mesh)
+    if not len(X):
+        return np.zeros(len(P), bool)
+    normals = np.cross(X[:, [1, 2, 0]], X[:, [2, 0, 1]])  # x1 x x2, x2 x x0, x0 x x1
+    return np.all(np.einsum("pd,kcd->pkc", P, normals) > 0, axis=2).any(axis=1)
+
+
+def cap_faces_uv(mesh) -> np.ndarray:
+    """(K, 3, 3) the fan faces of a capped `MeshSurface` on its sphere map (its last K faces)."""
+    n_caps = len(mesh.repair.cap_owner)
+    return np.asarray(mesh.uv, np.float64)[np.asarray(mesh.F)[len(mesh.F) - n_caps:]]

@@ -16,7 +16,7 @@ from .._util.programs import stored_jit
 from ._checks import check_mesh, check_uv, check_uv_triangles, triangulate, unwrap_triangles
 from ._locate import TriangleGrid, build_grid, locate_flat
 from ._repair_report import RepairReport
-from ._surface_input import _capped, _centred, _check_st, _renumber, _repaired, _sphere_input, capped_map_error
+from ._surface_input import _capped, _centred, _check_st, _renumber, _repaired, _sphere_input, capped_fields, sphere_uv
 
 
 class MeshSurface(AbstractSurface):
@@ -80,7 +80,9 @@ class MeshSurface(AbstractSurface):
       sphere. `"keep"`: never cap. A warning says what was capped and why, and `self.repair`
       records it (`cap_loops`): `transfer_correspondence` and `repair.to_input_faces` give
       points on a cap back on the input's faces (moved to the boundary edge they border), and
-      `with_input_vertices` places the centres of another frame.
+      `with_input_vertices` places the centres of another frame. `self.holes` is what was
+      decided: `"cap"`, `"keep"`, or `"auto"` for a tube `"auto"` kept on the strip, which
+      `relax` relaxes again capped (`capped()`) when its strip relaxation is not accepted.
 
     Queries outside the UV cover (e.g. `t < 0`, or holes) use the nearest
     candidate triangle with linear extrapolation; `locate` reports them with
@@ -112,6 +114,7 @@ class MeshSurface(AbstractSurface):
     origin: tuple[float, float, float] | None = eqx.field(static=True)
     repair: RepairReport = eqx.field(static=True)
     on_sphere: bool = eqx.field(static=True)
+    holes: str = eqx.field(static=True)
 
     def __init__(
         self,
@@ -134,23 +137,10 @@ class MeshSurface(AbstractSurface):
         dtype = jnp.result_type(float)
         V_np, origin = _centred(V_np, F_np, dtype)
         options = dict(periodic_s=periodic_s, corners=corners, t0_vertex=t0_vertex, weights=weights, balance=balance)
-        V_np, F_np, report, strip = _capped(V_np, F_np, report, holes, uv is not None, options)
+        V_np, F_np, report, strip, self.holes = _capped(V_np, F_np, report, holes, uv is not None, options)
         sphere = _sphere_input(uv, F_np, periodic_s, corners, t0_vertex)
         if sphere:
-            from ._sphere_surface import check_sphere_map, sphere_locator
-
-            if uv is None:
-                from ._sphere_param import sphere_parameterization
-
-                try:
-                    X = sphere_parameterization(V_np, F_np, weights=weights)
-                except ValueError as err:
-                    if not report.cap_loops:
-                        raise
-                    raise capped_map_error(report, err) from err
-            else:
-                X = check_sphere_map(uv, F_np, V_np.shape[0])
-            self.grid = sphere_locator(X, F_np, resolution)
+            X, self.grid = sphere_uv(V_np, F_np, report, uv, weights, resolution)
             self.uv = device_array(X, dtype=dtype)
             periodic = False
         else:
@@ -315,6 +305,19 @@ class MeshSurface(AbstractSurface):
         """`with_vertices` for a frame in the input's numbering (#V_input by 3): the same
         repair (merged vertices, ear midpoints) applied first, `self.repair.apply(V)`."""
         return self.with_vertices(self.repair.apply(V))
+
+    def capped(self, reason: str = "holes='cap'") -> MeshSurface:
+        """This mesh with every boundary loop closed by a fan around its centre, as `holes="cap"`
+        caps it (`reason` recorded in `repair.cap_reason`): the repair and `origin` kept, the
+        caps added to `repair`, the closed mesh mapped to the sphere (`holes` becomes `"cap"`).
+        A closed mesh is returned as it is. `ValueError` if the loops cannot be capped."""
+        if self.on_sphere:
+            return self
+        fields = capped_fields(self, reason)
+        mesh = object.__new__(MeshSurface)  # the constructor's fields, without its repair
+        for name, value in fields.items():
+            object.__setattr__(mesh, name, value)
+        return mesh
 
 
 def _evaluate(mesh, st, want_point: bool, want_jacobian: bool):

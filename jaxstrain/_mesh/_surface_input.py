@@ -35,36 +35,27 @@ def _repaired(V, F, repair: str, user_uv: bool, corners):
     return V2, F2, report
 
 
-def repaired_and_centred(V, F, dtype):
-    """`(V, F, origin, report)` of a mesh as `MeshSurface(V, F)` makes them before it
-    parameterises (`repair="auto"`, no `uv`; `V` centred and rounded to `dtype`): for the
-    command line's capping, which needs no parameterisation (a mesh with more than two holes
-    has none)."""
-    V2, F2, report = _repaired(V, F, "auto", False, None)
-    V2, F2 = check_mesh(V2, F2, "V", "F")
-    V2, origin = _centred(np.asarray(V2, np.float64), F2, dtype)
-    return np.asarray(V2, dtype), F2, origin, report
-
-
 def _capped(V, F, report, holes: str, user_uv: bool, options: dict):
-    """`MeshSurface(holes=...)`: `(V, F, report, strip)`, the mesh capped where `holes` asks
-    (`_caps.cap_mesh`, with a warning) and, where `"auto"` parameterised a tube on the strip to
-    decide and kept it, that `(uv, periodic_s)` (else `None`)."""
+    """`MeshSurface(holes=...)`: `(V, F, report, strip, decided)`, the mesh capped where `holes`
+    asks (`_caps.cap_mesh`, with a warning); where `"auto"` parameterised a tube on the strip to
+    decide and kept it, that `(uv, periodic_s)` (else `None`); `decided`: `"cap"`, `"keep"`, or
+    `"auto"` for a tube kept on the strip that `relax` may relax again capped. Under `"auto"` a
+    mesh that cannot be capped keeps its loops (a warning says why)."""
     import warnings
 
     from ._caps import STRIP_SPREAD, boundary_loops, cap_mesh, check_holes, strip_spread
 
     holes = check_holes(holes)
     if holes == "keep":
-        return V, F, report, None
+        return V, F, report, None, "keep"
     if user_uv:
         if holes == "cap":
             raise ValueError("holes='cap' needs uv=None (the caps add vertices a user uv has no values for)")
-        return V, F, report, None
+        return V, F, report, None, "keep"
     loops = boundary_loops(F)
     chosen = {k: v for k, v in options.items() if k in ("periodic_s", "corners", "t0_vertex") and v is not None}
     if not loops or (holes == "auto" and (chosen or len(loops) == 1)) or _components(F) > 1:
-        return V, F, report, None  # (several components: the parameterisation names them)
+        return V, F, report, None, "keep"  # (several components: the parameterisation names them)
     strip, reason = None, "holes='cap'"
     if holes == "auto" and len(loops) > 2:
         reason = f"holes='auto': {len(loops)} boundary loops, more than a tube's two"
@@ -73,15 +64,57 @@ def _capped(V, F, report, holes: str, user_uv: bool, options: dict):
 
         uv, periodic = parameterize(V, F, weights=options["weights"], balance=options["balance"])
         spread = strip_spread(V, F, uv, periodic)
+        strip = (uv, periodic)
         if spread <= STRIP_SPREAD:
-            return V, F, report, (uv, periodic)
+            return V, F, report, strip, "auto"
         reason = (
-            f"holes='auto': the tube's strip map shapes its cells {spread:.0f}x apart, above "
-            f"{STRIP_SPREAD:.0f}, which a strip grid cannot follow"
+            f"holes='auto': the tube's strip parameterisation's cells vary in shape by a factor "
+            f"{spread:.0f}, above {STRIP_SPREAD:.0f}, which a strip grid cannot follow"
         )
-    V2, F2, report = cap_mesh(V, F, report, reason)
-    warnings.warn(f"MeshSurface: {report.describe_caps()}", stacklevel=_outside_level())
-    return V2, F2, report, strip
+    try:
+        V2, F2, report2 = cap_mesh(V, F, report, reason)
+    except ValueError as err:
+        if holes == "cap":
+            raise
+        warnings.warn(f"MeshSurface: not capped ({reason}): {err}; the loops are kept", stacklevel=_outside_level())
+        return V, F, report, strip, "keep"
+    warnings.warn(f"MeshSurface: {report2.describe_caps()}", stacklevel=_outside_level())
+    return V2, F2, report2, None, "cap"
+
+
+def sphere_uv(V, F, report, uv, weights, resolution):
+    """`(X, locator)` of a closed mesh: its spherical map (`uv`, checked, or computed; a capped
+    mesh whose map fails says it was capped) and the location structure on it."""
+    from ._sphere_surface import check_sphere_map, sphere_locator
+
+    if uv is None:
+        from ._sphere_param import sphere_parameterization
+
+        try:
+            X = sphere_parameterization(V, F, weights=weights)
+        except ValueError as err:
+            if not report.cap_loops:
+                raise
+            raise capped_map_error(report, err) from err
+    else:
+        X = check_sphere_map(uv, F, V.shape[0])
+    return X, sphere_locator(X, F, resolution)
+
+
+def capped_fields(mesh, reason: str) -> dict:
+    """The fields of `mesh.capped(reason)`: its repaired vertices (float64, relative to its
+    origin) capped by `cap_mesh`, the report extended, the closed mesh's spherical map."""
+    import jax.numpy as jnp
+
+    from ._caps import cap_mesh
+
+    V, F, report = cap_mesh(np.asarray(mesh.V, np.float64), np.asarray(mesh.F), mesh.repair, reason)
+    X, grid = sphere_uv(V, F, report, None, "cotan", None)
+    dtype = mesh.V.dtype
+    return dict(
+        V=device_array(V, dtype=dtype), F=device_array(F, dtype=jnp.int32), uv=device_array(X, dtype=dtype),
+        grid=grid, periodic_s=False, origin=mesh.origin, repair=report, on_sphere=True, holes="cap",
+    )
 
 
 def _components(F) -> int:

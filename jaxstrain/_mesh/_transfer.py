@@ -81,7 +81,9 @@ def transfer_correspondence(
       and barycentric coordinates of the deformed mesh's input faces; `"mesh"`: rows of
       `reference.V`, faces of `deformed.F`. On a mesh capped by `MeshSurface(holes=...)`,
       `"input"` gives no rows for the caps' centres, and a point on a cap of `deformed` is
-      moved to the boundary edge it borders (its face an input face, `inside=False`).
+      moved to the boundary edge it borders (its face an input face, `inside=False`). A
+      result of `relax` that capped two `holes="auto"` tubes after their strip relaxation
+      (`CappedRelaxResult`) is transferred on the capped meshes it relaxed.
       Where `relax` aligned
       the meshes, its result's `phi` maps onto the aligned mesh
       (`RelaxResult.deformed`), which is then used in place of `deformed` (the
@@ -104,6 +106,7 @@ def transfer_correspondence(
             "reference and deformed must be MeshSurfaces, got "
             f"{type(reference).__name__} and {type(deformed).__name__}"
         )
+    reference, deformed = _capped_pair(reference, deformed, phi)
     if reference.domain != deformed.domain:
         raise ValueError(
             "reference and deformed must share the parameter domain: it is "
@@ -201,6 +204,18 @@ def wait_prepared() -> None:
     """Wait for the transfers `prepare_transfer` started."""
     while _PREPARING:
         _PREPARING.pop().join()
+
+
+def _capped_pair(reference, deformed, phi):
+    """The capped meshes a result of `relax` relaxed in place of the strip meshes it was given
+    (`CappedRelaxResult`: `holes="auto"` tubes relaxed again capped), else the two as given."""
+    result = getattr(phi, "__self__", phi)
+    capped = getattr(result, "reference", None), getattr(result, "deformed", None)
+    if not getattr(result, "holes", "") or reference.on_sphere or not all(isinstance(m, MeshSurface) for m in capped):
+        return reference, deformed
+    if capped[0].repair.n_vertices_in == reference.repair.n_vertices_in:  # made from these inputs
+        return capped
+    return reference, deformed
 
 
 def _relaxed_surface(deformed, result):

@@ -14,6 +14,7 @@ from .._util.mode import in_trace
 from .._util.precision import with_origin
 from ._core import SUCCESS
 from ._grid import prolongate
+from ._holes import relax_or_capped, retries_capped
 from ._levels import (
     _before_after_jit,
     _pinned_points,
@@ -171,7 +172,29 @@ def relax(
     as `mesh.to_grid_surface(shape)` (its default shape depends on its values). Reverse
     mode (`jax.grad`) cannot go through the iteration's while loop: differentiate the
     relaxed energy with `relaxed_energy` (implicit function theorem).
+
+    **Tubes kept on the strip by `MeshSurface(holes="auto")`** (both meshes, `holes == "auto"`,
+    no `pins` or `features`): when the strip relaxation is not accepted (result other than 0 or
+    4), both are capped (`MeshSurface.capped`) and relaxed once more on the sphere (its default
+    grid), as the command line's `--holes auto` does; the result is then a `CappedRelaxResult`
+    (a `SphereRelaxResult` with the capped meshes `reference`, `deformed`, the strip's result
+    `strip` and why, `holes`), which `transfer_correspondence` of the two tubes uses.
     """
+    kwargs = dict(
+        grid=grid, levels=levels, boundary=boundary, pins=pins, features=features, solver=solver, tol=tol,
+        max_iterations=max_iterations, progress=progress, memory=memory, tikhonov=tikhonov,
+        smooth_meshes=smooth_meshes, align=align, landmarks=landmarks,
+    )
+    if retries_capped(reference, deformed, pins, features):
+        return relax_or_capped(_relax, reference, deformed, kwargs, throw)
+    return _relax(reference, deformed, throw=throw, **kwargs)
+
+
+def _relax(
+    reference, deformed, grid, levels, boundary, pins, features, solver, tol, max_iterations, progress, throw, *,
+    memory, tikhonov, smooth_meshes, align, landmarks,
+):
+    """`relax` on the parameter domain of the two surfaces."""
     for name, surf in (("reference", reference), ("deformed", deformed)):
         if not isinstance(surf, AbstractSurface):
             raise ValueError(
