@@ -327,6 +327,8 @@ def test_similarity_heart_small(tmp_path, capsys):
             "--matrix",
             "--json",
             "--no-progress",
+            "--holes",
+            "keep",  # the strip's grid (--holes auto caps the raw two-valve LV: the sphere)
         ],
         capsys,
     )
@@ -420,16 +422,16 @@ def test_python_m_version():
 
 @pytest.mark.slow
 def test_relax_holes_auto_keeps_the_strip_result_when_capping_fails(tmp_path, capsys, monkeypatch):
-    from jaxstrain._cli import _relax_commands
-    from jaxstrain._cli._common import InputError
+    from jaxstrain._mesh import _caps
 
-    def refuse(inputs):
-        raise InputError("a.obj: its holes cannot be capped: (test)")
+    def refuse(*args):
+        raise ValueError("(test)")
 
-    monkeypatch.setattr(_relax_commands, "capped_inputs", refuse)
+    monkeypatch.setattr(_caps, "cap_mesh", refuse)  # the library's capping (MeshSurface(holes=...))
     out = tmp_path / "r.npz"
-    code, _, err = _run(["relax", HEART0, HEART8, "-o", out, "--strict", "--no-figure", "--no-progress"], capsys)
-    assert code == 3 and err.count("not relaxed with the holes capped") == 1 and out.exists()
+    code, stdout, err = _run(["relax", HEART0, HEART8, "-o", out, "--strict", "--no-figure", "--no-progress", "--json"], capsys)
+    assert code == 3 and err.count("not capped") == 1 and "(test); the loops are kept" in err and out.exists()
+    assert json.loads(stdout)["holes_capped"] == 0
 
 
 @pytest.mark.parametrize(

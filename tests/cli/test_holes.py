@@ -1,4 +1,5 @@
-"""`relax --holes auto`'s prediction that a tube folds on the strip (`strip_spread`)."""
+"""`--holes`: the library's `MeshSurface(holes=...)` as the command line uses it (the prediction that
+a tube folds on the strip, `strip_spread`; the caps; the epicardium's four openings)."""
 
 from __future__ import annotations
 
@@ -8,10 +9,15 @@ import numpy as np
 import pytest
 
 import jaxstrain
-from jaxstrain._cli._holes import STRIP_SPREAD, strip_spread
+from jaxstrain._mesh._caps import STRIP_SPREAD
+from jaxstrain._mesh._caps import strip_spread as _spread
 from jaxstrain._cli._inputs import load_mesh
 from jaxstrain._cli._parts import heart_frame
 from tests.mesh_fixtures import jittered_cylinder, regular_cylinder
+
+
+def strip_spread(surface) -> float:
+    return _spread(surface.V, surface.F, surface.uv, surface.periodic_s)
 
 
 def _surface(V, F):
@@ -56,40 +62,55 @@ def test_grid_points_on_the_caps_match_the_mesh_location(n):
     """`grid_on_cap` is tested on the host against the cap faces only (no compiled program):
     the same points as locating the grid among all faces of the capped LV (n = 24 has points
     whose antipode lies in a cap, which a test of the barycentric signs alone takes for inside)."""
-    from jaxstrain._cli._holes import capped_inputs
-    from jaxstrain._cli._inputs import mesh_surfaces
-    from jaxstrain._cli._relax_commands import _cap_faces, _grid_on_cap
+    from jaxstrain._mesh._caps import grid_on_cap
     from jaxstrain._relax._sphere_grid import sphere_grid
 
-    path = heart_frame(0)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        inputs = capped_inputs(mesh_surfaces([path, path]))
-    ref, n_file = inputs.surfaces[0], len(inputs.uncapped.surfaces[0].F)
+        ref = jaxstrain.MeshSurface(*load_mesh(heart_frame(0)), holes="cap")
+    n_file = len(ref.F) - len(ref.repair.cap_owner)
     st = np.asarray(sphere_grid(n).x)
     want = np.asarray(ref.locate(st)[0]).reshape(-1) >= n_file
-    got = _grid_on_cap(_cap_faces(ref, n_file), st)
+    got = grid_on_cap(ref, st)
     assert 0 < want.sum() < len(st)
     np.testing.assert_array_equal(got, want)
 
 
 @pytest.mark.parametrize("offset", [0.0, 1e6])
-def test_repaired_mesh_is_the_surface_capping_takes(offset):
-    """`--holes cap` (and `auto` with more than two loops) caps `RepairedMesh`es, built without a
-    parameterisation: the same vertices, faces, origin and numbering as a `MeshSurface`'s, for a
-    frame and for another frame of the template (so the capped meshes are the same), also far
-    from the origin (the second frame keeps the first one's origin)."""
-    from jaxstrain._cli._holes import RepairedMesh
+def test_the_command_line_caps_the_library_surface(offset):
+    """The command line's surfaces are the library's `MeshSurface(V, F, holes="auto")` (the LV is
+    capped), also far from the origin, and another frame of the template is the first one's
+    `with_input_vertices` (the same caps, centres placed for it)."""
+    from jaxstrain._cli._inputs import mesh_surfaces
 
     V0, F = load_mesh(heart_frame(0))
     V8, _ = load_mesh(heart_frame(8))
-    V0, V8 = V0 + offset, V8 + offset
-    mesh, surface = RepairedMesh(V0, F), _surface(V0, F)
-    for a, b in ((mesh, surface), (mesh.with_input_vertices(V8), surface.with_input_vertices(V8))):
-        np.testing.assert_array_equal(a.V, np.asarray(b.V))
-        np.testing.assert_array_equal(a.F, np.asarray(b.F))
-        np.testing.assert_array_equal(a.vertex_map, b.vertex_map)
-        assert a.origin == b.origin
+    meshes = [(V0 + offset, F), (V8 + offset, F)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        a, b = mesh_surfaces(["a.obj", "b.obj"], meshes, holes="auto").surfaces
+        ref = jaxstrain.MeshSurface(V0 + offset, F)
+    dfm = ref.with_input_vertices(V8 + offset)
+    assert len(ref.repair.cap_loops) == 2 and a.repair == ref.repair and a.origin == ref.origin
+    for x, y in ((a, ref), (b, dfm)):
+        np.testing.assert_array_equal(np.asarray(x.V), np.asarray(y.V))
+        np.testing.assert_array_equal(np.asarray(x.uv), np.asarray(y.uv))
+        np.testing.assert_array_equal(np.asarray(x.F), np.asarray(y.F))
+
+
+def test_cap_centres_move_with_the_mesh():
+    """The command line scales meshes by a power of 4 and the library centres far-away ones: cap
+    centres (the loops' means) move with translation and scale, so the capped geometry is the same."""
+    V, F = load_mesh(heart_frame(0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        a = jaxstrain.MeshSurface(V, F, holes="cap")
+        b = jaxstrain.MeshSurface(4.0 * V + [3e5, -2e5, 1e5], F, holes="cap")
+    assert a.repair.cap_loops == b.repair.cap_loops
+    n = len(a.repair.cap_loops)
+    ca = np.asarray(a.V, np.float64)[-n:]
+    cb = np.asarray(b.V, np.float64)[-n:] + np.asarray(b.origin)
+    np.testing.assert_allclose(cb, 4.0 * ca + [3e5, -2e5, 1e5], atol=1e-2)  # float32 centred values
 
 
 def test_a_mesh_with_four_holes_is_capped_and_relaxed(tmp_path, capsys):
@@ -118,8 +139,8 @@ def test_a_mesh_with_four_holes_is_capped_and_relaxed(tmp_path, capsys):
 
 def test_boundary_loops_are_counted_on_the_repaired_mesh():
     """A tube whose seam vertices the file duplicates has one boundary loop as written and two
-    repaired: `--holes` decides on the repaired count (what is capped or parameterised)."""
-    from jaxstrain._cli._holes import boundary_loops
+    repaired: `holes` decides on the repaired mesh (what is capped or parameterised)."""
+    from jaxstrain._mesh._caps import boundary_loops
 
     V, F, uv = regular_cylinder()
     seam = np.flatnonzero(np.isclose(uv[:, 0], 0))
@@ -129,5 +150,7 @@ def test_boundary_loops_are_counted_on_the_repaired_mesh():
     for f in np.flatnonzero(np.arctan2(centre[:, 1], centre[:, 0]) < 0):  # one side of the seam
         F2[f] = [copy.get(int(v), int(v)) for v in F[f]]
     V2 = np.concatenate([V, V[seam]])
-    assert boundary_loops(V, F) == 2
-    assert boundary_loops(V2, F2) == 2
+    assert len(boundary_loops(F2)) == 1  # as written
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert len(jaxstrain.MeshSurface(V2, F2, holes="cap").repair.cap_loops) == 2

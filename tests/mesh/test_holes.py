@@ -21,7 +21,7 @@ def _quiet(*args, **kwargs):
 
 def test_raw_lv_is_capped_by_default_and_kept_on_request():
     V, F = heart(0)
-    with pytest.warns(UserWarning, match=r"capped 2 boundary loops \(holes='auto': .* cells \d+x apart"):
+    with pytest.warns(UserWarning, match=r"capped 2 boundary loops \(holes='auto': .* cells vary in shape by a factor \d+"):
         mesh = MeshSurface(V, F)
     assert mesh.domain == "sphere"
     rep = mesh.repair
@@ -43,6 +43,43 @@ def test_even_tube_keeps_its_strip_and_cap_closes_it():
     assert capped.domain == "sphere"
     with pytest.raises(ValueError, match="holes must be one of"):
         MeshSurface(V, F, holes="close")
+
+
+def test_holes_records_the_choice_and_capped_closes_a_kept_tube():
+    """`holes` says what was decided ("auto": a tube kept on the strip that `relax` may cap);
+    `capped()` is the mesh `holes="cap"` makes: the same vertices, faces and repair."""
+    V, F, _ = regular_cylinder(n_s=16, n_t=6)
+    tube = MeshSurface(V, F)
+    assert tube.holes == "auto" and tube.domain == "strip"
+    assert _quiet(V, F, holes="keep").holes == "keep" and _quiet(V, F, holes="cap").holes == "cap"
+    closed, want = _quiet(V, F, holes="cap"), tube.capped("because")
+    assert closed.holes == "cap" and closed.domain == "sphere" and closed.capped() is closed
+    assert want.holes == "cap" and want.domain == "sphere" and want.repair.cap_reason == "because"
+    assert want.repair.cap_loops == closed.repair.cap_loops and len(want.repair.cap_owner) == 32
+    np.testing.assert_allclose(np.asarray(want.V), np.asarray(closed.V), atol=1e-6)
+    np.testing.assert_array_equal(np.asarray(want.F), np.asarray(closed.F))
+    np.testing.assert_allclose(np.linalg.norm(np.asarray(want.uv), axis=1), 1.0, atol=1e-5)
+
+
+def test_relax_caps_a_tube_whose_strip_relaxation_is_not_accepted():
+    """Two `holes="auto"` tubes whose strip relaxation stops (here at `max_iterations=1`, result 1)
+    are relaxed again capped, once: a `CappedRelaxResult` saying why, with the strip's result and
+    the capped meshes, which `transfer_correspondence` of the two tubes uses (rows of the input's
+    vertices, faces of the input's). Under `holes="keep"` the strip's result stands."""
+    from jaxstrain._relax._holes import CappedRelaxResult
+
+    V, F, _ = regular_cylinder(n_s=16, n_t=6)
+    ref, dfm = MeshSurface(V, F), MeshSurface(V * [1.1, 1.1, 0.9], F)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = jaxstrain.relax(ref, dfm, max_iterations=1, throw=False, align=None)
+    assert isinstance(result, CappedRelaxResult) and result.domain == "sphere"
+    assert int(result.strip.result) == 1 and "strip relaxation did not converge" in result.holes
+    assert result.reference.holes == "cap" and result.holes in result.reference.repair.cap_reason
+    corr = transfer_correspondence(ref, dfm, result)
+    assert corr.xyz.shape == (len(V), 3) and np.asarray(corr.face).max() < len(F)
+    kept = jaxstrain.relax(_quiet(V, F, holes="keep"), _quiet(V, F, holes="keep"), max_iterations=1, throw=False)
+    assert isinstance(kept, jaxstrain.RelaxResult) and kept.periodic_s and int(kept.result) == 1
 
 
 def test_a_choice_of_strip_keeps_the_loops():
