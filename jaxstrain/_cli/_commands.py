@@ -201,6 +201,11 @@ def _domain_strain(args, ref_mesh, def_mesh, same: bool, note: str):
             f"{args.deformed}: {one_line(err)}{note}{missing_faces_note(def_mesh[1], len(def_mesh[0]))}"
         ) from err
     same_domain(args.reference, args.deformed, ref, dfm, note)
+    if ref.on_sphere and not same and ref.F.shape == dfm.F.shape and np.array_equal(ref.F, dfm.F):
+        # the same repaired faces (a seam merged back): vertex i <-> vertex i, as `align` pairs
+        # disks and tubes (on the sphere the library's relax does it too, issue 30 item 6)
+        dfm = ref.with_vertices(np.asarray(dfm.V, np.float64) + np.asarray(dfm.origin or np.zeros(3)))
+        same = True
     landmarks, lines = read_landmarks(args)
     try:
         landmarks = in_surface_units(

@@ -211,7 +211,8 @@ def test_copies_whose_domains_do_not_line_up_are_refused(tmp_path, capsys):
     (renumbered, another seam) gives large strain between two copies of one surface: refused."""
     a = _obj(tmp_path / "a.obj", V0, F0)
     stl = js.write_mesh(tmp_path / "copy.stl", V0, F0)
-    code, _, err = _run(["strain", a, stl, "-o", tmp_path / "s.vtk", "--align", "none"], capsys)
+    # the strip's maps (a seam each): --holes auto caps the LV, whose two spherical maps line up
+    code, _, err = _run(["strain", a, stl, "-o", tmp_path / "s.vtk", "--align", "none", "--holes", "keep"], capsys)
     line = _error(err)
     assert code == 2 and "are the same surface" in line and "STL" in line
     assert not (tmp_path / "s.vtk").exists()
