@@ -138,10 +138,10 @@ def align_sphere_meshes(args, ref, dfm, same: bool, landmarks=None, lines=()):
         return aligned, alignment
     # as relax decides (and warns about a tie): the least strain energy after a coarse relaxation
     # from each close alternative, so that a symmetric shape is never passed off as certain
-    from .._relax._sphere_api import _smooth_if_mesh, choose_by_relaxation
+    from .._relax._sphere_api import choose_by_relaxation, smooth_if_mesh
     from .._surfaces._rotated import RotatedSphereSurface
 
-    alignment = choose_by_relaxation(_smooth_if_mesh(ref), _smooth_if_mesh(dfm), alignment)
+    alignment = choose_by_relaxation(smooth_if_mesh(ref), smooth_if_mesh(dfm), alignment)
     return RotatedSphereSurface(dfm, alignment.rotation), alignment
 
 

@@ -317,3 +317,6 @@ def carry_uv(source: MeshSurface, target: MeshSurface, st):
     face, bary, _ = source.locate(np.asarray(st, np.asarray(source.uv).dtype))
     idx = np.asarray(target.F, np.int64)[np.asarray(face)]
     return interp_uv(np.asarray(target.uv, np.float64), idx, np.asarray(bary, np.float64), target.periodic_s)
+
+
+same_faces, traced = _same_faces, _tracer  # for the relaxation stage (public names)

@@ -337,3 +337,6 @@ def align_sphere(reference, deformed, landmarks=None, *, warn: bool = True):
             stacklevel=2,
         )
     return RotatedSphereSurface(deformed, R), al
+
+
+parse_sphere_landmarks = _parse_landmarks  # for the relaxation stage (a public name)

@@ -16,6 +16,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import equinox as eqx
@@ -28,7 +29,7 @@ from .._surfaces._rotated import RotatedSphereSurface
 from .._surfaces._sphere import check_sphere_points, rotated_points
 from .._surfaces._surface import AbstractSurface
 from .._util.arrays import device_array
-from .._util.compile import glue_compile_options
+from .._util.compile import fast_jit, glue_compile_options
 from .._util.precision import with_origin
 from .._util.programs import stored_jit
 from ._results import ACCEPTED, RESULT_MESSAGES, SUCCESS, combine_codes
@@ -43,7 +44,20 @@ from ._sphere_core import (
     relax_and_measure,
     run_sphere_level_jit,
 )
-from ._sphere_grid import sphere_grid, to_sphere
+from ._sphere_grid import from_sphere, sphere_grid, to_sphere
+from ._sphere_start import (
+    _carried,
+    _carried_map,
+    _constraints,
+    _snap,
+    _less_strained_start,
+    _meshes,
+    _on_reference_map,
+    _same_template,
+    _shared,
+    ambiguity_words,
+    choose_by_relaxation,
+)
 from ._sphere_steps import SphereConfig
 from ._steps import Constraints
 from ._types import RelaxHistory
@@ -130,41 +144,6 @@ def check_sphere_grid(grid, *surfaces) -> int:
     return int(grid)
 
 
-def _snap(points, x):
-    """Indices of the grid points `x` (N, 3) nearest to unit vectors `points` (k, 3)."""
-    return np.argmax(np.asarray(points) @ np.asarray(x).T, axis=1)
-
-
-def _constraints(N, x, pins, feats, dtype):
-    mask = np.ones((N, 2))
-    if pins is not None and len(pins):
-        mask[_snap(pins, x)] = 0
-    if feats is not None and len(feats[0]):
-        fi, fst, fw = _snap(feats[0], x), feats[1], feats[2]
-        if len(feats) > 3 and np.any(feats[3]):  # landmark rows: the target moved as the start
-            fst = fst.copy()
-            sel = np.asarray(feats[3], bool)
-            fst[sel] = _carried(feats[0][sel], np.asarray(x, np.float64)[fi[sel]], fst[sel])
-    else:
-        fi, fst, fw = np.zeros((0,), np.int64), np.zeros((0, 3)), np.zeros((0,))
-    return Constraints(
-        mask=device_array(mask, dtype),
-        feat_index=device_array(fi, jnp.int32),
-        feat_st=device_array(fst, dtype),
-        feat_weight=device_array(fw, dtype),
-    )
-
-
-def _carried(a, g, b):
-    """`b` (k, 3) turned by the smallest rotation taking `a` to `g` (unit vectors (k, 3)): a
-    landmark's target moved as far as its reference point was snapped to the grid point `g`
-    (first order: after the alignment the start is near the identity), so that the pull is not
-    off by up to half a grid cell (as `landmark_features` does on the square)."""
-    v, c = np.cross(a, g), np.einsum("ki,ki->k", a, g)
-    out = b + np.cross(v, b) + np.cross(v, np.cross(v, b)) / (1.0 + c)[:, None]
-    return out / np.linalg.norm(out, axis=1, keepdims=True)
-
-
 def _landmark_rows(lm, R, weight):
     """Landmark pairs `lm = (a, b)` (unit vectors, `b` in the deformed surface's own parameters)
     as feature rows in the aligned frame, flagged to be carried with the grid snap."""
@@ -226,6 +205,7 @@ def relax_sphere(
     align: bool | None = None,
     landmarks=None,
     keep_rotation: bool | None = None,
+    start_from: str = "closest",
 ) -> SphereRelaxResult:
     """`relax` for two surfaces on the sphere (see `relax` and the module docstring).
 
@@ -251,7 +231,7 @@ def relax_sphere(
     (one bicubic patch per cube face), as on the square; `progress` shows no bar on the sphere.
     """
     from .._mesh._landmarks import LANDMARK_WEIGHT
-    from .._mesh._sphere_align import _parse_landmarks, align_sphere
+    from .._mesh._sphere_align import align_sphere, parse_sphere_landmarks
 
     for name, s in (("reference", reference), ("deformed", deformed)):
         if not isinstance(s, AbstractSurface):
@@ -265,6 +245,7 @@ def relax_sphere(
         raise ValueError(f"a closed surface has no boundary: boundary must be 'slide' (the default), got {boundary!r}")
     if solver not in ("linear", "gradient"):
         raise ValueError(f"solver must be 'linear' or 'gradient', got {solver!r}")
+    dtype = jnp.result_type(float)
     own = None  # frames of one connectivity, each with its own spherical map: vertex i <-> i
     if _same_template(reference, deformed):
         own = (deformed, _on_reference_map(reference, deformed))  # (its own map, the shared one)
@@ -274,7 +255,7 @@ def relax_sphere(
     rtol, atol = check_tol(tol)
     check_iteration_options(max_iterations, memory, tikhonov)
     del progress
-    lm = _parse_landmarks(reference, deformed, landmarks)  # validated even where not aligned
+    lm = parse_sphere_landmarks(reference, deformed, landmarks)  # validated even where not aligned
     if align is None:  # frames of one parameterisation need no search, landmarks or not
         align = not _shared(reference, deformed)
     hold = (not align) if keep_rotation is None else bool(keep_rotation)
@@ -284,23 +265,29 @@ def relax_sphere(
         R = alignment.rotation
     originals = (reference, deformed)  # a far-away MeshSurface's origin is added to its points
     if smooth_meshes:
-        reference, deformed = _smooth_if_mesh(reference), _smooth_if_mesh(deformed)
+        reference, deformed = smooth_if_mesh(reference), smooth_if_mesh(deformed)
     if alignment is not None and landmarks is None:
         alignment = choose_by_relaxation(reference, deformed, alignment)
         R = alignment.rotation
+    start = None  # after a search: the closest points, where they strain less than the rotation
+    if align and pins is None and landmarks is None and _meshes(*originals) and start_from == "closest":
+        start, R = _less_strained_start(originals, reference, deformed, sphere_grid(sizes[0], dtype), R)
+        if start is not None:
+            alignment = dataclasses.replace(alignment, rotation=R, reflected=bool(np.linalg.det(R) < 0))
     work = deformed if not align else RotatedSphereSurface(deformed, R)
     pins_arr = None if pins is None else _points(pins, "pins")
     user = _features(features, R)
     if user is not None and own is not None:  # p_def given in the deformed mesh's own map
         user = (user[0], np.asarray(_carried_map(own[0], own[1], user[1]), np.float64), user[2])
     feats = _joined(user, _landmark_rows(lm, R, LANDMARK_WEIGHT))
-    dtype = jnp.result_type(float)
     y = g_prev = interp_prev = measured = None
     energies, variations, level_idx, iterations, codes = [], [], [], [], []
     for lev, ln in enumerate(sizes):
         g = sphere_grid(ln, dtype)
         cons = _constraints(g.size, np.asarray(g.x), pins_arr, feats, dtype)
-        if y is None:  # host arrays: an eager jnp op is a program to trace, lower and load per process
+        if y is None and start is not None:
+            y0 = start
+        elif y is None:  # host arrays: an eager jnp op is a program to trace, lower and load per process
             y0 = device_array(np.zeros((g.size, 2)), dtype)
         else:
             pinned = jnp.all(cons.mask == 0, axis=-1, keepdims=True)
@@ -366,125 +353,8 @@ def _rotated_map(R, y, g):
     return rotated_points(R, to_sphere(y, g))
 
 
-CHECK_N, CHECK_ITERATIONS = 8, 60  # the coarse relaxation that decides between alignments
-CHECK_FACTOR = 1.5  # alternatives whose Procrustes score is within this factor of the best
-CHECK_AMBIGUOUS = 1.25  # energies within this factor: the shape is (nearly) symmetric
-
-
-def choose_by_relaxation(reference, deformed, alignment):
-    """Among the alignment's alternatives with a Procrustes score within `CHECK_FACTOR` of the
-    best, keep the one whose start relaxes to the least strain energy (a coarse `CHECK_N` grid,
-    `CHECK_ITERATIONS` iterations at most): the quantity the method trusts decides where the
-    similarity-invariant point fit cannot (a nearly symmetric shape). Warns when the best two
-    energies are within `CHECK_AMBIGUOUS` (a symmetric shape: landmarks decide)."""
-    import dataclasses
-    import warnings
-
-    cands = [R for R, sc in alignment.alternatives if sc <= CHECK_FACTOR * alignment.score]
-    if len(cands) < 2:
-        if alignment.ambiguous:  # the Procrustes scores tie and nothing else decided
-            warnings.warn(ambiguity_words(alignment), UserWarning, stacklevel=3)
-        return alignment
-    dtype = jnp.result_type(float)
-    g = sphere_grid(CHECK_N, dtype)
-    cons = _constraints(g.size, np.asarray(g.x), None, None, dtype)
-    config = SphereConfig(CHECK_N, max_iterations=CHECK_ITERATIONS)
-    energies = []
-    for R in cands:
-        work = RotatedSphereSurface(deformed, R)
-        _, stats = run_sphere_level_jit(reference, work, jnp.zeros((g.size, 2), dtype), cons, g, config)
-        e = np.asarray(stats["energy"])[: int(stats["iterations"])]
-        energies.append(float(np.nanmin(e)) if e.size and np.isfinite(e).any() else np.inf)
-    order = np.argsort(energies)
-    best = int(order[0])
-    ambiguous = energies[int(order[1])] < CHECK_AMBIGUOUS * energies[best]
-    out = dataclasses.replace(
-        alignment,
-        rotation=cands[best],
-        reflected=bool(np.linalg.det(cands[best]) < 0),
-        ambiguous=bool(ambiguous),
-        decided_by="relaxation",
-        relaxed_energies=tuple(energies),
-    )
-    if ambiguous:
-        warnings.warn(ambiguity_words(out, cands[int(order[1])]), UserWarning, stacklevel=3)
-    return out
-
-
-def ambiguity_words(alignment, other=None) -> str:
-    """One line, in words: which alignments tie (the chosen one and `other`, by default the
-    Procrustes runner-up) and what decides (issue 26, item 4)."""
-    from .._mesh._sphere_align import MIRROR, rotation_angle
-
-    R = alignment.rotation
-    R2 = alignment.runner_up_rotation if other is None else np.asarray(other)
-    if alignment.decided_by == "relaxation":
-        e = sorted(alignment.relaxed_energies)
-        tie = f"{len(e)} alignments relax to similar strain energies ({e[0]:.3g} and {e[1]:.3g})"
-    else:
-        tie = f"two alignments fit equally well (Procrustes {alignment.score:.4g} and {alignment.runner_up:.4g})"
-    other = ""
-    if np.all(np.isfinite(R2)):
-        D = R.T @ R2
-        refl = np.linalg.det(D) < 0
-        angle = np.degrees(rotation_angle(D @ MIRROR if refl else D))
-        other = f"; the other one is the chosen one turned by {angle:.0f} degrees" + (
-            " with a reflection" if refl else ""
-        )
-    return (
-        f"the alignment of the closed surfaces is ambiguous: {tie}, so the shape is (nearly) "
-        f"symmetric and the correspondence may be one of its symmetric copies{other}; pass "
-        "landmarks (two or more pairs, spread out) to decide"
-    )
-
-
-def _smooth_if_mesh(surface):
+def smooth_if_mesh(surface):
     """A `MeshSurface`'s smooth `SphereGridSurface` (`to_grid_surface`); others unchanged."""
     from .._mesh._surface import MeshSurface
 
     return surface.to_grid_surface() if isinstance(surface, MeshSurface) else surface
-
-
-def _same_template(reference, deformed) -> bool:
-    """Two `MeshSurface`s with the same faces (frames of one template) but each its own spherical
-    map (built separately): vertex i of one is vertex i of the other (issue 30, item 6; as
-    `align` pairs them on disks and tubes and the command line does)."""
-    from .._mesh._align import _same_faces, _tracer
-    from .._mesh._surface import MeshSurface
-
-    if not (isinstance(reference, MeshSurface) and isinstance(deformed, MeshSurface)):
-        return False
-    if _tracer(reference.V, reference.F, reference.uv, deformed.V, deformed.F, deformed.uv):
-        return False
-    return _same_faces(reference, deformed) and not _shared(reference, deformed)
-
-
-def _on_reference_map(reference, deformed):
-    """`deformed`'s vertices on the reference's connectivity and spherical map (in float64 with
-    its origin added back: `with_vertices` takes the input's coordinates)."""
-    V = np.asarray(deformed.V, np.float64)
-    if deformed.origin is not None:
-        V = V + np.asarray(deformed.origin, np.float64)
-    return reference.with_vertices(V)
-
-
-def _carried_map(shared, own, phi):
-    """Parameters `phi` (N, 3) of the mesh `shared` (the reference's map) carried to the same
-    mesh with its own map `own`: the same point of the surface (face and barycentrics), in
-    `own`'s parameters."""
-    face, bary, _ = shared.locate(phi)
-    idx = np.asarray(own.F, np.int64)[np.asarray(face)]
-    b = np.asarray(bary, np.float64)
-    q = np.einsum("nk,nkd->nd", b, np.asarray(own.uv, np.float64)[idx])
-    return device_array(q / np.linalg.norm(q, axis=1, keepdims=True), phi.dtype)
-
-
-def _shared(reference, deformed) -> bool:
-    """Same mesh parameterisation (e.g. `with_vertices` of one mesh): nothing to align. Parametric
-    surfaces share the domain as the user wrote it: not aligned either."""
-    ru, du = getattr(reference, "uv", None), getattr(deformed, "uv", None)
-    if ru is None or du is None:
-        return True
-    if ru.shape != du.shape or reference.F.shape != deformed.F.shape:
-        return False
-    return bool(np.array_equal(np.asarray(reference.F), np.asarray(deformed.F)) and np.allclose(ru, du, atol=1e-7))

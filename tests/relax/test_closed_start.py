@@ -1,0 +1,56 @@
+"""Two independently parameterised closed meshes of an elongated shape: their spherical maps are
+far from a rotation of each other, so the relaxation starts from the closest points where those
+strain less than the rotation start (`_sphere_start._less_strained_start`)."""
+
+import warnings
+
+import numpy as np
+import pytest
+
+import jaxstrain
+from tests.align_cases import remesh, scramble
+
+
+def _capsule():
+    import trimesh
+
+    m = trimesh.creation.capsule(height=3.0, radius=1.0, count=[24, 24])
+    V = np.asarray(m.vertices, float)
+    x, y, z = V.T
+    bump = 1 + 0.3 * np.exp(-((z - 1.0) ** 2 + (x - 1.0) ** 2 + y**2) / 0.3)  # no symmetry left
+    return V * bump[:, None], np.asarray(m.faces, np.int64)
+
+
+def test_closest_point_params_of_an_overlaid_copy_are_the_copy():
+    from jaxstrain._mesh._closest_start import closest_point_params, orthogonal_fit
+    from jaxstrain._mesh._sphere_align import align_sphere
+
+    V, F = _capsule()
+    W, G = remesh(V, F)
+    Wm, Gm, _, home = scramble(W, G, np.random.default_rng(1), translation=10.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ref, dfm = jaxstrain.MeshSurface(V, F), jaxstrain.MeshSurface(Wm, Gm)
+        _, al = align_sphere(ref, dfm, None, warn=False)
+    x = np.asarray(ref.uv, float)
+    phi = closest_point_params(ref, dfm, al.rotation, x)
+    err = np.linalg.norm(home(np.asarray(dfm(phi), float)) - V, axis=1)
+    assert np.median(err) < 0.1  # of a length of 5 (the best rotation of the maps: 0.34 rad)
+    Q = orthogonal_fit(x, phi)
+    np.testing.assert_allclose(Q @ Q.T, np.eye(3), atol=1e-9)
+
+
+@pytest.mark.slow
+def test_remeshed_moved_capsule_relaxes_near_the_truth():
+    """Measured: from the rotation start the relaxation ended a median 4.46 (of a length of 5) from
+    the truth, with E1 median 0.15 on an isometric copy; from the closest points 0.26."""
+    V, F = _capsule()
+    W, G = remesh(V, F)
+    Wm, Gm, _, home = scramble(W, G, np.random.default_rng(1), translation=10.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ref, dfm = jaxstrain.MeshSurface(V, F), jaxstrain.MeshSurface(Wm, Gm)
+        result = jaxstrain.relax(ref, dfm, throw=False)
+    assert result.converged
+    xyz = home(np.asarray(jaxstrain.transfer_correspondence(ref, dfm, result).xyz, float))
+    assert np.median(np.linalg.norm(xyz - V, axis=1)) < 0.5
