@@ -1,8 +1,9 @@
 """The shipped LV cycle tracked (issue 28): `jaxstrain.track` of the 22 bundled frames of one
-template, periodic, both methods. Each row: per-frame result codes and iterations, the per-frame
+template, periodic, every method. Each row: per-frame result codes and iterations, the per-frame
 median distance from the template's correspondence (vertex i <-> vertex i), the cycle closure,
-the warm total time, and the warm time of one pair (`relax(ref, ref.with_input_vertices(V_k))`,
-000 -> 008) for the ratio total / pair.
+the temporal smoothness of the trajectories (`Track.smoothness`, with the template's own for
+comparison), the warm total time, and the warm time of one pair
+(`relax(ref, ref.with_input_vertices(V_k))`, 000 -> 008) for the ratio total / pair.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from benchmarks._timing import measure, row
 
 NAME = "sequence"
 FRAMES = (0, 1, 2, 3, 4, 6, 7, 8, 9, 11, 12, 13, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24)
-METHODS = {"full": ("direct", "frame-to-frame"), "quick": ("direct",), "tiny": ("direct",)}
+METHODS = {"full": ("direct", "frame-to-frame", "blend"), "quick": ("direct",), "tiny": ("direct",)}
 
 
 def _meshes():
@@ -54,9 +55,16 @@ def _case(meshes, method, pair_s):
     extra = dict(
         method=method, frames=len(FRAMES), result=tr.result.tolist(), iterations=tr.iterations.tolist(),
         all_converged=tr.all_converged, median_error_mm=err.round(3).tolist(), max_frame_error_mm=float(err.max()),
-        closure_mm=tr.closure, closure_max_mm=tr.closure_max, pair_s=pair_s, ratio_to_pair=total / pair_s,
+        closure_mm=tr.closure, closure_max_mm=tr.closure_max, smoothness_mm=tr.smoothness,
+        template_smoothness_mm=_template_smoothness(truth, tr), pair_s=pair_s, ratio_to_pair=total / pair_s,
     )
     return row(NAME, f"LV cycle {method}", len(FRAMES), timing, unit="frames/s", **extra), tr
+
+
+def _template_smoothness(truth, tr):
+    from jaxstrain._sequence._smooth import rms_second_difference
+
+    return float(np.nanmedian(rms_second_difference(truth, tr.times, tr.periodic, tr.period)))
 
 
 def run(mode: str = "full", repeats: int = 3) -> list[dict]:
@@ -69,9 +77,10 @@ def run(mode: str = "full", repeats: int = 3) -> list[dict]:
             r, tracks[method] = _case(meshes, method, pair_s)
             rows.append(r)
             print(f"  {r['case']}: {r['median_s']:.1f} s ({r['ratio_to_pair']:.1f} pairs), closure "
-                  f"{r['closure_mm']:.3f} mm, worst frame median error {r['max_frame_error_mm']:.2f} mm", flush=True)
-        if len(tracks) == 2:  # drift: composed frame-to-frame against direct, per frame
+                  f"{r['closure_mm']:.3f} mm, worst frame median error {r['max_frame_error_mm']:.2f} mm, smoothness "
+                  f"{r['smoothness_mm']:.3f} mm (template {r['template_smoothness_mm']:.3f} mm)", flush=True)
+        if {"direct", "frame-to-frame"} <= set(tracks):  # drift: composed frame-to-frame against direct, per frame
             d = np.median(np.linalg.norm(tracks["frame-to-frame"].vertex_xyz - tracks["direct"].vertex_xyz, axis=-1), axis=1)
-            rows[-1]["drift_mm"] = d.round(3).tolist()
+            rows[METHODS[mode].index("frame-to-frame")]["drift_mm"] = d.round(3).tolist()
             print(f"  drift (frame-to-frame vs direct): max over frames {d.max():.2f} mm", flush=True)
     return rows

@@ -26,8 +26,10 @@ def add_track_parser(sub, common) -> None:
     p.add_argument("--times", nargs="+", type=float, metavar="T", help="frame times (default 0, 1, ...)")
     p.add_argument("--period", type=float, help="the cycle's length in the unit of --times (periodic)")
     p.add_argument("--reference", type=int, default=0, help="index of the reference frame (default 0)")
-    p.add_argument("--method", choices=["direct", "frame-to-frame"], default="direct",
-                   help="direct (default): relax reference -> k; frame-to-frame: relax k -> k+1 and compose")
+    p.add_argument("--method", choices=["direct", "frame-to-frame", "blend"], default="direct",
+                   help="direct (default): relax reference -> k; frame-to-frame: relax k -> k+1 and compose; "
+                   "blend (--periodic): the compositions forward and backward around the cycle, blended by "
+                   "the phase after the reference")
     p.add_argument("--axis", nargs=6, type=float, metavar=("X", "Y", "Z", "X", "Y", "Z"),
                    help="two points (e.g. apex, then the base's centre): adds E_ll, E_cc, E_lc along "
                    "the axis from the first to the second")
@@ -77,6 +79,7 @@ def cmd_track(args) -> int:
              for k in range(tr.n_frames)]
     if tr.closure is not None:
         lines.append(f"cycle closure: median {tr.closure:.3g}, max {tr.closure_max:.3g} (length unit of the files)")
+    lines.append(f"temporal smoothness (median RMS second difference of the trajectories): {tr.smoothness:.3g}")
     lines.append(f"tracked {tr.n_frames} frames in {tr.seconds:.1f} s ({tr.method}); wrote "
                  + ", ".join(str(p) for p in (args.out, args.csv, args.figure) if p))
     emit(args, result, lines)
@@ -107,7 +110,8 @@ def _write_npz(path, tr, curves, names) -> None:
     arrays = {
         "vertex_xyz": tr.vertex_xyz, "reference_V": tr.reference_V, "reference_F": tr.reference_F,
         "times": tr.times, "converged": tr.converged, "result": tr.result, "iterations": tr.iterations,
-        "closure": np.float64(np.nan if tr.closure is None else tr.closure), "frames": np.asarray(names, dtype=str),
+        "closure": np.float64(np.nan if tr.closure is None else tr.closure), "smoothness": np.float64(tr.smoothness),
+        "frames": np.asarray(names, dtype=str),
         **{f"face_{k}": np.asarray(getattr(tr.strain, k)) for k in ("E1", "E2", "J")},
         **{f"mean_{k}": v for k, v in curves.items()},
     }
@@ -139,9 +143,10 @@ def _summary(args, tr, curves, failed) -> dict:
             peaks[name] = {"value": float(value), "time_to_peak": float(when), "kind": kind}
     return {
         "frames": list(args.frames), "times": tr.times.tolist(), "method": tr.method, "reference": tr.reference,
-        "periodic": tr.periodic, "closure": tr.closure, "closure_max": tr.closure_max,
+        "periodic": tr.periodic, "closure": tr.closure, "closure_max": tr.closure_max, "smoothness": tr.smoothness,
         "curves": {k: v.tolist() for k, v in curves.items()}, "peaks": peaks,
         "converged": tr.converged.tolist(), "result": tr.result.tolist(), "not_converged": len(failed),
         "seconds": tr.seconds, "out": args.out, "csv": args.csv, "figure": args.figure,
-        "units": "Green strain (dimensionless), relative to the reference frame; closure in the files' unit",
+        "units": "Green strain (dimensionless), relative to the reference frame; closure and smoothness in the "
+                 "files' unit",
     }

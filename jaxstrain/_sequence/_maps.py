@@ -9,6 +9,7 @@ mesh) on frame k's surface. A relaxation `a -> b` carries points of `a` to point
 from __future__ import annotations
 
 import equinox as eqx
+import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
@@ -75,3 +76,51 @@ def median_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Per-frame median distance between two stacks of positions (T, n, 3) (NaN rows left out)."""
     d = np.linalg.norm(np.asarray(a, np.float64) - np.asarray(b, np.float64), axis=-1)
     return np.nanmedian(d, axis=-1)
+
+
+def reverse_leg_order(n: int, reference: int) -> list[tuple[int, int]]:
+    """The legs backward around a cycle from the reference, `r -> r-1 -> ... -> r+1`."""
+    return [((reference - i + 1) % n, (reference - i) % n) for i in range(1, n)]
+
+
+def same_parameters(a: MeshSurface, b: MeshSurface) -> bool:
+    """Whether parameter points of `a` are the same points of `b` (one object, or one mesh with
+    one uv)."""
+    if a is b:
+        return True
+    return (a.V.shape == b.V.shape and a.F.shape == b.F.shape and bool(np.array_equal(a.F, b.F))
+            and bool(np.array_equal(a.V, b.V)) and bool(np.array_equal(a.uv, b.uv)))
+
+
+def reparameterise(reference: MeshSurface, source: MeshSurface, target: MeshSurface, points) -> np.ndarray:
+    """Parameter points on `source` (one per vertex of `reference`) as parameters of `target`, a
+    mesh with the same vertices and faces and other uv (e.g. the aligned mesh of a relaxation):
+    each point's face and barycentric coordinates on `source`, applied to `target`'s uv."""
+    corr = transfer_correspondence(reference, source, VertexMap(jnp.asarray(points)).map, numbering="mesh")
+    face, bary = np.asarray(corr.face), np.asarray(corr.bary, np.float64)
+    uv = np.asarray(target.uv, np.float64)[np.asarray(target.F)[face]]  # (n, 3, d)
+    if uv.shape[-1] == 2 and target.periodic_s:  # s wraps: the corners next to the first one
+        s = uv[..., 0]
+        uv[..., 0] = s[:, :1] + ((s - s[:, :1] + 0.5) % 1.0) - 0.5
+    out = np.einsum("nk,nkd->nd", bary, uv)
+    return _onto_domain(out, bool(target.periodic_s))
+
+
+def blend_points(a, b, weight_b: float, periodic_s: bool) -> np.ndarray:
+    """`(1 - weight_b) a + weight_b b` of two sets of parameter points of one surface: on the
+    sphere (3-vectors) normalised, on a tube (`periodic_s`) `s` blended the short way around and
+    wrapped into [0, 1)."""
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    if a.shape[-1] == 2 and periodic_s:
+        b = b.copy()
+        b[:, 0] = a[:, 0] + ((b[:, 0] - a[:, 0] + 0.5) % 1.0) - 0.5
+    return _onto_domain((1.0 - weight_b) * a + weight_b * b, periodic_s)
+
+
+def _onto_domain(points, periodic_s: bool) -> np.ndarray:
+    if points.shape[-1] == 3:  # the sphere: unit vectors
+        return points / np.linalg.norm(points, axis=-1, keepdims=True)
+    if periodic_s:
+        points = points.copy()
+        points[:, 0] = points[:, 0] % 1.0
+    return points

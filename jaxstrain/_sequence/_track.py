@@ -11,10 +11,20 @@ import numpy as np
 
 from .._strain import mesh_strain
 from ._frames import as_frames
-from ._maps import leg_order, median_distance, miss, positions, relax_leg
+from ._maps import (
+    blend_points,
+    leg_order,
+    median_distance,
+    miss,
+    positions,
+    relax_leg,
+    reparameterise,
+    reverse_leg_order,
+    same_parameters,
+)
 from ._types import Track
 
-METHODS = ("direct", "frame-to-frame")
+METHODS = ("direct", "frame-to-frame", "blend")
 
 
 def track(
@@ -45,11 +55,19 @@ def track(
       - `"direct"` (default): relax `reference -> k` for every frame k.
       - `"frame-to-frame"`: relax `k -> k+1` (around the cycle from the reference, or out from
         it both ways) and compose: the reference vertices' parameter points are carried leg by leg.
+      - `"blend"` (periodic only): compose frame-to-frame legs both ways around the cycle,
+        forward `r -> r+1 -> ...` and backward `r -> r-1 -> ...`, and blend the two parameter
+        points of each reference vertex at frame k with weights `1 - w_k` (forward) and `w_k`
+        (backward), `w_k = (t_k - t_r) / period` wrapped into [0, 1): each frame is dominated by
+        the shorter composition, and the trajectories return to the reference at the end of the
+        cycle. Twice the legs of `"frame-to-frame"`; `Track.results[k]` is the pair
+        `(forward, backward)` of relaxations arriving at k.
     - `period`: the cycle's length in the unit of `times` (periodic only). Default: T with frame
       numbers; with `times`, `t[-1] - t[0]` plus the smallest spacing (frame 0 repeats one
       spacing after the last frame).
-    - `drift`: also run the other method, and report `Track.drift`, the per-frame median distance
-      between the composed frame-to-frame positions and the direct ones.
+    - `drift`: also run what is needed of `"direct"` and `"frame-to-frame"` (not periodic), and
+      report `Track.drift`, the per-frame median distance between the composed frame-to-frame
+      positions and the direct ones.
     - `progress`: a tqdm bar over the frames.
     - `relax_options`: passed to every `relax` (`grid`, `levels`, `tol`, `max_iterations`, ...);
       `throw` is always False (each frame's outcome is in `Track.converged` / `Track.result`).
@@ -79,14 +97,20 @@ def track(
     frames, V_ref, F_ref = as_frames(surfaces, reference)
     n = len(frames)
     times, period = _times(times, n, periodic, period)
-    run = _direct if method == "direct" else _frame_to_frame
-    xyz, info, back = run(frames, reference, periodic, relax_options, progress)
+    if method == "blend" and not periodic:
+        raise ValueError("method 'blend' blends the compositions both ways around a cycle: it needs periodic=True")
+    if method == "blend":
+        xyz, info, back = _blend(frames, reference, relax_options, progress, times, period)
+    else:
+        run = _direct if method == "direct" else _frame_to_frame
+        xyz, info, back = run(frames, reference, periodic, relax_options, progress)
     closure = (None, None) if back is None else miss(back[0], V_ref)
     drift_curve = None
     if drift:
-        other = _frame_to_frame if method == "direct" else _direct
-        xyz_other = other(frames, reference, False, relax_options, progress)[0]
-        drift_curve = median_distance(xyz_other, xyz) if method == "direct" else median_distance(xyz, xyz_other)
+        composed = xyz if method == "frame-to-frame" else _frame_to_frame(frames, reference, False, relax_options,
+                                                                          progress)[0]
+        direct = xyz if method == "direct" else _direct(frames, reference, False, relax_options, progress)[0]
+        drift_curve = median_distance(composed, direct)
     xyz[reference] = V_ref
     strain = _strain(V_ref, xyz, F_ref)
     return Track(
@@ -166,6 +190,56 @@ def _frame_to_frame(frames, r, periodic, options, progress):
         if bar is not None:
             bar.close()
     return xyz, info, back
+
+
+def _blend(frames, r, options, progress, times, period):
+    """Forward `r -> r+1 -> ...` and backward `r -> r-1 -> ...` compositions around the cycle,
+    blended at frame k with weights `1 - w_k` and `w_k`, `w_k` the phase of frame k after the
+    reference (`(t_k - t_r) / period`, wrapped): near the reference on either side the short
+    composition dominates, and the blended trajectory returns to the reference at the end of the
+    cycle (ALGORITHM.md Sec. 11, as UK Biobank's MIRTK pipeline does)."""
+    ref = frames[r]
+    n = len(frames)
+    xyz = np.full((n, ref.repair.n_vertices_in, 3), np.nan)
+    info = _record(n)
+    xyz[r] = positions(ref, ref, ref.uv)
+    bar = _bar(2 * (n - 1) + 1, progress, "track")
+    ways = {}
+    try:
+        for way, legs in (("forward", leg_order(n, r, True)), ("backward", reverse_leg_order(n, r))):
+            points, surfaces, results = {r: ref.uv}, {r: ref}, {}
+            for a, b in legs:
+                results[b], points[b], surfaces[b] = relax_leg(surfaces[a], frames[b], points[a], options)
+                _tick(bar)
+            ways[way] = (points, surfaces, results)
+        (pf, sf, rf), (pb, sb, rb) = ways["forward"], ways["backward"]
+        blended = {}
+        for k in range(n):
+            if k == r:
+                continue
+            w = ((times[k] - times[r]) % period) / period
+            back_points = pb[k] if same_parameters(sb[k], sf[k]) else reparameterise(ref, sb[k], sf[k], pb[k])
+            mixed = blend_points(pf[k], back_points, w, bool(sf[k].periodic_s))
+            blended[k] = jnp.asarray(mixed, dtype=jnp.asarray(pf[k]).dtype)
+            xyz[k] = positions(ref, sf[k], blended[k])
+            _note_pair(info, k, rf[k], rb[k])
+        last = (r - 1) % n
+        back = _close({last: sf[last], r: ref}, r, blended[last], options, bar, last)
+    finally:
+        if bar is not None:
+            bar.close()
+    return xyz, info, back
+
+
+def _note_pair(info, k, forward, backward):
+    """Frame k of a blend: converged where both legs arriving at k did; the code of the first
+    that did not (else the forward leg's); the iterations of both."""
+    _note(info, k, forward)
+    info["converged"][k] = bool(forward.converged) and bool(backward.converged)
+    if bool(forward.converged) and not bool(backward.converged):
+        info["result"][k] = int(backward.result)
+    info["iterations"][k] += int(np.sum(backward.iterations))
+    info["results"][k] = (forward, backward)
 
 
 def _close(frames, r, points, options, bar, last=None):

@@ -9,6 +9,7 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from .._strain import StrainField, area_mean, peak, region_means, strain_rate
+from ._smooth import rms_second_difference, second_differences
 
 CURVE_NAMES = ("E1", "E2", "J")
 AXIS_NAMES = ("E_ll", "E_cc", "E_lc")
@@ -67,6 +68,26 @@ class Track:
     def n_frames(self) -> int:
         """T, the number of frames."""
         return int(self.vertex_xyz.shape[0])
+
+    @property
+    def smoothness(self) -> float:
+        """Temporal smoothness of the trajectories (smaller is smoother): the median over the
+        reference vertices of the root mean square over frames of each vertex's second difference
+        in time (`second_differences`), in surface units. A cycle wraps around; otherwise the
+        first and last frames have none."""
+        rms = self.vertex_rms_second_difference()
+        rms = rms[np.isfinite(rms)]
+        return float(np.median(rms)) if rms.size else float("nan")
+
+    def second_differences(self) -> np.ndarray:
+        """(T, #V_ref) length of the second difference in time of each reference vertex's
+        tracked position, in surface units: the second divided difference over `times` times the
+        squared median frame spacing (on evenly spaced frames `|x_{k-1} - 2 x_k + x_{k+1}|`)."""
+        return second_differences(self.vertex_xyz, self.times, self.periodic, self.period)
+
+    def vertex_rms_second_difference(self) -> np.ndarray:
+        """(#V_ref,) per reference vertex the RMS over frames of `second_differences`."""
+        return rms_second_difference(self.vertex_xyz, self.times, self.periodic, self.period)
 
     @property
     def all_converged(self) -> bool:

@@ -4,6 +4,8 @@ import numpy as np
 import pytest
 
 import jaxstrain
+from jaxstrain._sequence._maps import blend_points, reparameterise, same_parameters
+from jaxstrain._sequence._smooth import rms_second_difference
 from tests.sphere_fixtures import icosphere
 
 SCALES = np.array([1.0, 1.1, 1.25, 1.15, 0.95])
@@ -77,6 +79,42 @@ def test_frame_to_frame_matches_direct_on_the_uniform_cycle(frames, periodic_tra
     assert tr.closure < 3e-3
 
 
+def test_blend_matches_direct_on_the_uniform_cycle(frames, periodic_track):
+    seq, _, _ = frames
+    tr = jaxstrain.track(seq, times=0.1 * np.arange(len(SCALES)), periodic=True, period=0.5, method="blend")
+    assert tr.method == "blend" and tr.all_converged
+    np.testing.assert_allclose(tr.vertex_xyz, periodic_track.vertex_xyz, atol=3e-3)
+    assert tr.closure < 3e-3
+    forward, backward = tr.results[2]  # the two compositions arriving at frame 2
+    assert tr.iterations[2] == int(np.sum(forward.iterations)) + int(np.sum(backward.iterations))
+    # the positions are exact, so the trajectories are as smooth as the true motion
+    truth = np.stack([X for X, _ in seq])
+    expected = np.median(rms_second_difference(truth, tr.times, True, 0.5))
+    np.testing.assert_allclose(tr.smoothness, expected, rtol=1e-3)
+    assert tr.second_differences().shape == (len(SCALES), len(truth[0]))
+
+
+def test_blend_points_on_the_sphere_and_around_a_tube():
+    sphere = False
+    a, b = np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]])
+    np.testing.assert_allclose(blend_points(a, b, 0.5, sphere), [[2**-0.5, 2**-0.5, 0]])
+    np.testing.assert_allclose(blend_points(a, b, 0.0, sphere), a)
+    tube = True
+    # s blended the short way across s = 0: 0.9 and 0.2 meet at 0.05 (not 0.55)
+    np.testing.assert_allclose(blend_points([[0.9, 0.3]], [[0.2, 0.5]], 0.5, tube), [[0.05, 0.4]], atol=1e-12)
+    np.testing.assert_allclose(blend_points([[0.9, 0.3]], [[0.2, 0.5]], 0.75, tube), [[0.125, 0.45]], atol=1e-12)
+
+
+def test_reparameterise_moves_points_to_another_uv_of_the_same_mesh():
+    V, F = icosphere(1)
+    ref = jaxstrain.MeshSurface(V, F)
+    c, s = np.cos(0.4), np.sin(0.4)
+    R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+    other = jaxstrain.MeshSurface(V, F, uv=np.asarray(ref.uv) @ R.T)
+    assert not same_parameters(ref, other) and same_parameters(ref, ref)
+    np.testing.assert_allclose(reparameterise(ref, ref, other, ref.uv), np.asarray(other.uv), atol=1e-5)
+
+
 def test_the_reference_frame_is_the_reference(frames):
     seq, V, F = frames
     tr = jaxstrain.track(seq[:3], reference=1)
@@ -89,7 +127,8 @@ def test_the_reference_frame_is_the_reference(frames):
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        (dict(method="blend"), "method must be one of"),
+        (dict(method="blended"), "method must be one of"),
+        (dict(method="blend"), "needs periodic=True"),
         (dict(reference=7), "reference must be a frame index"),
         (dict(times=[0, 1, 1]), "strictly increasing"),
         (dict(times=[0, 1]), "one entry per frame"),
