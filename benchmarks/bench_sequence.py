@@ -17,7 +17,7 @@ from benchmarks._timing import measure, row
 
 NAME = "sequence"
 FRAMES = (0, 1, 2, 3, 4, 6, 7, 8, 9, 11, 12, 13, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24)
-METHODS = {"full": ("direct", "frame-to-frame", "blend"), "quick": ("direct",), "tiny": ("direct",)}
+METHODS = {"full": ("direct", "direct-warm", "frame-to-frame", "blend"), "quick": ("direct",), "tiny": ("direct",)}
 
 
 def _meshes():
@@ -56,12 +56,15 @@ def _case(meshes, method, pair_s):
         method=method, frames=len(FRAMES), result=tr.result.tolist(), iterations=tr.iterations.tolist(),
         all_converged=tr.all_converged, median_error_mm=err.round(3).tolist(), max_frame_error_mm=float(err.max()),
         closure_mm=tr.closure, closure_max_mm=tr.closure_max, smoothness_mm=tr.smoothness,
-        template_smoothness_mm=_template_smoothness(truth, tr), pair_s=pair_s, ratio_to_pair=total / pair_s,
+        template_smoothness_mm=_template_smoothness(truth, tr),
+        error_smoothness_mm=_template_smoothness(tr.vertex_xyz - truth, tr), pair_s=pair_s, ratio_to_pair=total / pair_s,
     )
     return row(NAME, f"LV cycle {method}", len(FRAMES), timing, unit="frames/s", **extra), tr
 
 
 def _template_smoothness(truth, tr):
+    """`Track.smoothness` of other trajectories (the template's own, or the tracked minus the
+    template's: the jitter the tracking adds) at the track's times."""
     from jaxstrain._sequence._smooth import rms_second_difference
 
     return float(np.nanmedian(rms_second_difference(truth, tr.times, tr.periodic, tr.period)))

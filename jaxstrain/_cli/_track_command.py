@@ -26,8 +26,9 @@ def add_track_parser(sub, common) -> None:
     p.add_argument("--times", nargs="+", type=float, metavar="T", help="frame times (default 0, 1, ...)")
     p.add_argument("--period", type=float, help="the cycle's length in the unit of --times (periodic)")
     p.add_argument("--reference", type=int, default=0, help="index of the reference frame (default 0)")
-    p.add_argument("--method", choices=["direct", "frame-to-frame", "blend"], default="direct",
-                   help="direct (default): relax reference -> k; frame-to-frame: relax k -> k+1 and compose; "
+    p.add_argument("--method", choices=["direct", "direct-warm", "frame-to-frame", "blend"], default="direct",
+                   help="direct (default): relax reference -> k; direct-warm: the same, each started from its "
+                   "neighbour's map; frame-to-frame: relax k -> k+1 and compose; "
                    "blend (--periodic): the compositions forward and backward around the cycle, blended by "
                    "the phase after the reference")
     p.add_argument("--axis", nargs=6, type=float, metavar=("X", "Y", "Z", "X", "Y", "Z"),

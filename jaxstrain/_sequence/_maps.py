@@ -83,27 +83,32 @@ def reverse_leg_order(n: int, reference: int) -> list[tuple[int, int]]:
     return [((reference - i + 1) % n, (reference - i) % n) for i in range(1, n)]
 
 
+def shares_uv(a: MeshSurface, b: MeshSurface) -> bool:
+    """Whether two meshes are frames of one template: the same faces and uv (vertices may move),
+    so a parameter point of one is the same template point of the other."""
+    return a is b or (a.uv.shape == b.uv.shape and a.F.shape == b.F.shape and bool(np.array_equal(a.F, b.F))
+                      and bool(np.array_equal(a.uv, b.uv)))
+
+
 def same_parameters(a: MeshSurface, b: MeshSurface) -> bool:
     """Whether parameter points of `a` are the same points of `b` (one object, or one mesh with
     one uv)."""
-    if a is b:
-        return True
-    return (a.V.shape == b.V.shape and a.F.shape == b.F.shape and bool(np.array_equal(a.F, b.F))
-            and bool(np.array_equal(a.V, b.V)) and bool(np.array_equal(a.uv, b.uv)))
+    return a is b or (shares_uv(a, b) and bool(np.array_equal(a.V, b.V)))
 
 
-def reparameterise(reference: MeshSurface, source: MeshSurface, target: MeshSurface, points) -> np.ndarray:
-    """Parameter points on `source` (one per vertex of `reference`) as parameters of `target`, a
-    mesh with the same vertices and faces and other uv (e.g. the aligned mesh of a relaxation):
-    each point's face and barycentric coordinates on `source`, applied to `target`'s uv."""
+def reparameterise(reference: MeshSurface, source: MeshSurface, target_uv, points, periodic_s: bool) -> np.ndarray:
+    """Parameter points on `source` (one per vertex of `reference`) as parameters of another
+    parameterisation of its vertices, `target_uv` (one row per vertex of `source`, e.g. the uv of
+    its aligned mesh, or where a previous map put them): each point's face and barycentric
+    coordinates on `source`, applied to `target_uv` (normalised on the sphere)."""
     corr = transfer_correspondence(reference, source, VertexMap(jnp.asarray(points)).map, numbering="mesh")
     face, bary = np.asarray(corr.face), np.asarray(corr.bary, np.float64)
-    uv = np.asarray(target.uv, np.float64)[np.asarray(target.F)[face]]  # (n, 3, d)
-    if uv.shape[-1] == 2 and target.periodic_s:  # s wraps: the corners next to the first one
+    uv = np.asarray(target_uv, np.float64)[np.asarray(source.F)[face]]  # (n, 3, d)
+    if uv.shape[-1] == 2 and periodic_s:  # s wraps: the corners next to the first one
         s = uv[..., 0]
         uv[..., 0] = s[:, :1] + ((s - s[:, :1] + 0.5) % 1.0) - 0.5
     out = np.einsum("nk,nkd->nd", bary, uv)
-    return _onto_domain(out, bool(target.periodic_s))
+    return _onto_domain(out, periodic_s)
 
 
 def blend_points(a, b, weight_b: float, periodic_s: bool) -> np.ndarray:

@@ -9,9 +9,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._mesh import transfer_correspondence
+from .._relax import relax
 from .._strain import mesh_strain
 from ._frames import as_frames
 from ._maps import (
+    VertexMap,
     blend_points,
     leg_order,
     median_distance,
@@ -21,10 +24,11 @@ from ._maps import (
     reparameterise,
     reverse_leg_order,
     same_parameters,
+    shares_uv,
 )
 from ._types import Track
 
-METHODS = ("direct", "frame-to-frame", "blend")
+METHODS = ("direct", "direct-warm", "frame-to-frame", "blend")
 
 
 def track(
@@ -53,6 +57,12 @@ def track(
     - `periodic`: the sequence is a cycle (a heart beat): frame T-1 is followed by frame 0.
     - `method`:
       - `"direct"` (default): relax `reference -> k` for every frame k.
+      - `"direct-warm"`: relax `reference -> k` for every frame, each started from its
+        neighbour's map instead of the identity (out from the reference both ways; a cycle is
+        split at half the period): the reference mesh moved to where the neighbour's map puts its
+        vertices on frame k is the deformed surface of the relaxation, and the relaxed points are
+        carried back to frame k through it. Only for frames of the neighbour's template (the
+        same faces and uv); other frames start from the identity as in `"direct"`.
       - `"frame-to-frame"`: relax `k -> k+1` (around the cycle from the reference, or out from
         it both ways) and compose: the reference vertices' parameter points are carried leg by leg.
       - `"blend"` (periodic only): compose frame-to-frame legs both ways around the cycle,
@@ -84,9 +94,12 @@ def track(
 
     **Which default:** `"direct"`, from the shipped LV cycle (22 frames of one template,
     periodic, float32, 2-core CPU; docs/sequences.md): the per-frame median distance from the
-    template's correspondence is at most 2.37 mm with direct maps against 4.40 mm composed (the
-    composition accumulates its legs' errors: drift 4.3 mm by the last frame), the closure 0.03 mm
-    against 4.24 mm, at the same time (3.8 s warm for the cycle).
+    template's correspondence is at most 1.63 mm with direct maps (one frame above 1.5 mm),
+    1.78 mm blended (7 frames), 3.38 mm composed frame to frame and 3.90 mm warm-started (the
+    start from the neighbour's map carries its error along, where the identity is the template's
+    correspondence); the closure 0.03 mm against 0.14 mm blended and 3.2 mm composed.
+    `"blend"` gives the smoothest trajectories (`Track.smoothness` 1.77 mm against 2.13 mm
+    direct) for about twice the relaxations.
 
     **Returns:** a `Track`.
     """
@@ -101,9 +114,11 @@ def track(
         raise ValueError("method 'blend' blends the compositions both ways around a cycle: it needs periodic=True")
     if method == "blend":
         xyz, info, back = _blend(frames, reference, relax_options, progress, times, period)
+    elif method == "frame-to-frame":
+        xyz, info, back = _frame_to_frame(frames, reference, periodic, relax_options, progress)
     else:
-        run = _direct if method == "direct" else _frame_to_frame
-        xyz, info, back = run(frames, reference, periodic, relax_options, progress)
+        warm = _warm_order(n, reference, periodic, times, period) if method == "direct-warm" else None
+        xyz, info, back = _direct(frames, reference, periodic, relax_options, progress, warm)
     closure = (None, None) if back is None else miss(back[0], V_ref)
     drift_curve = None
     if drift:
@@ -143,27 +158,59 @@ def _note(info, k, result):
     info["results"][k] = result
 
 
-def _direct(frames, r, periodic, options, progress):
-    """Relax `r -> k` for every frame; the closing leg `r-1 -> r` from the direct map's points."""
+def _direct(frames, r, periodic, options, progress, warm=None):
+    """Relax `r -> k` for every frame; the closing leg `r-1 -> r` from the direct map's points.
+    `warm`: `(k, neighbour)` in the order to relax them, each frame's relaxation started from
+    the neighbour's map (`_warm_leg`)."""
     ref = frames[r]
     n = len(frames)
     xyz = np.full((n, ref.repair.n_vertices_in, 3), np.nan)
-    info, points = _record(n), [None] * n
+    info, points, surfaces = _record(n), [None] * n, [None] * n
+    points[r], surfaces[r] = ref.uv, ref
+    xyz[r] = positions(ref, ref, ref.uv)
+    order = [(k, r) for k in range(n) if k != r] if warm is None else warm
     bar = _bar(n - 1 + bool(periodic), progress, "track")
     try:
-        for k in range(n):
-            if k == r:
-                points[k], surface = ref.uv, ref
+        for k, nb in order:
+            if nb != r and shares_uv(surfaces[nb], frames[k]):
+                result, points[k], surfaces[k] = _warm_leg(ref, frames[k], points[nb], options)
             else:
-                result, points[k], surface = relax_leg(ref, frames[k], ref.uv, options)
-                _note(info, k, result)
-            xyz[k] = positions(ref, surface, points[k])
+                result, points[k], surfaces[k] = relax_leg(ref, frames[k], ref.uv, options)
+            _note(info, k, result)
+            xyz[k] = positions(ref, surfaces[k], points[k])
             _tick(bar)
         back = _close(frames, r, points[(r - 1) % n], options, bar) if periodic else None
     finally:
         if bar is not None:
             bar.close()
     return xyz, info, back
+
+
+def _warm_leg(ref, frame, start_points, options):
+    """`ref -> frame` started from a neighbouring frame's map instead of the identity: the
+    reference mesh moved to where that map puts its vertices on `frame` (parameters
+    `start_points` of `frame`, a frame of the neighbour's template) is the deformed surface, so
+    the relaxation's identity is the neighbour's map; the relaxed points on it are then carried
+    back to `frame`'s parameters through the start (each point's face and barycentric
+    coordinates, applied to `start_points`)."""
+    # every mesh vertex (the caps' too, where a point on a cap stays on it)
+    corr = transfer_correspondence(ref, frame, VertexMap(jnp.asarray(start_points)).map, numbering="mesh")
+    start = ref.with_vertices(np.asarray(corr.xyz, np.float64))
+    result = relax(ref, start, throw=False, **options)
+    on_start = result.map(ref.uv)
+    carried = reparameterise(ref, start, start_points, on_start, bool(frame.periodic_s))
+    return result, jnp.asarray(carried, dtype=jnp.asarray(start_points).dtype), frame
+
+
+def _warm_order(n, r, periodic, times, period):
+    """`(k, neighbour)` pairs, out from the reference both ways: each frame warm-started from
+    its neighbour toward the reference (a cycle split at half the period after it)."""
+    if not periodic:
+        return [(k, k - 1) for k in range(r + 1, n)] + [(k, k + 1) for k in range(r - 1, -1, -1)]
+    phase = ((np.asarray(times) - times[r]) % period) / period
+    ahead = [(r + i) % n for i in range(1, n) if phase[(r + i) % n] <= 0.5]
+    behind = [(r - i) % n for i in range(1, n) if phase[(r - i) % n] > 0.5]
+    return [(k, (k - 1) % n) for k in ahead] + [(k, (k + 1) % n) for k in behind]
 
 
 def _frame_to_frame(frames, r, periodic, options, progress):
@@ -218,8 +265,10 @@ def _blend(frames, r, options, progress, times, period):
             if k == r:
                 continue
             w = ((times[k] - times[r]) % period) / period
-            back_points = pb[k] if same_parameters(sb[k], sf[k]) else reparameterise(ref, sb[k], sf[k], pb[k])
-            mixed = blend_points(pf[k], back_points, w, bool(sf[k].periodic_s))
+            tube = bool(sf[k].periodic_s)
+            back_points = (pb[k] if same_parameters(sb[k], sf[k])
+                           else reparameterise(ref, sb[k], sf[k].uv, pb[k], tube))
+            mixed = blend_points(pf[k], back_points, w, tube)
             blended[k] = jnp.asarray(mixed, dtype=jnp.asarray(pf[k]).dtype)
             xyz[k] = positions(ref, sf[k], blended[k])
             _note_pair(info, k, rf[k], rb[k])

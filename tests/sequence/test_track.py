@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 import jaxstrain
+from jaxstrain._sequence import _track
 from jaxstrain._sequence._maps import blend_points, reparameterise, same_parameters
 from jaxstrain._sequence._smooth import rms_second_difference
 from tests.sphere_fixtures import icosphere
@@ -94,6 +95,30 @@ def test_blend_matches_direct_on_the_uniform_cycle(frames, periodic_track):
     assert tr.second_differences().shape == (len(SCALES), len(truth[0]))
 
 
+def test_direct_warm_starts_each_frame_from_its_neighbour(frames, periodic_track, monkeypatch):
+    seq, _, _ = frames
+    calls = []
+    real = _track._warm_leg
+
+    def spy(ref, frame, start_points, options):
+        calls.append(frame)
+        return real(ref, frame, start_points, options)
+
+    monkeypatch.setattr(_track, "_warm_leg", spy)
+    tr = jaxstrain.track(seq, times=0.1 * np.arange(len(SCALES)), periodic=True, period=0.5, method="direct-warm")
+    assert tr.method == "direct-warm" and tr.all_converged
+    np.testing.assert_allclose(tr.vertex_xyz, periodic_track.vertex_xyz, atol=3e-3)
+    assert tr.closure < 3e-3
+    assert len(calls) == len(SCALES) - 3  # all but the reference and its two neighbours
+
+
+def test_warm_order_goes_out_from_the_reference_both_ways():
+    t = np.array([0.0, 1, 2, 3, 4, 6, 7])  # frame time 5 missing, period 8
+    assert _track._warm_order(7, 0, True, t, 8.0) == [(1, 0), (2, 1), (3, 2), (4, 3), (6, 0), (5, 6)]
+    assert _track._warm_order(7, 2, True, t, 8.0) == [(3, 2), (4, 3), (5, 4), (1, 2), (0, 1), (6, 0)]
+    assert _track._warm_order(4, 1, False, t[:4], None) == [(2, 1), (3, 2), (0, 1)]
+
+
 def test_blend_points_on_the_sphere_and_around_a_tube():
     sphere = False
     a, b = np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]])
@@ -112,7 +137,7 @@ def test_reparameterise_moves_points_to_another_uv_of_the_same_mesh():
     R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
     other = jaxstrain.MeshSurface(V, F, uv=np.asarray(ref.uv) @ R.T)
     assert not same_parameters(ref, other) and same_parameters(ref, ref)
-    np.testing.assert_allclose(reparameterise(ref, ref, other, ref.uv), np.asarray(other.uv), atol=1e-5)
+    np.testing.assert_allclose(reparameterise(ref, ref, other.uv, ref.uv, False), np.asarray(other.uv), atol=1e-5)
 
 
 def test_the_reference_frame_is_the_reference(frames):
