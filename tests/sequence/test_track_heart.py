@@ -10,7 +10,7 @@ import jaxstrain
 HEART = files("jaxstrain") / "data" / "heart-bivme"
 FRAMES = [0, 1, 2, 3, 4, 6, 7, 8, 9, 11, 12, 13, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24]
 
-pytestmark = pytest.mark.slow  # about 20-30 s on 2 cores
+pytestmark = pytest.mark.slow  # about 20-30 s on 2 cores (60-90 s with the blend)
 
 
 @pytest.fixture(scope="module")
@@ -28,10 +28,26 @@ def test_every_frame_converges_and_the_cycle_closes(cycle):
     assert np.all(errors <= 2.5), errors  # what the default call reaches (see the xfail below)
 
 
-@pytest.mark.xfail(strict=True, reason="measured: the median error exceeds 1.5 mm at a few frames (2.37 mm at frame 22)")
+@pytest.mark.xfail(strict=True, reason="measured: the median error exceeds 1.5 mm at one frame (1.63 mm at frame 21)")
 def test_tracked_positions_within_1_5_mm_of_the_template_at_every_frame(cycle):
     _, errors = cycle
     assert np.all(errors <= 1.5), errors
+
+
+@pytest.fixture(scope="module")
+def blended(cycle):
+    meshes = [jaxstrain.read_mesh(str(HEART / f"patient1_LV_ENDOCARDIAL_{k:03d}.obj")) for k in FRAMES]
+    tr = jaxstrain.track(meshes, times=FRAMES, periodic=True, period=25, method="blend")
+    errors = np.median(np.linalg.norm(tr.vertex_xyz - np.stack([V for V, _ in meshes]), axis=-1), axis=1)
+    return tr, errors
+
+
+def test_blend_closes_the_cycle_and_is_smoother_than_direct(cycle, blended):
+    (direct, _), (tr, errors) = cycle, blended
+    assert tr.all_converged, tr.result
+    assert tr.closure <= 0.5, tr.closure  # measured 0.14 mm
+    assert np.all(errors <= 2.5), errors  # measured at most 1.78 mm
+    assert tr.smoothness < 0.9 * direct.smoothness, (tr.smoothness, direct.smoothness)  # 1.77 vs 2.13 mm
 
 
 def test_the_curves_look_like_a_heart_beat(cycle):
