@@ -17,9 +17,10 @@ import jax.numpy as jnp
 
 from .._util.atomic import reserve, write_json
 from ._demo_sphere import part_fig1_sphere
+from ._demo_track import part_track
 from ._parts import FIGURES, part_fig1, part_fig8, part_fig9, part_fig10, part_fig12, part_heart
 
-PARTS = ("fig1", "fig1_sphere", "fig8", "fig9", "fig10", "fig12", "heart")
+PARTS = ("fig1", "fig1_sphere", "fig8", "fig9", "fig10", "fig12", "heart", "track")
 SUMMARY = "summary.json"
 DESCRIPTIONS = {
     "fig1": "paper Fig. 1: sphere deformed into a star shape, principal strains E1, E2",
@@ -31,6 +32,8 @@ DESCRIPTIONS = {
     "the same relaxation without the pins",
     "fig12": "paper Fig. 12 analogue: tube meshes from contours, open -> closing, uneven sampling",
     "heart": "real LV endocardium, frame 000 -> 008, exact per-face strain (mesh_strain)",
+    "track": "real LV endocardium, one heart beat tracked from end-diastole (jaxstrain.track): "
+    "strain-time curves, globally and apical / mid / basal, and the cycle closure",
 }
 
 
@@ -52,8 +55,9 @@ RUNNERS: dict[str, Callable[[Path, bool, bool], dict]] = {
     "fig10": part_fig10,
     "fig12": part_fig12,
     "heart": part_heart,
+    "track": part_track,
 }
-NEEDS_RELAX = {"fig1_sphere", "fig8", "fig9", "fig10", "fig12"}
+NEEDS_RELAX = {"fig1_sphere", "fig8", "fig9", "fig10", "fig12", "track"}
 
 
 def outputs(out, parts=PARTS) -> list[Path]:
@@ -78,7 +82,7 @@ def run_demo(
     - `out`: output folder (created if missing).
     - `overwrite`: replace existing demo outputs; otherwise an existing one
       raises `FileExistsError` before anything runs.
-    - `quick`: smaller grids (for tests; same code paths).
+    - `quick`: smaller grids and six frames of the heart beat (for tests; same code paths).
     - `parts`: a subset of `PARTS`.
     - `progress`: progress bars (parts and relaxation iterations) on stderr.
     - `log`: called with one line per finished part.

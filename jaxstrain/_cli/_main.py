@@ -123,13 +123,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="DIR",
         help="output folder (default: ./jaxstrain-demo)",
     )
-    p.add_argument("--quick", action="store_true", help="smaller grids (a fast smoke run)")
+    p.add_argument("--quick", action="store_true", help="smaller grids, six frames of the beat (a fast smoke run)")
     p.add_argument(
         "--parts",
         nargs="+",
         metavar="PART",
-        choices=["fig1", "fig1_sphere", "fig8", "fig9", "fig10", "fig12", "heart"],
-        help="run only these parts (fig1 fig1_sphere fig8 fig9 fig10 fig12 heart)",
+        choices=["fig1", "fig1_sphere", "fig8", "fig9", "fig10", "fig12", "heart", "track"],
+        help="run only these parts (fig1 fig1_sphere fig8 fig9 fig10 fig12 heart track)",
     )
     p.set_defaults(func=cmd_demo)
 

@@ -389,4 +389,5 @@ FIGURES = {
     "fig10": "fig10_pinned_ring.png",
     "fig12": "fig12_tube_closing_opening.png",
     "heart": "heart_lv_strain.png",
+    "track": "heart_track_curves.png",
 }

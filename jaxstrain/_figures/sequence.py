@@ -34,7 +34,7 @@ def track_curves_figure(track, *, axis=None, labels=None, region_names=None, tim
     curves = {k: np.asarray(v) for k, v in track.curves(axis=axis, labels=labels).items()}
     t = np.asarray(track.times)
     panels = 2 + (labels is not None)
-    fig, axes = plt.subplots(1, panels, figsize=(4.6 * panels, 3.8), squeeze=False)
+    fig, axes = plt.subplots(1, panels, figsize=(4.6 * panels, 4.4), squeeze=False)
     axes = axes[0]
     names = ["E1", "E2"] + (["E_ll", "E_cc"] if axis is not None else [])
     for name in names:
@@ -46,24 +46,25 @@ def track_curves_figure(track, *, axis=None, labels=None, region_names=None, tim
     axes[0].plot([t_peak], [float(value)], "k*", ms=10,
                  label=f"peak {main} {float(value):.3f}, {float(when):g} ({time_label}) after reference")
     _decorate(axes[0], t, track, time_label, "Green strain (dimensionless)")
-    axes[0].legend(fontsize=7)
+    # below the panel: inside, it covers a contracting heart's dip whatever corner it takes
+    axes[0].legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2)
     axes[1].plot(t, curves["J"], marker="o", ms=3, color="C4")
-    _decorate(axes[1], t, track, time_label, "mean area ratio J (dimensionless)")
+    _decorate(axes[1], t, track, time_label, "mean area ratio J (dimensionless)", level=1.0)
     if labels is not None:
         regional = curves[f"{main}_regions"]
         for j in range(regional.shape[1]):
             name = region_names[j] if region_names is not None else f"region {j}"
             axes[2].plot(t, regional[:, j], marker=".", ms=3, label=name)
         _decorate(axes[2], t, track, time_label, f"regional mean {main} (Green)")
-        axes[2].legend(fontsize=6, ncol=2)
+        axes[2].legend(fontsize=6, ncol=2, loc="lower right")
     closure = "" if track.closure is None else f"; cycle closure {track.closure:.2f} (median, surface units)"
     fig.suptitle(title or f"{track.n_frames} frames, method {track.method}{closure}", fontsize=9)
     fig.tight_layout()
     return fig
 
 
-def _decorate(ax, t, track, time_label, ylabel):
-    ax.axhline(0, color="0.6", lw=0.6)
+def _decorate(ax, t, track, time_label, ylabel, level=0.0):
+    ax.axhline(level, color="0.6", lw=0.6)  # the reference frame's value
     ax.axvline(t[track.reference], color="0.4", lw=0.8, ls=":")
     ax.set_xlabel(time_label, fontsize=8)
     ax.set_ylabel(ylabel, fontsize=8)

@@ -109,6 +109,33 @@ def test_fig1_on_the_sphere_relaxes_back(quick_demo_all):
     assert 0 < part["relax_seconds"] <= part["seconds"]
 
 
+@pytest.fixture(scope="module")
+def track_demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo_track")
+    return out, run_demo(out, quick=True, parts=("track",))
+
+
+@pytest.mark.skipif(not relax_available(), reason="needs jaxstrain.relax")
+def test_track_part_tracks_the_beat(track_demo):
+    out, summary = track_demo
+    _check_parts(out, summary, ("track",))
+    part = summary["parts"]["track"]
+    frames = part["frames"]
+    assert frames[0] == 0 and len(frames) == 6 and part["all_converged"]
+    assert part["closure_mm"] < 0.5 and part["smoothness_mm"] > 0
+    curves = part["curves"]
+    assert all(len(curves[k]) == len(frames) for k in ("E1", "E2", "J", "E_ll", "E_cc"))
+    assert curves["E1"][0] == pytest.approx(0, abs=1e-6)  # the reference frame
+    # end-systole: the smallest cavity surface near frame 8, where the LV shortens and narrows
+    assert frames[int(np.argmin(curves["J"]))] == 8 and part["peaks"]["J"]["time_to_peak"] == 8
+    assert part["peaks"]["E_ll"]["value"] < -0.05 and part["peaks"]["E_cc"]["value"] < -0.05
+    assert set(part["regional_peaks_E_ll"]) == {"apical", "mid", "basal"}
+    assert len(part["regional_E_ll"]) == len(frames) and len(part["regional_E_ll"][0]) == 3
+    assert min(part["regions"]["vertices"]) > 0
+    assert max(part["median_distance_from_template_mm"]) < 2.5
+    assert 40 < part["axis"]["length_mm"] < 150  # an adult LV's long axis, in mm
+
+
 def test_cli_parts_are_the_demo_parts():
     from jaxstrain._cli._main import build_parser
 
