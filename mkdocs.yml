@@ -119,6 +119,7 @@ nav:
       - A real heart: notebooks/03_real_heart.ipynb
       - Fitting a shape parameter: notebooks/04_fit_shape_parameter.ipynb
       - Closed surfaces: notebooks/05_closed_surfaces.ipynb
+      - A heart beat: notebooks/06_heart_beat.ipynb
   - Validation: validation.md
   - Algorithm notes: algorithm.md
   - API:

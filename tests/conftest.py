@@ -49,6 +49,8 @@ SLOW_CASES = {
     "test_notebooks.py::test_notebook_runs[04_fit_shape_parameter.ipynb]": 48,
     "test_notebooks.py::test_notebook_runs[02_relaxation_figs_8_to_10.ipynb]": 31,
     "test_notebooks.py::test_notebook_runs[01_strain_on_analytic_surfaces.ipynb]": 25,
+    # three tracks of the 22-frame beat: 26 s warm cache at load ~3, 59 s at load ~5 (shared)
+    "test_notebooks.py::test_notebook_runs[06_heart_beat.ipynb]": 26,
     "test_transformations.py::test_strain_jit_vmap_grad[paper]": 44,
     "test_transformations.py::test_strain_jit_vmap_grad[neighbors]": 22,
     "test_transformations.py::test_sample_circle_and_strain_from_points_jit_vmap_grad": 37,

@@ -244,7 +244,7 @@ def _blend(frames, r, options, progress, times, period):
     blended at frame k with weights `1 - w_k` and `w_k`, `w_k` the phase of frame k after the
     reference (`(t_k - t_r) / period`, wrapped): near the reference on either side the short
     composition dominates, and the blended trajectory returns to the reference at the end of the
-    cycle (ALGORITHM.md Sec. 11, as UK Biobank's MIRTK pipeline does)."""
+    cycle (as UK Biobank's cardiac pipeline, MIRTK, blends its registrations)."""
     ref = frames[r]
     n = len(frames)
     xyz = np.full((n, ref.repair.n_vertices_in, 3), np.nan)
