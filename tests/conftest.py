@@ -214,6 +214,9 @@ SLOW_CASES = {
     "mesh/test_transfer.py::test_a_result_is_transferred_through_its_map_alone": 13,
     "surfaces/test_sphere_gridsurface.py::test_float64": 5,
     "_util/test_programs.py::test_arrays_on_another_device_run_there": 4,
+    # the demo's heart beat (six frames tracked; 16 s warm cache at load ~2.4); its long axis and
+    # regions stay in the default set (test_track_part_finds_the_long_axis_and_thirds)
+    "cli/test_demo.py::test_track_part_tracks_the_beat": 16,
 }
 
 

@@ -115,6 +115,25 @@ def track_demo(tmp_path_factory):
     return out, run_demo(out, quick=True, parts=("track",))
 
 
+def test_track_part_finds_the_long_axis_and_thirds():
+    from jaxstrain._cli._demo_track import height_regions, long_axis
+    from jaxstrain._cli._parts import heart_frame
+    from jaxstrain._mesh._io import read_mesh
+
+    V, F = read_mesh(heart_frame(0))
+    apex, base = long_axis(V, F)
+    length = np.linalg.norm(base - apex)
+    assert 60 < length < 120  # an adult LV's endocardial long axis at end-diastole, in mm
+    # the apex is the vertex farthest from the base (the centre of the mitral annulus)
+    assert np.max(np.linalg.norm(V - base, axis=1)) == pytest.approx(length)
+    assert np.min(np.linalg.norm(V - apex, axis=1)) == 0
+    regions = height_regions(V, apex, base)
+    assert set(np.unique(regions)) == {0, 1, 2}
+    height = (V - apex) @ (base - apex) / length**2
+    assert height[regions == 0].max() < 1 / 3 <= height[regions == 1].min()
+    assert height[regions == 1].max() < 2 / 3 <= height[regions == 2].min()
+
+
 @pytest.mark.skipif(not relax_available(), reason="needs jaxstrain.relax")
 def test_track_part_tracks_the_beat(track_demo):
     out, summary = track_demo
@@ -133,7 +152,7 @@ def test_track_part_tracks_the_beat(track_demo):
     assert len(part["regional_E_ll"]) == len(frames) and len(part["regional_E_ll"][0]) == 3
     assert min(part["regions"]["vertices"]) > 0
     assert max(part["median_distance_from_template_mm"]) < 2.5
-    assert 40 < part["axis"]["length_mm"] < 150  # an adult LV's long axis, in mm
+    assert 60 < part["axis"]["length_mm"] < 120  # an adult LV's long axis, in mm
 
 
 def test_cli_parts_are_the_demo_parts():
