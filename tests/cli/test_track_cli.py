@@ -52,6 +52,23 @@ def test_track_writes_npz_csv_figure(frames, tmp_path, capsys):
     assert fig.stat().st_size > 1000
 
 
+def test_track_blend_needs_periodic_and_reports_smoothness(frames, tmp_path, capsys):
+    code, _, err = _run(["track", *frames, "-o", tmp_path / "a.npz", "--method", "blend"], capsys)
+    assert code == 2 and "needs periodic=True" in err and not (tmp_path / "a.npz").exists()
+    out = tmp_path / "b.npz"
+    code, stdout, err = _run(["track", *frames, "-o", out, "--method", "blend", "--periodic", "--json"], capsys)
+    assert code == 0, err
+    result = json.loads(stdout)
+    assert result["method"] == "blend" and result["closure"] < 2e-3
+    # three frames scaled 1.0, 1.2, 0.9 around the cycle: every vertex's second difference is
+    # (s_prev - 2 s + s_next) |V| at each frame, and the icosphere's vertices are unit vectors
+    scale = np.asarray(SCALES)
+    d2 = np.abs(np.roll(scale, 1) - 2 * scale + np.roll(scale, -1))
+    assert result["smoothness"] == pytest.approx(np.sqrt(np.mean(d2**2)), abs=3e-3)
+    with np.load(out) as z:
+        assert float(z["smoothness"]) == pytest.approx(result["smoothness"])
+
+
 def test_track_refuses_to_overwrite(frames, tmp_path, capsys):
     out = tmp_path / "t.npz"
     out.write_bytes(b"keep")
