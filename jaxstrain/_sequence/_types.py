@@ -33,8 +33,11 @@ class Track:
       `periodic`, `reference` (the reference frame's index), `method`.
     - `converged` (T,) bool, `result` (T,) int (`RESULTS` codes), `iterations` (T,) int: of the
       relaxation that gave each frame (the direct `reference -> k`, or the frame-to-frame leg
-      arriving at k); the reference frame is not relaxed (code 0, 0 iterations).
-    - `results`: per frame the `RelaxResult` (`None` for the reference frame).
+      arriving at k; for `"blend"` both legs arriving at k: converged where both did, the code
+      of the one that did not, their iterations summed); the reference frame is not relaxed
+      (code 0, 0 iterations).
+    - `results`: per frame the `RelaxResult` (`None` for the reference frame; for `"blend"` the
+      pair `(forward, backward)`).
     - `closure`, `closure_max`: for a periodic sequence, the median and max distance (surface
       units) by which the reference vertices miss themselves after following the frame-to-frame
       maps once around the cycle (see `track`); `None` if not periodic. `closure_result`: the
@@ -42,6 +45,9 @@ class Track:
     - `drift` (T,): the median distance between the composed frame-to-frame and the direct
       positions at each frame (`track(drift=True)`), else `None`.
     - `seconds`: the wall time of the whole track.
+
+    **Smoothness in time:** `smoothness` (a number, surface units), `second_differences()`
+    (T, #V_ref) and `vertex_rms_second_difference()` (#V_ref,), from `vertex_xyz` and `times`.
     """
 
     vertex_xyz: Float[np.ndarray, "T nv 3"]
