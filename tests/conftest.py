@@ -49,6 +49,8 @@ SLOW_CASES = {
     "test_notebooks.py::test_notebook_runs[04_fit_shape_parameter.ipynb]": 48,
     "test_notebooks.py::test_notebook_runs[02_relaxation_figs_8_to_10.ipynb]": 31,
     "test_notebooks.py::test_notebook_runs[01_strain_on_analytic_surfaces.ipynb]": 25,
+    # three tracks of the 22-frame beat: 26 s warm cache at load ~3, 59 s at load ~5 (shared)
+    "test_notebooks.py::test_notebook_runs[06_heart_beat.ipynb]": 26,
     "test_transformations.py::test_strain_jit_vmap_grad[paper]": 44,
     "test_transformations.py::test_strain_jit_vmap_grad[neighbors]": 22,
     "test_transformations.py::test_sample_circle_and_strain_from_points_jit_vmap_grad": 37,
@@ -212,6 +214,9 @@ SLOW_CASES = {
     "mesh/test_transfer.py::test_a_result_is_transferred_through_its_map_alone": 13,
     "surfaces/test_sphere_gridsurface.py::test_float64": 5,
     "_util/test_programs.py::test_arrays_on_another_device_run_there": 4,
+    # the demo's heart beat (six frames tracked; 16 s warm cache at load ~2.4); its long axis and
+    # regions stay in the default set (test_track_part_finds_the_long_axis_and_thirds)
+    "cli/test_demo.py::test_track_part_tracks_the_beat": 16,
 }
 
 

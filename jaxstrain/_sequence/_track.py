@@ -9,12 +9,26 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._mesh import transfer_correspondence
+from .._relax import relax
 from .._strain import mesh_strain
 from ._frames import as_frames
-from ._maps import leg_order, median_distance, miss, positions, relax_leg
+from ._maps import (
+    VertexMap,
+    blend_points,
+    leg_order,
+    median_distance,
+    miss,
+    positions,
+    relax_leg,
+    reparameterise,
+    reverse_leg_order,
+    same_parameters,
+    shares_uv,
+)
 from ._types import Track
 
-METHODS = ("direct", "frame-to-frame")
+METHODS = ("direct", "direct-warm", "frame-to-frame", "blend")
 
 
 def track(
@@ -43,13 +57,27 @@ def track(
     - `periodic`: the sequence is a cycle (a heart beat): frame T-1 is followed by frame 0.
     - `method`:
       - `"direct"` (default): relax `reference -> k` for every frame k.
+      - `"direct-warm"`: relax `reference -> k` for every frame, each started from its
+        neighbour's map instead of the identity (out from the reference both ways; a cycle is
+        split at half the period): the reference mesh moved to where the neighbour's map puts its
+        vertices on frame k is the deformed surface of the relaxation, and the relaxed points are
+        carried back to frame k through it. Only for frames of the neighbour's template (the
+        same faces and uv); other frames start from the identity as in `"direct"`.
       - `"frame-to-frame"`: relax `k -> k+1` (around the cycle from the reference, or out from
         it both ways) and compose: the reference vertices' parameter points are carried leg by leg.
+      - `"blend"` (periodic only): compose frame-to-frame legs both ways around the cycle,
+        forward `r -> r+1 -> ...` and backward `r -> r-1 -> ...`, and blend the two parameter
+        points of each reference vertex at frame k with weights `1 - w_k` (forward) and `w_k`
+        (backward), `w_k = (t_k - t_r) / period` wrapped into [0, 1): each frame is dominated by
+        the shorter composition, and the trajectories return to the reference at the end of the
+        cycle. Twice the legs of `"frame-to-frame"`; `Track.results[k]` is the pair
+        `(forward, backward)` of relaxations arriving at k.
     - `period`: the cycle's length in the unit of `times` (periodic only). Default: T with frame
       numbers; with `times`, `t[-1] - t[0]` plus the smallest spacing (frame 0 repeats one
       spacing after the last frame).
-    - `drift`: also run the other method, and report `Track.drift`, the per-frame median distance
-      between the composed frame-to-frame positions and the direct ones.
+    - `drift`: also run what is needed of `"direct"` and `"frame-to-frame"` (not periodic), and
+      report `Track.drift`, the per-frame median distance between the composed frame-to-frame
+      positions and the direct ones.
     - `progress`: a tqdm bar over the frames.
     - `relax_options`: passed to every `relax` (`grid`, `levels`, `tol`, `max_iterations`, ...);
       `throw` is always False (each frame's outcome is in `Track.converged` / `Track.result`).
@@ -66,9 +94,12 @@ def track(
 
     **Which default:** `"direct"`, from the shipped LV cycle (22 frames of one template,
     periodic, float32, 2-core CPU; docs/sequences.md): the per-frame median distance from the
-    template's correspondence is at most 2.37 mm with direct maps against 4.40 mm composed (the
-    composition accumulates its legs' errors: drift 4.3 mm by the last frame), the closure 0.03 mm
-    against 4.24 mm, at the same time (3.8 s warm for the cycle).
+    template's correspondence is at most 1.63 mm with direct maps (one frame above 1.5 mm),
+    1.78 mm blended (7 frames), 3.38 mm composed frame to frame and 3.90 mm warm-started (the
+    start from the neighbour's map carries its error along, where the identity is the template's
+    correspondence); the closure 0.03 mm against 0.14 mm blended and 3.2 mm composed.
+    `"blend"` gives the smoothest trajectories (`Track.smoothness` 1.77 mm against 2.13 mm
+    direct) for about twice the relaxations.
 
     **Returns:** a `Track`.
     """
@@ -79,14 +110,22 @@ def track(
     frames, V_ref, F_ref = as_frames(surfaces, reference)
     n = len(frames)
     times, period = _times(times, n, periodic, period)
-    run = _direct if method == "direct" else _frame_to_frame
-    xyz, info, back = run(frames, reference, periodic, relax_options, progress)
+    if method == "blend" and not periodic:
+        raise ValueError("method 'blend' blends the compositions both ways around a cycle: it needs periodic=True")
+    if method == "blend":
+        xyz, info, back = _blend(frames, reference, relax_options, progress, times, period)
+    elif method == "frame-to-frame":
+        xyz, info, back = _frame_to_frame(frames, reference, periodic, relax_options, progress)
+    else:
+        warm = _warm_order(n, reference, periodic, times, period) if method == "direct-warm" else None
+        xyz, info, back = _direct(frames, reference, periodic, relax_options, progress, warm)
     closure = (None, None) if back is None else miss(back[0], V_ref)
     drift_curve = None
     if drift:
-        other = _frame_to_frame if method == "direct" else _direct
-        xyz_other = other(frames, reference, False, relax_options, progress)[0]
-        drift_curve = median_distance(xyz_other, xyz) if method == "direct" else median_distance(xyz, xyz_other)
+        composed = xyz if method == "frame-to-frame" else _frame_to_frame(frames, reference, False, relax_options,
+                                                                          progress)[0]
+        direct = xyz if method == "direct" else _direct(frames, reference, False, relax_options, progress)[0]
+        drift_curve = median_distance(composed, direct)
     xyz[reference] = V_ref
     strain = _strain(V_ref, xyz, F_ref)
     return Track(
@@ -119,27 +158,59 @@ def _note(info, k, result):
     info["results"][k] = result
 
 
-def _direct(frames, r, periodic, options, progress):
-    """Relax `r -> k` for every frame; the closing leg `r-1 -> r` from the direct map's points."""
+def _direct(frames, r, periodic, options, progress, warm=None):
+    """Relax `r -> k` for every frame; the closing leg `r-1 -> r` from the direct map's points.
+    `warm`: `(k, neighbour)` in the order to relax them, each frame's relaxation started from
+    the neighbour's map (`_warm_leg`)."""
     ref = frames[r]
     n = len(frames)
     xyz = np.full((n, ref.repair.n_vertices_in, 3), np.nan)
-    info, points = _record(n), [None] * n
+    info, points, surfaces = _record(n), [None] * n, [None] * n
+    points[r], surfaces[r] = ref.uv, ref
+    xyz[r] = positions(ref, ref, ref.uv)
+    order = [(k, r) for k in range(n) if k != r] if warm is None else warm
     bar = _bar(n - 1 + bool(periodic), progress, "track")
     try:
-        for k in range(n):
-            if k == r:
-                points[k], surface = ref.uv, ref
+        for k, nb in order:
+            if nb != r and shares_uv(surfaces[nb], frames[k]):
+                result, points[k], surfaces[k] = _warm_leg(ref, frames[k], points[nb], options)
             else:
-                result, points[k], surface = relax_leg(ref, frames[k], ref.uv, options)
-                _note(info, k, result)
-            xyz[k] = positions(ref, surface, points[k])
+                result, points[k], surfaces[k] = relax_leg(ref, frames[k], ref.uv, options)
+            _note(info, k, result)
+            xyz[k] = positions(ref, surfaces[k], points[k])
             _tick(bar)
         back = _close(frames, r, points[(r - 1) % n], options, bar) if periodic else None
     finally:
         if bar is not None:
             bar.close()
     return xyz, info, back
+
+
+def _warm_leg(ref, frame, start_points, options):
+    """`ref -> frame` started from a neighbouring frame's map instead of the identity: the
+    reference mesh moved to where that map puts its vertices on `frame` (parameters
+    `start_points` of `frame`, a frame of the neighbour's template) is the deformed surface, so
+    the relaxation's identity is the neighbour's map; the relaxed points on it are then carried
+    back to `frame`'s parameters through the start (each point's face and barycentric
+    coordinates, applied to `start_points`)."""
+    # every mesh vertex (the caps' too, where a point on a cap stays on it)
+    corr = transfer_correspondence(ref, frame, VertexMap(jnp.asarray(start_points)).map, numbering="mesh")
+    start = ref.with_vertices(np.asarray(corr.xyz, np.float64))
+    result = relax(ref, start, throw=False, **options)
+    on_start = result.map(ref.uv)
+    carried = reparameterise(ref, start, start_points, on_start, bool(frame.periodic_s))
+    return result, jnp.asarray(carried, dtype=jnp.asarray(start_points).dtype), frame
+
+
+def _warm_order(n, r, periodic, times, period):
+    """`(k, neighbour)` pairs, out from the reference both ways: each frame warm-started from
+    its neighbour toward the reference (a cycle split at half the period after it)."""
+    if not periodic:
+        return [(k, k - 1) for k in range(r + 1, n)] + [(k, k + 1) for k in range(r - 1, -1, -1)]
+    phase = ((np.asarray(times) - times[r]) % period) / period
+    ahead = [(r + i) % n for i in range(1, n) if phase[(r + i) % n] <= 0.5]
+    behind = [(r - i) % n for i in range(1, n) if phase[(r - i) % n] > 0.5]
+    return [(k, (k - 1) % n) for k in ahead] + [(k, (k + 1) % n) for k in behind]
 
 
 def _frame_to_frame(frames, r, periodic, options, progress):
@@ -166,6 +237,58 @@ def _frame_to_frame(frames, r, periodic, options, progress):
         if bar is not None:
             bar.close()
     return xyz, info, back
+
+
+def _blend(frames, r, options, progress, times, period):
+    """Forward `r -> r+1 -> ...` and backward `r -> r-1 -> ...` compositions around the cycle,
+    blended at frame k with weights `1 - w_k` and `w_k`, `w_k` the phase of frame k after the
+    reference (`(t_k - t_r) / period`, wrapped): near the reference on either side the short
+    composition dominates, and the blended trajectory returns to the reference at the end of the
+    cycle (as UK Biobank's cardiac pipeline, MIRTK, blends its registrations)."""
+    ref = frames[r]
+    n = len(frames)
+    xyz = np.full((n, ref.repair.n_vertices_in, 3), np.nan)
+    info = _record(n)
+    xyz[r] = positions(ref, ref, ref.uv)
+    bar = _bar(2 * (n - 1) + 1, progress, "track")
+    ways = {}
+    try:
+        for way, legs in (("forward", leg_order(n, r, True)), ("backward", reverse_leg_order(n, r))):
+            points, surfaces, results = {r: ref.uv}, {r: ref}, {}
+            for a, b in legs:
+                results[b], points[b], surfaces[b] = relax_leg(surfaces[a], frames[b], points[a], options)
+                _tick(bar)
+            ways[way] = (points, surfaces, results)
+        (pf, sf, rf), (pb, sb, rb) = ways["forward"], ways["backward"]
+        blended = {}
+        for k in range(n):
+            if k == r:
+                continue
+            w = ((times[k] - times[r]) % period) / period
+            tube = bool(sf[k].periodic_s)
+            back_points = (pb[k] if same_parameters(sb[k], sf[k])
+                           else reparameterise(ref, sb[k], sf[k].uv, pb[k], tube))
+            mixed = blend_points(pf[k], back_points, w, tube)
+            blended[k] = jnp.asarray(mixed, dtype=jnp.asarray(pf[k]).dtype)
+            xyz[k] = positions(ref, sf[k], blended[k])
+            _note_pair(info, k, rf[k], rb[k])
+        last = (r - 1) % n
+        back = _close({last: sf[last], r: ref}, r, blended[last], options, bar, last)
+    finally:
+        if bar is not None:
+            bar.close()
+    return xyz, info, back
+
+
+def _note_pair(info, k, forward, backward):
+    """Frame k of a blend: converged where both legs arriving at k did; the code of the first
+    that did not (else the forward leg's); the iterations of both."""
+    _note(info, k, forward)
+    info["converged"][k] = bool(forward.converged) and bool(backward.converged)
+    if bool(forward.converged) and not bool(backward.converged):
+        info["result"][k] = int(backward.result)
+    info["iterations"][k] += int(np.sum(backward.iterations))
+    info["results"][k] = (forward, backward)
 
 
 def _close(frames, r, points, options, bar, last=None):
