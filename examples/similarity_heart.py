@@ -1,6 +1,7 @@
 """Strain-based distance matrices: the left-ventricle endocardium over the cardiac cycle, and a tube family.
 
-Run: `python examples/similarity_heart.py [figure.png]` (about 15-40 s on 2 CPU cores).
+Run: `python examples/similarity_heart.py [figure.png] [--numbers FILE.md]` (about 40 s on 2
+CPU cores).
 
 - Heart: the LV endocardium frames shipped in `jaxstrain/data/heart-bivme`
   (biv-me, Apache-2.0, same connectivity in every frame). Frame 000's mesh is cut
@@ -14,9 +15,12 @@ Run: `python examples/similarity_heart.py [figure.png]` (about 15-40 s on 2 CPU 
   not with the parameterisation.
 
 Entries whose relaxation did not converge are marked with an x: their value is the
-last iterate. The script prints how many entries were accepted (`counts`); what one run
-measured is in docs/similarity.md, with its date and commit. The heart distances follow the
-cycle (000 -> 008, end-diastole to end-systole, is the largest). Without the cut
+last iterate. The script prints how many entries were accepted (`counts`); with `--numbers FILE`
+it also writes them, and the largest distances, as Markdown: `docs/generated/similarity_heart.md`
+is that file, included by docs/similarity.md and docs/relaxation.md and checked against a fresh
+run by `tests/docs/test_doc_numbers.py` (`-m slow`). Regenerate it with `python examples/similarity_heart.py
+similarity_heart.png --numbers docs/generated/similarity_heart.md`.
+The heart distances follow the cycle (see that file for the largest pair). Without the cut
 (the two-valve strip) the relaxation diverges on these frames: the strip squeezes
 the apex into a few cells of the domain (`tests/test_relax_heart.py`).
 """
@@ -25,6 +29,7 @@ from __future__ import annotations
 
 import sys
 from importlib.resources import files
+from pathlib import Path
 
 import matplotlib
 
@@ -36,7 +41,7 @@ import jaxstrain  # noqa: E402
 from jaxstrain import GridSurface, MeshSurface, shapes  # noqa: E402
 
 GRID = (16, 11)
-HEART_GRID = (24, 16)  # 16x11 is too coarse near the apical ring (10 of 30 entries diverge)
+HEART_GRID = (24, 16)  # at 16x11 a few entries diverge (result 5) near the apical ring
 SAMPLES = (48, 25)
 
 
@@ -80,20 +85,72 @@ def show(ax, D, labels, title, result):
     plt.colorbar(im, ax=ax, fraction=0.046, label="mean strain energy (E1² + E2²)")
 
 
+def tally(result) -> dict:
+    """Counts of the off-diagonal result codes: entries, accepted, converged (0), stagnated (4),
+    and {code: count} of the others."""
+    r = np.asarray(result)[np.asarray(result) >= 0]
+    bad = r[(r != 0) & (r != 4)]
+    return {
+        "entries": int(r.size),
+        "accepted": int(np.sum(r == 0) + np.sum(r == 4)),
+        "converged": int(np.sum(r == 0)),
+        "stagnated": int(np.sum(r == 4)),
+        "other": {int(c): int(np.sum(bad == c)) for c in np.unique(bad)},
+    }
+
+
 def counts(result) -> str:
     """'N of M entries accepted (a converged, b stagnated; c not converged: codes)' of the
     off-diagonal result codes (-1 on the diagonal)."""
-    r = np.asarray(result)[np.asarray(result) >= 0]
-    bad = r[(r != 0) & (r != 4)]
-    line = (f"{int(np.sum(r == 0) + np.sum(r == 4))} of {r.size} entries accepted "
-            f"({int(np.sum(r == 0))} converged, {int(np.sum(r == 4))} stagnated")
-    if bad.size:
-        codes = ", ".join(f"{int(np.sum(bad == c))} with result {int(c)}" for c in np.unique(bad))
+    t = tally(result)
+    line = (f"{t['accepted']} of {t['entries']} entries accepted "
+            f"({t['converged']} converged, {t['stagnated']} stagnated")
+    if t["other"]:
+        codes = ", ".join(f"{n} with result {c}" for c, n in t["other"].items())
         line += f"; not converged: {codes}"
     return line + ")"
 
 
-def main(out="similarity_heart.png"):
+def _largest(D, labels, row=None):
+    """(value, label i, label j) of the largest entry of `D` (of row `row` if given)."""
+    D = np.asarray(D)
+    if row is not None:
+        j = int(np.argmax(D[row]))
+        return float(D[row, j]), labels[row], labels[j]
+    i, j = np.unravel_index(int(np.argmax(D)), D.shape)
+    return float(D[i, j]), labels[i], labels[j]
+
+
+def numbers_markdown(D_heart, info_heart, heart_labels, D_tubes, info_tubes, tube_labels) -> str:
+    """The counts and largest distances of one run as a Markdown list (the file the docs
+    include)."""
+
+    def codes(t):
+        line = f"{t['converged']} converged (result 0), {t['stagnated']} stagnated (result 4)"
+        if t["other"]:
+            line += "; not accepted: " + ", ".join(
+                f"{n} with result {c}" for c, n in t["other"].items()
+            )
+        return line
+
+    h, t = tally(info_heart["result"]), tally(info_tubes["result"])
+    v0, a0, b0 = _largest(D_heart, heart_labels, row=0)
+    v, a, b = _largest(D_heart, heart_labels)
+    row = ", ".join(f"{x:.2g}" for x in np.asarray(D_tubes)[0, 1:])
+    return (
+        "<!-- written by `python examples/similarity_heart.py FIG --numbers "
+        "docs/generated/similarity_heart.md`; tests/docs/test_doc_numbers.py reruns it -->\n"
+        f"- Heart, {len(heart_labels)} frames ({heart_labels[0]} to {heart_labels[-1]}), "
+        f"{HEART_GRID[0]} x {HEART_GRID[1]}: **{h['accepted']} of {h['entries']}** entries "
+        f"accepted ({codes(h)}).\n"
+        f"- Largest heart distance from frame {a0}: {v0:.2g} (to frame {b0}); "
+        f"largest of all: {v:.2g} ({a} - {b}).\n"
+        f"- Tubes, {len(tube_labels)} bends, {GRID[0]} x {GRID[1]}: **{t['accepted']} of "
+        f"{t['entries']}** entries accepted ({codes(t)}); row {tube_labels[0]}: {row}.\n"
+    )
+
+
+def main(out="similarity_heart.png", numbers=None):
     grids, heart_labels = heart_frames()
     kw = dict(grid=GRID, symmetric=True, throw=False, return_info=True, progress=True)
     D_heart, info_heart = jaxstrain.similarity_matrix(grids, **dict(kw, grid=HEART_GRID))
@@ -114,8 +171,18 @@ def main(out="similarity_heart.png"):
     show(axes[1], D_tubes, tube_labels, "bent tubes (bend radius / tube radius)", info_tubes["result"])
     fig.savefig(out, dpi=120)
     print("wrote", out)
+    if numbers:
+        text = numbers_markdown(D_heart, info_heart, heart_labels, D_tubes, info_tubes, tube_labels)
+        Path(numbers).write_text(text)
+        print("wrote", numbers)
     return D_heart, D_tubes
 
 
 if __name__ == "__main__":
-    main(*sys.argv[1:2])
+    args = sys.argv[1:]
+    numbers = None
+    if "--numbers" in args:
+        k = args.index("--numbers")
+        numbers = args[k + 1]
+        del args[k : k + 2]
+    main(*args[:1], numbers=numbers)
