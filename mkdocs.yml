@@ -4,6 +4,9 @@ docs_dir: docs
 strict: true
 # page.html rather than page/index.html: the built site also works opened from disk (file://)
 use_directory_urls: false
+# files written by scripts and included into pages (pymdownx.snippets), not pages themselves
+exclude_docs: |
+  generated/
 
 theme:
   name: material

@@ -1,0 +1,80 @@
+"""Numbers the docs quote from a script come from a file the script writes, and a fresh run
+reproduces them.
+
+`examples/similarity_heart.py --numbers docs/generated/similarity_heart.md` writes the
+similarity counts (entries accepted, result codes) and the largest distances; the docs pages
+include that file (pymdownx.snippets) instead of quoting the numbers themselves.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import re
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+DOCS = REPO / "docs"
+SNIPPET = "generated/similarity_heart.md"
+PAGES = ["similarity.md", "relaxation.md"]
+INCLUDE = re.compile(r'^--8<--\s+"' + re.escape(SNIPPET) + '"\\s*$', re.M)
+# an entry count written out in prose ("26 of the 30 heart entries", "26 of 30 entries")
+COUNT = re.compile(r"\b\d+ of (the )?\d+ (heart |tube )?entries\b")
+
+
+def _example():
+    spec = importlib.util.spec_from_file_location(
+        "similarity_heart", REPO / "examples" / "similarity_heart.py"
+    )
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _tokens(text: str):
+    """The numbers of the generated list, in order (HTML comments dropped): integers (counts,
+    frame labels) as str, decimals as float."""
+    text = re.sub(r"<!--.*?-->", "", text, flags=re.S)
+    out = []
+    for tok in re.findall(r"\d+(?:\.\d+)?(?:e-?\d+)?", text):
+        out.append(float(tok) if ("." in tok or "e" in tok) else tok)
+    return out
+
+
+@pytest.mark.parametrize("page", PAGES)
+def test_pages_include_the_generated_numbers_and_quote_no_counts_of_their_own(page):
+    text = (DOCS / page).read_text()
+    assert INCLUDE.search(text), f"docs/{page} does not include {SNIPPET}"
+    stale = COUNT.findall(text)
+    assert not stale, f"docs/{page} quotes entry counts itself; take them from {SNIPPET}"
+
+
+def test_generated_file_is_what_the_example_writes_from_its_counts():
+    """The committed file parses as the example's format (the same function formats it)."""
+    text = (DOCS / SNIPPET).read_text()
+    heart = re.search(r"Heart, (\d+) frames .*?\*\*(\d+) of (\d+)\*\* entries accepted", text)
+    assert heart, text
+    frames, accepted, entries = (int(x) for x in heart.groups())
+    assert entries == frames * (frames - 1)  # symmetric matrix, off-diagonal entries
+    assert 0 < accepted <= entries
+    shipped = list((REPO / "jaxstrain" / "data" / "heart-bivme").glob("patient1_LV_ENDOCARDIAL_*"))
+    assert frames == len(shipped), "frames shipped changed: regenerate " + SNIPPET
+
+
+@pytest.mark.slow  # about 40 s on 2 cores
+def test_a_fresh_run_of_the_example_reproduces_the_generated_numbers(tmp_path):
+    example = _example()
+    fresh = tmp_path / "numbers.md"
+    example.main(str(tmp_path / "figure.png"), numbers=str(fresh))
+    committed = _tokens((DOCS / SNIPPET).read_text())
+    new = _tokens(fresh.read_text())
+    assert len(new) == len(committed), (fresh.read_text(), (DOCS / SNIPPET).read_text())
+    for a, b in zip(new, committed, strict=True):
+        if isinstance(b, float):  # distances, written to 2 significant digits
+            assert a == pytest.approx(b, rel=0.06, abs=1e-4), (fresh.read_text(), b)
+        else:  # counts and frame labels: exact
+            assert a == b, (
+                f"regenerate docs/{SNIPPET}: fresh run\n{fresh.read_text()}\ncommitted\n"
+                + (DOCS / SNIPPET).read_text()
+            )
