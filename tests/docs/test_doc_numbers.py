@@ -20,7 +20,7 @@ SNIPPET = "generated/similarity_heart.md"
 PAGES = ["similarity.md", "relaxation.md"]
 INCLUDE = re.compile(r'^--8<--\s+"' + re.escape(SNIPPET) + '"\\s*$', re.M)
 # an entry count written out in prose ("26 of the 30 heart entries", "26 of 30 entries")
-COUNT = re.compile(r"\b\d+ of (the )?\d+ (heart |tube )?entries\b")
+COUNT = re.compile(r"\b\d+ of (?:the )?\d+ (?:[a-z-]+ ){0,2}entries\b")
 
 
 def _example():
@@ -43,11 +43,15 @@ def _tokens(text: str):
 
 
 @pytest.mark.parametrize("page", PAGES)
-def test_pages_include_the_generated_numbers_and_quote_no_counts_of_their_own(page):
-    text = (DOCS / page).read_text()
-    assert INCLUDE.search(text), f"docs/{page} does not include {SNIPPET}"
-    stale = COUNT.findall(text)
-    assert not stale, f"docs/{page} quotes entry counts itself; take them from {SNIPPET}"
+def test_pages_include_the_generated_numbers(page):
+    assert INCLUDE.search((DOCS / page).read_text()), f"docs/{page} does not include {SNIPPET}"
+
+
+def test_no_page_quotes_entry_counts_of_its_own():
+    pages = [*sorted(DOCS.glob("*.md")), REPO / "README.md"]
+    stale = {p.name: COUNT.findall(p.read_text()) for p in pages}
+    stale = {k: v for k, v in stale.items() if v}
+    assert not stale, f"entry counts quoted by hand (include {SNIPPET} instead): {stale}"
 
 
 def test_generated_file_is_what_the_example_writes_from_its_counts():
