@@ -21,8 +21,10 @@ is that file, included by docs/similarity.md and docs/relaxation.md and checked 
 run by `tests/docs/test_doc_numbers.py` (`-m slow`). Regenerate it with `python examples/similarity_heart.py
 similarity_heart.png --numbers docs/generated/similarity_heart.md`.
 The heart distances follow the cycle (see that file for the largest pair). Without the cut
-(the two-valve strip) the relaxation diverges on these frames: the strip squeezes
-the apex into a few cells of the domain (`tests/test_relax_heart.py`).
+(the two-valve strip, `MeshSurface(V, F, holes="keep")`) the relaxation diverges on these
+frames: the strip squeezes the apex into a few cells of the domain
+(`tests/relax/test_relax_heart.py`); `MeshSurface(V, F)` caps that tube by default and relaxes
+it on the sphere instead.
 """
 
 from __future__ import annotations
