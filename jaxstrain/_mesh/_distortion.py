@@ -208,13 +208,18 @@ def uv_distortion(V, F, uv, periodic_s, *, grid=(24, 20)) -> dict:
         area = s1 * s2 / c
         angle = s1 / s2
     w = a3 / a3.sum()
+    shares = cell_area_shares(V, F, uv, periodic_s, grid)
+    return distortion_summary(area, angle, w, float(shares.max() * shares.size), flipped)
+
+
+def distortion_summary(area, angle, w, cell_share_max: float, flipped: int) -> dict:
+    """The dict of `uv_distortion` (and `sphere_distortion`) from per-face area and angle
+    distortion and the faces' 3D-area weights `w` (summing to 1)."""
 
     def wpct(x, q):
         o = np.argsort(x)
-        cw = np.cumsum(w[o])
-        return float(x[o][min(np.searchsorted(cw, q), len(x) - 1)])
+        return float(x[o][min(np.searchsorted(np.cumsum(w[o]), q), len(x) - 1)])
 
-    shares = cell_area_shares(V, F, uv, periodic_s, grid)
     la = np.log(np.maximum(area, 1e-300))
     return {
         "area_max": float(np.max(area)),
@@ -226,6 +231,6 @@ def uv_distortion(V, F, uv, periodic_s, *, grid=(24, 20)) -> dict:
         "angle_p99": wpct(angle, 0.99),
         "angle_median": wpct(angle, 0.5),
         "angle_mean": float(np.sum(w * angle)),
-        "cell_share_max": float(shares.max() * shares.size),
-        "flipped": flipped,
+        "cell_share_max": float(cell_share_max),
+        "flipped": int(flipped),
     }

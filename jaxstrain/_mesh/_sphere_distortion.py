@@ -34,6 +34,7 @@ def sphere_distortion(V, F, X, n: int) -> dict:
     `flipped`: faces with `det[x0, x1, x2] <= 0`.
     """
     from .._surfaces._cubed_sphere import cubed_sphere
+    from ._distortion import distortion_summary
 
     V, X, F = np.asarray(V, np.float64), np.asarray(X, np.float64), np.asarray(F, np.int64)
     A3 = _frame_coords(V[F])
@@ -47,10 +48,6 @@ def sphere_distortion(V, F, X, n: int) -> dict:
     with np.errstate(divide="ignore", invalid="ignore"):
         area = w / (asph / asph.sum())
 
-    def wpct(x, q):
-        o = np.argsort(x)
-        return float(x[o][min(np.searchsorted(np.cumsum(w[o]), q), len(x) - 1)])
-
     from scipy.spatial import cKDTree
 
     centres = cubed_sphere(int(n)).points
@@ -59,17 +56,5 @@ def sphere_distortion(V, F, X, n: int) -> dict:
     cover = np.bincount(cell, weights=asph / asph.sum(), minlength=len(centres))
     with np.errstate(divide="ignore", invalid="ignore"):
         shares = np.where(cover > 0, held / cover, 0.0)  # 3D share over sphere share, per cell
-    la = np.log(np.maximum(area, 1e-300))
-    return {
-        "area_max": float(np.max(area)),
-        "area_min": float(np.min(area)),
-        "area_p99": wpct(area, 0.99),
-        "area_p01": wpct(area, 0.01),
-        "area_log_rms": float(np.sqrt(np.sum(w * la * la))),
-        "angle_max": float(np.max(angle)),
-        "angle_p99": wpct(angle, 0.99),
-        "angle_median": wpct(angle, 0.5),
-        "angle_mean": float(np.sum(w * angle)),
-        "cell_share_max": float(shares.max()),
-        "flipped": int(np.sum(np.sum(X[F[:, 0]] * np.cross(X[F[:, 1]], X[F[:, 2]]), 1) <= 0)),
-    }
+    flipped = int(np.sum(np.sum(X[F[:, 0]] * np.cross(X[F[:, 1]], X[F[:, 2]]), 1) <= 0))
+    return distortion_summary(area, angle, w, float(shares.max()), flipped)

@@ -21,17 +21,22 @@ def _capsule():
     return V * bump[:, None], np.asarray(m.faces, np.int64)
 
 
-def test_closest_point_params_of_an_overlaid_copy_are_the_copy():
-    from jaxstrain._mesh._closest_start import closest_point_params, orthogonal_fit
-    from jaxstrain._mesh._sphere_align import align_sphere
-
+def _pair():
+    """The capsule and a re-meshed, permuted, moved copy: `(V, ref, dfm, home)`."""
     V, F = _capsule()
     W, G = remesh(V, F)
     Wm, Gm, _, home = scramble(W, G, np.random.default_rng(1), translation=10.0)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        ref, dfm = jaxstrain.MeshSurface(V, F), jaxstrain.MeshSurface(Wm, Gm)
-        _, al = align_sphere(ref, dfm, None, warn=False)
+        return V, jaxstrain.MeshSurface(V, F), jaxstrain.MeshSurface(Wm, Gm), home
+
+
+def test_closest_point_params_of_an_overlaid_copy_are_the_copy():
+    from jaxstrain._mesh._closest_start import closest_point_params, orthogonal_fit
+    from jaxstrain._mesh._sphere_align import align_sphere
+
+    V, ref, dfm, home = _pair()
+    _, al = align_sphere(ref, dfm, None, warn=False)
     x = np.asarray(ref.uv, float)
     phi = closest_point_params(ref, dfm, al.rotation, x)
     err = np.linalg.norm(home(np.asarray(dfm(phi), float)) - V, axis=1)
@@ -44,12 +49,9 @@ def test_closest_point_params_of_an_overlaid_copy_are_the_copy():
 def test_remeshed_moved_capsule_relaxes_near_the_truth():
     """Measured: from the rotation start the relaxation ended a median 4.46 (of a length of 5) from
     the truth, with E1 median 0.15 on an isometric copy; from the closest points 0.26."""
-    V, F = _capsule()
-    W, G = remesh(V, F)
-    Wm, Gm, _, home = scramble(W, G, np.random.default_rng(1), translation=10.0)
+    V, ref, dfm, home = _pair()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        ref, dfm = jaxstrain.MeshSurface(V, F), jaxstrain.MeshSurface(Wm, Gm)
         result = jaxstrain.relax(ref, dfm, throw=False)
     assert result.converged
     xyz = home(np.asarray(jaxstrain.transfer_correspondence(ref, dfm, result).xyz, float))
