@@ -38,6 +38,33 @@ def strip_spread(V, F, uv, periodic_s: bool = True) -> float:
     return float(hi / lo) if lo > 0 else float("inf")
 
 
+# `holes="auto"` caps a single boundary loop shorter than this times sqrt(surface area), or one of
+# at most PUNCTURE_EDGES edges shorter than PUNCTURE_SHORT_RATIO: a closed surface with a
+# puncture (a missing face or vertex star), not a disk. Measured (loop length / sqrt(area)):
+# one face removed from icospheres of 80-5120 faces 0.50, 0.25, 0.12, 0.06 (3 edges); one
+# vertex star 0.93-0.11 (5 edges); real disks: flat >= 3.54 (the isoperimetric bound), a
+# hemisphere 2.9, a sphere without its cap above z = 0.9 (a deep bag) 1.05-1.14 (12-48 edges).
+PUNCTURE_RATIO = 0.3
+PUNCTURE_EDGES = 6
+PUNCTURE_SHORT_RATIO = 1.0
+
+
+def puncture(V, F, loop) -> str:
+    """Why the one boundary loop `loop` of `(V, F)` is a puncture (see `PUNCTURE_RATIO`), or ""."""
+    V, F = np.asarray(V, float), np.asarray(F, np.int64)
+    loop = np.asarray(loop, np.int64)
+    e = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    area = 0.5 * float(np.linalg.norm(e, axis=1).sum())
+    length = float(np.linalg.norm(V[loop] - V[np.roll(loop, -1)], axis=1).sum())
+    ratio = length / np.sqrt(area) if area > 0 else float("inf")
+    if ratio < PUNCTURE_RATIO or (len(loop) <= PUNCTURE_EDGES and ratio < PUNCTURE_SHORT_RATIO):
+        return (
+            f"holes='auto': its one boundary loop ({len(loop)} edges, {ratio:.2g} x sqrt(area) long) "
+            "is a puncture in a closed surface, not a disk's rim"
+        )
+    return ""
+
+
 def check_holes(holes) -> str:
     if holes not in HOLES:
         raise ValueError(f"holes must be one of {HOLES}, got {holes!r}")

@@ -43,7 +43,7 @@ def _capped(V, F, report, holes: str, user_uv: bool, options: dict):
     mesh that cannot be capped keeps its loops (a warning says why)."""
     import warnings
 
-    from ._caps import STRIP_SPREAD, boundary_loops, cap_mesh, check_holes, strip_spread
+    from ._caps import STRIP_SPREAD, boundary_loops, cap_mesh, check_holes, puncture, strip_spread
 
     holes = check_holes(holes)
     if holes == "keep":
@@ -54,10 +54,13 @@ def _capped(V, F, report, holes: str, user_uv: bool, options: dict):
         return V, F, report, None, "keep"
     loops = boundary_loops(F)
     chosen = {k: v for k, v in options.items() if k in ("periodic_s", "corners", "t0_vertex") and v is not None}
-    if not loops or (holes == "auto" and (chosen or len(loops) == 1)) or _components(F) > 1:
+    punctured = holes == "auto" and not chosen and len(loops) == 1 and puncture(V, F, loops[0])
+    if not loops or (holes == "auto" and (chosen or (len(loops) == 1 and not punctured))) or _components(F) > 1:
         return V, F, report, None, "keep"  # (several components: the parameterisation names them)
     strip, reason = None, "holes='cap'"
-    if holes == "auto" and len(loops) > 2:
+    if punctured:
+        reason = punctured
+    elif holes == "auto" and len(loops) > 2:
         reason = f"holes='auto': {len(loops)} boundary loops, more than a tube's two"
     elif holes == "auto":
         from ._param import parameterize

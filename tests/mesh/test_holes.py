@@ -195,3 +195,19 @@ def test_frames_of_one_template_hold_the_rotation_and_stay_near_it():
     result = jaxstrain.relax(ref, dfm)
     err = np.linalg.norm(np.asarray(transfer_correspondence(ref, dfm, result).xyz) - V22, axis=1)
     assert np.median(err) < 1.2
+
+
+def test_one_face_hole_is_capped_as_a_puncture_and_real_disks_are_kept():
+    """Issue 30 item 10: a closed mesh with one face removed is a closed surface with a puncture:
+    `holes="auto"` caps it (saying why); a hemisphere and a deep bag keep their rim."""
+    from tests.sphere_fixtures import icosphere
+
+    V, F = icosphere(3)
+    V, F = np.asarray(V), np.asarray(F)
+    with pytest.warns(UserWarning, match=r"capped 1 boundary loops \(holes='auto': its one boundary loop \(3 edges, .* is a puncture"):
+        mesh = MeshSurface(V, np.delete(F, 7, 0))
+    assert mesh.domain == "sphere" and len(mesh.repair.cap_loops) == 1
+    z = V[F].mean(axis=1)[:, 2]
+    for keep in (z < 0.0, z < 0.9):  # a hemisphere; a sphere without its cap above z = 0.9
+        disk = _quiet(V, F[keep])
+        assert disk.domain != "sphere" and not disk.repair.cap_loops
