@@ -116,6 +116,9 @@ def align_meshes(args, ref, dfm, landmarks=None, lines=()):
     try:
         return align_pair(ref, dfm, align_mode(args), landmarks)
     except ValueError as err:
+        if str(err).startswith("align: "):  # no valid map of the deformed mesh for that alignment
+            msg = one_line(err).removeprefix("align: ").replace("align=None", "--align none")
+            raise InputError(f"{args.deformed}: {msg}") from err
         if landmarks is not None and "landmark" in str(err):
             raise landmark_error(err, args.landmarks, list(lines)) from err
         raise

@@ -252,7 +252,13 @@ def align(
         from ._align_score import DiskScorer
 
         sc = DiskScorer(reference, deformed, r=2, weights="uniform")
-        aligned = MeshSurface(V, F, sc.from_boundary(uv[sc.loop][None])[0], periodic_s=False)
+        try:
+            aligned = MeshSurface(V, F, sc.from_boundary(uv[sc.loop][None])[0], periodic_s=False)
+        except ValueError as err:
+            raise ValueError(
+                f"align: the deformed mesh's map for the chosen alignment ({al.describe()}) is "
+                f"not valid ({err}); pass align=None (each mesh's own uv){' or other landmarks' if al.n_landmarks else ''}"
+            ) from err
     return aligned, al
 
 

@@ -210,14 +210,38 @@ class DiskScorer:
         """Candidate uv (C, nv, 2) for offsets `thetas` (C,) and one direction."""
         return self.from_boundary(self.boundary(thetas, reflected))
 
-    def snapped(self, theta, reflected):
+    def ear_tips(self) -> np.ndarray:
+        """Positions in `loop` of the tips of the boundary ears (faces with all three vertices on
+        the loop, two of their edges on it: `MeshSurface` keeps those at its own corners). A
+        layout that puts a tip on a straight side of the square makes its ear zero-area."""
+        pos = np.full(len(self.Vd), -1)
+        pos[self.loop] = np.arange(len(self.loop))
+        n = len(self.loop)
+        tips = []
+        for f in self.Fd[(pos[self.Fd] >= 0).all(axis=1)]:
+            for m in range(3):
+                a, b, c = pos[f[(m + 2) % 3]], pos[f[m]], pos[f[(m + 1) % 3]]
+                if {(b - a) % n, (c - b) % n} == {1} or {(a - b) % n, (b - c) % n} == {1}:
+                    tips.append(int(b))
+        return np.asarray(sorted(set(tips)), np.int64)
+
+    def snapped(self, theta, reflected, tips=()):
         """The layout of `MeshSurface`'s own parameterisation: the four corners on the boundary
         vertices nearest to arc fractions `theta + k/4` (`theta - k/4` reversed), each side by
-        arc length between them. **Returns:** `(uv (1, nv, 2) or None, offset)`, `offset` the arc
-        fraction of the corner (0, 0) vertex."""
+        arc length between them; `tips` (positions in `loop`, `ear_tips`) each take the place
+        of the corner nearest to them. **Returns:** `(uv (1, nv, 2) or None, offset)`, `offset`
+        the arc fraction of the corner (0, 0) vertex."""
         d = -1.0 if reflected else 1.0
         rel = np.mod(d * (self.arc - theta), 1.0)  # perimeter fraction of each loop vertex
-        corners = np.abs(circ(rel[None, :] - np.array([0.0, 0.25, 0.5, 0.75])[:, None])).argmin(1)
+        slots = np.array([0.0, 0.25, 0.5, 0.75])
+        corners = np.abs(circ(rel[None, :] - slots[:, None])).argmin(1)
+        taken = set()
+        for tip in tips:
+            k = int(np.abs(circ(rel[tip] - slots)).argmin())
+            if k in taken:
+                return None, theta
+            corners[k] = tip
+            taken.add(k)
         if len(set(corners.tolist())) < 4:
             return None, theta
         r0 = rel[corners[0]]

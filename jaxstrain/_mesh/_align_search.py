@@ -211,6 +211,32 @@ def _disk_mismatch(sc: DiskScorer, lm: Landmarks, thetas, reflected):
     return np.linalg.norm(q - lm.st_ref[None], axis=-1)
 
 
+def _ear_safe(sc: DiskScorer, lm, criterion, uv, theta, refl, score, lm_max):
+    """`(uv, theta, score, lm_max)`: the layout as given, or, where it lays a boundary ear (kept
+    by `MeshSurface` at the deformed mesh's own corners) on a straight side of the square, which
+    makes the ear a zero-area uv triangle, the corners snapped to boundary vertices with the ear
+    tips among them (`DiskScorer.snapped`), if that layout keeps every landmark within
+    `LANDMARK_TOL`."""
+    tips = sc.ear_tips()
+    if not tips.size:
+        return uv, theta, score, lm_max
+    tri = uv[sc.Fd]
+    e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    area = np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    if not (area <= 1e-9 * np.median(area)).any():
+        return uv, theta, score, lm_max
+    uv2, th2 = sc.snapped(theta, refl, tips)
+    if uv2 is None:
+        return uv, theta, score, lm_max
+    if lm is not None:
+        q = np.einsum("kc,kcd->kd", lm.def_bary, uv2[0][lm.def_vertices])
+        worst = float(np.linalg.norm(q - lm.st_ref, axis=-1).max())
+        if worst > LANDMARK_TOL:
+            return uv, theta, score, lm_max
+        lm_max = worst
+    return uv2[0], th2, float(sc.score_uv(uv2, criterion)[0]), lm_max
+
+
 def _own_layout(sc: DiskScorer, uv):
     """`(offset, reversed)` of a disk's own uv: the arc fraction of the boundary vertex nearest
     the corner (0, 0) and whether the loop runs clockwise around the square."""
@@ -267,6 +293,7 @@ def align_disk(reference, deformed, lm: Landmarks | None, criterion, n_scan=64):
         r_score, runner = scores[1 - best], (fits[1 - best][0], fits[1 - best][1], False)
         lm_max = worst[best]
     uv = sc.uv(np.array([theta]), refl)[0]
+    uv, theta, score, lm_max = _ear_safe(sc, lm, criterion, uv, theta, refl, score, lm_max)
     if lm is None and _boundary_size(reference) == len(sc.loop):
         # The reference's own layout snaps the corners to boundary vertices; the same layout of
         # the deformed mesh (corners near theta) is one more candidate, which wins when both

@@ -553,3 +553,37 @@ def test_ambiguous_alignment_warning_says_the_runner_up_in_words():
     assert transform_words("tube", (0.5, False, False)) == (
         "s shifted by 0.5000, s not reflected, loops not swapped"
     )
+
+
+def _height_grid(n, flip):
+    """A curved square patch on an n x n grid, all cells cut along one diagonal: the cells at two
+    corners are boundary ears, which `MeshSurface` keeps at its corners."""
+    x, y = np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n))
+    P = np.c_[x.ravel(), y.ravel()]
+    F = []
+    for j in range(n - 1):
+        for i in range(n - 1):
+            a, b, c, d = j * n + i, j * n + i + 1, (j + 1) * n + i, (j + 1) * n + i + 1
+            F += [[a, b, c], [b, d, c]] if flip else [[a, b, d], [a, d, c]]
+    return np.c_[P, 0.2 * np.sin(3 * P[:, 0]) * P[:, 1]], np.asarray(F)
+
+
+def test_disk_landmarks_that_move_the_corners_off_the_ears():
+    """Issue 30 item 9: point landmarks that choose a boundary offset between the deformed
+    mesh's corners put its corner ears on a straight side of the square (zero-area uv
+    triangles: "uv gives 2 zero-area (degenerate) triangles"). The ear tips become corners."""
+    V, F = _height_grid(12, False)
+    Vd, Fd = _height_grid(9, True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ref, dfm = MeshSurface(V, F), MeshSurface(Vd, Fd)
+    a = np.deg2rad(45.0)
+    R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    P = np.array([[0.3, 0.3], [0.7, 0.4], [0.5, 0.75], [0.35, 0.6]])
+    Q = (P - 0.5) @ R.T + 0.5  # within the landmark tolerance of offsets between the corners
+    lift = lambda X: np.c_[X, 0.2 * np.sin(3 * X[:, 0]) * X[:, 1]]  # noqa: E731
+    aligned, al = align(ref, dfm, (lift(P), lift(Q)))
+    assert al.n_landmarks == 4 and al.landmark_max <= 0.25
+    tri = np.asarray(aligned.uv)[np.asarray(aligned.F)]
+    e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    assert np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]).min() > 1e-6
