@@ -107,20 +107,25 @@ def warn_unused(path, F, nv: int) -> np.ndarray | None:
 
 
 def load_pins(path) -> np.ndarray:
-    """Reference parameter points `(k, 2)` from a text file: two numbers `s t` per line.
+    """Pins from a text file: `(k, 2)` reference parameter points `s t` or `(k, 3)` points
+    `x y z` on the reference mesh (`pins_on_reference` snaps them), one per line (`read_pins`)."""
+    return read_pins(path)[0]
 
-    Separators: whitespace or commas; `#` starts a comment. Raises
+
+def read_pins(path):
+    """`(pins, lines)`: the pins of a text file, `s t` or `x y z` per line (one kind per file),
+    and the line number of each. Separators: whitespace or commas; `#` starts a comment. Raises
     `InputError` naming the file and the line.
     """
     p = Path(path)
     if not p.exists():
         raise InputError(f"{p}: no such file")
     try:
-        lines = p.read_text(encoding="utf-8").splitlines()
+        text_lines = p.read_text(encoding="utf-8").splitlines()
     except (OSError, UnicodeDecodeError) as err:
         raise InputError(f"{p}: cannot read pins ({one_line(err)})") from err
-    rows = []
-    for n, line in enumerate(lines, 1):
+    rows, lines = [], []
+    for n, line in enumerate(text_lines, 1):
         text = line.split("#", 1)[0].replace(",", " ").split()
         if not text:
             continue
@@ -128,18 +133,50 @@ def load_pins(path) -> np.ndarray:
             values = [float(x) for x in text]
         except ValueError:
             raise InputError(
-                f"{p}: line {n}: expected two numbers 's t', got {line.strip()!r}"
+                f"{p}: line {n}: expected numbers 's t' or 'x y z', got {line.strip()!r}"
             ) from None
-        if len(values) != 2 or not all(np.isfinite(values)):
+        if len(values) not in (2, 3) or not all(np.isfinite(values)):
             raise InputError(
-                f"{p}: line {n}: expected two finite numbers 's t', got {line.strip()!r}"
+                f"{p}: line {n}: expected two finite numbers 's t' (a parameter point) or three "
+                f"'x y z' (a point on the reference mesh), got {line.strip()!r}"
             )
-        if not (0.0 <= values[1] <= 1.0):
+        if rows and len(values) != len(rows[0]):
+            raise InputError(
+                f"{p}: line {n}: {len(values)} numbers after lines of {len(rows[0])}: one kind of "
+                "pin per file ('s t' or 'x y z')"
+            )
+        if len(values) == 2 and not (0.0 <= values[1] <= 1.0):
             raise InputError(f"{p}: line {n}: t = {values[1]} is outside [0, 1]")
         rows.append(values)
+        lines.append(n)
     if not rows:
-        raise InputError(f"{p}: no pins found (expected lines 's t')")
-    return np.asarray(rows, float)
+        raise InputError(f"{p}: no pins found (expected lines 's t' or 'x y z')")
+    return np.asarray(rows, float), lines
+
+
+def pins_on_reference(path, pins, lines, reference, scale):
+    """The reference parameter values of the pins: `s t` as they are (square or strip only),
+    `x y z` points (the file's units) snapped to the reference mesh (closest point, as
+    landmarks are), unit vectors on the sphere. Raises `InputError` naming the file and line."""
+    from .._mesh._landmarks import snap_points
+
+    sphere = reference.domain == "sphere"
+    if pins.shape[1] == 2:
+        if sphere:
+            raise InputError(
+                f"{path}: pins 's t' are parameter points of the square or strip, but the reference "
+                "maps to the sphere (a closed or capped mesh): give points 'x y z' on the reference mesh"
+            )
+        return pins
+    try:
+        st = snap_points(reference, pins * scale, "pin")[0]
+    except ValueError as err:
+        msg = one_line(err)
+        k = int(msg.split(":", 1)[0].split()[-1]) if msg.startswith("landmark ") else 0
+        raise InputError(f"{path}: line {lines[k]}: {msg.split(': ', 1)[-1]} (the reference mesh)") from err
+    if sphere:
+        return st / np.linalg.norm(st, axis=1, keepdims=True)
+    return st
 
 
 class MeshInputs:

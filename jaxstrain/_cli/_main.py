@@ -224,7 +224,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--pins",
         metavar="FILE",
-        help="text file of reference parameter points 's t' (one per line) to pin",
+        help="text file of pins, one per line: reference parameter points 's t' (square, strip) "
+        "or points 'x y z' on the reference mesh (snapped to it; any domain, closed meshes too)",
     )
     p.add_argument(
         "--raw-mesh",

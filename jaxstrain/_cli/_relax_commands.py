@@ -29,7 +29,7 @@ from ._common import (
     stats,
 )
 from ._guards import reserve_output, same_surface_guard
-from ._inputs import MeshInputs, load_pins, mesh_surfaces, write_mesh_fields
+from ._inputs import MeshInputs, mesh_surfaces, pins_on_reference, read_pins, write_mesh_fields
 from ._reference import on_reference, reference_strain, write_reference_mesh
 from ._sphere import sphere_figure, sphere_grid_arg, write_sphere_output
 
@@ -55,16 +55,20 @@ def cmd_relax(args) -> int:
 def _relax(args) -> int:
     holes = getattr(args, "holes", "auto")
     inputs = mesh_surfaces([args.reference, args.deformed], holes=holes)
-    pins = load_pins(args.pins) if args.pins else None
+    pins, pin_lines = read_pins(args.pins) if args.pins else (None, [])
     out = reserve_output(args, args.output, (".npz",) + FIELD_FORMATS)
     figure = Path(args.figure) if args.figure else out.with_suffix(".png")
     if not args.no_figure:
         reserve_output(args, figure, (".png",), "figure")
-    if pins is not None and inputs.capped:
+    if pins is not None and pins.shape[1] == 3:  # points on the reference: its parameter values
+        pins = pins_on_reference(args.pins, pins, pin_lines, inputs.surfaces[0], inputs.scale)
+    elif pins is not None and inputs.capped:
         raise InputError(
             "--pins are parameter points of the square or strip: not with "
             + ("--holes cap" if holes == "cap" else f"capped holes ({_reason(inputs.surfaces[0])}; --holes keep keeps them)")
         )
+    elif pins is not None:  # 's t': refused on the sphere
+        pins = pins_on_reference(args.pins, pins, pin_lines, inputs.surfaces[0], inputs.scale)
     # a tube that --holes auto capped gets the sphere's default grid (--grid was meant for the strip)
     result, landmarks, lines = _relax_inputs(args, inputs, pins, strip_grid=holes == "auto" and inputs.capped == 2)
     if getattr(result, "holes", ""):  # the library relaxed the tubes again capped

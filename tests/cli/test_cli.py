@@ -179,7 +179,9 @@ def test_load_pins(tmp_path):
     p = tmp_path / "pins.txt"
     p.write_text("# s t\n0.0 0.5\n0.25, 0.5  # comment\n\n")
     np.testing.assert_allclose(load_pins(p), [[0.0, 0.5], [0.25, 0.5]])
-    p.write_text("0.1 0.2 0.3\n")
+    p.write_text("0.1 0.2 0.3\n")  # a point on the reference mesh (issue 30 item 11)
+    np.testing.assert_allclose(load_pins(p), [[0.1, 0.2, 0.3]])
+    p.write_text("0.1 0.2 0.3 0.4\n")
     with pytest.raises(ValueError, match="line 1"):
         load_pins(p)
     p.write_text("0.1 1.5\n")

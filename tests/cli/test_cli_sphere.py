@@ -217,3 +217,42 @@ def test_a_symmetric_closed_shape_is_not_passed_off_as_certain(tmp_path, capsys)
     assert code == 0 and "ambiguous" not in err, err
     al = json.loads(out)["alignment"]
     assert al["n_landmarks"] == 4 and np.degrees(al["landmark_max"]) < 5, al
+
+
+def test_closed_meshes_are_pinned_by_points_on_the_reference(small_closed, tmp_path, capsys, monkeypatch):
+    """Issue 30 item 11: `--pins` takes `x y z` points, snapped to the reference mesh and given
+    to `relax` as its parameter values (unit vectors on the sphere, `s t` on the square); `s t`
+    on a closed mesh, a point far from the mesh, and mixed lines: one line naming the file."""
+    import jaxstrain._relax._api as api
+    from jaxstrain import MeshSurface
+    from jaxstrain._cli._inputs import load_mesh, pins_on_reference, read_pins
+
+    V, _ = load_mesh(small_closed["sphere"])
+    pins = tmp_path / "pins.txt"
+    pins.write_text("# x y z\n" + "".join(f"{x} {y} {z}\n" for x, y, z in 1.02 * V[[0, 40, 100]]))
+    seen = {}
+    relax = api.relax
+    monkeypatch.setattr(api, "relax", lambda *a, **k: seen.update(k) or relax(*a, **k))
+    out = tmp_path / "o.npz"
+    code, _, err = _run(["relax", small_closed["sphere"], small_closed["mild"], "-o", out, "--no-figure",
+                         "--pins", pins], capsys)
+    assert code == 0, err
+    got = np.asarray(seen["pins"])
+    assert got.shape == (3, 3)
+    np.testing.assert_allclose(np.linalg.norm(got, axis=1), 1.0, atol=1e-12)
+    ref = MeshSurface(*load_mesh(small_closed["sphere"]))
+    near = np.linalg.norm(np.asarray(ref(got)) - V[[0, 40, 100]], axis=1)
+    assert near.max() < 1e-3  # the snapped points (radius 1.02 -> 1) are the vertices
+    # on the square: x y z points become s t on the patch
+    Vp, Fp = load_mesh(small_closed["patch"])
+    patch = MeshSurface(Vp, Fp)
+    P = np.array([[0.3, 0.4, 0.05], [0.8, 0.1, -0.02]])
+    pins.write_text("".join(f"{x} {y} {z}\n" for x, y, z in P))
+    st = pins_on_reference(pins, *read_pins(pins), patch, 1.0)
+    np.testing.assert_allclose(np.asarray(patch(st)), P * [1, 1, 0], atol=1e-6)
+    for text, want in (("0.2 0.5\n", "pins 's t' are parameter points of the square or strip"),
+                       ("0 0 9\n", "line 1: the pin lies"), ("1 0 0\n0.2 0.5\n", "line 2: 2 numbers after")):
+        pins.write_text(text)
+        code, _, err = _run(["relax", small_closed["sphere"], small_closed["mild"], "-o", tmp_path / "x.npz",
+                             "--no-figure", "--pins", pins], capsys)
+        assert code == 2 and want in _one_error_line(err) and str(pins) in err
