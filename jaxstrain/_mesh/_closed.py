@@ -48,7 +48,7 @@ def check_closed_genus0(V, F, name: str = "F"):
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
     nv, nf = V.shape[0], F.shape[0]
-    pre = f"cannot map {name} to the sphere"
+    pre = "the mesh has no parameterisation" if name == "F" else f"the mesh of {name} has no parameterisation"
     used = np.zeros(nv, bool)
     used[F.ravel()] = True
     if not used.all():
@@ -91,7 +91,10 @@ def check_closed_genus0(V, F, name: str = "F"):
     euler = nv - n_edges + nf
     problems = []
     if ncomp != 1:
-        problems.append(f"it has {ncomp} connected components")
+        problems.append(
+            f"it has {ncomp} connected components (separate surfaces: split it, e.g. with "
+            "trimesh's split, and give each surface on its own)"
+        )
     if n_open:
         n_loops = len(igl.boundary_loop_all(F))
         problems.append(
@@ -116,7 +119,12 @@ def check_closed_genus0(V, F, name: str = "F"):
                 f"the faces around them do not form one fan; {SUPPORTED_CLOSED}"
             )
         if euler != 2:
-            problems.append(f"it has genus {(2 - euler) // 2} (handles or tunnels)")
+            g = (2 - euler) // 2
+            problems.append(
+                f"it is a closed surface of genus {g} (a torus-like shape with {g} handle(s) or "
+                "tunnel(s)), which maps to no sphere, square or strip; cut it along a loop around "
+                "each handle into a tube or disk, or fill the tunnels"
+            )
     if problems:
         raise ValueError(
             f"{pre}: " + "; ".join(problems)

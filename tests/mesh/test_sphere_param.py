@@ -221,6 +221,22 @@ def test_genus_one_is_refused():
         sphere_parameterization(V, F)
 
 
+def test_topology_errors_say_what_the_mesh_is_and_what_would_work():
+    """Issue 30 item 13: not "cannot map F to the sphere" (F is no name a user gave)."""
+    from jaxstrain import MeshSurface
+
+    V, F = torus()
+    with pytest.raises(ValueError) as err:
+        MeshSurface(V, F)
+    msg = str(err.value)
+    assert "cannot map F" not in msg and msg.startswith("the mesh has no parameterisation")
+    assert "closed surface of genus 1" in msg and "cut it along a loop around each handle" in msg
+    V1, F1 = icosphere(1)
+    V1, F1 = np.asarray(V1), np.asarray(F1)
+    with pytest.raises(ValueError, match=r"2 connected components \(separate surfaces: split it"):
+        MeshSurface(np.concatenate([V1, V1 + 5.0]), np.concatenate([F1, F1 + len(V1)]))
+
+
 def test_two_components_are_refused():
     V, F = icosphere(1)
     V2 = np.vstack([V, V + 3.0])
