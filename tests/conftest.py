@@ -212,6 +212,8 @@ SLOW_CASES = {
     "mesh/test_transfer.py::test_a_result_is_transferred_through_its_map_alone": 13,
     "surfaces/test_sphere_gridsurface.py::test_float64": 5,
     "_util/test_programs.py::test_arrays_on_another_device_run_there": 4,
+    # issue 30 item 13: the square's twin of the strip's case (the same CLI code)
+    "cli/test_cli_outputs.py::test_relax_vertex_inside_is_false_for_a_vertex_in_no_face[square]": 10,
 }
 
 

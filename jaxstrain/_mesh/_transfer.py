@@ -35,7 +35,8 @@ class MeshCorrespondence(eqx.Module):
     vertex `i` of the reference as it was given (before `MeshSurface`'s repair;
     NaN, face `-1`, `inside=False` for input vertices in no face) and `face`/`bary`
     refer to the deformed mesh's input faces; with `"mesh"` to `reference.V` and
-    `deformed.F`. Without repair both are the same.
+    `deformed.F`. Without repair both are the same. A vertex in no face that the reference kept
+    (a user uv is not renumbered) has such a row in both numberings.
     """
 
     st: Float[Array, "nv d"]  # (nv, 3) unit vectors on the sphere
@@ -135,6 +136,7 @@ def transfer_correspondence(
     st, face, bary, xyz, inside = raise_or_error_if(
         (st, face, bary, xyz, inside), bad, ("phi gave NaN or inf at reference vertices",), explain
     )
+    st, face, bary, xyz, inside = _unused_rows(reference, st, face, bary, xyz, inside)
     rep_r, rep_d = reference.repair, deformed.repair
     if numbering == "mesh" or not (rep_r.changed or rep_d.changed):  # no renumbering to undo
         return MeshCorrespondence(st=st, face=face, bary=bary, xyz=xyz, inside=inside, numbering=numbering)
@@ -152,6 +154,29 @@ def transfer_correspondence(
     out = {k: rep_r.to_input(np.asarray(v), fills.get(k, np.nan)) for k, v in out.items()}
     out = {k: _same_type(v, xyz) if k == "xyz" else device_array(v) for k, v in out.items()}
     return MeshCorrespondence(**out, numbering="input")
+
+
+def _unused_rows(reference, st, face, bary, xyz, inside):
+    """Rows of reference vertices in no face (kept where `MeshSurface` did not renumber, e.g.
+    with a user uv): NaN, face -1, `inside=False`, as for the input's unused vertices; a vertex
+    with a uv but in no face has no point on the surface to carry."""
+    import jax
+    import jax.numpy as jnp
+
+    F = reference.F
+    if not isinstance(F, jax.core.Tracer):
+        used = np.zeros(np.shape(st)[0], bool)
+        used[np.asarray(F).ravel()] = True
+        if used.all():  # (every mesh MeshSurface renumbered)
+            return st, face, bary, xyz, inside
+    else:
+        used = jnp.zeros(jnp.shape(st)[0], bool).at[F.ravel()].set(True)
+    nan = lambda x: jnp.where(used[:, None], x, jnp.nan)  # noqa: E731
+    if isinstance(xyz, np.ndarray):  # float64 positions (`with_origin`) stay float64
+        xyz = np.where(np.asarray(used)[:, None], xyz, np.nan)
+    else:
+        xyz = nan(xyz)
+    return nan(st), jnp.where(used, face, -1), nan(bary), xyz, inside & used
 
 
 def _same_type(value: np.ndarray, like):

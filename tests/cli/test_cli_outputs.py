@@ -408,3 +408,29 @@ def test_stl_copy_in_relax_and_similarity(tmp_path, capsys):
     line = _error(err)
     assert code == 2 and "are the same surface" in line and "copy.stl" in line
     assert not (tmp_path / "d.csv").exists()
+
+
+@pytest.mark.parametrize("domain", ["strip", "square"])
+def test_relax_vertex_inside_is_false_for_a_vertex_in_no_face(domain, tmp_path, capsys):
+    """Issue 30 item 13 (already right: pinned here): `relax`'s npz `vertex_inside` is False and
+    `vertex_xyz` NaN for a file vertex in no face, on the strip and the square."""
+    from tests.mesh_fixtures import regular_cylinder
+
+    if domain == "strip":
+        V, F, _ = regular_cylinder(n_s=16, n_t=6)
+    else:
+        x, y = np.meshgrid(np.linspace(0, 1, 8), np.linspace(0, 1, 8))
+        idx = np.arange(64).reshape(8, 8)
+        a, b, c, d = idx[:-1, :-1], idx[:-1, 1:], idx[1:, :-1], idx[1:, 1:]
+        F = np.concatenate([np.stack(q, -1).reshape(-1, 3) for q in ((a, b, d), (a, d, c))])
+        V = np.c_[x.ravel(), y.ravel(), 0.1 * x.ravel() * y.ravel()]
+    V, F = np.asarray(V), np.asarray(F)
+    Va, Fa = np.insert(V, 5, [0.5, 0.5, 9.0], axis=0), np.where(F >= 5, F + 1, F)
+    out = tmp_path / "r.npz"
+    code, _, err = _run(["relax", _obj(tmp_path / "a.obj", Va, Fa), _obj(tmp_path / "b.obj", Va * [1.1, 1, 1], Fa),
+                         "-o", out, "--no-figure"], capsys)
+    assert code == 0, err
+    z = np.load(out)
+    inside = z["vertex_inside"]
+    assert inside.shape == (len(Va),) and not inside[5] and inside[np.arange(len(Va)) != 5].all()
+    assert np.isnan(z["vertex_xyz"][5]).all() and int(z["vertex_face"][5]) == -1

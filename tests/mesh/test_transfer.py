@@ -137,3 +137,32 @@ def test_a_transfer_prepared_on_another_thread_is_the_one_used(meshes, tmp_path,
     assert len(exports) == 1
     V = np.asarray(a.V)
     np.testing.assert_allclose(np.asarray(c.xyz), np.stack([-V[:, 1], V[:, 0], V[:, 2]], 1), atol=1e-5)
+
+
+def _grid_patch(n=8):
+    x, y = np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n))
+    P = np.c_[x.ravel(), y.ravel()]
+    F = []
+    for j in range(n - 1):
+        for i in range(n - 1):
+            a, b, c, d = j * n + i, j * n + i + 1, (j + 1) * n + i, (j + 1) * n + i + 1
+            F += [[a, b, d], [a, d, c]]
+    return np.c_[P, 0.1 * P[:, 0] * P[:, 1]], np.asarray(F), P
+
+
+def test_a_vertex_in_no_face_is_not_inside():
+    """Issue 30 item 13: a reference vertex in no face that the mesh keeps (a user uv is not
+    renumbered) has no point to carry: NaN, face -1, `inside=False` in both numberings (it was
+    located at its uv and reported inside)."""
+    V, F, P = _grid_patch()
+    V2 = np.r_[V[:5], [[0.5, 0.5, 9.0]], V[5:]]
+    F2 = np.where(F >= 5, F + 1, F)
+    uv2 = np.r_[P[:5], [[0.5, 0.5]], P[5:]]
+    ref, dfm = MeshSurface(V2, F2, uv2), MeshSurface(V2 * [1.1, 1, 1], F2, uv2)
+    assert len(ref.V) == len(V2)  # kept: nothing renumbered
+    for numbering in ("input", "mesh"):
+        c = transfer_correspondence(ref, dfm, None, numbering=numbering)
+        inside = np.asarray(c.inside)
+        assert not inside[5] and inside[np.arange(len(V2)) != 5].all()
+        assert int(np.asarray(c.face)[5]) == -1 and np.isnan(np.asarray(c.xyz)[5]).all()
+        assert np.isfinite(np.asarray(c.xyz)[np.arange(len(V2)) != 5]).all()
