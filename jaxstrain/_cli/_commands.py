@@ -23,6 +23,7 @@ from ._inputs import (
     load_mesh,
     mesh_surface,
     missing_faces_note,
+    pair_checks,
     same_domain,
     warn_unused,
     write_mesh_fields,
@@ -76,8 +77,9 @@ def cmd_strain(args) -> int:
     from .._mesh._ops import face_to_vertex
     from .._strain._mesh_strain import mesh_strain
 
-    V_ref, F_ref = load_mesh(args.reference)
-    V_def, F_def = load_mesh(args.deformed)
+    (V_ref, F_ref), (V_def, F_def) = pair_checks(
+        [args.reference, args.deformed], [load_mesh(args.reference), load_mesh(args.deformed)]
+    )
     out = reserve_output(args, args.output, FIELD_FORMATS)
     if args.figure:
         reserve_output(args, args.figure, (".png",), "figure")

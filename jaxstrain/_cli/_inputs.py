@@ -106,6 +106,46 @@ def warn_unused(path, F, nv: int) -> np.ndarray | None:
     return unused
 
 
+# `pair_checks` warns where two meshes' sizes (bounding-box diagonals) differ by more than this
+# factor: frames of one object in different units (mm vs m: 1000).
+UNIT_RATIO = 100.0
+
+
+def pair_checks(paths, meshes) -> list:
+    """Checks of the later meshes against the first: one warning line where a mesh's size
+    differs from the first's by more than `UNIT_RATIO` (units?), and where its faces are the
+    first's each reversed (an inside-out copy: it then takes the first's faces, so that vertex i
+    pairs with vertex i as for one connectivity). **Returns:** the meshes, those replaced."""
+    import warnings
+
+    from .._mesh._align import inside_out
+
+    def size(V, F):
+        U = np.asarray(V, np.float64)[np.unique(np.asarray(F))] if len(F) else np.asarray(V, np.float64)
+        return float(np.linalg.norm(U.max(0) - U.min(0))) if len(U) else 0.0
+
+    out = list(meshes)
+    V0, F0 = meshes[0]
+    s0 = size(V0, F0)
+    for k in range(1, len(meshes)):
+        V, F = meshes[k]
+        sk = size(V, F)
+        if s0 > 0 and sk > 0 and max(sk / s0, s0 / sk) > UNIT_RATIO:
+            warnings.warn(
+                f"{paths[k]}: its size ({sk:.4g}, bounding-box diagonal) is {sk / s0:.3g} x "
+                f"{paths[0]}'s ({s0:.4g}): units differ? (mm vs m); the strain measures the ratio as stretch",
+                UserWarning, stacklevel=2,
+            )
+        if V.shape == V0.shape and inside_out(F0, F):
+            warnings.warn(
+                f"{paths[k]}: its faces are {paths[0]}'s, each reversed (an inside-out copy of the "
+                f"same connectivity): vertex i is paired with vertex i, through {paths[0]}'s faces",
+                UserWarning, stacklevel=2,
+            )
+            out[k] = (V, F0)
+    return out
+
+
 def load_pins(path) -> np.ndarray:
     """Pins from a text file: `(k, 2)` reference parameter points `s t` or `(k, 3)` points
     `x y z` on the reference mesh (`pins_on_reference` snaps them), one per line (`read_pins`)."""
@@ -203,6 +243,7 @@ def mesh_surfaces(paths, meshes=None, holes: str = "keep") -> MeshInputs:
     from ._guards import check_precision, common_scale, seam_note
 
     meshes = [load_mesh(path) for path in paths] if meshes is None else meshes
+    meshes = pair_checks(paths, meshes)
     scale = common_scale(meshes)
     for path, (V, F) in zip(paths, meshes, strict=True):
         check_precision(path, V, F, scale)

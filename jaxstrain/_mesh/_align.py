@@ -173,6 +173,28 @@ def _same_faces(reference, deformed) -> bool:
     return bool(np.array_equal(np.asarray(reference.F), np.asarray(deformed.F)))
 
 
+def _canonical_rows(F) -> np.ndarray:
+    """Each face's indices rotated to start at its smallest (the orientation kept)."""
+    F = np.asarray(F)
+    k = np.argmin(F, axis=1)
+    return np.take_along_axis(F, (k[:, None] + np.arange(3)[None]) % 3, axis=1)
+
+
+def inside_out(F_ref, F_def) -> bool:
+    """Whether `F_def` is `F_ref` with every face reversed (row by row, any rotation of each
+    row): an inside-out copy of the same connectivity, which `array_equal` does not pair."""
+    F_ref, F_def = np.asarray(F_ref), np.asarray(F_def)
+    if F_ref.shape != F_def.shape or F_ref.ndim != 2 or F_ref.shape[1] != 3 or not len(F_ref):
+        return False
+    return bool(np.array_equal(_canonical_rows(F_def), _canonical_rows(F_ref[:, ::-1])))
+
+
+INSIDE_OUT = (
+    "the deformed mesh's faces are the reference's, each reversed (an inside-out copy of the same "
+    "connectivity), so vertex i is not paired with vertex i"
+)
+
+
 def _share_uv(reference, deformed):
     """`deformed` with the reference's uv (and location grid): vertex i <-> vertex i."""
     if deformed.uv is reference.uv or np.array_equal(np.asarray(deformed.uv), np.asarray(reference.uv)):

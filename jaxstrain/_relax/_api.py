@@ -200,6 +200,7 @@ def _relax(
             raise ValueError(
                 f"{name} must be an AbstractSurface (ParametricSurface or MeshSurface), got {type(surf).__name__}"
             )
+    _warn_inside_out(reference, deformed)
     if "sphere" in (reference.domain, deformed.domain):  # closed surfaces: the cubed-sphere path
         if align not in ("auto", None):
             raise ValueError(f"align must be 'auto' or None, got {align!r}")
@@ -298,6 +299,24 @@ def _relax(
         deformed, st, phi, periodic, measured, energies, variations, level_idx, iterations, converged, code,
         alignment, surface,
     )
+
+
+def _warn_inside_out(reference, deformed) -> None:
+    """One warning where the deformed mesh is an inside-out copy of the reference's faces."""
+    import warnings
+
+    from .._mesh._align import INSIDE_OUT, inside_out, traced
+    from .._mesh._surface import MeshSurface
+
+    if not (isinstance(reference, MeshSurface) and isinstance(deformed, MeshSurface)):
+        return
+    if traced(reference.F, deformed.F) or len(reference.V) != len(deformed.V):
+        return
+    if inside_out(reference.F, deformed.F):
+        warnings.warn(
+            f"relax: {INSIDE_OUT}; pass MeshSurface(V_def, F_ref) (the reference's faces) to pair them",
+            UserWarning, stacklevel=3,
+        )
 
 
 def _smooth_if_mesh(surface, traced: bool = False):

@@ -256,3 +256,42 @@ def test_closed_meshes_are_pinned_by_points_on_the_reference(small_closed, tmp_p
         code, _, err = _run(["relax", small_closed["sphere"], small_closed["mild"], "-o", tmp_path / "x.npz",
                              "--no-figure", "--pins", pins], capsys)
         assert code == 2 and want in _one_error_line(err) and str(pins) in err
+
+
+def test_an_inside_out_copy_pairs_vertex_i_and_a_unit_mismatch_is_named(small_closed, tmp_path, capsys):
+    """Issue 30 item 13: a deformed file whose faces are the reference's each reversed is the
+    same connectivity (one warning line; the per-face strain of vertex i <-> vertex i: E1 = 0.22
+    along z, not a search's 0.149); sizes 1000x apart warn "units differ? (mm vs m)"."""
+    from jaxstrain._cli._inputs import load_mesh
+
+    V, F = load_mesh(small_closed["sphere"])
+    flipped = _write_obj(tmp_path / "flipped.obj", V * [1, 1, 1.2], F[:, ::-1])
+    code, out, err = _run(["strain", small_closed["sphere"], flipped, "-o", tmp_path / "s.vtk", "--json"], capsys)
+    assert code == 0, err
+    warned = [line for line in err.splitlines() if "inside-out" in line]
+    assert len(warned) == 1 and warned[0].startswith("jaxstrain: warning: ") and str(flipped) in warned[0]
+    res = json.loads(out)
+    assert res["method"] == "faces" and res["E1"]["max"] == pytest.approx(0.5 * (1.2**2 - 1), rel=1e-4)
+    big = _write_obj(tmp_path / "big.obj", 1000.0 * V * [1, 1, 1.2], F)
+    code, out, err = _run(["strain", small_closed["sphere"], big, "-o", tmp_path / "b.vtk", "--json"], capsys)
+    assert code == 0 and "inside-out" not in err
+    warned = [line for line in err.splitlines() if "units differ? (mm vs m)" in line]
+    assert len(warned) == 1 and str(big) in warned[0]
+    code, out, err = _run(["strain", small_closed["sphere"], small_closed["mild"], "-o", tmp_path / "m.vtk"], capsys)
+    assert code == 0 and "units differ" not in err and "inside-out" not in err
+
+
+def test_library_relax_warns_of_an_inside_out_copy(small_closed):
+    import warnings
+
+    import jaxstrain._relax._api as api
+    from jaxstrain import MeshSurface
+    from jaxstrain._cli._inputs import load_mesh
+
+    V, F = load_mesh(small_closed["sphere"])
+    ref, dfm = MeshSurface(V, F), MeshSurface(V * [1, 1, 1.2], F[:, ::-1])
+    with pytest.warns(UserWarning, match=r"relax: the deformed mesh's faces are the reference's, each reversed"):
+        api._warn_inside_out(ref, dfm)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        api._warn_inside_out(ref, MeshSurface(V * [1, 1, 1.2], F))
