@@ -214,6 +214,8 @@ SLOW_CASES = {
     "_util/test_programs.py::test_arrays_on_another_device_run_there": 4,
     # issue 30 item 13: the square's twin of the strip's case (the same CLI code)
     "cli/test_cli_outputs.py::test_relax_vertex_inside_is_false_for_a_vertex_in_no_face[square]": 10,
+    # issue 30 item 5: the relaxation of a mirror image (its alignment stays in the default set)
+    "relax/test_sphere_landmarks.py::test_a_mirror_image_of_an_asymmetric_closed_shape_relaxes_to_zero_strain": 20,
 }
 
 

@@ -44,6 +44,10 @@ ALTERNATIVE_FACTOR = 2.5  # ... whose scan score is within this factor of the be
 LANDMARK_TOL = np.radians(30.0)  # a landmark farther than this on the sphere refuses a candidate
 SCAN_N, REFINE_N = 6, 14  # cubed-sphere sample grids: 216 points for the scan, 1176 to refine
 MIRROR = np.diag([1.0, 1.0, -1.0])
+# A mirror image (issue 30 item 5): where the best fit through an improper orthogonal map of R^3,
+# refined, is below this fraction of the best proper fit, refined, the deformed surface is taken
+# as the reference's mirror image (strain does not change under a reflection of R^3).
+MIRROR_3D_FACTOR = 0.5
 
 
 @dataclass(frozen=True)
@@ -73,6 +77,7 @@ class SphereAlignment:
     alternatives: tuple = ()
     decided_by: str = "procrustes"
     relaxed_energies: tuple = ()
+    mirror_3d: bool = False
 
     @property
     def gap(self) -> float:
@@ -97,6 +102,7 @@ class SphereAlignment:
             "ambiguous": bool(self.ambiguous),
             "n_landmarks": int(self.n_landmarks),
             "landmark_max": num(self.landmark_max),
+            "mirror_3d": bool(self.mirror_3d),
             "describe": self.describe(),
         }
 
@@ -134,16 +140,27 @@ def super_fibonacci_rotations(n: int) -> np.ndarray:
     )
 
 
-def procrustes_distance(A, B, w):
+def mirror_words(al) -> str:
+    """One line: the deformed surface was fitted through a reflection of R^3."""
+    return (
+        "the deformed closed surface is a mirror image of the reference: a reflection of 3D space "
+        f"fits it (Procrustes {al.score:.3g}), no rotation does; the correspondence pairs each point "
+        "with its mirror point (the strain does not change under a reflection)"
+    )
+
+
+def procrustes_distance(A, B, w, improper: bool = False):
     """Similarity-invariant Procrustes distances between A (C|1, n, 3) and B (C|1, n, 3), weights
-    `w` (n,) summing to 1 (see the module docstring). **Returns:** (C,)."""
+    `w` (n,) summing to 1 (see the module docstring); `improper`: over the improper orthogonal
+    maps of R^3 instead of the rotations (a mirror image). **Returns:** (C,)."""
     A = A - np.einsum("n,cnd->cd", w, A)[:, None]
     B = B - np.einsum("n,cnd->cd", w, B)[:, None]
     na = np.sqrt(np.einsum("n,cnd->c", w, A * A))
     nb = np.sqrt(np.einsum("n,cnd->c", w, B * B))
     M = np.matmul(np.swapaxes(A * w[None, :, None], 1, 2), B)
     sv = np.linalg.svd(M, compute_uv=False)
-    tr = sv[:, 0] + sv[:, 1] + np.sign(np.linalg.det(M)) * sv[:, 2]
+    sign = -1.0 if improper else 1.0
+    tr = sv[:, 0] + sv[:, 1] + sign * np.sign(np.linalg.det(M)) * sv[:, 2]
     rho = tr / np.maximum(na * nb, np.finfo(float).tiny)
     return np.sqrt(np.clip(1.0 - rho * rho, 0.0, None))
 
@@ -170,6 +187,7 @@ class _Scorer:
         self.w = area / area.sum()
         self.A = np.asarray(P, np.float64)[None]
         self.deformed = deformed
+        self.improper = False  # fits by improper orthogonal maps of R^3 (a mirror image)
 
     def score(self, Rs):
         Rs = np.asarray(Rs, np.float64).reshape(-1, 3, 3)
@@ -177,7 +195,7 @@ class _Scorer:
         B = np.asarray(
             self.deformed(device_array(q.reshape(-1, 3), jnp.result_type(float))), np.float64
         )
-        return procrustes_distance(self.A, B.reshape(len(Rs), -1, 3), self.w)
+        return procrustes_distance(self.A, B.reshape(len(Rs), -1, 3), self.w, self.improper)
 
 
 def _refine(scorer: _Scorer, R0, allowed, step=0.12):
@@ -272,6 +290,25 @@ def _parse_landmarks(reference, deformed, landmarks):
     )
 
 
+def _alternatives(cands, refl, s, fine, allowed):
+    """The distinct refined candidates `(R, score)`, best first, from the scan scores `s`."""
+    picked = []
+    for i in np.argsort(s):
+        if not np.isfinite(s[i]) or len(picked) == MAX_ALTERNATIVES or s[i] > ALTERNATIVE_FACTOR * s[picked[0] if picked else i]:
+            break
+        tr = np.einsum("kij,ij->k", cands[picked], cands[i]) if picked else np.zeros(0)
+        same = refl[picked] == refl[i] if picked else np.zeros(0, bool)
+        if np.any(same & (np.arccos(np.clip((tr - 1) / 2, -1, 1)) < FAR_ANGLE)):
+            continue
+        picked.append(int(i))
+    alternatives = []  # refined, best first; two that refined into one basin count once
+    for Ra, sa in sorted((_refine(fine, cands[i], allowed) for i in picked), key=lambda a: a[1]):
+        if all(np.linalg.det(Rb) * np.linalg.det(Ra) < 0 or rotation_angle(Rb.T @ Ra) > SAME_BASIN
+               for Rb, _ in alternatives):
+            alternatives.append((Ra, sa))
+    return alternatives
+
+
 def align_sphere(reference, deformed, landmarks=None, *, warn: bool = True):
     """Choose the rotation (or reflection) `R` of the sphere for which `deformed(R p)` best matches
     `reference(p)` (module docstring), so that the identity is a good start for `relax`.
@@ -299,26 +336,21 @@ def align_sphere(reference, deformed, landmarks=None, *, warn: bool = True):
     if not ok.any():
         raise _contradiction(cands, lm)
     scan = _Scorer(reference, deformed, SCAN_N)
-    s = np.where(ok, scan.score(cands), np.inf)
     fine = _Scorer(reference, deformed, REFINE_N)
 
     def allowed(R):
         return lm is None or _landmark_mismatch(R[None], lm)[0] < LANDMARK_TOL
 
-    picked = []
-    for i in np.argsort(s):
-        if not np.isfinite(s[i]) or len(picked) == MAX_ALTERNATIVES or s[i] > ALTERNATIVE_FACTOR * s[picked[0] if picked else i]:
-            break
-        tr = np.einsum("kij,ij->k", cands[picked], cands[i]) if picked else np.zeros(0)
-        same = refl[picked] == refl[i] if picked else np.zeros(0, bool)
-        if np.any(same & (np.arccos(np.clip((tr - 1) / 2, -1, 1)) < FAR_ANGLE)):
-            continue
-        picked.append(int(i))
-    alternatives = []  # refined, best first; two that refined into one basin count once
-    for Ra, sa in sorted((_refine(fine, cands[i], allowed) for i in picked), key=lambda a: a[1]):
-        if all(np.linalg.det(Rb) * np.linalg.det(Ra) < 0 or rotation_angle(Rb.T @ Ra) > SAME_BASIN
-               for Rb, _ in alternatives):
-            alternatives.append((Ra, sa))
+    s = np.where(ok, scan.score(cands), np.inf)
+    alternatives = _alternatives(cands, refl, s, fine, allowed)
+    mirror_3d = False
+    scan.improper = True
+    s_mirror = np.where(ok, scan.score(cands), np.inf)
+    if np.min(s_mirror) < np.min(s):  # a reflection of R^3 may fit better: refined, compared
+        fine.improper = True
+        mirrored = _alternatives(cands, refl, s_mirror, fine, allowed)
+        if mirrored[0][1] < MIRROR_3D_FACTOR * alternatives[0][1]:
+            alternatives, mirror_3d = mirrored, True
     R, score = alternatives[0]
     R2, runner = alternatives[1] if len(alternatives) > 1 else (np.full((3, 3), np.nan), np.inf)
     reflected = bool(np.linalg.det(R) < 0)
@@ -327,8 +359,10 @@ def align_sphere(reference, deformed, landmarks=None, *, warn: bool = True):
     lm_max = float("nan") if lm is None else float(_landmark_mismatch(R[None], lm)[0])
     al = SphereAlignment(
         R, reflected, score, float(runner), R2, bool(gap < AMBIGUOUS_GAP), n_lm, lm_max,
-        alternatives=tuple((a, float(b)) for a, b in alternatives),
+        alternatives=tuple((a, float(b)) for a, b in alternatives), mirror_3d=mirror_3d,
     )
+    if warn and mirror_3d:
+        warnings.warn(mirror_words(al), UserWarning, stacklevel=2)
     if warn and al.ambiguous:
         warnings.warn(
             f"align_sphere: the alignment is ambiguous ({al.describe()}; gap {al.gap:.3g} < "

@@ -263,6 +263,12 @@ def relax_sphere(
     if align:
         _, alignment = align_sphere(reference, deformed, landmarks, warn=False)
         R = alignment.rotation
+        if alignment.mirror_3d:  # one line: said here, where the search's other warnings are
+            import warnings
+
+            from .._mesh._sphere_align import mirror_words
+
+            warnings.warn(mirror_words(alignment), UserWarning, stacklevel=3)
     originals = (reference, deformed)  # a far-away MeshSurface's origin is added to its points
     if smooth_meshes:
         reference, deformed = smooth_if_mesh(reference), smooth_if_mesh(deformed)

@@ -143,3 +143,56 @@ def test_relax_warns_in_one_line_that_a_symmetric_shape_is_ambiguous():
         js.relax(js.MeshSurface(A, Fa), js.MeshSurface(B, Fb), grid=8, throw=False)
     msgs = [str(w.message) for w in record if "ambiguous" in str(w.message)]
     assert len(msgs) == 1 and "\n" not in msgs[0] and "symmetric" in msgs[0] and "landmarks" in msgs[0]
+
+
+def _chiral(U, twist=1.2):
+    """A shape with no symmetry and no mirror symmetry: an ellipsoid with an off-centre bump,
+    its cross-sections turned by up to `twist` radians along its long axis (a twist)."""
+    X = U * [1.0, 1.6, 2.6]
+    X = X * (1 + 0.2 * np.exp(-4 * np.sum((U - [0.6, 0.5, 0.3]) ** 2, axis=1)))[:, None]
+    a = twist * X[:, 2] / 2.6
+    c, s = np.cos(a), np.sin(a)
+    return np.c_[c * X[:, 0] - s * X[:, 1], s * X[:, 0] + c * X[:, 1], X[:, 2]]
+
+
+def _chiral_pair():
+    Vi, Fi = icosphere(3)
+    Vu, Fu = uv_sphere((32, 24))
+    A = _chiral(Vi / np.linalg.norm(Vi, axis=1, keepdims=True))
+    B = _chiral(Vu / np.linalg.norm(Vu, axis=1, keepdims=True))
+    return (A, Fi), (B, Fu)
+
+
+def test_align_sphere_finds_the_reflection_of_3d_space_of_a_mirror_image():
+    """Issue 30, item 5: the Procrustes fit tried only rotations of R^3, so a mirror image of a
+    chiral shape had no good fit; a reflection of R^3 is now refined too and wins, said in one
+    line. The same shape unmirrored is not called a mirror image."""
+    from jaxstrain._mesh._sphere_align import align_sphere
+
+    (A, Fi), (B, Fu) = _chiral_pair()
+    ref = js.MeshSurface(A, Fi)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _, al = align_sphere(ref, js.MeshSurface(B, Fu))
+    assert not al.mirror_3d
+    with pytest.warns(UserWarning, match="is a mirror image of the reference") as record:
+        _, mirrored = align_sphere(ref, js.MeshSurface(B * [-1.0, 1.0, 1.0], Fu))
+    assert mirrored.mirror_3d and len(record) == 1 and mirrored.score < 0.5 * mirrored.runner_up
+
+
+def test_a_mirror_image_of_an_asymmetric_closed_shape_relaxes_to_zero_strain():
+    """Issue 30, item 5: the deformed surface is an isometric reflection (E = 0) of a chiral
+    shape, meshed another way. Measured before: Procrustes 0.153, |E| 95th percentile 0.124, the
+    map 0.26 of the length off, and a warning calling it "a symmetric shape"."""
+    (A, Fi), (B, Fu) = _chiral_pair()
+    ref = js.MeshSurface(A, Fi)
+    with pytest.warns(UserWarning, match="mirror image") as record:
+        res = js.relax(ref, js.MeshSurface(B * [-1.0, 1.0, 1.0], Fu), grid=8, throw=False)
+    assert len([w for w in record if "mirror" in str(w.message)]) == 1
+    assert not [w for w in record if "symmetric" in str(w.message)]
+    assert res.alignment.mirror_3d
+    E = np.abs(np.r_[np.asarray(res.strain_after.E1), np.asarray(res.strain_after.E2)])
+    assert np.percentile(E, 95) < 0.02
+    P, D = np.asarray(res.ref_points), np.asarray(res.def_points)
+    err = np.linalg.norm(D - P * [-1.0, 1.0, 1.0], axis=1) / float(np.ptp(A, axis=0).max())
+    assert np.median(err) < 0.01, np.median(err)
