@@ -216,6 +216,7 @@ SLOW_CASES = {
     "cli/test_cli_outputs.py::test_relax_vertex_inside_is_false_for_a_vertex_in_no_face[square]": 10,
     # issue 30 item 5: the relaxation of a mirror image (its alignment stays in the default set)
     "relax/test_sphere_landmarks.py::test_a_mirror_image_of_an_asymmetric_closed_shape_relaxes_to_zero_strain": 20,
+    "cli/test_cli_sphere.py::test_strain_of_a_mirror_image_says_so_in_one_line": 13,
 }
 
 

@@ -74,3 +74,22 @@ def torus(n=16, m=8):
 def random_directions(n, seed=0):
     P = np.random.default_rng(seed).normal(size=(n, 3))
     return P / np.linalg.norm(P, axis=1, keepdims=True)
+
+
+def chiral(U, twist=1.2):
+    """A shape with no symmetry and no mirror symmetry: an ellipsoid with an off-centre bump,
+    its cross-sections turned by up to `twist` radians along its long axis (a twist)."""
+    X = U * [1.0, 1.6, 2.6]
+    X = X * (1 + 0.2 * np.exp(-4 * np.sum((U - [0.6, 0.5, 0.3]) ** 2, axis=1)))[:, None]
+    a = twist * X[:, 2] / 2.6
+    c, s = np.cos(a), np.sin(a)
+    return np.c_[c * X[:, 0] - s * X[:, 1], s * X[:, 0] + c * X[:, 1], X[:, 2]]
+
+
+def chiral_pair():
+    """`((A, F), (B, F2))`: the chiral shape on an icosphere and on a UV sphere (another meshing)."""
+    Vi, Fi = icosphere(3)
+    Vu, Fu = uv_sphere((32, 24))
+    A = chiral(Vi / np.linalg.norm(Vi, axis=1, keepdims=True))
+    B = chiral(Vu / np.linalg.norm(Vu, axis=1, keepdims=True))
+    return (A, Fi), (B, Fu)

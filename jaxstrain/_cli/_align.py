@@ -139,6 +139,12 @@ def align_sphere_meshes(args, ref, dfm, same: bool, landmarks=None, lines=()):
         raise
     if landmarks is not None:
         return aligned, alignment
+    if alignment.mirror_3d:  # one line, as relax says it
+        import warnings
+
+        from .._mesh._sphere_align import mirror_words
+
+        warnings.warn(mirror_words(alignment), UserWarning, stacklevel=2)
     # as relax decides (and warns about a tie): the least strain energy after a coarse relaxation
     # from each close alternative, so that a symmetric shape is never passed off as certain
     from .._relax._sphere_api import choose_by_relaxation, smooth_if_mesh

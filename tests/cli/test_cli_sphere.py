@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from jaxstrain._cli._main import main
-from tests.sphere_fixtures import icosphere, uv_sphere
+from tests.sphere_fixtures import chiral_pair, icosphere, uv_sphere
 
 
 def _write_obj(path: Path, V, F) -> Path:
@@ -295,3 +295,20 @@ def test_library_relax_warns_of_an_inside_out_copy(small_closed):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         api._warn_inside_out(ref, MeshSurface(V * [1, 1, 1.2], F))
+
+
+def test_strain_of_a_mirror_image_says_so_in_one_line(tmp_path, capsys):
+    """Issue 30 item 5: `strain` of a chiral shape and its mirror image (meshed another way)
+    warns once that it is a mirror image, and strains as the unmirrored copy does."""
+    (A, Fa), (B, Fb) = chiral_pair()
+    a = _write_obj(tmp_path / "a.obj", A, Fa)
+    results = {}
+    for name, V in (("copy", B), ("mirror", B * [-1.0, 1.0, 1.0])):
+        b = _write_obj(tmp_path / f"{name}.obj", V, Fb if name == "copy" else np.asarray(Fb)[:, ::-1])
+        code, out, err = _run(["strain", a, b, "-o", tmp_path / f"{name}.vtk", "--json"], capsys)
+        assert code == 0, err
+        results[name] = (json.loads(out), [line for line in err.splitlines() if "mirror image" in line])
+    (copy, none), (mirror, said) = results["copy"], results["mirror"]
+    assert not none and len(said) == 1 and said[0].startswith("jaxstrain: warning: ")
+    assert mirror["alignment"]["mirror_3d"] and not copy["alignment"]["mirror_3d"]
+    assert mirror["E1"]["max"] == pytest.approx(copy["E1"]["max"], abs=1e-3)

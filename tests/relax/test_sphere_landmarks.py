@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import jaxstrain as js
-from tests.sphere_fixtures import icosphere, uv_sphere
+from tests.sphere_fixtures import chiral_pair, icosphere, uv_sphere
 
 AXES = np.array([1.0, 2.0, 3.0])  # three distinct axes: symmetric under diag(+-1, +-1, +-1)
 STRETCH = 1.2  # the deformed copy is stretched uniformly: E1 = E2 = (1.2^2 - 1) / 2 = 0.22
@@ -145,31 +145,13 @@ def test_relax_warns_in_one_line_that_a_symmetric_shape_is_ambiguous():
     assert len(msgs) == 1 and "\n" not in msgs[0] and "symmetric" in msgs[0] and "landmarks" in msgs[0]
 
 
-def _chiral(U, twist=1.2):
-    """A shape with no symmetry and no mirror symmetry: an ellipsoid with an off-centre bump,
-    its cross-sections turned by up to `twist` radians along its long axis (a twist)."""
-    X = U * [1.0, 1.6, 2.6]
-    X = X * (1 + 0.2 * np.exp(-4 * np.sum((U - [0.6, 0.5, 0.3]) ** 2, axis=1)))[:, None]
-    a = twist * X[:, 2] / 2.6
-    c, s = np.cos(a), np.sin(a)
-    return np.c_[c * X[:, 0] - s * X[:, 1], s * X[:, 0] + c * X[:, 1], X[:, 2]]
-
-
-def _chiral_pair():
-    Vi, Fi = icosphere(3)
-    Vu, Fu = uv_sphere((32, 24))
-    A = _chiral(Vi / np.linalg.norm(Vi, axis=1, keepdims=True))
-    B = _chiral(Vu / np.linalg.norm(Vu, axis=1, keepdims=True))
-    return (A, Fi), (B, Fu)
-
-
 def test_align_sphere_finds_the_reflection_of_3d_space_of_a_mirror_image():
     """Issue 30, item 5: the Procrustes fit tried only rotations of R^3, so a mirror image of a
     chiral shape had no good fit; a reflection of R^3 is now refined too and wins, said in one
     line. The same shape unmirrored is not called a mirror image."""
     from jaxstrain._mesh._sphere_align import align_sphere
 
-    (A, Fi), (B, Fu) = _chiral_pair()
+    (A, Fi), (B, Fu) = chiral_pair()
     ref = js.MeshSurface(A, Fi)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -184,7 +166,7 @@ def test_a_mirror_image_of_an_asymmetric_closed_shape_relaxes_to_zero_strain():
     """Issue 30, item 5: the deformed surface is an isometric reflection (E = 0) of a chiral
     shape, meshed another way. Measured before: Procrustes 0.153, |E| 95th percentile 0.124, the
     map 0.26 of the length off, and a warning calling it "a symmetric shape"."""
-    (A, Fi), (B, Fu) = _chiral_pair()
+    (A, Fi), (B, Fu) = chiral_pair()
     ref = js.MeshSurface(A, Fi)
     with pytest.warns(UserWarning, match="mirror image") as record:
         res = js.relax(ref, js.MeshSurface(B * [-1.0, 1.0, 1.0], Fu), grid=8, throw=False)
