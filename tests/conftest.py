@@ -217,6 +217,11 @@ SLOW_CASES = {
     # the demo's heart beat (six frames tracked; 16 s warm cache at load ~2.4); its long axis and
     # regions stay in the default set (test_track_part_finds_the_long_axis_and_thirds)
     "cli/test_demo.py::test_track_part_tracks_the_beat": 16,
+    # issue 30 item 13: the square's twin of the strip's case (the same CLI code)
+    "cli/test_cli_outputs.py::test_relax_vertex_inside_is_false_for_a_vertex_in_no_face[square]": 10,
+    # issue 30 item 5: the relaxation of a mirror image (its alignment stays in the default set)
+    "relax/test_sphere_landmarks.py::test_a_mirror_image_of_an_asymmetric_closed_shape_relaxes_to_zero_strain": 20,
+    "cli/test_cli_sphere.py::test_strain_of_a_mirror_image_says_so_in_one_line": 13,
 }
 
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from jaxstrain._cli._main import main
-from tests.sphere_fixtures import icosphere, uv_sphere
+from tests.sphere_fixtures import chiral_pair, icosphere, uv_sphere
 
 
 def _write_obj(path: Path, V, F) -> Path:
@@ -217,3 +217,98 @@ def test_a_symmetric_closed_shape_is_not_passed_off_as_certain(tmp_path, capsys)
     assert code == 0 and "ambiguous" not in err, err
     al = json.loads(out)["alignment"]
     assert al["n_landmarks"] == 4 and np.degrees(al["landmark_max"]) < 5, al
+
+
+def test_closed_meshes_are_pinned_by_points_on_the_reference(small_closed, tmp_path, capsys, monkeypatch):
+    """Issue 30 item 11: `--pins` takes `x y z` points, snapped to the reference mesh and given
+    to `relax` as its parameter values (unit vectors on the sphere, `s t` on the square); `s t`
+    on a closed mesh, a point far from the mesh, and mixed lines: one line naming the file."""
+    import jaxstrain._relax._api as api
+    from jaxstrain import MeshSurface
+    from jaxstrain._cli._inputs import load_mesh, pins_on_reference, read_pins
+
+    V, _ = load_mesh(small_closed["sphere"])
+    pins = tmp_path / "pins.txt"
+    pins.write_text("# x y z\n" + "".join(f"{x} {y} {z}\n" for x, y, z in 1.02 * V[[0, 40, 100]]))
+    seen = {}
+    relax = api.relax
+    monkeypatch.setattr(api, "relax", lambda *a, **k: seen.update(k) or relax(*a, **k))
+    out = tmp_path / "o.npz"
+    code, _, err = _run(["relax", small_closed["sphere"], small_closed["mild"], "-o", out, "--no-figure",
+                         "--pins", pins], capsys)
+    assert code == 0, err
+    got = np.asarray(seen["pins"])
+    assert got.shape == (3, 3)
+    np.testing.assert_allclose(np.linalg.norm(got, axis=1), 1.0, atol=1e-12)
+    ref = MeshSurface(*load_mesh(small_closed["sphere"]))
+    near = np.linalg.norm(np.asarray(ref(got)) - V[[0, 40, 100]], axis=1)
+    assert near.max() < 1e-3  # the snapped points (radius 1.02 -> 1) are the vertices
+    # on the square: x y z points become s t on the patch
+    Vp, Fp = load_mesh(small_closed["patch"])
+    patch = MeshSurface(Vp, Fp)
+    P = np.array([[0.3, 0.4, 0.05], [0.8, 0.1, -0.02]])
+    pins.write_text("".join(f"{x} {y} {z}\n" for x, y, z in P))
+    st = pins_on_reference(pins, *read_pins(pins), patch, 1.0)
+    np.testing.assert_allclose(np.asarray(patch(st)), P * [1, 1, 0], atol=1e-6)
+    for text, want in (("0.2 0.5\n", "pins 's t' are parameter points of the square or strip"),
+                       ("0 0 9\n", "line 1: the pin lies"), ("1 0 0\n0.2 0.5\n", "line 2: 2 numbers after")):
+        pins.write_text(text)
+        code, _, err = _run(["relax", small_closed["sphere"], small_closed["mild"], "-o", tmp_path / "x.npz",
+                             "--no-figure", "--pins", pins], capsys)
+        assert code == 2 and want in _one_error_line(err) and str(pins) in err
+
+
+def test_an_inside_out_copy_pairs_vertex_i_and_a_unit_mismatch_is_named(small_closed, tmp_path, capsys):
+    """Issue 30 item 13: a deformed file whose faces are the reference's each reversed is the
+    same connectivity (one warning line; the per-face strain of vertex i <-> vertex i: E1 = 0.22
+    along z, not a search's 0.149); sizes 1000x apart warn "units differ? (mm vs m)"."""
+    from jaxstrain._cli._inputs import load_mesh
+
+    V, F = load_mesh(small_closed["sphere"])
+    flipped = _write_obj(tmp_path / "flipped.obj", V * [1, 1, 1.2], F[:, ::-1])
+    code, out, err = _run(["strain", small_closed["sphere"], flipped, "-o", tmp_path / "s.vtk", "--json"], capsys)
+    assert code == 0, err
+    warned = [line for line in err.splitlines() if "inside-out" in line]
+    assert len(warned) == 1 and warned[0].startswith("jaxstrain: warning: ") and str(flipped) in warned[0]
+    res = json.loads(out)
+    assert res["method"] == "faces" and res["E1"]["max"] == pytest.approx(0.5 * (1.2**2 - 1), rel=1e-4)
+    big = _write_obj(tmp_path / "big.obj", 1000.0 * V * [1, 1, 1.2], F)
+    code, out, err = _run(["strain", small_closed["sphere"], big, "-o", tmp_path / "b.vtk", "--json"], capsys)
+    assert code == 0 and "inside-out" not in err
+    warned = [line for line in err.splitlines() if "units differ? (mm vs m)" in line]
+    assert len(warned) == 1 and str(big) in warned[0]
+    code, out, err = _run(["strain", small_closed["sphere"], small_closed["mild"], "-o", tmp_path / "m.vtk"], capsys)
+    assert code == 0 and "units differ" not in err and "inside-out" not in err
+
+
+def test_library_relax_warns_of_an_inside_out_copy(small_closed):
+    import warnings
+
+    import jaxstrain._relax._api as api
+    from jaxstrain import MeshSurface
+    from jaxstrain._cli._inputs import load_mesh
+
+    V, F = load_mesh(small_closed["sphere"])
+    ref, dfm = MeshSurface(V, F), MeshSurface(V * [1, 1, 1.2], F[:, ::-1])
+    with pytest.warns(UserWarning, match=r"relax: the deformed mesh's faces are the reference's, each reversed"):
+        api._warn_inside_out(ref, dfm)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        api._warn_inside_out(ref, MeshSurface(V * [1, 1, 1.2], F))
+
+
+def test_strain_of_a_mirror_image_says_so_in_one_line(tmp_path, capsys):
+    """Issue 30 item 5: `strain` of a chiral shape and its mirror image (meshed another way)
+    warns once that it is a mirror image, and strains as the unmirrored copy does."""
+    (A, Fa), (B, Fb) = chiral_pair()
+    a = _write_obj(tmp_path / "a.obj", A, Fa)
+    results = {}
+    for name, V in (("copy", B), ("mirror", B * [-1.0, 1.0, 1.0])):
+        b = _write_obj(tmp_path / f"{name}.obj", V, Fb if name == "copy" else np.asarray(Fb)[:, ::-1])
+        code, out, err = _run(["strain", a, b, "-o", tmp_path / f"{name}.vtk", "--json"], capsys)
+        assert code == 0, err
+        results[name] = (json.loads(out), [line for line in err.splitlines() if "mirror image" in line])
+    (copy, none), (mirror, said) = results["copy"], results["mirror"]
+    assert not none and len(said) == 1 and said[0].startswith("jaxstrain: warning: ")
+    assert mirror["alignment"]["mirror_3d"] and not copy["alignment"]["mirror_3d"]
+    assert mirror["E1"]["max"] == pytest.approx(copy["E1"]["max"], abs=1e-3)
