@@ -218,13 +218,13 @@ def relax_sphere(
     the input's numbering or 3D points snapped to each mesh) fix the alignment and attract each
     other during the relaxation (feature rows of weight `LANDMARK_WEIGHT`, added to `features`;
     each target moved with its reference point's snap to the grid); `keep_rotation` holds the
-    mean rotation of the parameters in every global step. Default (`None`): held where no
-    alignment was searched (the two share their parameterisation, e.g. frames of one template,
-    or `align=False`): the start is then trusted, and a rotation of the map is a near-neutral
-    direction it drifts along (measured on the shipped LV cycle, 21 frames 000 -> k of one
-    template, capped: worst median distance from the template 2.37 mm free, 1.63 mm held; 6
-    frames above 1.5 mm free, 1 held); free after a search, whose rotation is an estimate the
-    relaxation may correct (measured on a star seen through a twist and a 0.05 rad tilt,
+    mean rotation of the parameters in every global step. Default (`None`): held for meshes
+    that share their parameterisation (frames of one template): the start is then trusted, and
+    a rotation of the map is a near-neutral direction it drifts along (measured on the shipped
+    LV cycle, 21 frames 000 -> k of one template, capped: worst median distance from the
+    template 2.37 mm free, 1.63 mm held; 6 frames above 1.5 mm free, 1 held); free otherwise
+    (after a search, whose rotation is an estimate, and for other surfaces, whose start the
+    relaxation may correct: measured on a star seen through a twist and a 0.05 rad tilt,
     holding kept the tilt, max error 0.075, energy 7e-4; free recovered the map to 8e-6).
     `boundary` must stay `"slide"` (a closed surface has no boundary); `solver`
     `"linear"` or `"gradient"` (`_sphere_gradient`); `smooth_meshes` relaxes meshes through `MeshSurface.to_grid_surface()`
@@ -258,7 +258,11 @@ def relax_sphere(
     lm = parse_sphere_landmarks(reference, deformed, landmarks)  # validated even where not aligned
     if align is None:  # frames of one parameterisation need no search, landmarks or not
         align = not _shared(reference, deformed)
-    hold = (not align) if keep_rotation is None else bool(keep_rotation)
+    # hold the rotation for frames of one template (meshes sharing a parameterisation): their
+    # start is the template's correspondence; not for other surfaces given on one domain (a
+    # star seen through a twist and a tilt: held, the tilt stayed, max error 0.075)
+    template = own is not None or (_meshes(reference, deformed) and _shared(reference, deformed))
+    hold = template if keep_rotation is None else bool(keep_rotation)
     alignment, R = None, np.eye(3)
     if align:
         _, alignment = align_sphere(reference, deformed, landmarks, warn=False)

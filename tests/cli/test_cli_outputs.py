@@ -343,7 +343,10 @@ def test_similarity_csv_is_quoted(tmp_path, capsys):
     a = _obj(tmp_path / "frame, 0.obj", V0, F0)
     b = _obj(tmp_path / 'the "8" frame.obj', V8, F0)
     for extra, name in (([], "pairs.csv"), (["--matrix"], "matrix.csv")):
-        code, _, err = _run(["similarity", a, b, "--grid", "8", "6", "--csv", tmp_path / name, "--no-progress", *extra], capsys)
+        code, _, err = _run(
+            ["similarity", a, b, "--grid", "8", "6", "--holes", "keep", "--csv", tmp_path / name, "--no-progress", *extra],
+            capsys,
+        )
         assert code == 0, err
         rows = list(csv.reader((tmp_path / name).open(newline="")))
         assert all(len(r) == 3 for r in rows), rows
@@ -397,12 +400,15 @@ def test_stl_copy_in_relax_and_similarity(tmp_path, capsys):
     assert _json(out)["energy_after"]["mean"] < 1e-4
     b = _obj(tmp_path / "b.obj", V8, F0)
     shapes = [a, b, stl]
-    code, out, err = _run(["similarity", *shapes, "--grid", "8", "6", "--no-progress", "--json"], capsys)
+    code, out, err = _run(["similarity", *shapes, "--grid", "8", "6", "--holes", "keep", "--no-progress", "--json"], capsys)
     assert code == 0, err
     D = np.asarray(_json(out)["matrix"])
     assert D[0, 2] < 0.1 * D[0, 1] and D[2, 0] < 0.1 * D[2, 1]
     code, _, err = _run(
-        ["similarity", *shapes, "--grid", "8", "6", "--no-progress", "--align", "none", "--csv", tmp_path / "d.csv"],
+        [
+            "similarity", *shapes, "--grid", "8", "6", "--holes", "keep", "--no-progress", "--align", "none",
+            "--csv", tmp_path / "d.csv",
+        ],
         capsys,
     )
     line = _error(err)

@@ -492,10 +492,8 @@ def test_similarity_and_matrix_align_by_default(cylinder):
     assert info["alignment"][0] is None and info["alignment"][1].domain == "tube"
     D0 = jaxstrain.similarity_matrix([ref, aligned], align=None, **kw)
     np.testing.assert_allclose(D, D0, rtol=1e-6, atol=1e-9)
-    # the batched path samples the meshes on its own grid: 7.7% off at its default samples,
-    # 3.7% at (47, 25), 0.4% at (95, 49) (measured), so it converges to the pair's value
-    D_fine = jaxstrain.similarity_matrix([ref, dfm], samples=(95, 49), **kw)
-    assert D_fine[0, 1] == pytest.approx(d_auto, rel=2e-2)
+    # a pair is sampled as the matrix samples it (it was 7.7% off the matrix's default samples)
+    assert D[0, 1] == pytest.approx(d_auto, rel=1e-3)
     with pytest.raises(ValueError, match="does not take landmarks="):
         jaxstrain.similarity_matrix([ref, dfm], landmarks=[[0, 1]])
     # symmetric similarity with landmarks: reversed for b -> a
