@@ -254,3 +254,6 @@ def _relaxed_surface(deformed, result):
         if np.array_equal(np.asarray(surface.V), np.asarray(deformed.V)):
             return surface
     return deformed
+
+
+relaxed_surface = _relaxed_surface  # for the strain stage (a public name)

@@ -35,14 +35,9 @@ def _relaxed_target(deformed, result):
     """The mesh `result.phi` maps onto (`result.deformed`, the aligned mesh: the same vertices
     and faces as `deformed`, other uv), else `deformed` (as `transfer_correspondence` does for
     a result's own map)."""
-    surface = getattr(result, "deformed", None)
-    if surface is None or surface is deformed or not hasattr(surface, "uv"):
-        return deformed
-    same = surface.V.shape == deformed.V.shape and surface.F.shape == deformed.F.shape
-    if same and np.array_equal(np.asarray(surface.F), np.asarray(deformed.F)):
-        if np.array_equal(np.asarray(surface.V), np.asarray(deformed.V)):
-            return surface
-    return deformed
+    from .._mesh._transfer import relaxed_surface
+
+    return relaxed_surface(deformed, result)
 
 
 def correspondence_strain(
