@@ -9,8 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import ArrayLike, Float
 
-from .._util.arrays import device_array
-from ._steps import Constraints, RelaxConfig
+from ._steps import Constraints, RelaxConfig, host_constraints
 
 BOUNDARIES = ("slide", "fixed", "slide-free")
 
@@ -164,12 +163,7 @@ def make_constraints(
         fst, fw = features[1], features[2]
     else:
         fi, fst, fw = np.zeros((0,), np.int64), np.zeros((0, 2)), np.zeros((0,))
-    return Constraints(
-        mask=device_array(mask, dtype),
-        feat_index=device_array(fi, jnp.int32),
-        feat_st=device_array(fst, dtype),
-        feat_weight=device_array(fw, dtype),
-    )
+    return host_constraints(mask, fi, fst, fw, dtype)
 
 
 UNEVEN_CELL_FACTOR = 20.0  # warn when a grid cell holds this many times its even share of area

@@ -14,7 +14,7 @@ from .._util.compile import fast_jit
 from ._sphere_core import run_sphere_level_jit
 from ._sphere_grid import from_sphere, sphere_grid
 from ._sphere_steps import SphereConfig
-from ._steps import Constraints
+from ._steps import host_constraints
 
 CHECK_N, CHECK_ITERATIONS = 8, 60  # the coarse relaxation that decides between alignments
 CHECK_FACTOR = 1.5  # alternatives whose Procrustes score is within this factor of the best
@@ -48,12 +48,7 @@ def _constraints(N, x, pins, feats, dtype):
             fst[sel] = _carried(feats[0][sel], np.asarray(x, np.float64)[fi[sel]], fst[sel])
     else:
         fi, fst, fw = np.zeros((0,), np.int64), np.zeros((0, 3)), np.zeros((0,))
-    return Constraints(
-        mask=device_array(mask, dtype),
-        feat_index=device_array(fi, jnp.int32),
-        feat_st=device_array(fst, dtype),
-        feat_weight=device_array(fw, dtype),
-    )
+    return host_constraints(mask, fi, fst, fw, dtype)
 
 
 def choose_by_relaxation(reference, deformed, alignment):

@@ -67,6 +67,16 @@ class Constraints(eqx.Module):
     feat_weight: jax.Array
 
 
+def host_constraints(mask, feat_index, feat_st, feat_weight, dtype) -> Constraints:
+    """`Constraints` from host arrays (the square's and the sphere's `make_constraints`)."""
+    return Constraints(
+        mask=device_array(mask, dtype),
+        feat_index=device_array(feat_index, jnp.int32),
+        feat_st=device_array(feat_st, dtype),
+        feat_weight=device_array(feat_weight, dtype),
+    )
+
+
 class Geometry(eqx.Module):
     """Reference-side data of one level (fixed during the iteration)."""
 
