@@ -66,19 +66,48 @@ def test_generated_file_is_what_the_example_writes_from_its_counts():
     assert frames == len(shipped), "frames shipped changed: regenerate " + SNIPPET
 
 
+# Result counts are not bit-reproducible across CPUs: a pair that ends near the iteration limit
+# ends one side of it or the other with the order of a floating-point reduction (CI's 2-core
+# machine gave 406 accepted and 236 converged where this one gave 398 and 220 of 462). Counts agree
+# to 5% of the entries;
+# the distances, frame labels and entry totals agree exactly or to their printed digits.
+COUNT_TOLERANCE = 0.05
+RESULT_COUNT = re.compile(r"(\d+)(?= converged| stagnated| with result)|\*\*(\d+)(?= of )")
+
+
+def _counts(text: str):
+    text = re.sub(r"<!--.*?-->", "", text, flags=re.S)
+    return [int(a or b) for a, b in RESULT_COUNT.findall(text)], RESULT_COUNT.sub("#", text)
+
+
 @pytest.mark.slow  # about 40 s on 2 cores
 def test_a_fresh_run_of_the_example_reproduces_the_generated_numbers(tmp_path):
     example = _example()
     fresh = tmp_path / "numbers.md"
     example.main(str(tmp_path / "figure.png"), numbers=str(fresh))
-    committed = _tokens((DOCS / SNIPPET).read_text())
-    new = _tokens(fresh.read_text())
-    assert len(new) == len(committed), (fresh.read_text(), (DOCS / SNIPPET).read_text())
+    committed_counts, committed_rest = _counts((DOCS / SNIPPET).read_text())
+    new_counts, new_rest = _counts(fresh.read_text())
+    why = f"regenerate docs/{SNIPPET}: fresh run\n{fresh.read_text()}\ncommitted\n" + (
+        DOCS / SNIPPET
+    ).read_text()
+    committed, new = _tokens(committed_rest), _tokens(new_rest)
+    assert len(new) == len(committed) and len(new_counts) == len(committed_counts), why
+    entries = [int(x) for x in re.findall(r"of (\d+)\*\*", fresh.read_text())]
+    assert len(entries) == 2, why
+    # the heart's counts come first, then the tubes'
+    n_heart = len(RESULT_COUNT.findall(fresh.read_text().splitlines()[1]))
+    for k, (a, b) in enumerate(zip(new_counts, committed_counts, strict=True)):
+        total = entries[0] if k < n_heart else entries[1]
+        assert abs(a - b) <= max(1, COUNT_TOLERANCE * total), why
     for a, b in zip(new, committed, strict=True):
         if isinstance(b, float):  # distances, written to 2 significant digits
             assert a == pytest.approx(b, rel=0.06, abs=1e-4), (fresh.read_text(), b)
-        else:  # counts and frame labels: exact
-            assert a == b, (
-                f"regenerate docs/{SNIPPET}: fresh run\n{fresh.read_text()}\ncommitted\n"
-                + (DOCS / SNIPPET).read_text()
-            )
+        else:  # entry totals and frame labels: exact
+            assert a == b, why
+
+
+def test_count_tolerance_reads_the_counts_it_compares():
+    counts, rest = _counts((DOCS / SNIPPET).read_text())
+    heart = re.search(r"\*\*(\d+) of", (DOCS / SNIPPET).read_text())
+    assert counts[0] == int(heart.group(1)) and len(counts) >= 6
+    assert "converged" in rest and "# converged" in rest
