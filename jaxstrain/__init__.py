@@ -31,7 +31,6 @@ _LAZY = {
     "RESULTS": "._relax",
     "RelaxHistory": "._relax",
     "RelaxResult": "._relax",
-    "SphereRelaxResult": "._relax",
     "relax": "._relax",
     "Track": "._sequence",
     "track": "._sequence",
@@ -83,7 +82,6 @@ if _TYPE_CHECKING:  # imported on first use at run time (__getattr__); seen by t
     from ._relax import RESULTS as RESULTS
     from ._relax import RelaxHistory as RelaxHistory
     from ._relax import RelaxResult as RelaxResult
-    from ._relax import SphereRelaxResult as SphereRelaxResult
     from ._relax import relax as relax
     from ._sequence import Track as Track
     from ._sequence import track as track
@@ -132,6 +130,11 @@ def __getattr__(name):
         from ._strain._mesh_strain import mesh_strain_unchecked
 
         return mesh_strain_unchecked
+    if name == "SphereRelaxResult":  # deprecated alias of RelaxResult (warns): not in dir() or the docs
+        _enable_cache()
+        from . import _relax
+
+        return _relax.__getattr__(name)
     if name in _LAZY:
         _enable_cache()
         value = getattr(importlib.import_module(_LAZY[name], __name__), name)

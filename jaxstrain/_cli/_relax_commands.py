@@ -257,13 +257,13 @@ def _relax_inputs(args, inputs: MeshInputs, pins, strip_grid: bool = False):
 
 def _prepare_sphere_transfer(ref, dfm, grid) -> None:
     """Compile the vertices' transfer (`_vertex_correspondence`) while the relaxation compiles:
-    through a map of the relaxation's grid (`SphereGridMap` of the same shapes as the result's)."""
+    through a map of the relaxation's grid (a `GridMap` of the same shapes as the result's)."""
     import jax.numpy as jnp
 
     from .._mesh._transfer import prepare_transfer
-    from .._relax._sphere_api import SphereGridMap, check_sphere_grid
-    from .._relax._sphere_core import grid_interpolator
+    from .._relax._sphere_api import check_sphere_grid
     from .._relax._sphere_grid import sphere_grid
+    from .._relax._types import GridMap
     from .._util.arrays import device_array
 
     try:
@@ -271,7 +271,8 @@ def _prepare_sphere_transfer(ref, dfm, grid) -> None:
     except ValueError:  # relax reports it
         return
     dtype = jnp.result_type(float)
-    identity = SphereGridMap(sphere_grid(n, dtype).x, device_array(np.eye(3), dtype), grid_interpolator(n, dtype))
+    g = sphere_grid(n, dtype)
+    identity = GridMap(g.x, g, device_array(np.eye(3), dtype))
     prepare_transfer(ref, dfm, identity.map)
 
 

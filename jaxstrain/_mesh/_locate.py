@@ -23,6 +23,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from .._util.arrays import device_arange, device_array, pad_rows, padded_length
+from .._util.boxes import box_pairs as _box_pairs
 
 INSIDE_TOL = 1e-6  # distance in parameter units below which a point counts as covered
 TARGET_BUCKET = 16  # buckets holding more candidates are split into a sub-grid
@@ -158,27 +159,6 @@ def _np_point_triangle_distance(p, tri):
     cross = ab[..., 0] * ap[..., 1] - ab[..., 1] * ap[..., 0]
     inside = np.all(cross >= 0, axis=-1) | np.all(cross <= 0, axis=-1)
     return np.where(inside, 0.0, d)
-
-
-def _box_pairs(lo, hi, origin, size, n):
-    """(box, sub-cell, item) overlaps of item boxes [lo, hi] with n x n sub-grids of boxes.
-
-    `lo`, `hi` (#P, 2) item bounding boxes; `origin` (#P, 2), `size`, `n` (#P,)
-    the box each item meets and its sub-grid. Returns flat sub-cell index
-    `i * n + j` and the pair index it repeats.
-    """
-    eps = 1e-9
-    cell = (size / n)[:, None]
-    a = np.clip(np.floor((lo - eps - origin) / cell), 0, n[:, None] - 1).astype(np.int64)
-    b = np.clip(np.floor((hi + eps - origin) / cell), 0, n[:, None] - 1).astype(np.int64)
-    ni = b[:, 0] - a[:, 0] + 1
-    nj = b[:, 1] - a[:, 1] + 1
-    cnt = ni * nj
-    rep = np.repeat(np.arange(len(lo)), cnt)
-    offs = np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt)
-    ii = a[rep, 0] + offs // nj[rep]
-    jj = a[rep, 1] + offs % nj[rep]
-    return ii * n[rep] + jj, rep
 
 
 def build_grid(

@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._surfaces._sphere import tangent_frame
-from ._sphere_locate import build_sphere_locator, locate_sphere_flat
+from .._surfaces._sphere_locate import build_sphere_locator, locate_sphere_flat
 
 
 def check_sphere_map(X, F, nv: int, name: str = "uv") -> np.ndarray:

@@ -208,7 +208,7 @@ _PREPARING: list[threading.Thread] = []
 
 def prepare_transfer(reference: MeshSurface, deformed: MeshSurface, phi) -> None:
     """Compile the transfer of `reference`'s vertices onto `deformed` through maps like `phi`
-    (the same shapes and types: e.g. a `SphereGridMap` of the grid before the relaxation has
+    (the same shapes and types: e.g. a `GridMap` of the grid before the relaxation has
     given one) on another thread, while the caller goes on; the next `transfer_correspondence`
     waits for it (`wait_prepared`). The command line prepares it while the mesh sampling and
     the relaxation compile (0.3 s less with an empty cache, LV 000 -> 004, one instrumented

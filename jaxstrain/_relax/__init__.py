@@ -2,6 +2,19 @@
 
 from ._api import relax as relax
 from ._results import RESULTS as RESULTS
-from ._sphere_api import SphereRelaxResult as SphereRelaxResult
 from ._types import RelaxHistory as RelaxHistory
 from ._types import RelaxResult as RelaxResult
+
+
+def __getattr__(name):
+    if name == "SphereRelaxResult":  # one result type for every domain now
+        import warnings
+
+        warnings.warn(
+            "SphereRelaxResult is deprecated: relax returns a RelaxResult on every domain "
+            "(result.domain == 'sphere' on closed surfaces); the alias goes in the next release",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return RelaxResult
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

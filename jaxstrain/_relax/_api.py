@@ -2,30 +2,15 @@
 
 from __future__ import annotations
 
-import functools
-
 import jax.numpy as jnp
-import numpy as np
 from jaxtyping import ArrayLike, Float
 
-from .._surfaces._domain import parameter_grid
 from .._surfaces._surface import AbstractSurface
 from .._util.mode import in_trace
-from .._util.precision import with_origin
-from ._core import SUCCESS
-from ._grid import prolongate
+from ._grid import SquareGrid
 from ._holes import relax_or_capped, retries_capped
-from ._levels import (
-    _before_after_jit,
-    _pinned_points,
-    _relax_and_measure,
-    _relax_level_jit,
-    _relax_traced,
-    _run_level_with_progress,
-)
-from ._outcome import assemble
 from ._pair import prepare_pair
-from ._results import ACCEPTED, RESULT_MESSAGES, combine_codes
+from ._run import Setup, run_relax
 from ._setup import (
     BOUNDARIES,
     SOLVERS,
@@ -35,12 +20,12 @@ from ._setup import (
     check_iteration_options,
     check_levels,
     check_tol,
-    level_config,
     level_sizes,
     make_constraints,
+    relax_config,
     warn_if_uneven,
 )
-from ._sphere_api import SphereRelaxResult, relax_sphere
+from ._sphere_api import relax_sphere
 from ._types import RelaxResult
 
 
@@ -63,7 +48,7 @@ def relax(
     smooth_meshes: bool = True,
     align: str | None = "auto",
     landmarks=None,
-) -> RelaxResult | SphereRelaxResult:
+) -> RelaxResult:
     """Refine the correspondence from `reference` to `deformed` so that strain varies smoothly.
 
     Paper §5 (the algorithm notes in the docs, Sec. 3). The initial correspondence is the identity in
@@ -222,7 +207,7 @@ def _relax(
     originals = (reference, deformed)  # a far-away MeshSurface's origin is added to its points
     given_reference = reference  # a MeshSurface gives exact cell shares for the warning
     traced = in_trace()
-    if traced and progress:
+    if traced and progress:  # (said before a mesh is smoothed)
         raise ValueError("progress=True needs concrete inputs (not under jax.jit/jax.vmap)")
     if smooth_meshes:
         reference, deformed = _smooth_if_mesh(reference, traced), _smooth_if_mesh(deformed, traced)
@@ -238,67 +223,17 @@ def _relax(
     feats = check_features(features, periodic)
 
     dtype = jnp.result_type(float)
-    if traced:
-        return _relax_traced(reference, deformed, sizes, periodic, boundary, pins_arr, feats, solver, throw, dict(
-            max_iterations=max_iterations, rtol=rtol, atol=atol, memory=memory, tikhonov=tikhonov),
-            (alignment, surface))
-    phi, st_prev, measured = None, None, None
-    energies, variations, level_idx, iterations, codes = [], [], [], [], []
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=max_iterations * len(sizes), desc="relax", unit="it")
-    try:
-        for lev, (ls, lt) in enumerate(sizes):
-            st = parameter_grid(ls, lt, periodic, dtype=dtype)
-            cons = make_constraints(ls, lt, periodic, boundary, pins_arr, feats, dtype)
-            if phi is None:
-                phi0 = st
-            else:
-                phi0 = prolongate(phi, st_prev, st, periodic)
-                # points with both unknowns held (pins, fixed boundary) keep phi = st exactly
-                phi0 = jnp.where(_pinned_points(cons), st, phi0)
-            config = level_config(
-                ls, lt, periodic, boundary, max_iterations=max_iterations, rtol=rtol, atol=atol,
-                memory=memory, tikhonov=tikhonov,
-            )
-            if solver == "gradient":  # optimistix global step (_relax_gradient.py)
-                from ._gradient import _relax_gradient_jit  # imports optimistix (slow)
-
-                phi, stats = _relax_gradient_jit(reference, deformed, phi0, cons, config)
-            elif bar is None and lev == len(sizes) - 1:
-                phi, stats, measured = _relax_and_measure(reference, deformed, phi0, cons, config)
-            elif bar is None:
-                phi, stats = _relax_level_jit(reference, deformed, phi0, cons, config)
-            else:
-                phi, stats = _run_level_with_progress(reference, deformed, phi0, cons, config, bar)
-            k = int(stats["iterations"])
-            iterations.append(k)
-            codes.append(int(stats["result"]))
-            energies.append(np.asarray(stats["energy"])[:k])
-            variations.append(np.asarray(stats["variation"])[:k])
-            level_idx.append(np.full(k, lev))
-            st_prev = st
-    finally:
-        if bar is not None:
-            bar.close()
-
-    code = int(functools.reduce(lambda a, b: combine_codes(a, b, np), codes, SUCCESS))
-    converged = code in ACCEPTED
-    if measured is None:  # progress bar or gradient solver: the last level ran on its own
-        measured = _before_after_jit(reference, deformed, phi, periodic)
-    warn_if_uneven(measured[2], periodic, given_reference)
-    if throw and not converged:
-        raise RuntimeError(
-            f"relax did not converge: {RESULT_MESSAGES[code]} (iterations per level {iterations}, "
-            f"max_iterations={max_iterations}, tol={tol}); pass throw=False to get the result anyway"
-        )
-    measured = measured[:2] + tuple(with_origin(x, s) for x, s in zip(measured[2:], originals, strict=True))
-    return assemble(
-        deformed, st, phi, periodic, measured, energies, variations, level_idx, iterations, converged, code,
-        alignment, surface,
+    grids = tuple(SquareGrid(ls, lt, periodic) for ls, lt in sizes)
+    constraints = tuple(make_constraints(ls, lt, periodic, boundary, pins_arr, feats, dtype) for ls, lt in sizes)
+    config = relax_config(
+        max_iterations=max_iterations, rtol=rtol, atol=atol, memory=memory, tikhonov=tikhonov,
+        hold_rotation=periodic and boundary == "slide", solver=solver,
     )
+    setup = Setup(
+        reference, deformed, grids, constraints, config, originals=originals, alignment=alignment,
+        surface=surface, check=lambda measured: warn_if_uneven(measured[2], periodic, given_reference),
+    )
+    return run_relax(setup, progress=progress, throw=throw, tol=tol)
 
 
 def _warn_inside_out(reference, deformed) -> None:

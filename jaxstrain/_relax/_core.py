@@ -5,7 +5,9 @@ arguments, so one relaxation level is a single `lax.while_loop` that `jax.jit`
 compiles once per static configuration and that `jax.vmap` can batch over
 surface pairs of identical structure.
 
-Per iteration, at the current parameters `phi` (ns, nt, 2) on the deformed surface:
+Written once for every domain against the grid interface (`_domain.AbstractGrid`: the square and
+the strip, `phi` (ns, nt, 2) in D; the cubed sphere, chart coordinates `y` (N, 2)). Per iteration,
+at the current parameters `phi` on the deformed surface:
 
 1. local step: `F_u` = least-squares 2x2 map of the 8 neighbour edges, projected
    onto the reference frame at `u` and onto the deformed frame at `u`
@@ -17,7 +19,8 @@ Per iteration, at the current parameters `phi` (ns, nt, 2) on the deformed surfa
    `r_uk = y_uk(phi + d) - T_u x_uk`, linearised `g(phi + d) ~ g(phi) + Jg d`,
    with hard constraints (masked unknowns), feature rows and a small Tikhonov term
    `mu |Jg d|^2`, solved by block-Jacobi PCG on the normal equations;
-4. step `phi + alpha d`, alpha halved until no cell of the grid in D is inverted.
+4. step `phi + alpha d`, alpha halved at the points of cells that would fold (`grid.folded`)
+   until no cell of the grid is inverted.
 
 The same edge measure in steps 1 and 3 makes the identity map an exact fixed point.
 """
@@ -32,15 +35,10 @@ from jax import lax
 
 from .._util.arrays import device_array
 from . import _anderson as anderson
-from ._grid import (
-    cell_areas,
-    folded_points,
-)
 from ._results import DIVERGED, MAX_ITERATIONS, NONFINITE, STAGNATED, STALLED, SUCCESS
 from ._steps import (
     Constraints,
     Geometry,
-    LevelConfig,
     RelaxConfig,
     geometry,
     global_step,
@@ -84,7 +82,7 @@ class State(eqx.Module):
     best_phi: jax.Array
 
 
-def init_state(phi0, config: LevelConfig) -> State:
+def init_state(phi0, config: RelaxConfig) -> State:
     dtype = phi0.dtype
     nanv = jnp.full((config.max_iterations,), jnp.nan, dtype)
     return State(
@@ -148,38 +146,41 @@ def _safe_step(phi, d, max_halvings, folded):
     return phi + alpha[..., None] * d, n, ok
 
 
-def iterate(state: State, geo: Geometry, deformed, cons: Constraints, feat_points, min_area, config: RelaxConfig):
+def iterate(state: State, geo: Geometry, deformed, cons: Constraints, feat_points, floor, config: RelaxConfig):
     """One relaxation iteration (local step, filter, global step, accelerated and fold-checked update)."""
-    phi, min_area, loc, converged, finite = measure(state, geo, deformed, min_area, config)
-    d, cg_steps = global_step(geo, loc, cons, feat_points, config)
-    return advance(state, phi, d, loc, converged, finite, min_area, cg_steps, config)
+    phi, floor, loc, converged, finite = measure(state, geo, deformed, floor, config)
+    if config.solver == "gradient":  # optimistix Gauss–Newton on the frozen-target problem
+        from ._gradient import gradient_global_step  # imports optimistix (0.2-0.4 s)
+
+        d, cg_steps = gradient_global_step(geo, deformed, loc, cons, feat_points, phi, config)
+    else:
+        d, cg_steps = global_step(geo, loc, phi, cons, feat_points, config)
+    return advance(state, phi, d, loc, converged, finite, floor, cg_steps, config, geo.grid.folded)
 
 
-def measure(state: State, geo: Geometry, deformed, min_area, config: RelaxConfig):
-    """Local step at the current map and the stopping test: `(phi, min_area, loc, converged, finite)`."""
+def measure(state: State, geo: Geometry, deformed, floor, config: RelaxConfig):
+    """Local step at the current map and the stopping test: `(phi, floor, loc, converged, finite)`."""
     phi = state.phi
     # a step may not shrink any cell below half the current smallest one (nor below the floor)
-    min_area = jnp.minimum(min_area, 0.5 * jnp.min(cell_areas(phi, config.periodic_s)))
+    floor = jnp.minimum(floor, 0.5 * geo.grid.smallest_cell(phi))
     loc = local_step(geo, deformed, phi)
     E = loc.energy
     dE = jnp.abs(E - state.energy_prev)
     converged = (state.k > 0) & (dE <= config.atol + config.rtol * jnp.abs(E))
-    return phi, min_area, loc, converged, jnp.isfinite(E)
+    return phi, floor, loc, converged, jnp.isfinite(E)
 
 
-def advance(state: State, phi, f, loc, converged, finite, min_area, cg_steps, config: LevelConfig, folded=None):
+def advance(state: State, phi, f, loc, converged, finite, min_area, cg_steps, config: RelaxConfig, folded):
     """Take the fixed-point step `f` (the global step's displacement): Anderson-accelerated,
-    fold-checked with halving, and record history. Shared by every global-step solver and by the
-    sphere's grid (`folded(phi, min_area) -> (points,) bool` replaces the square grid's
-    `folded_points`: the corners of cells at or below the floor, see `_safe_step`).
+    fold-checked with halving, and record history. Shared by every global-step solver and domain
+    (`folded(phi, floor) -> (points,) bool`, the grid's: the corners of cells at or below the
+    floor, see `_safe_step`).
 
     Stops on: the energy settled (SUCCESS); no 0.1% gain of the best strain variation in
     STAGNATION_PATIENCE iterations, or the variation back above DIVERGENCE_FACTOR times its best
     after a gain (STAGNATED); NaN (NONFINITE); the variation above DIVERGENCE_FACTOR times its
     start without any gain (DIVERGED); no fold-free step (STALLED). Every stop but SUCCESS (and
     MAX_ITERATIONS) returns the map with the least variation seen."""
-    if folded is None:
-        folded = lambda p, m: folded_points(p, config.periodic_s, m)  # noqa: E731
     fold = lambda p: folded(p, min_area)  # noqa: E731
     E = loc.energy
     k = state.k
@@ -270,38 +271,34 @@ def advance(state: State, phi, f, loc, converged, finite, min_area, cg_steps, co
     )
 
 
-def min_cell_area(geo: Geometry, config: RelaxConfig):
-    ns, nt = config.ns, config.nt
-    cell = (1.0 / (ns if config.periodic_s else ns - 1)) * (1.0 / (nt - 1))
-    return device_array(config.min_area_fraction * 0.5 * cell, geo.P.dtype)
-
-
-def run_level(reference, deformed, phi0, cons: Constraints, config: RelaxConfig, step=None):
+def run_level(reference, deformed, phi0, cons: Constraints, grid, config: RelaxConfig, geo=None):
     """One relaxation level as a pure function: a `lax.while_loop` with fixed shapes.
 
-    **Arguments:** surfaces (pytrees), `phi0` (ns, nt, 2) start, `cons` from
-    `make_constraints`, `config` a static `RelaxConfig`, `step` the iteration
-    `step(state, geo, deformed, cons, feat_points, min_area, config) -> state`
-    (default `iterate`, the linear global step).
+    **Arguments:** surfaces (pytrees), `phi0` (the grid's unknowns) start, `cons` from the
+    domain's `make_constraints`, `grid` the level's grid, `config` a static `RelaxConfig`,
+    `geo` the reference's `geometry` on `grid` if the caller has it.
 
     **Returns:** `(phi, stats)`, `stats` a dict of arrays: `iterations`, `result`
     (code), `energy`/`variation` histories (NaN-padded to `max_iterations`),
     `cg_steps`, `halvings`.
     """
-    from .._surfaces._domain import parameter_grid
-
-    step = iterate if step is None else step
-    st = parameter_grid(config.ns, config.nt, config.periodic_s, dtype=phi0.dtype)
-    geo = geometry(reference, st, config.periodic_s)
-    feat_points = deformed(deformed.wrap(cons.feat_st))
-    min_area = min_cell_area(geo, config)
-
+    geo = geometry(reference, grid) if geo is None else geo
+    feat_points = feature_points(grid, deformed, cons.feat_st)
+    floor = grid.floor(config.min_area_fraction, geo.P.dtype)
     return iterate_until_stop(
-        lambda s: step(s, geo, deformed, cons, feat_points, min_area, config), phi0, config
+        lambda s: iterate(s, geo, deformed, cons, feat_points, floor, config), phi0, config
     )
 
 
-def iterate_until_stop(body, phi0, config: LevelConfig):
+def feature_points(grid, deformed, feat_st):
+    """The deformed surface at the features' targets (k, 3); without features no evaluation (a
+    surface evaluation is ~200 operations in every program that holds it)."""
+    if feat_st.shape[0] == 0:
+        return jnp.zeros((0, 3), feat_st.dtype)
+    return deformed(deformed.wrap(feat_st))
+
+
+def iterate_until_stop(body, phi0, config: RelaxConfig):
     """`body(state) -> state` from `init_state(phi0)` until it stops or reaches
     `config.max_iterations` (one `while_loop`): `(phi, stats)`, `stats` the iteration count,
     result code, energy and variation histories, CG steps and step halvings."""
@@ -319,11 +316,3 @@ def iterate_until_stop(body, phi0, config: LevelConfig):
         halvings=final.halvings,
     )
     return final.phi, stats
-
-
-def _relax_level(reference, deformed, phi0, cons: Constraints, config: RelaxConfig):
-    """`run_level` with the linear global step (see there)."""
-    return run_level(reference, deformed, phi0, cons, config)
-
-
-_relax_jit = eqx.filter_jit(_relax_level)

@@ -14,8 +14,9 @@ linearisation `g(phi_k + d) ~ g(phi_k) + Jg d`). The rows are
 `relax._steps.rows_from_points`; `mu` is the linear solver's Tikhonov weight
 (`relax._steps.tikhonov_mu`). The constraints are a parameterisation, not a
 penalty: `d = P(mask * S y)` with `mask` zero on held unknowns (fixed boundary,
-sliding boundary normal components, pins), `P` the ring projector of
-`boundary="slide"` (each boundary ring keeps its mean rotation) and `S` a
+sliding boundary normal components, pins), `P` the grid's neutral projector where the rotation is
+held (on the strip each boundary ring keeps its mean rotation, on the sphere its 3 rotations),
+written once for every domain, and `S` a
 Jacobi column scaling `1/sqrt(diag(A^T A))` that only speeds up LSMR (Gauss–Newton
 is invariant under it). `optx.least_squares` with `optx.GaussNewton` and a
 matrix-free `lx.LSMR` inner solve (the Jacobian is applied by `jax.linearize` /
@@ -42,13 +43,14 @@ import lineax as lx
 import optimistix as optx
 from jax import lax
 
-from .._util.compile import fast_jit
-from ._core import Constraints, Geometry, RelaxConfig, State, advance, measure, run_level
 from ._steps import (
+    Constraints,
+    Geometry,
     Local,
+    RelaxConfig,
     _row_coefficients,
+    constraint_projector,
     normal_stencil,
-    ring_projector,
     rows_from_points,
     tikhonov_mu,
 )
@@ -67,10 +69,10 @@ class GradientOptions:
 
 
 def _column_scale(geo: Geometry, loc: Local, cons: Constraints, mu):
-    """`1/sqrt(diag(A^T A + mu Jg^T Jg))` per unknown (ns, nt, 2): Jacobi scaling for LSMR."""
+    """`1/sqrt(diag(A^T A + mu Jg^T Jg))` per unknown (..., 2): Jacobi scaling for LSMR."""
     a, b = _row_coefficients(geo, loc.Jg, loc.Bdef)
-    N = normal_stencil(a, b, loc.Jg, cons, mu)
-    diag = jnp.stack([N[:, :, 0, 0, 0], N[:, :, 0, 1, 1]], axis=-1)
+    N = normal_stencil(geo.grid, a, b, loc.Jg, cons, mu)
+    diag = jnp.stack([N[..., 0, 0, 0], N[..., 0, 1, 1]], axis=-1)
     return jnp.where(diag > 0, lax.rsqrt(jnp.where(diag > 0, diag, 1.0)), 1.0)
 
 
@@ -78,13 +80,13 @@ def frozen_target_problem(geo: Geometry, deformed, loc: Local, cons: Constraints
     """The frozen-target least-squares problem at `phi_k` as `(residual, to_phi, mu)`.
 
     `residual(y, None)` is the pytree of rows of `L_k` (see the module docstring)
-    for the scaled free unknowns `y` (ns, nt, 2); `to_phi(y)` the parameters
+    for the scaled free unknowns `y` (the grid's unknowns' shape); `to_phi(y)` the parameters
     `phi_k + P(mask * S y)`.
     """
     a, b = _row_coefficients(geo, loc.Jg, loc.Bdef)
     mu = tikhonov_mu(a, b, loc.Jg, config.tikhonov)
     S = _column_scale(geo, loc, cons, mu)
-    project = ring_projector(cons.mask) if config.keep_ring_rotation else (lambda d: cons.mask * d)
+    project = constraint_projector(geo.grid, phi_k, cons, config) or (lambda d: cons.mask * d)
     Q_k = loc.Q
 
     def to_phi(y):
@@ -92,8 +94,7 @@ def frozen_target_problem(geo: Geometry, deformed, loc: Local, cons: Constraints
 
     def residual(y, args):
         del args
-        phi = to_phi(y)
-        Q = deformed(deformed.wrap(phi))
+        Q = geo.grid.points(deformed, to_phi(y))
         rows, feat = rows_from_points(Q, geo, loc.Bdef, loc.T, cons, feat_points)
         return rows, feat, jnp.sqrt(mu) * (Q - Q_k)
 
@@ -101,13 +102,15 @@ def frozen_target_problem(geo: Geometry, deformed, loc: Local, cons: Constraints
 
 
 def gradient_global_step(
-    geo, deformed, loc, cons, feat_points, phi_k, config: RelaxConfig, options: GradientOptions
+    geo, deformed, loc, cons, feat_points, phi_k, config: RelaxConfig, options: GradientOptions | None = None
 ):
     """Minimise the frozen-target problem at `phi_k` with optimistix Gauss–Newton + LSMR.
 
     `options.gauss_newton_steps = 1` is exactly one Gauss–Newton step from `phi_k`:
-    the linear solver's global step. **Returns:** `(d, steps)`, `d = phi - phi_k` (ns, nt, 2).
+    the linear solver's global step. **Returns:** `(d, steps)`, `d = phi - phi_k` (non-finite
+    entries zeroed: the step control then holds those points).
     """
+    options = GradientOptions() if options is None else options
     residual, to_phi, _ = frozen_target_problem(geo, deformed, loc, cons, feat_points, phi_k, config)
     solver = optx.GaussNewton(
         rtol=options.rtol,
@@ -124,29 +127,5 @@ def gradient_global_step(
         max_steps=options.gauss_newton_steps + 1,
         throw=False,
     )
-    return to_phi(sol.value) - phi_k, sol.stats["num_steps"]
-
-
-def iterate_gradient(state: State, geo, deformed, cons, feat_points, min_area, config, options):
-    """`relax._core.iterate` with the global step replaced by `gradient_global_step`.
-
-    The outer iteration (Anderson, restart, fold-over safeguard, stopping rule) is
-    `relax._core.measure` / `relax._core.advance`, shared with the linear solver.
-    """
-    phi, min_area, loc, converged, finite = measure(state, geo, deformed, min_area, config)
-    f, steps = gradient_global_step(geo, deformed, loc, cons, feat_points, phi, config, options)
-    f = jnp.where(jnp.isfinite(f), f, 0.0)
-    return advance(state, phi, f, loc, converged, finite, min_area, steps, config)
-
-
-def _relax_gradient_level(reference, deformed, phi0, cons: Constraints, config: RelaxConfig, options=None):
-    """One relaxation level with the optimistix global step; same contract as `relax._core._relax_level`."""
-    options = GradientOptions() if options is None else options
-
-    def step(s, geo, deformed, cons, feat_points, min_area, config):
-        return iterate_gradient(s, geo, deformed, cons, feat_points, min_area, config, options)
-
-    return run_level(reference, deformed, phi0, cons, config, step)
-
-
-_relax_gradient_jit = fast_jit(_relax_gradient_level)
+    d = to_phi(sol.value) - phi_k
+    return jnp.where(jnp.isfinite(d), d, 0.0), sol.stats["num_steps"]

@@ -9,8 +9,11 @@ wrap them with `surface.wrap` before evaluating a surface.
 
 from __future__ import annotations
 
+import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
+
+from .._util.arrays import device_array
 
 # The 8 grid neighbours (di, dj), in a fixed order.
 OFFSETS = np.array(
@@ -165,3 +168,124 @@ def prolongate(phi_coarse, st_coarse, st_fine, periodic_s: bool):
     """Carry `phi - id` from a coarse grid to a finer one (bilinear, periodic in s where needed)."""
     disp = wrap_delta(phi_coarse - st_coarse, periodic_s)
     return st_fine + bilinear(disp, st_fine, periodic_s)
+
+
+_OPPOSITE = [int(np.flatnonzero((OFFSETS == -o).all(axis=1))[0]) for o in OFFSETS]
+
+
+class SquareGrid(eqx.Module):
+    """One level's grid on the square `[0,1]^2` or the strip (periodic in `s`): the relaxation's
+    domain interface (`_domain.AbstractGrid`) on `ns x nt` points, neighbours by slicing.
+
+    Parameters `phi` (ns, nt, 2) are the map's points in D (`s` unwrapped across the seam);
+    the identity is `st`. All fields are static: the grid's arrays are built inside each program
+    (constants XLA folds), so two grids of one size key one compiled program.
+    """
+
+    ns: int = eqx.field(static=True)
+    nt: int = eqx.field(static=True)
+    periodic_s: bool = eqx.field(static=True)
+
+    @property
+    def domain(self) -> str:
+        return "strip" if self.periodic_s else "square"
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.ns, self.nt)
+
+    @property
+    def size(self) -> int:
+        return self.ns * self.nt
+
+    def st(self, dtype=None):
+        """The grid points in D (ns, nt, 2): reference parameters, and the identity map."""
+        from .._surfaces._domain import parameter_grid
+
+        return parameter_grid(self.ns, self.nt, self.periodic_s, dtype=dtype)
+
+    def identity(self, dtype=None):
+        return self.st(dtype)
+
+    def weights(self, dtype):
+        return device_array(neighbour_weights(self.ns, self.nt, self.periodic_s), dtype)
+
+    def evaluate(self, surface, phi):
+        """Points (ns, nt, 3) and Jacobians along the parameters (ns, nt, 3, 2) at `phi`."""
+        return surface.point_and_jacobian(surface.wrap(phi))
+
+    def points(self, surface, phi):
+        return surface(surface.wrap(phi))
+
+    def parameters(self, phi):
+        """`phi` as the deformed surface's parameters (`s` wrapped into [0, 1) on the strip)."""
+        if not self.periodic_s:
+            return phi
+        return phi.at[..., 0].set(jnp.mod(phi[..., 0], 1.0))
+
+    neighbours = staticmethod(neighbours)
+    with_neighbours = staticmethod(with_neighbours)
+    scatter_neighbours = staticmethod(scatter_neighbours)
+
+    @staticmethod
+    def reverse_blocks(ab):
+        """Block `(p, p + o)` of the normal matrix from the rows of `p + o` (`(a^T b)^T` of the
+        opposite slot, read there): (ns, nt, 8, 2, 2)."""
+        out = []
+        for k, (di, dj) in enumerate(OFFSETS):
+            ba = jnp.swapaxes(ab[:, :, _OPPOSITE[k]], -1, -2)
+            out.append(shift(ba, int(di), int(dj)))
+        return jnp.stack(out, axis=2)
+
+    @staticmethod
+    def stencil_apply(N, d):
+        """`(N d)_p = sum_o N[p, o] d_{p + OFFSETS9[o]}`."""
+        p = _wrap_pad(d)
+        ns, nt = d.shape[:2]
+        acc = N[:, :, 0, :, 0] * d[..., 0:1] + N[:, :, 0, :, 1] * d[..., 1:2]
+        for k, (di, dj) in enumerate(OFFSETS):
+            dk = _slice(p, int(di), int(dj), ns, nt)
+            acc = acc + N[:, :, k + 1, :, 0] * dk[..., 0:1] + N[:, :, k + 1, :, 1] * dk[..., 1:2]
+        return acc
+
+    def floor(self, fraction, dtype):
+        """The fold floor: `fraction` of a reference corner triangle's area in D."""
+        cell = (1.0 / (self.ns if self.periodic_s else self.ns - 1)) * (1.0 / (self.nt - 1))
+        return device_array(fraction * 0.5 * cell, dtype)
+
+    def smallest_cell(self, phi):
+        return jnp.min(cell_areas(phi, self.periodic_s))
+
+    def folded(self, phi, floor):
+        return folded_points(phi, self.periodic_s, floor)
+
+    def neutral_projector(self, phi, mask):
+        """The rings' mean rotation held (`ring_projector`), on the strip only."""
+        del phi
+        return ring_projector(mask) if self.periodic_s else None
+
+    def prolongate(self, phi, fine: SquareGrid):
+        """Carry `phi - id` to the finer grid `fine` (bilinear, periodic in `s` on the strip)."""
+        return prolongate(phi, self.st(phi.dtype), fine.st(phi.dtype), self.periodic_s)
+
+    def map_points(self, phi, p, rotation=None):
+        """`RelaxResult.map`: `p + bilinear(phi - st)(p)` (`s` wrapped on the strip)."""
+        del rotation
+        st = self.st(phi.dtype)
+        disp = wrap_delta(phi - st, self.periodic_s)
+        return self.parameters(p + bilinear(disp, p, self.periodic_s))
+
+
+def ring_projector(mask):
+    """Orthogonal projector onto `{d : held unknowns 0, mean s-shift of the free points of each
+    boundary ring (t = 0 and t = 1) 0}`: sliding rings redistribute but keep their mean rotation."""
+
+    def project(d):
+        d = mask * d
+        for j in (0, -1):
+            f = mask[:, j, 0]
+            m = jnp.sum(f * d[:, j, 0]) / jnp.maximum(jnp.sum(f), 1.0)
+            d = d.at[:, j, 0].add(-f * m)
+        return d
+
+    return project

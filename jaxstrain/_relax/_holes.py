@@ -11,11 +11,11 @@ import warnings
 import equinox as eqx
 
 from ._results import ACCEPTED, RESULT_MESSAGES
-from ._sphere_api import SphereRelaxResult
+from ._types import RelaxResult
 
 
-class CappedRelaxResult(SphereRelaxResult):
-    """The `SphereRelaxResult` of two tubes relaxed again capped after their strip relaxation was
+class CappedRelaxResult(RelaxResult):
+    """The `RelaxResult` (on the sphere) of two tubes relaxed again capped after their strip relaxation was
     not accepted (`relax` of two `MeshSurface`s whose `holes` is `"auto"`).
 
     - `reference`, `deformed`: the capped meshes relaxed (`MeshSurface.capped`);
@@ -24,10 +24,9 @@ class CappedRelaxResult(SphereRelaxResult):
     - `strip`: the strip relaxation's `RelaxResult`.
     """
 
-    reference: object
-    deformed: object
-    strip: object
-    holes: str = eqx.field(static=True)
+    reference: object = None
+    strip: object = None
+    holes: str = eqx.field(static=True, default="")
 
 
 def retries_capped(reference, deformed, pins, features) -> bool:
@@ -60,5 +59,6 @@ def relax_or_capped(relax_one, reference, deformed, kwargs: dict, throw: bool):
         return strip
     result = relax_one(*pair, throw=throw, **{**kwargs, "grid": None})
     fields = {name: getattr(result, name) for name in result.__dataclass_fields__}
-    return CappedRelaxResult(**fields, reference=pair[0], deformed=pair[1], strip=strip, holes=why)
+    fields.update(reference=pair[0], deformed=pair[1], strip=strip, holes=why)
+    return CappedRelaxResult(**fields)
 

@@ -1,79 +1,76 @@
-"""Running the levels of a relaxation: one level with a progress bar, the last level fused with
-the before/after measurement, every level inside a caller's trace (`jit`/`vmap`), and
-`relax_levels` (one pure function, for the batched similarity and `relaxed_energy`)."""
+"""Running the levels of a relaxation, once for every domain: the eager loop (a compiled program
+per level, the last one fused with the before/after measurement, or a progress bar over a jitted
+iteration), and `relax_levels`, every level as one pure function (inside a caller's `jit`/`vmap`,
+the batched similarity and `relaxed_energy`)."""
 
 from __future__ import annotations
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from .._surfaces._domain import parameter_grid
 from .._util.arrays import device_array
 from .._util.compile import fast_jit
 from ._core import (
     SUCCESS,
     Constraints,
-    _relax_level,
+    feature_points,
     geometry,
     init_state,
     iterate,
     local_step,
-    min_cell_area,
+    run_level,
 )
-from ._grid import prolongate
-from ._outcome import assemble
-from ._results import ACCEPTED, combine_codes
-from ._setup import (
-    level_config,
-    make_constraints,
-)
+from ._results import combine_codes
 from ._steps import grid_strain_field
 
 
-def _before_after(reference, deformed, phi, periodic_s: bool):
-    """Grid strain of the identity map and of `phi` (one vmapped evaluation), the reference
-    grid points and the deformed points `deformed(phi)`."""
-    st = parameter_grid(phi.shape[0], phi.shape[1], periodic_s, dtype=phi.dtype)
-    geo = geometry(reference, st, periodic_s)
+def before_after(reference, deformed, phi, grid, geo=None):
+    """Grid strain (8-neighbour least-squares `F`) of the identity map and of `phi` (one vmapped
+    evaluation), the reference grid points and the deformed points at `phi`."""
+    geo = geometry(reference, grid) if geo is None else geo
     fields = jax.vmap(lambda x: grid_strain_field(geo, local_step(geo, deformed, x)))(
-        jnp.stack([st, phi])
+        jnp.stack([grid.identity(phi.dtype), phi])
     )
     before, after = (jax.tree.map(lambda y, i=i: y[i], fields) for i in range(2))
-    return before, after, geo.P, deformed(deformed.wrap(phi))
+    return before, after, geo.P, grid.points(deformed, phi)
 
 
-_before_after_jit = fast_jit(_before_after)
-_relax_level_jit = fast_jit(_relax_level)
-
-
-@fast_jit
-def _relax_and_measure(reference, deformed, phi0, cons, config):
-    """The last level and `_before_after` as one program: one compile instead of two
-    (measured cold start at 24x20, 2 cores: median 4.05 s fused, 4.25 s as two programs)."""
-    phi, stats = _relax_level(reference, deformed, phi0, cons, config)
-    return phi, stats, _before_after(reference, deformed, phi, config.periodic_s)
+before_after_jit = fast_jit(before_after)
+run_level_jit = fast_jit(run_level)
 
 
 @fast_jit
-def _setup(reference, deformed, cons, config):
-    st = parameter_grid(config.ns, config.nt, config.periodic_s)
-    geo = geometry(reference, st, config.periodic_s)
-    return geo, deformed(deformed.wrap(cons.feat_st)), min_cell_area(geo, config)
+def relax_and_measure(reference, deformed, phi0, cons, grid, config):
+    """The last level and `before_after` as one program on one reference geometry: one compile
+    instead of two (measured cold start at 24x20, 2 cores: median 4.05 s fused, 4.25 s as two
+    programs)."""
+    geo = geometry(reference, grid)
+    phi, stats = run_level(reference, deformed, phi0, cons, grid, config, geo)
+    return phi, stats, before_after(reference, deformed, phi, grid, geo)
 
 
 @fast_jit
-def _step(state, geo, deformed, cons, feat_points, min_area, config):
-    return iterate(state, geo, deformed, cons, feat_points, min_area, config)
+def _setup(reference, deformed, cons, grid, config):
+    geo = geometry(reference, grid)
+    floor = grid.floor(config.min_area_fraction, geo.P.dtype)
+    return geo, feature_points(grid, deformed, cons.feat_st), floor
 
 
-def _run_level_with_progress(reference, deformed, phi0, cons, config, bar):
-    geo, feat_points, min_area = _setup(reference, deformed, cons, config)
+@fast_jit
+def _step(state, geo, deformed, cons, feat_points, floor, config):
+    return iterate(state, geo, deformed, cons, feat_points, floor, config)
+
+
+def run_level_with_progress(reference, deformed, phi0, cons, grid, config, bar):
+    """One level as a Python loop of the jitted iteration, updating the tqdm `bar`."""
+    geo, feat_points, floor = _setup(reference, deformed, cons, grid, config)
     state = init_state(phi0, config)
+    size = "x".join(str(n) for n in grid.shape) if grid.domain != "sphere" else f"n={grid.n}"
     while int(state.k) < config.max_iterations and not bool(state.done):
-        state = _step(state, geo, deformed, cons, feat_points, min_area, config)
+        state = _step(state, geo, deformed, cons, feat_points, floor, config)
         bar.update(1)
-        bar.set_postfix(energy=f"{float(state.energy_prev):.4g}", level=f"{config.ns}x{config.nt}")
+        bar.set_postfix(energy=f"{float(state.energy_prev):.4g}", level=size)
     stats = dict(
         iterations=state.k,
         result=state.code,
@@ -83,91 +80,81 @@ def _run_level_with_progress(reference, deformed, phi0, cons, config, bar):
     return state.phi, stats
 
 
-def _relax_traced(
-    reference, deformed, sizes, periodic, boundary, pins, feats, solver, throw, options, aligned
-):
-    """`relax` under a trace (`jax.jit`, `jax.vmap`): every level inside the caller's program.
-
-    Iterations, result code and `converged` are arrays; the history holds every level's full
-    `max_iterations` entries (NaN after the level stopped); no warning about an uneven grid
-    (it needs values); `throw` becomes an `equinox.error_if`. `aligned`: `(alignment, the
-    deformed surface phi maps onto)` for the result.
-    """
-    dtype = jnp.result_type(float)
-    phi = st_prev = None
-    code = device_array(SUCCESS)
-    energies, variations, levels, iterations = [], [], [], []
-    for lev, (ls, lt) in enumerate(sizes):
-        st = parameter_grid(ls, lt, periodic, dtype=dtype)
-        cons = make_constraints(ls, lt, periodic, boundary, pins, feats, dtype)
-        phi0 = (
-            st
-            if phi is None
-            else jnp.where(_pinned_points(cons), st, prolongate(phi, st_prev, st, periodic))
-        )
-        config = level_config(ls, lt, periodic, boundary, **options)
-        if solver == "gradient":
-            from ._gradient import _relax_gradient_jit
-
-            phi, stats = _relax_gradient_jit(reference, deformed, phi0, cons, config)
-        else:
-            phi, stats = _relax_level(reference, deformed, phi0, cons, config)
-        code = combine_codes(code, stats["result"])
-        iterations.append(stats["iterations"])
-        energies.append(stats["energy"])
-        variations.append(stats["variation"])
-        levels.append(jnp.full(stats["energy"].shape, lev))
-        st_prev = st
-    measured = _before_after(reference, deformed, phi, periodic)
-    converged = jnp.any(jnp.stack([code == c for c in ACCEPTED]))
-    result = assemble(
-        deformed,
-        st,
-        phi,
-        periodic,
-        measured,
-        energies,
-        variations,
-        levels,
-        iterations,
-        converged,
-        code,
-        *aligned,
-    )
-    if throw:
-        result = eqx.error_if(
-            result, ~converged, "relax did not converge (pass throw=False to get the result anyway)"
-        )
-    return result
-
-
-def _pinned_points(cons: Constraints):
-    """(ns, nt, 1) True where both unknowns are held (pins, fixed boundary)."""
+def pinned_points(cons: Constraints):
+    """(..., 1) True where both unknowns are held (pins, fixed boundary)."""
     return jnp.all(cons.mask == 0, axis=-1, keepdims=True)
 
 
-def relax_levels(reference, deformed, cons_levels, configs, dtype):
-    """Every level, coarse to fine, as one pure function (jit/vmap/grad friendly): each level
-    starts from the previous one's `phi - id` prolongated (pins kept). Used by the batched
-    similarity and by `relaxed_energy`; `relax` runs the same levels from Python (progress,
-    per-level histories).
+def level_start(grids, lev, phi, cons, start=None):
+    """The start of level `lev`: `start` (or the identity) on the first, else the previous
+    level's `phi` prolongated to this grid, points with both unknowns held at the identity."""
+    grid = grids[lev]
+    if lev == 0:
+        return grid.identity() if start is None else start
+    return jnp.where(pinned_points(cons), grid.identity(phi.dtype), grids[lev - 1].prolongate(phi, grid))
 
-    **Returns:** `(phi, st, code, iterations)` on the finest level: refined parameters and grid
-    (ns, nt, 2), the combined result code (`combine_codes`) and the total iterations.
-    """
-    phi = st_prev = None
-    code = device_array(SUCCESS)
-    iterations = device_array(0)
-    for cons, config in zip(cons_levels, configs, strict=True):
-        st = parameter_grid(config.ns, config.nt, config.periodic_s, dtype=dtype)
-        if phi is None:
-            phi0 = st
+
+class LevelRecord:
+    """What the eager loop keeps of each level: histories cut to the iterations run, the
+    iteration counts and result codes (host values), and the last level's measurement."""
+
+    def __init__(self):
+        self.energies, self.variations, self.levels, self.iterations, self.codes = [], [], [], [], []
+        self.measured = None
+
+    def add(self, lev, stats, traced: bool = False):
+        if traced:  # the full max_iterations entries (NaN after the level stopped)
+            k = None
+            self.iterations.append(stats["iterations"])
+            self.codes.append(stats["result"])
+            self.levels.append(jnp.full(stats["energy"].shape, lev))
         else:
-            phi0 = jnp.where(
-                _pinned_points(cons), st, prolongate(phi, st_prev, st, config.periodic_s)
-            )
-        phi, stats = _relax_level(reference, deformed, phi0, cons, config)
-        code = combine_codes(code, stats["result"])
-        iterations = iterations + stats["iterations"]
-        st_prev = st
-    return phi, st, code, iterations
+            k = int(stats["iterations"])
+            self.iterations.append(k)
+            self.codes.append(int(stats["result"]))
+            self.levels.append(np.full(k, lev))
+        self.energies.append(stats["energy"] if traced else np.asarray(stats["energy"])[:k])
+        self.variations.append(stats["variation"] if traced else np.asarray(stats["variation"])[:k])
+
+    def code(self, xp=np):
+        out = SUCCESS if xp is np else device_array(SUCCESS)
+        for c in self.codes:
+            out = combine_codes(out, c, xp)
+        return int(out) if xp is np else out
+
+
+def run_levels(reference, deformed, grids, cons_levels, config, start=None, bar=None):
+    """Every level, coarse to fine, from Python (one compiled program a level; with a progress
+    `bar` the jitted iteration in a loop). **Returns:** `(phi, record)`, `record` a
+    `LevelRecord` whose `measured` is the last level's `before_after`."""
+    record = LevelRecord()
+    phi = None
+    for lev, (grid, cons) in enumerate(zip(grids, cons_levels, strict=True)):
+        phi0 = level_start(grids, lev, phi, cons, start)
+        if bar is not None:
+            phi, stats = run_level_with_progress(reference, deformed, phi0, cons, grid, config, bar)
+        elif lev == len(grids) - 1:
+            phi, stats, record.measured = relax_and_measure(reference, deformed, phi0, cons, grid, config)
+        else:
+            phi, stats = run_level_jit(reference, deformed, phi0, cons, grid, config)
+        record.add(lev, stats)
+    if record.measured is None:  # progress bar: the last level ran on its own
+        record.measured = before_after_jit(reference, deformed, phi, grids[-1])
+    return phi, record
+
+
+def relax_levels(reference, deformed, grids, cons_levels, config, start=None):
+    """Every level, coarse to fine, as one pure function (jit/vmap/grad friendly): each level
+    starts from the previous one's map prolongated (pins kept). Used by `relax` under a trace,
+    by the batched similarity and by `relaxed_energy`.
+
+    **Returns:** `(phi, record)` on the finest level: the refined unknowns and a `LevelRecord`
+    of arrays (`record.code(jnp)` the combined result code, the full histories).
+    """
+    record = LevelRecord()
+    phi = None
+    for lev, (grid, cons) in enumerate(zip(grids, cons_levels, strict=True)):
+        phi0 = level_start(grids, lev, phi, cons, start)
+        phi, stats = run_level(reference, deformed, phi0, cons, grid, config)
+        record.add(lev, stats, traced=True)
+    return phi, record

@@ -1,4 +1,4 @@
-"""How `relax` assembles its `RelaxResult` (with its `RelaxHistory`)."""
+"""How `relax` assembles its `RelaxResult` (with its `RelaxHistory`), on every domain."""
 
 from __future__ import annotations
 
@@ -8,30 +8,30 @@ from .._util.arrays import device_array
 from ._types import RelaxHistory, RelaxResult
 
 
-def assemble(deformed, st, phi, periodic, measured, energies, variations, level_idx, iterations, converged, code,
-             alignment=None, surface=None):
-    """The `RelaxResult` of a finished run (`surface`: the deformed surface `phi` maps onto)."""
+def assemble(grid, phi, measured, record, converged, code, *, rotation=None, alignment=None, surface=None):
+    """The `RelaxResult` of a finished run on `grid` (the finest level): `phi` the grid's
+    parameters on the deformed surface (`grid.parameters` of the unknowns, on the sphere with the
+    alignment `rotation` applied), `measured` the last level's `before_after`, `record` its
+    `LevelRecord`, `surface` the deformed surface `phi` maps onto."""
     before, after, P, Q = measured
-    phi_out = deformed.wrap(phi)
     history = RelaxHistory(
-        energy=jnp.concatenate([device_array(x) for x in energies]),
-        variation=jnp.concatenate([device_array(x) for x in variations]),
-        level=jnp.concatenate([device_array(x) for x in level_idx]),
+        energy=jnp.concatenate([device_array(x) for x in record.energies]),
+        variation=jnp.concatenate([device_array(x) for x in record.variations]),
+        level=jnp.concatenate([device_array(x) for x in record.levels]),
     )
     return RelaxResult(
-        st=st,
-        phi=phi_out,
+        st=grid.st(phi.dtype),
+        phi=phi,
         ref_points=P,
         def_points=Q,
         strain_before=before,
         strain_after=after,
         history=history,
-        iterations=tuple(iterations),
+        iterations=tuple(record.iterations),
         converged=converged,
         result=code,
-        periodic_s=periodic,
+        grid=grid,
+        rotation=rotation,
         alignment=alignment,
         deformed=surface,
     )
-
-

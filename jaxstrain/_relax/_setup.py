@@ -48,20 +48,18 @@ def check_iteration_options(max_iterations, memory, tikhonov):
         raise ValueError(f"tikhonov must be finite and >= 0, got {tikhonov!r}")
 
 
-def level_config(ls, lt, periodic_s, boundary, *, max_iterations, rtol, atol, memory, tikhonov):
-    """The static `RelaxConfig` of one `ls` x `lt` level for `relax`'s options (also used by the
-    batched similarity and `relaxed_energy`): `boundary="slide"` on a tube holds each ring's
-    mean rotation."""
+def relax_config(*, max_iterations, rtol, atol, memory, tikhonov, hold_rotation, solver="linear"):
+    """The static `RelaxConfig` of `relax`'s options, the same for every level and domain (also
+    used by the batched similarity and `relaxed_energy`). `hold_rotation`: on the strip
+    `boundary="slide"` (each ring's mean rotation held), on the sphere `keep_rotation`."""
     return RelaxConfig(
-        ls,
-        lt,
-        periodic_s,
         max_iterations=int(max_iterations),
-        rtol=rtol,
-        atol=atol,
+        rtol=float(rtol),
+        atol=float(atol),
         memory=int(memory),
         tikhonov=float(tikhonov),
-        keep_ring_rotation=periodic_s and boundary == "slide",
+        hold_rotation=bool(hold_rotation),
+        solver=str(solver),
     )
 
 

@@ -6,10 +6,11 @@
    `deformed(R p)` best matches `reference(p)`; the relaxation runs on `p -> deformed(R p)`, so its
    identity is the aligned start. Surfaces of one parameterisation (the same mesh with moved
    vertices, or the same parametric domain) need none: `align=False`.
-2. **relax** on cubed spheres `n/2^(levels-1), ..., n` (`_sphere_core`): local step, filter,
-   global step (linear PCG), Anderson acceleration, fold check on the dual cells, the coarse map
-   prolongated through the grid's triangulation.
-3. **result**: a `SphereRelaxResult` (a `RelaxResult`): `st` the grid points (N, 3), `phi` their
+2. **relax** on cubed spheres `n/2^(levels-1), ..., n` (`_sphere_grid.SphereGrid`), by the
+   relaxation every domain shares (`_run.run_relax`): local step, filter, global step,
+   Anderson acceleration, fold check on the dual cells, the coarse map prolongated through the
+   grid's triangulation.
+3. **result**: a `RelaxResult` on the sphere: `st` the grid points (N, 3), `phi` their
    corresponding points in the deformed surface's own parameters (`R` applied), `map(p)` for any
    unit vectors.
 """
@@ -17,118 +18,36 @@
 from __future__ import annotations
 
 import dataclasses
-import functools
 
-import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
 
-from .._strain._field import StrainField
+from .._surfaces._cubed_sphere import cubed_sphere, default_sphere_n
 from .._surfaces._rotated import RotatedSphereSurface
 from .._surfaces._sphere import check_sphere_points, rotated_points
 from .._surfaces._surface import AbstractSurface
 from .._util.arrays import device_array
-from .._util.compile import fast_jit, glue_compile_options
-from .._util.precision import with_origin
+from .._util.compile import glue_compile_options
 from .._util.programs import stored_jit
-from ._results import ACCEPTED, RESULT_MESSAGES, SUCCESS, combine_codes
-from ._setup import check_iteration_options, check_levels, check_tol
-from ._sphere_core import (
-    before_after,
-    default_sphere_n,
-    grid_interpolator,
-    interpolate_on_grid,
-    level_sizes_sphere,
-    prolongate_sphere,
-    relax_and_measure,
-    run_sphere_level_jit,
-)
-from ._sphere_grid import from_sphere, sphere_grid, to_sphere
-from ._sphere_start import (
+from ._run import Setup, run_relax
+from ._setup import check_iteration_options, check_levels, check_tol, relax_config
+from ._sphere_grid import level_sizes_sphere, sphere_grid, to_sphere
+from ._sphere_start import (  # noqa: F401 (_carried, _snap, _constraints: used from here)
     _carried,
     _carried_map,
     _constraints,
-    _snap,
     _less_strained_start,
     _meshes,
     _on_reference_map,
     _same_template,
     _shared,
+    _snap,
     ambiguity_words,
     choose_by_relaxation,
 )
-from ._sphere_steps import SphereConfig
-from ._steps import Constraints
-from ._types import RelaxHistory
+from ._types import RelaxResult
 
 SQUARE_DEFAULT_GRID = (32, 32)  # relax's default grid: on the sphere it means "pick n"
-
-
-class SphereRelaxResult(eqx.Module):
-    """Outcome of `relax` on the sphere: the fields of `RelaxResult` on a cubed-sphere grid.
-
-    - `st` (N, 3): the grid points (unit vectors, N = 6 n^2), reference parameters.
-    - `phi` (N, 3): the corresponding parameters on the deformed surface, in its own
-      parameterisation (the alignment `rotation` applied): `reference(st[i])` corresponds to
-      `deformed(phi[i])`.
-    - `ref_points`, `def_points` (N, 3); `strain_before` (the aligned identity), `strain_after`
-      (8-neighbour least-squares `F`, as on the square); `history`, `iterations`, `converged`,
-      `result`, `message` as in `RelaxResult`; `periodic_s` is False.
-    - `rotation` (3, 3): the alignment (`det = -1` for a reflection); `alignment` the
-      `SphereAlignment` that chose it (`None` when not aligned); `grid_n` the grid's `n`.
-    """
-
-    st: Float[Array, "n 3"]
-    phi: Float[Array, "n 3"]
-    ref_points: Float[Array, "n 3"]
-    def_points: Float[Array, "n 3"]
-    strain_before: StrainField
-    strain_after: StrainField
-    history: RelaxHistory
-    rotation: Float[Array, "3 3"]
-    interp: tuple
-    iterations: tuple[int, ...] = eqx.field(static=True)
-    converged: bool = eqx.field(static=True)
-    result: int = eqx.field(static=True)
-    periodic_s: bool = eqx.field(static=True)
-    grid_n: int = eqx.field(static=True)
-    alignment: object = eqx.field(static=True)
-
-    @property
-    def message(self) -> str:
-        return RESULT_MESSAGES[self.result]
-
-    @property
-    def domain(self) -> str:
-        return "sphere"
-
-    def map(self, st):
-        """Carry reference parameters (unit vectors (..., 3)) through the refined correspondence:
-        piecewise-linear interpolation of the aligned `phi` on the grid's triangulation,
-        normalised, then the alignment rotation: deformed-surface parameters (..., 3)."""
-        return self.map_only().map(st)
-
-    def map_only(self) -> SphereGridMap:
-        """The correspondence map alone (as `RelaxResult.map_only`)."""
-        return SphereGridMap(self.phi, self.rotation, self.interp)
-
-
-class SphereGridMap(eqx.Module):
-    """`SphereRelaxResult.map` without the rest of the result (see `GridMap`)."""
-
-    phi: Float[Array, "n 3"]
-    rotation: Float[Array, "3 3"]
-    interp: tuple
-
-    def map(self, st):
-        """As `SphereRelaxResult.map`."""
-        st = check_sphere_points(st, "st")
-        p = device_array(st, self.phi.dtype)
-        aligned = rotated_points(self.rotation.T, self.phi)  # phi in the aligned frame
-        q = interpolate_on_grid(aligned, self.interp, p)
-        q = q / jnp.linalg.norm(q, axis=-1, keepdims=True)
-        return rotated_points(self.rotation, q)
 
 
 def check_sphere_grid(grid, *surfaces) -> int:
@@ -206,7 +125,7 @@ def relax_sphere(
     landmarks=None,
     keep_rotation: bool | None = None,
     start_from: str = "closest",
-) -> SphereRelaxResult:
+) -> RelaxResult:
     """`relax` for two surfaces on the sphere (see `relax` and the module docstring).
 
     Sphere-specific arguments: `grid` an integer `n` (6 n^2 points) or `'auto'` (relax's square
@@ -254,7 +173,6 @@ def relax_sphere(
     sizes = level_sizes_sphere(n, check_levels(levels))
     rtol, atol = check_tol(tol)
     check_iteration_options(max_iterations, memory, tikhonov)
-    del progress
     lm = parse_sphere_landmarks(reference, deformed, landmarks)  # validated even where not aligned
     if align is None:  # frames of one parameterisation need no search, landmarks or not
         align = not _shared(reference, deformed)
@@ -290,71 +208,23 @@ def relax_sphere(
     if user is not None and own is not None:  # p_def given in the deformed mesh's own map
         user = (user[0], np.asarray(_carried_map(own[0], own[1], user[1]), np.float64), user[2])
     feats = _joined(user, _landmark_rows(lm, R, LANDMARK_WEIGHT))
-    y = g_prev = interp_prev = measured = None
-    energies, variations, level_idx, iterations, codes = [], [], [], [], []
-    for lev, ln in enumerate(sizes):
-        g = sphere_grid(ln, dtype)
-        cons = _constraints(g.size, np.asarray(g.x), pins_arr, feats, dtype)
-        if y is None and start is not None:
-            y0 = start
-        elif y is None:  # host arrays: an eager jnp op is a program to trace, lower and load per process
-            y0 = device_array(np.zeros((g.size, 2)), dtype)
-        else:
-            pinned = jnp.all(cons.mask == 0, axis=-1, keepdims=True)
-            y0 = prolongate_sphere(y, g_prev, interp_prev, g, pinned)
-        config = SphereConfig(
-            ln, max_iterations=int(max_iterations), rtol=rtol, atol=atol, memory=int(memory),
-            tikhonov=float(tikhonov), keep_rotation=hold, solver=solver,
-        )
-        if lev == len(sizes) - 1:
-            y, stats, measured = relax_and_measure(reference, work, y0, cons, g, config)
-        else:
-            y, stats = run_sphere_level_jit(reference, work, y0, cons, g, config)
-            interp_prev = grid_interpolator(ln, dtype)
-        g_prev = g
-        k = int(stats["iterations"])
-        iterations.append(k)
-        codes.append(int(stats["result"]))
-        energies.append(np.asarray(stats["energy"])[:k])
-        variations.append(np.asarray(stats["variation"])[:k])
-        level_idx.append(np.full(k, lev))
-    code = int(functools.reduce(lambda a, b: combine_codes(a, b, np), codes, SUCCESS))
-    converged = code in ACCEPTED
-    if throw and not converged:
-        raise RuntimeError(
-            f"relax did not converge: {RESULT_MESSAGES[code]} (iterations per level {iterations}, "
-            f"max_iterations={max_iterations}, tol={tol}); pass throw=False to get the result anyway"
-        )
-    if measured is None:
-        measured = before_after(reference, work, y, g)
-    before, after, P, Q = measured
-    P, Q = with_origin(P, originals[0]), with_origin(Q, originals[1])
+    grids = tuple(sphere_grid(ln, dtype) for ln in sizes)
+    constraints = tuple(_constraints(g.size, cubed_sphere(g.n).points, pins_arr, feats, dtype) for g in grids)
+    config = relax_config(
+        max_iterations=max_iterations, rtol=rtol, atol=atol, memory=memory, tikhonov=tikhonov,
+        hold_rotation=hold, solver=solver,
+    )
     Rj = device_array(R, dtype)
-    history = RelaxHistory(
-        energy=device_array(np.concatenate(energies)),
-        variation=device_array(np.concatenate(variations)),
-        level=device_array(np.concatenate(level_idx)),
+
+    def finish(y):  # phi in the deformed surface's own parameters, as for any other pair
+        phi = _rotated_map(Rj, y, grids[-1])
+        return phi if own is None else _carried_map(own[1], own[0], phi)
+
+    setup = Setup(
+        reference, work, grids, constraints, config, start=start, finish=finish, originals=originals,
+        rotation=Rj, alignment=alignment,
     )
-    phi = _rotated_map(Rj, y, g)
-    if own is not None:  # phi in the deformed mesh's own parameters, as for any other pair
-        phi = _carried_map(own[1], own[0], phi)
-    return SphereRelaxResult(
-        st=g.x,
-        phi=phi,
-        ref_points=P,
-        def_points=Q,
-        strain_before=before,
-        strain_after=after,
-        history=history,
-        iterations=tuple(iterations),
-        converged=converged,
-        result=code,
-        periodic_s=False,
-        rotation=Rj,
-        interp=grid_interpolator(n, dtype),
-        grid_n=n,
-        alignment=alignment,
-    )
+    return run_relax(setup, progress=progress, throw=throw, tol=tol)
 
 
 @stored_jit(compiler_options=glue_compile_options)

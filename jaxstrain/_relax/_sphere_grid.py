@@ -11,6 +11,8 @@ stencil is a gather through the reverse slots (`scatter_neighbours`), no scatter
 
 from __future__ import annotations
 
+import functools
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -18,6 +20,7 @@ import numpy as np
 
 from .._surfaces._cubed_sphere import cubed_sphere
 from .._util.arrays import device_array
+from .._surfaces._sphere import jacobian_in_frame
 from .._util.linalg import normalize
 
 MAX_CHART = float(np.tan(np.radians(60.0)))  # a step may not take |y_u| beyond tan(60 deg)
@@ -40,10 +43,96 @@ class SphereGrid(eqx.Module):
     w: jax.Array
     tris: jax.Array
     n: int = eqx.field(static=True)
+    interp: tuple | None = None  # (locator, triangles) of the grid's triangulation
+
+    @property
+    def domain(self) -> str:
+        return "sphere"
+
+    @property
+    def shape(self) -> tuple[int]:
+        return (self.size,)
 
     @property
     def size(self) -> int:
         return 6 * self.n * self.n
+
+    # the relaxation's domain interface (`_domain.AbstractGrid`): the unknowns are chart
+    # coordinates `y` (N, 2), the identity `y = 0`, the parameters `to_sphere(y)` (N, 3)
+    def st(self, dtype=None):
+        return self.x if dtype is None else self.x.astype(dtype)
+
+    def identity(self, dtype=None):
+        return jnp.zeros((self.size, 2), self.x.dtype if dtype is None else dtype)
+
+    def weights(self, dtype):
+        return self.w.astype(dtype)
+
+    def evaluate(self, surface, y):
+        """Points (N, 3) and Jacobians along the charts (N, 3, 2) of `surface` at `phi(y)`."""
+        phi = to_sphere(y, self)
+        Q, J = surface.point_and_jacobian(phi)
+        return Q, jacobian_in_frame(J, phi, chart_derivative(y, self))
+
+    def points(self, surface, y):
+        return surface(to_sphere(y, self))
+
+    def parameters(self, y):
+        return to_sphere(y, self)
+
+    def neighbours(self, a):
+        return neighbours(a, self)
+
+    def with_neighbours(self, a):
+        return with_neighbours(a, self)
+
+    def scatter_neighbours(self, b):
+        return scatter_neighbours(b, self)
+
+    def reverse_blocks(self, ab):
+        """Block `(p, q = nbr[p, k])` of the normal matrix from row `(q, rev[p, k])`:
+        `(a^T b)^T` read there (N, 8, 2, 2); 0 where the slot does not exist."""
+        valid = (self.rev >= 0)[..., None, None].astype(ab.dtype)
+        back = ab[self.nbr, jnp.where(self.rev >= 0, self.rev, 0)]
+        return valid * jnp.swapaxes(back, -1, -2)
+
+    def stencil_apply(self, N, d):
+        """`(N d)_p = N[p, 0] d_p + sum_k N[p, k + 1] d_nbr[p, k]` (elementwise per slot: measured
+        2.2x faster on CPU than one einsum over the gathered (N, 9, 2) neighbours)."""
+        acc = N[:, 0, :, 0] * d[:, 0:1] + N[:, 0, :, 1] * d[:, 1:2]
+        for k in range(8):
+            dk = d[self.nbr[:, k]]
+            acc = acc + N[:, k + 1, :, 0] * dk[:, 0:1] + N[:, k + 1, :, 1] * dk[:, 1:2]
+        return acc
+
+    def floor(self, fraction, dtype):
+        """The fold floor: `fraction` of the reference grid's smallest dual-cell det."""
+        return (fraction * jnp.min(dual_dets(self.x, self))).astype(dtype)
+
+    def smallest_cell(self, y):
+        return jnp.min(dual_dets(to_sphere(y, self), self))
+
+    def folded(self, y, floor):
+        return sphere_folded_points(y, self, floor)
+
+    def neutral_projector(self, y, mask):
+        """The sphere's 3 rotations held (`rotation_projector`)."""
+        return rotation_projector(y, mask, self)
+
+    def prolongate(self, y, fine: SphereGrid):
+        """Carry `y` to the finer grid `fine`: `phi` (unit vectors) interpolated on this grid's
+        triangulation at the fine points, normalised, in the fine charts."""
+        phi_f = interpolate_on_grid(to_sphere(y, self), self.interp, fine.x)
+        return from_sphere(phi_f / jnp.linalg.norm(phi_f, axis=-1, keepdims=True), fine)
+
+    def map_points(self, phi, p, rotation):
+        """`RelaxResult.map`: the aligned `phi` (`rotation^T phi`) interpolated at the unit vectors
+        `p`, normalised, turned back by `rotation`."""
+        from .._surfaces._sphere import rotated_points
+
+        aligned = rotated_points(rotation.T, phi)
+        q = interpolate_on_grid(aligned, self.interp, p)
+        return rotated_points(rotation, q / jnp.linalg.norm(q, axis=-1, keepdims=True))
 
 
 def fold_triangles(quads: np.ndarray, tris: np.ndarray) -> np.ndarray:
@@ -59,8 +148,10 @@ def interpolation_triangles(quads: np.ndarray, tris: np.ndarray) -> np.ndarray:
     return np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]], tris], axis=0)
 
 
-def sphere_grid(n: int, dtype=None) -> SphereGrid:
-    """The `SphereGrid` of `cubed_sphere(n)` in `dtype` (default JAX's float)."""
+def sphere_grid(n: int, dtype=None, interp: bool = True) -> SphereGrid:
+    """The `SphereGrid` of `cubed_sphere(n)` in `dtype` (default JAX's float), with its
+    triangulation's locator (`interp`: for prolongation and `RelaxResult.map`; built once per `n`
+    and float type, 16 ms at n = 8, 97 ms at n = 24)."""
     g = cubed_sphere(n)
     dtype = jnp.result_type(float) if dtype is None else dtype
     i32 = jnp.int32
@@ -72,7 +163,46 @@ def sphere_grid(n: int, dtype=None) -> SphereGrid:
         w=device_array(g.weights, dtype),
         tris=device_array(fold_triangles(g.dual_quads, g.dual_triangles), i32),
         n=int(n),
+        interp=grid_interpolator(n, dtype) if interp else None,
     )
+
+
+def grid_interpolator(n: int, dtype=None):
+    """The triangulation of `cubed_sphere(n)`'s points (dual quads split, dual triangles) as a
+    sphere locator with its triangles: `(locator, triangles)` for `interpolate_on_grid`."""
+    return _grid_interpolator(int(n), jnp.dtype(jnp.result_type(float) if dtype is None else dtype))
+
+
+@functools.lru_cache(maxsize=16)
+def _grid_interpolator(n: int, dtype):  # `dtype`: the locator's float type (jax_enable_x64)
+    from .._surfaces._sphere_locate import build_sphere_locator
+
+    g = cubed_sphere(n)
+    tris = interpolation_triangles(g.dual_quads, g.dual_triangles)
+    return build_sphere_locator(g.points, tris), device_array(tris, jnp.int32)
+
+
+def interpolate_on_grid(values, interp, P):
+    """Piecewise-linear interpolation of grid values (N, ...) at unit vectors `P` (..., 3)."""
+    from .._surfaces._sphere_locate import interpolate, locate_sphere
+
+    loc, tris = interp
+    face, bary, _ = locate_sphere(loc, P)
+    return interpolate(tris, values, face, bary.astype(values.dtype))
+
+
+def level_sizes_sphere(n: int, levels: int) -> list[int]:
+    """Cubed-sphere sizes coarse to fine: each coarser level halves `n` (at least 4)."""
+    sizes = [int(n)]
+    for _ in range(levels - 1):
+        c = sizes[0] // 2
+        if c < 4:
+            raise ValueError(
+                f"levels={levels} is too many for grid n={n}: level {len(sizes)} would have n={c} "
+                f"(at least 4); at most {len(sizes)} levels fit"
+            )
+        sizes.insert(0, c)
+    return sizes
 
 
 def neighbours(a, g: SphereGrid):

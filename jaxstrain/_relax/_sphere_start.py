@@ -11,10 +11,9 @@ import numpy as np
 from .._surfaces._rotated import RotatedSphereSurface
 from .._util.arrays import device_array
 from .._util.compile import fast_jit
-from ._sphere_core import run_sphere_level_jit
+from ._levels import run_level_jit
 from ._sphere_grid import from_sphere, sphere_grid
-from ._sphere_steps import SphereConfig
-from ._steps import host_constraints
+from ._steps import RelaxConfig, geometry, host_constraints, local_step
 
 CHECK_N, CHECK_ITERATIONS = 8, 60  # the coarse relaxation that decides between alignments
 CHECK_FACTOR = 1.5  # alternatives whose Procrustes score is within this factor of the best
@@ -68,11 +67,11 @@ def choose_by_relaxation(reference, deformed, alignment):
     dtype = jnp.result_type(float)
     g = sphere_grid(CHECK_N, dtype)
     cons = _constraints(g.size, np.asarray(g.x), None, None, dtype)
-    config = SphereConfig(CHECK_N, max_iterations=CHECK_ITERATIONS)
+    config = RelaxConfig(max_iterations=CHECK_ITERATIONS, hold_rotation=True)
     energies = []
     for R in cands:
         work = RotatedSphereSurface(deformed, R)
-        _, stats = run_sphere_level_jit(reference, work, jnp.zeros((g.size, 2), dtype), cons, g, config)
+        _, stats = run_level_jit(reference, work, g.identity(), cons, g, config)
         e = np.asarray(stats["energy"])[: int(stats["iterations"])]
         energies.append(float(np.nanmin(e)) if e.size and np.isfinite(e).any() else np.inf)
     order = np.argsort(energies)
@@ -191,9 +190,7 @@ def _less_strained_start(meshes, reference, deformed, g, R):
 @fast_jit
 def _start_energy(reference, work, y, g):
     """The mean strain energy of the grid's local step at `y` (the map `p -> work(p + ...)`)."""
-    from ._sphere_steps import sphere_geometry, sphere_local_step
-
-    return sphere_local_step(sphere_geometry(reference, g), work, y).energy
+    return local_step(geometry(reference, g), work, y).energy
 
 
 def _closest_point_start(phi, g, R, dtype):

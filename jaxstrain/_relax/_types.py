@@ -1,8 +1,7 @@
-"""The result types of `relax`: `RelaxResult` (with its correspondence map) and `RelaxHistory`."""
+"""The result types of `relax`, one for every domain: `RelaxResult` (with its correspondence map
+`GridMap`) and `RelaxHistory`."""
 
 from __future__ import annotations
-
-import functools
 
 import equinox as eqx
 import jax
@@ -11,7 +10,6 @@ from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from .._strain._field import StrainField
 from .._util.arrays import device_array
-from ._grid import bilinear, wrap_delta
 from ._results import RESULT_MESSAGES
 
 
@@ -30,15 +28,18 @@ class RelaxHistory(eqx.Module):
 
 
 class RelaxResult(eqx.Module):
-    """Outcome of `relax`, on the finest grid (ns, nt).
+    """Outcome of `relax`, on the finest grid, on every domain (`domain`: `"square"`, `"strip"`
+    or `"sphere"`). Shapes: `(ns, nt, ...)` on the square and the strip, `(N, ...)` on the cubed
+    sphere (N = 6 n^2 points).
 
-    - `st` (ns, nt, 2): reference grid parameters.
-    - `phi` (ns, nt, 2): refined parameters on the deformed surface (`s` wrapped into
-      [0, 1) on a periodic surface): `reference(st[i, j])` corresponds to `deformed(phi[i, j])`.
-    - `ref_points`, `def_points` (ns, nt, 3): `reference(st)` and `deformed(phi)` (plus `origin`).
+    - `st`: reference grid parameters ((ns, nt, 2) points of D; on the sphere unit vectors (N, 3)).
+    - `phi`: refined parameters on the deformed surface, the same shape (`s` wrapped into
+      [0, 1) on the strip; on the sphere in the deformed surface's own parameterisation, the
+      alignment `rotation` applied): `reference(st[i])` corresponds to `deformed(phi[i])`.
+    - `ref_points`, `def_points` (..., 3): `reference(st)` and `deformed(phi)` (plus `origin`).
     - `strain_before`, `strain_after`: `StrainField` on the grid (8-neighbour
       least-squares deformation gradient, the measure the relaxation uses) for the
-      initial correspondence (`phi = st`) and the refined one.
+      initial correspondence (the identity, aligned) and the refined one.
     - `history`: a `RelaxHistory` (energy and variation per iteration).
     - `iterations`: iterations per level, coarse to fine (Python ints; under
       `jax.jit`/`jax.vmap` arrays, as are `converged` and `result`).
@@ -48,32 +49,51 @@ class RelaxResult(eqx.Module):
       improving on it, the start map is returned); else 4 if a level stagnated (the strain
       variation stopped improving, or grew back to 3x its best: the least-variation map is
       kept), else 0; `message` explains it.
-    - `periodic_s`: whether `s` wraps.
-    - `alignment`: the `Alignment` `relax` applied before relaxing (two `MeshSurface`s with
-      `align="auto"`), else `None`.
+    - `grid`: the finest level's grid (`domain`, `shape`; on the sphere `n`, also `grid_n`).
+    - `rotation`: on the sphere the alignment of the two spherical maps (3, 3) (`det = -1` for a
+      reflection); `None` elsewhere.
+    - `alignment`: the `Alignment` (or `SphereAlignment`) `relax` applied before relaxing (two
+      `MeshSurface`s with `align="auto"`), else `None`.
     - `deformed`: the deformed surface `phi` is a map onto: the aligned mesh where an alignment
       gave the deformed mesh new uv (`deformed(phi)` is then `def_points`, not the input mesh at
-      `phi`), else the deformed surface passed in. `transfer_correspondence(reference, deformed,
-      result)` uses it in place of the input mesh (same vertices and faces).
+      `phi`), else the deformed surface passed in (or `None`). `transfer_correspondence(reference,
+      deformed, result)` uses it in place of the input mesh (same vertices and faces).
 
     `map(st)` carries reference parameters through the correspondence; `map_only()` is that
     map without the rest of the result (a `GridMap`: pass `result.map_only().map` into your own
     jitted functions so that they are keyed by the grid, not by the run's iteration counts).
     """
 
-    st: Float[Array, "ns nt 2"]
-    phi: Float[Array, "ns nt 2"]
-    ref_points: Float[Array, "ns nt 3"]
-    def_points: Float[Array, "ns nt 3"]
+    st: Float[Array, "..."]
+    phi: Float[Array, "..."]
+    ref_points: Float[Array, "... 3"]
+    def_points: Float[Array, "... 3"]
     strain_before: StrainField
     strain_after: StrainField
     history: RelaxHistory
     iterations: tuple[int | Int[Array, ""], ...]
     converged: bool | Bool[Array, ""]
     result: int | Int[Array, ""]
-    periodic_s: bool = eqx.field(static=True)
-    alignment: object = eqx.field(static=True, default=None)
+    grid: object
+    rotation: Float[Array, "3 3"] | None = None
+    alignment: object = None
     deformed: object = None
+
+    @property
+    def domain(self) -> str:
+        """`"square"`, `"strip"` or `"sphere"`: the parameter domain the relaxation ran on."""
+        return self.grid.domain
+
+    @property
+    def periodic_s(self) -> bool:
+        return self.grid.domain == "strip"
+
+    @property
+    def grid_n(self) -> int:
+        """The cubed sphere's cells per face side (the sphere only)."""
+        if self.domain != "sphere":
+            raise AttributeError(f"grid_n is the cubed sphere's; this result is on the {self.domain}")
+        return self.grid.n
 
     @property
     def message(self) -> str:
@@ -81,18 +101,20 @@ class RelaxResult(eqx.Module):
             return "result code known only when the traced computation runs"
         return RESULT_MESSAGES[int(self.result)]
 
-    def map(self, st: Float[ArrayLike, "... 2"]) -> Float[Array, "... 2"]:
+    def map(self, st: Float[ArrayLike, "... d"]) -> Float[Array, "... d"]:
         """Carry reference parameters through the refined correspondence.
 
-        Bilinear interpolation of the displacement `phi - st` on the grid (periodic
-        in `s` where the surface is); returns deformed-surface parameters (..., 2)
-        (`s` wrapped into [0, 1) on a periodic surface).
+        On the square and the strip: bilinear interpolation of the displacement `phi - st` on the
+        grid (periodic in `s` on the strip) at points (..., 2) of D; returns deformed-surface
+        parameters (..., 2) (`s` wrapped into [0, 1) on the strip). On the sphere: unit vectors
+        (..., 3), the aligned `phi` interpolated piecewise-linearly on the grid's triangulation,
+        normalised, the alignment `rotation` applied.
         """
         return self.map_only().map(st)
 
     def map_only(self) -> GridMap:
-        """The correspondence map alone (`GridMap`: `phi`, `st`, `periodic_s`)."""
-        return GridMap(self.phi, self.st, self.periodic_s)
+        """The correspondence map alone (`GridMap`: `phi`, the grid, `rotation`)."""
+        return GridMap(self.phi, self.grid, self.rotation)
 
 
 class GridMap(eqx.Module):
@@ -100,21 +122,20 @@ class GridMap(eqx.Module):
     (e.g. `transfer_correspondence`'s) is then keyed by the grid alone: a whole result would
     key it by its iteration counts, outcome and alignment too, a new program for every run."""
 
-    phi: Float[Array, "ns nt 2"]
-    st: Float[Array, "ns nt 2"]
-    periodic_s: bool = eqx.field(static=True)
+    phi: Float[Array, "..."]
+    grid: object
+    rotation: Float[Array, "3 3"] | None = None
 
-    def map(self, st: Float[ArrayLike, "... 2"]) -> Float[Array, "... 2"]:
+    def map(self, st: Float[ArrayLike, "... d"]) -> Float[Array, "... d"]:
         """As `RelaxResult.map`."""
-        return _map_points(self.phi, self.st, st, self.periodic_s)
+        if self.grid.domain == "sphere":
+            from .._surfaces._sphere import check_sphere_points
+
+            st = check_sphere_points(st, "st")
+        return _map_points(self.phi, self.grid, self.rotation, device_array(st).astype(self.phi.dtype))
 
 
-@functools.partial(jax.jit, static_argnames="periodic_s")
-def _map_points(phi, grid_st, st, periodic_s: bool):
+@eqx.filter_jit
+def _map_points(phi, grid, rotation, st):
     """`RelaxResult.map` as one program (eagerly, the interpolation was ~40 dispatches)."""
-    st = device_array(st).astype(phi.dtype)
-    disp = wrap_delta(phi - grid_st, periodic_s)
-    out = st + bilinear(disp, st, periodic_s)
-    if periodic_s:
-        out = out.at[..., 0].set(jnp.mod(out[..., 0], 1.0))
-    return out
+    return grid.map_points(phi, st, rotation)

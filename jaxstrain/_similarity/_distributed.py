@@ -27,7 +27,7 @@ def _batch_impl(ref_points, def_points, cons, plan, sequential: bool):
     `sequential` is chosen by the platform of the devices the chunk runs on."""
 
 
-    periodic = plan.configs[-1].periodic_s
+    periodic = plan.periodic_s
 
     def one(p, q):
         return pair_distance(GridSurface(p, periodic), GridSurface(q, periodic), cons, plan)

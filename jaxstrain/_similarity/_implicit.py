@@ -64,7 +64,8 @@ import optimistix as optx
 from jax import lax
 from jaxtyping import Array, ArrayLike, Float
 
-from .._relax._core import SUCCESS, RelaxConfig, geometry, local_step
+from .._relax._core import SUCCESS, RelaxConfig, feature_points, geometry, local_step
+from .._relax._grid import SquareGrid
 from .._relax._levels import relax_levels
 from .._relax._results import RESULT_MESSAGES
 from .._relax._setup import (
@@ -73,12 +74,11 @@ from .._relax._setup import (
     check_features,
     check_grid,
     check_tol,
-    level_config,
     level_sizes,
     make_constraints,
+    relax_config,
 )
-from .._relax._steps import ring_projector, rows_from_points
-from .._surfaces._domain import parameter_grid
+from .._relax._steps import constraint_projector, rows_from_points
 from .._surfaces._surface import AbstractSurface
 from ._plan import area_weights, energy_from_F
 
@@ -104,46 +104,42 @@ class _AtSolution(optx.AbstractRootFinder):
         return y, aux, {}
 
 
-def fixed_point_residual(phi, reference, deformed, cons, config: RelaxConfig):
-    """`G(phi)` (ns, nt, 2): zero exactly at a fixed point of the relaxation (see the module docstring)."""
-    st = parameter_grid(config.ns, config.nt, config.periodic_s, dtype=phi.dtype)
-    geo = geometry(reference, st, config.periodic_s)
-    feat_points = deformed(deformed.wrap(cons.feat_st))
+def fixed_point_residual(phi, reference, deformed, cons, grid, config: RelaxConfig):
+    """`G(phi)` (the grid's unknowns): zero exactly at a fixed point of the relaxation (see the
+    module docstring)."""
+    geo = geometry(reference, grid)
+    feat_points = feature_points(grid, deformed, cons.feat_st)
     loc = local_step(geo, deformed, phi)
 
     def rows(p):
-        Q = deformed(deformed.wrap(p))
-        return rows_from_points(Q, geo, loc.Bdef, loc.T, cons, feat_points)
+        return rows_from_points(grid.points(deformed, p), geo, loc.Bdef, loc.T, cons, feat_points)
 
     r, vjp = jax.vjp(rows, phi)
     (grad,) = vjp(r)
-    if config.keep_ring_rotation:
-        project = ring_projector(cons.mask)
-    else:
-        project = lambda d: cons.mask * d  # noqa: E731
-    held = (phi - st) - project(phi - st)
-    return project(grad) + held
+    project = constraint_projector(grid, phi, cons, config) or (lambda d: cons.mask * d)
+    moved = phi - grid.identity(phi.dtype)
+    return project(grad) + (moved - project(moved))
 
 
-def _grid_energy(reference, deformed, phi, config: RelaxConfig):
+def _grid_energy(reference, deformed, phi, grid):
     """Area-weighted mean strain energy on the grid (the similarity's value) at `phi`."""
-    st = parameter_grid(config.ns, config.nt, config.periodic_s, dtype=phi.dtype)
-    geo = geometry(reference, st, config.periodic_s)
+    geo = geometry(reference, grid)
     energy = energy_from_F(local_step(geo, deformed, phi).F)
-    w = area_weights(reference, st)
+    w = area_weights(reference, geo.st)
     return jnp.sum(w * energy) / jnp.sum(w)
 
 
-def _relaxed_phi(reference, deformed, cons_levels, configs, gmres):
+def _relaxed_phi(reference, deformed, grids, cons_levels, config, gmres):
     """The relaxed map on the finest level (forward: every level, coarse to fine, as `relax`;
     derivative: the implicit function theorem at the finest level's fixed point, which is what
     the value depends on; the coarse levels only choose the starting point) and its result code."""
-    phi, _, code, _ = relax_levels(reference, deformed, cons_levels, configs, cons_levels[0].mask.dtype)
-    cons, config = cons_levels[-1], configs[-1]
+    phi, record = relax_levels(reference, deformed, grids, cons_levels, config)
+    code = record.code(jnp)
+    cons, grid = cons_levels[-1], grids[-1]
     phi_star = lax.stop_gradient(phi)
 
     def G(phi, surfaces):
-        return fixed_point_residual(phi, surfaces[0], surfaces[1], cons, config)
+        return fixed_point_residual(phi, surfaces[0], surfaces[1], cons, grid, config)
 
     sol = optx.root_find(
         G,
@@ -157,9 +153,9 @@ def _relaxed_phi(reference, deformed, cons_levels, configs, gmres):
 
 
 @eqx.filter_jit
-def _relaxed_energy(reference, deformed, cons_levels, configs, gmres, throw: bool):
-    phi, code = _relaxed_phi(reference, deformed, cons_levels, configs, gmres)
-    value = _grid_energy(reference, deformed, phi, configs[-1])
+def _relaxed_energy(reference, deformed, grids, cons_levels, config, gmres, throw: bool):
+    phi, code = _relaxed_phi(reference, deformed, grids, cons_levels, config, gmres)
+    value = _grid_energy(reference, deformed, phi, grids[-1])
     if throw:
         value = eqx.error_if(
             value,
@@ -326,12 +322,10 @@ def relaxed_energy(
 
     sizes = level_sizes(ns, nt, periodic, levels)
     cons_levels = tuple(make_constraints(ls, lt, periodic, boundary, pins_arr, feats, dtype) for ls, lt in sizes)
-    configs = tuple(
-        level_config(
-            ls, lt, periodic, boundary, max_iterations=max_iterations, rtol=rtol, atol=atol,
-            memory=memory, tikhonov=tikhonov,
-        )
-        for ls, lt in sizes
+    config = relax_config(
+        max_iterations=max_iterations, rtol=rtol, atol=atol, memory=memory, tikhonov=tikhonov,
+        hold_rotation=periodic and boundary == "slide",
     )
+    grids = tuple(SquareGrid(ls, lt, periodic) for ls, lt in sizes)
     gmres = lx.GMRES(rtol=gmres_rtol, atol=gmres_rtol, max_steps=gmres_max_steps, restart=gmres_restart)
-    return _relaxed_energy(reference, deformed, cons_levels, configs, gmres, bool(throw))
+    return _relaxed_energy(reference, deformed, grids, cons_levels, config, gmres, bool(throw))

@@ -22,10 +22,11 @@ from .._relax._setup import (
     check_iteration_options,
     check_levels,
     check_tol,
-    level_config,
     level_sizes,
     make_constraints,
+    relax_config,
 )
+from .._relax._grid import SquareGrid
 from .._relax._steps import RelaxConfig, geometry, local_step
 from .._surfaces._gridsurface import GridSurface
 from .._surfaces._surface import AbstractSurface
@@ -73,7 +74,12 @@ def _weighted_energy(field, weights):
 class PairPlan:
     """Static settings of the batched pair distance (hashable; one compilation per value)."""
 
-    configs: tuple[RelaxConfig, ...]  # one per level, coarse to fine
+    grids: tuple[SquareGrid, ...]  # one per level, coarse to fine
+    config: RelaxConfig
+
+    @property
+    def periodic_s(self) -> bool:
+        return self.grids[-1].periodic_s
 
 
 def pair_distance(reference: GridSurface, deformed: GridSurface, cons: tuple, plan: PairPlan):
@@ -83,12 +89,12 @@ def pair_distance(reference: GridSurface, deformed: GridSurface, cons: tuple, pl
     energy on the finest grid, the first non-success level code (0 if all
     converged), and the total iterations over the levels.
     """
-    phi, st, code, iterations = relax_levels(reference, deformed, cons, plan.configs, reference.points.dtype)
-    periodic = plan.configs[-1].periodic_s
-    geo = geometry(reference, st, periodic)
+    grid = plan.grids[-1]
+    phi, record = relax_levels(reference, deformed, plan.grids, cons, plan.config)
+    geo = geometry(reference, grid)
     energy = energy_from_F(local_step(geo, deformed, phi).F)
-    weights = _area_weights_from_jacobian(reference.jacobian(st), periodic)
-    return jnp.sum(weights * energy) / jnp.sum(weights), code, iterations
+    weights = _area_weights_from_jacobian(reference.jacobian(geo.st), grid.periodic_s)
+    return jnp.sum(weights * energy) / jnp.sum(weights), record.code(jnp), sum(record.iterations)
 
 
 def energy_from_F(F):
@@ -124,13 +130,10 @@ def make_plan(
     check_iteration_options(max_iterations, memory, tikhonov)
     pins = None if pins is None else as_points(pins, "pins", periodic_s)
     dtype = jnp.result_type(float) if dtype is None else dtype
-    configs, cons = [], []
-    for ls, lt in level_sizes(ns, nt, periodic_s, levels):
-        cons.append(make_constraints(ls, lt, periodic_s, boundary, pins, None, dtype))
-        configs.append(
-            level_config(
-                ls, lt, periodic_s, boundary, max_iterations=max_iterations, rtol=rtol, atol=atol,
-                memory=memory, tikhonov=tikhonov,
-            )
-        )
-    return PairPlan(tuple(configs)), tuple(cons)
+    sizes = level_sizes(ns, nt, periodic_s, levels)
+    cons = tuple(make_constraints(ls, lt, periodic_s, boundary, pins, None, dtype) for ls, lt in sizes)
+    config = relax_config(
+        max_iterations=max_iterations, rtol=rtol, atol=atol, memory=memory, tikhonov=tikhonov,
+        hold_rotation=periodic_s and boundary == "slide",
+    )
+    return PairPlan(tuple(SquareGrid(ls, lt, periodic_s) for ls, lt in sizes), config), cons

@@ -14,14 +14,15 @@ from jaxtyping import Array, Float
 
 from .._mesh._align import ALIGN_MODES
 from .._relax._api import relax
-from .._relax._sphere_api import SphereRelaxResult, check_sphere_grid
+from .._relax._sphere_api import check_sphere_grid
+from .._relax._types import RelaxResult
 from .._surfaces._surface import AbstractSurface
 from .._util.arrays import device_array
 from ._matrix import assemble_matrix, pair_indices, relaxation_results
 from ._plan import DEFAULT_GRID, _weighted_energy
 
 
-def sphere_area_weights(reference: AbstractSurface, res: SphereRelaxResult) -> Float[Array, " n"]:
+def sphere_area_weights(reference: AbstractSurface, res: RelaxResult) -> Float[Array, " n"]:
     """Reference area of each cubed-sphere grid point: the area density `|J_1 x J_2|` (per unit
     solid angle, in any orthonormal tangent frame) times the point's cell solid angle."""
     from .._surfaces._cubed_sphere import cubed_sphere
@@ -46,7 +47,7 @@ SPHERE_TOL = (1e-6, 1e-12)
 SPHERE_MAX_ITERATIONS = 500
 
 
-def sphere_one_way(a, b, grid, relax_kwargs) -> tuple[Float[Array, ""], SphereRelaxResult]:
+def sphere_one_way(a, b, grid, relax_kwargs) -> tuple[Float[Array, ""], RelaxResult]:
     """`(distance, relax result)` of `a -> b` on the sphere (`relax`'s defaults for `tol` and
     `max_iterations`, `SPHERE_TOL`, `SPHERE_MAX_ITERATIONS`, unless given; `grid` the cubed
     sphere's `n`, `None` or 16 x 11 for the default)."""

@@ -58,7 +58,7 @@ def correspondence_strain(
     **Arguments:**
 
     - `reference`, `deformed`: `MeshSurface`s on the same parameter domain.
-    - `phi`: as in `transfer_correspondence`: a `RelaxResult` or `SphereRelaxResult` (its
+    - `phi`: as in `transfer_correspondence`: a `RelaxResult` (its
       map), a callable on the parameter domain, or `None` (the identity).
     - `initial`: with a result as `phi`, the correspondence the relaxation started from
       instead of the relaxed one: the identity on the aligned mesh (the rotation of the

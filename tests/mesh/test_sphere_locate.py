@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxstrain._mesh._sphere_locate import (
+from jaxstrain._surfaces._sphere_locate import (
     brute_force_locate,
     build_sphere_locator,
     interpolate,

@@ -11,6 +11,7 @@ from jaxstrain import parameter_grid, shapes
 from jaxstrain._relax._api import make_constraints
 from jaxstrain._relax._core import RelaxConfig, geometry, global_step, local_step
 from jaxstrain._relax._gradient import GradientOptions, gradient_global_step
+from jaxstrain._relax._grid import SquareGrid
 from jaxstrain._relax._steps import _row_coefficients, dense_global_step, tikhonov_mu
 
 REFERENCE = shapes.cylinder(1.0, 2.0)
@@ -28,15 +29,14 @@ def test_one_gauss_newton_step_is_the_linear_global_step(boundary, pins):
     with jax.enable_x64(True):
         ns, nt = 12, 9
         config = RelaxConfig(
-            ns, nt, True, cg_rtol=1e-13, cg_max_steps=5000, tikhonov=1e-3,
-            keep_ring_rotation=boundary == "slide",
+            cg_rtol=1e-13, cg_max_steps=5000, tikhonov=1e-3, hold_rotation=boundary == "slide"
         )
         st = parameter_grid(ns, nt, True)
         cons = make_constraints(ns, nt, True, boundary, None if pins is None else np.array(pins))
-        geo = geometry(REFERENCE, st, True)
+        geo = geometry(REFERENCE, SquareGrid(ns, nt, True))
         feat_points = DEFORMED(DEFORMED.wrap(cons.feat_st))
         loc = local_step(geo, DEFORMED, st)
-        d_linear, _ = global_step(geo, loc, cons, feat_points, config)
+        d_linear, _ = global_step(geo, loc, st, cons, feat_points, config)
         d_gn, _ = gradient_global_step(geo, DEFORMED, loc, cons, feat_points, st, config, TIGHT)
         scale = float(jnp.max(jnp.abs(d_linear)))
         assert scale > 1e-3  # a real step (the skew is being undone)

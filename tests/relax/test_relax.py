@@ -11,13 +11,13 @@ from jaxstrain import ParametricSurface, parameter_grid, relax, shapes
 from jaxstrain._relax._api import make_constraints
 from jaxstrain._relax._core import (
     RelaxConfig,
-    _relax_jit,
-    _relax_level,
     geometry,
     global_step,
     local_step,
+    run_level,
 )
-from jaxstrain._relax._grid import cell_areas, wrap_delta
+from jaxstrain._relax._grid import SquareGrid, cell_areas, wrap_delta
+from jaxstrain._relax._levels import run_level_jit
 from jaxstrain._relax._pcg import dense_matrix
 from jaxstrain._relax._steps import (
     _relax_linear,
@@ -174,7 +174,7 @@ def _small_problem(periodic, boundary="slide"):
     st = parameter_grid(ns, nt, periodic)
     feats = (np.array([[0.25, 0.25]]), np.array([[0.3, 0.3]]), np.array([2.0]))
     cons = make_constraints(ns, nt, periodic, boundary, pins=np.array([[0.5, 0.5]]), features=feats)
-    geo = geometry(ref, st, periodic)
+    geo = geometry(ref, SquareGrid(ns, nt, periodic))
     phi = st + 0.01 * jnp.sin(7 * st[..., ::-1]) * cons.mask
     loc = local_step(geo, dfm, phi)
     fp = dfm(dfm.wrap(cons.feat_st))
@@ -186,8 +186,8 @@ def _small_problem(periodic, boundary="slide"):
 def test_global_step_equals_dense_lstsq(periodic):
     with jax.enable_x64(True):
         ns, nt, geo, loc, cons, fp, _, _ = _small_problem(periodic, "slide-free")
-        cfg = RelaxConfig(ns, nt, periodic, cg_rtol=1e-12, cg_max_steps=2000, tikhonov=1e-3)
-        d, _ = global_step(geo, loc, cons, fp, cfg)
+        cfg = RelaxConfig(cg_rtol=1e-12, cg_max_steps=2000, tikhonov=1e-3)
+        d, _ = global_step(geo, loc, geo.st, cons, fp, cfg)
         a, b = _row_coefficients(geo, loc.Jg, loc.Bdef)
         mu = tikhonov_mu(a, b, loc.Jg, 1e-3)
         d_dense = dense_global_step(geo, loc, cons, fp, mu)
@@ -200,8 +200,8 @@ def test_global_step_with_ring_rotation_held_equals_constrained_lstsq():
 
     with jax.enable_x64(True):
         ns, nt, geo, loc, cons, fp, _, _ = _small_problem(True, "slide")
-        cfg = RelaxConfig(ns, nt, True, cg_rtol=1e-12, cg_max_steps=2000, keep_ring_rotation=True)
-        d, _ = global_step(geo, loc, cons, fp, cfg)
+        cfg = RelaxConfig(cg_rtol=1e-12, cg_max_steps=2000, hold_rotation=True)
+        d, _ = global_step(geo, loc, geo.st, cons, fp, cfg)
         d = np.asarray(d)
         for j in (0, -1):
             assert abs(d[:, j, 0].mean()) < 1e-12
@@ -290,16 +290,16 @@ def test_relax_level_is_jittable_and_vmappable():
     ns, nt = 8, 6
     st = parameter_grid(ns, nt, True)
     cons = make_constraints(ns, nt, True)
-    cfg = RelaxConfig(ns, nt, True, keep_ring_rotation=True)
+    cfg = RelaxConfig(max_iterations=200, atol=1e-10, tikhonov=1e-4, hold_rotation=True)
     radii = jnp.array([1.0, 1.3])
     ref = Cyl(radius=jnp.ones(2), periodic_s=True)
     dfm = Cyl(radius=radii, periodic_s=True)
     skewed_st = jax.vmap(shapes.skew(0.05, 0.03))(st.reshape(-1, 2)).reshape(st.shape)
-    batched = eqx.filter_jit(eqx.filter_vmap(lambda r, d: _relax_level(r, d, skewed_st, cons, cfg)))
+    batched = eqx.filter_jit(eqx.filter_vmap(lambda r, d: run_level(r, d, skewed_st, cons, SquareGrid(ns, nt, True), cfg)))
     phis, stats = batched(ref, dfm)
     assert phis.shape == (2, ns, nt, 2) and stats["iterations"].shape == (2,)
     one = Cyl(radius=jnp.asarray(1.0), periodic_s=True)
-    phi1, s1 = _relax_jit(one, Cyl(radius=radii[1], periodic_s=True), skewed_st, cons, cfg)
+    phi1, s1 = run_level_jit(one, Cyl(radius=radii[1], periodic_s=True), skewed_st, cons, SquareGrid(ns, nt, True), cfg)
     np.testing.assert_allclose(np.asarray(phis[1]), np.asarray(phi1), atol=1e-5)
     assert int(stats["iterations"][1]) == int(s1["iterations"])
 

@@ -25,9 +25,9 @@ import jaxstrain
 from jaxstrain import GridSurface, MeshSurface, ParametricSurface, parameter_grid, shapes
 from jaxstrain._mesh._param import _boundary_ears, mesh_topology
 from jaxstrain._mesh._ventricle import _compact, _edge_graph
-from jaxstrain._relax._api import ACCEPTED
+from jaxstrain._relax._results import ACCEPTED
 from jaxstrain._relax._core import DIVERGED, STALLED, geometry, local_step
-from jaxstrain._relax._grid import cell_areas, wrap_delta
+from jaxstrain._relax._grid import SquareGrid, cell_areas, wrap_delta
 
 GRID = (16, 11)
 SAMPLES = (48, 25)
@@ -116,8 +116,7 @@ def _self_skewed(ref):
 
 
 def _variation(ref, dfm, phi):
-    st = parameter_grid(*GRID, True)
-    return float(local_step(geometry(ref, st, True), dfm, phi).variation)
+    return float(local_step(geometry(ref, SquareGrid(*GRID, True)), dfm, phi).variation)
 
 
 def test_two_valve_strip_crowds_the_apex_into_a_few_cells():

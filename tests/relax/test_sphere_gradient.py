@@ -11,16 +11,10 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxstrain as js
-from jaxstrain._relax._gradient import GradientOptions
+from jaxstrain._relax._gradient import GradientOptions, gradient_global_step
 from jaxstrain._relax._sphere_api import _constraints
-from jaxstrain._relax._sphere_gradient import sphere_gradient_step
 from jaxstrain._relax._sphere_grid import sphere_grid
-from jaxstrain._relax._sphere_steps import (
-    SphereConfig,
-    sphere_geometry,
-    sphere_global_step,
-    sphere_local_step,
-)
+from jaxstrain._relax._steps import RelaxConfig, geometry, global_step, local_step
 from jaxstrain._surfaces._surface import reparameterize
 from tests.relax.test_sphere_relax import STAR, _twist, _twist_inverse
 
@@ -31,14 +25,14 @@ def test_one_gauss_newton_step_is_the_linear_global_step():
     dfm = reparameterize(STAR, _twist)
     dtype = jnp.result_type(float)
     g = sphere_grid(8, dtype)
-    geo = sphere_geometry(STAR, g)
+    geo = geometry(STAR, g)
     cons = _constraints(g.size, np.asarray(g.x), None, None, dtype)
     y = jnp.zeros((g.size, 2), dtype)
-    loc = sphere_local_step(geo, dfm, y)
-    config = SphereConfig(8, cg_rtol=1e-7, cg_max_steps=2000)
-    d_lin, _ = sphere_global_step(geo, loc, y, cons, jnp.zeros((0, 3), dtype), config)
+    loc = local_step(geo, dfm, y)
+    config = RelaxConfig(cg_rtol=1e-7, cg_max_steps=2000, hold_rotation=True)
+    d_lin, _ = global_step(geo, loc, y, cons, jnp.zeros((0, 3), dtype), config)
     opts = dataclasses.replace(GradientOptions(), gauss_newton_steps=1, lsmr_rtol=1e-7, lsmr_atol=1e-7)
-    d_gn, _ = sphere_gradient_step(geo, dfm, loc, y, cons, jnp.zeros((0, 3), dtype), config, opts)
+    d_gn, _ = gradient_global_step(geo, dfm, loc, cons, jnp.zeros((0, 3), dtype), y, config, opts)
     scale = float(jnp.abs(d_lin).max())
     assert scale > 1e-3  # a real step
     assert float(jnp.abs(d_gn - d_lin).max()) < 2e-3 * scale

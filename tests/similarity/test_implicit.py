@@ -161,17 +161,19 @@ def test_envelope_gradient_is_not_enough(x64):
     while the implicit gradient matches finite differences (previous test)."""
     from jaxstrain import parameter_grid
     from jaxstrain._relax._api import make_constraints
-    from jaxstrain._relax._core import RelaxConfig, _relax_level
+    from jaxstrain._relax._core import RelaxConfig, run_level
+    from jaxstrain._relax._grid import SquareGrid
     from jaxstrain._similarity._implicit import _grid_energy
 
-    config = RelaxConfig(*GRID, True, rtol=1e-7, atol=1e-12, tikhonov=1e-3, keep_ring_rotation=True)
+    config = RelaxConfig(rtol=1e-7, atol=1e-12, tikhonov=1e-3, hold_rotation=True)
+    grid = SquareGrid(*GRID, True)
     cons = make_constraints(*GRID, True, "slide")
 
     def envelope(b):
         deformed = shapes.bent_cylinder(1.0, 2.0, b)
         st = parameter_grid(*GRID, True, dtype=jnp.float64)
-        phi, _ = _relax_level(REF, deformed, st, cons, config)
-        return _grid_energy(REF, deformed, jax.lax.stop_gradient(phi), config)
+        phi, _ = run_level(REF, deformed, st, cons, grid, config)
+        return _grid_energy(REF, deformed, jax.lax.stop_gradient(phi), grid)
 
     g_env = float(jax.jit(jax.grad(envelope))(3.0))
     g_imp = float(_bent_loss()(3.0)[1])
@@ -186,35 +188,31 @@ def test_last_solve_gradient_is_not_enough(x64):
 
     from jaxstrain import parameter_grid
     from jaxstrain._relax._api import make_constraints
-    from jaxstrain._relax._core import RelaxConfig, _relax_level, geometry, local_step
-    from jaxstrain._relax._steps import (
-        _row_coefficients,
-        normal_stencil,
-        ring_projector,
-        stencil_apply,
-        tikhonov_mu,
-    )
+    from jaxstrain._relax._core import RelaxConfig, geometry, local_step, run_level
+    from jaxstrain._relax._grid import SquareGrid, ring_projector
+    from jaxstrain._relax._steps import _row_coefficients, normal_stencil, tikhonov_mu
     from jaxstrain._similarity._implicit import _grid_energy, fixed_point_residual
 
-    config = RelaxConfig(*GRID, True, rtol=1e-7, atol=1e-12, tikhonov=1e-3, keep_ring_rotation=True)
+    config = RelaxConfig(rtol=1e-7, atol=1e-12, tikhonov=1e-3, hold_rotation=True)
+    grid = SquareGrid(*GRID, True)
     cons = make_constraints(*GRID, True, "slide")
     st = parameter_grid(*GRID, True, dtype=jnp.float64)
     project = ring_projector(cons.mask)
 
     def last_solve(b):
         deformed = shapes.bent_cylinder(1.0, 2.0, b)
-        phi = jax.lax.stop_gradient(_relax_level(REF, deformed, st, cons, config)[0])
-        loc = jax.lax.stop_gradient(local_step(geometry(REF, st, True), deformed, phi))
-        a, c = _row_coefficients(geometry(REF, st, True), loc.Jg, loc.Bdef)
-        N = normal_stencil(a, c, loc.Jg, cons, tikhonov_mu(a, c, loc.Jg, config.tikhonov))
+        phi = jax.lax.stop_gradient(run_level(REF, deformed, st, cons, grid, config)[0])
+        loc = jax.lax.stop_gradient(local_step(geometry(REF, grid), deformed, phi))
+        a, c = _row_coefficients(geometry(REF, grid), loc.Jg, loc.Bdef)
+        N = normal_stencil(grid, a, c, loc.Jg, cons, tikhonov_mu(a, c, loc.Jg, config.tikhonov))
         op = lx.FunctionLinearOperator(
-            lambda x: project(stencil_apply(N, project(x))) + x - project(x),
+            lambda x: project(grid.stencil_apply(N, project(x))) + x - project(x),
             jax.ShapeDtypeStruct(st.shape, st.dtype),
             tags=lx.positive_semidefinite_tag,
         )
-        rhs = -fixed_point_residual(phi, REF, deformed, cons, config)
+        rhs = -fixed_point_residual(phi, REF, deformed, cons, grid, config)
         step = lx.linear_solve(op, rhs, lx.CG(rtol=1e-12, atol=1e-12, max_steps=2000)).value
-        return _grid_energy(REF, deformed, phi + project(step), config)
+        return _grid_energy(REF, deformed, phi + project(step), grid)
 
     g_last = float(jax.jit(jax.grad(last_solve))(3.0))
     g_imp = float(_bent_loss()(3.0)[1])

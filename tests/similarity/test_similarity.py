@@ -178,7 +178,7 @@ def _projected_system(big):
     `keep_ring_rotation` projects out (as in the relaxation's global step near convergence)."""
     import jax.numpy as jnp
 
-    from jaxstrain._relax._steps import ring_projector
+    from jaxstrain._relax._grid import ring_projector
 
     ns, nt = 8, 6
     n = ns * nt * 2

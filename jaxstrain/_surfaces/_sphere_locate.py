@@ -32,9 +32,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
-from .._surfaces._cubed_sphere import FACE_FRAMES
 from .._util.arrays import device_arange, device_array, pad_rows, padded_length
-from ._locate import _box_pairs  # the square grid's box splitter
+from .._util.boxes import box_pairs as _box_pairs
+from ._cubed_sphere import FACE_FRAMES
 
 INSIDE_TOL = 1e-5  # smallest barycentric coordinate above -INSIDE_TOL counts as inside
 TARGET_BUCKET = 16  # buckets holding more candidates are split into a sub-grid
