@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._util.arrays import device_array
+from ._domain import AbstractGrid
 
 # The 8 grid neighbours (di, dj), in a fixed order.
 OFFSETS = np.array(
@@ -173,7 +174,7 @@ def prolongate(phi_coarse, st_coarse, st_fine, periodic_s: bool):
 _OPPOSITE = [int(np.flatnonzero((OFFSETS == -o).all(axis=1))[0]) for o in OFFSETS]
 
 
-class SquareGrid(eqx.Module):
+class SquareGrid(AbstractGrid):
     """One level's grid on the square `[0,1]^2` or the strip (periodic in `s`): the relaxation's
     domain interface (`_domain.AbstractGrid`) on `ns x nt` points, neighbours by slicing.
 
@@ -209,6 +210,12 @@ class SquareGrid(eqx.Module):
 
     def weights(self, dtype):
         return device_array(neighbour_weights(self.ns, self.nt, self.periodic_s), dtype)
+
+    def quadrature(self, dtype):
+        """Each point's share of D (ns, nt): the trapezoid rule (every column `1/ns` on the strip;
+        the end columns and the rows `t = 0, 1` half a cell)."""
+        ws = np.full(self.ns, 1.0 / self.ns) if self.periodic_s else _trapezoid(self.ns)
+        return device_array(np.outer(ws, _trapezoid(self.nt)), dtype)
 
     def evaluate(self, surface, phi):
         """Points (ns, nt, 3) and Jacobians along the parameters (ns, nt, 3, 2) at `phi`."""
@@ -274,6 +281,12 @@ class SquareGrid(eqx.Module):
         st = self.st(phi.dtype)
         disp = wrap_delta(phi - st, self.periodic_s)
         return self.parameters(p + bilinear(disp, p, self.periodic_s))
+
+
+def _trapezoid(n: int) -> np.ndarray:
+    w = np.full(n, 1.0 / (n - 1))
+    w[[0, -1]] *= 0.5
+    return w
 
 
 def ring_projector(mask):

@@ -19,14 +19,15 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._surfaces._cubed_sphere import cubed_sphere
-from .._util.arrays import device_array
 from .._surfaces._sphere import jacobian_in_frame
+from .._util.arrays import device_array
 from .._util.linalg import normalize
+from ._domain import AbstractGrid
 
 MAX_CHART = float(np.tan(np.radians(60.0)))  # a step may not take |y_u| beyond tan(60 deg)
 
 
-class SphereGrid(eqx.Module):
+class SphereGrid(AbstractGrid):
     """Arrays of one cubed-sphere level (pytree leaves, passed into the jitted programs).
 
     `x` (N, 3) grid points, `B` (N, 3, 2) their tangent frames, `nbr` (N, 8) neighbour indices in
@@ -67,6 +68,10 @@ class SphereGrid(eqx.Module):
 
     def weights(self, dtype):
         return self.w.astype(dtype)
+
+    def quadrature(self, dtype):
+        """Each point's cell solid angle (N,) (summing to 4 pi)."""
+        return device_array(cubed_sphere(self.n).cell_areas, dtype)
 
     def evaluate(self, surface, y):
         """Points (N, 3) and Jacobians along the charts (N, 3, 2) of `surface` at `phi(y)`."""
@@ -179,7 +184,8 @@ def _grid_interpolator(n: int, dtype):  # `dtype`: the locator's float type (jax
 
     g = cubed_sphere(n)
     tris = interpolation_triangles(g.dual_quads, g.dual_triangles)
-    return build_sphere_locator(g.points, tris), device_array(tris, jnp.int32)
+    with jax.ensure_compile_time_eval():  # concrete arrays, also when first built inside a trace
+        return build_sphere_locator(g.points, tris), device_array(tris, jnp.int32)
 
 
 def interpolate_on_grid(values, interp, P):

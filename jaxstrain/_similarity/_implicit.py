@@ -80,7 +80,7 @@ from .._relax._setup import (
 )
 from .._relax._steps import constraint_projector, rows_from_points
 from .._surfaces._surface import AbstractSurface
-from ._plan import area_weights, energy_from_F
+from ._plan import energy_from_F
 
 
 class _AtSolution(optx.AbstractRootFinder):
@@ -122,10 +122,12 @@ def fixed_point_residual(phi, reference, deformed, cons, grid, config: RelaxConf
 
 
 def _grid_energy(reference, deformed, phi, grid):
-    """Area-weighted mean strain energy on the grid (the similarity's value) at `phi`."""
+    """Area-weighted mean strain energy on the grid (the similarity's value) at `phi`: each
+    point's weight its reference area, `|J_1 x J_2|` times the grid's quadrature weight."""
     geo = geometry(reference, grid)
     energy = energy_from_F(local_step(geo, deformed, phi).F)
-    w = area_weights(reference, geo.st)
+    J = reference.jacobian(geo.st)
+    w = jnp.linalg.norm(jnp.cross(J[..., 0], J[..., 1]), axis=-1) * grid.quadrature(J.dtype)
     return jnp.sum(w * energy) / jnp.sum(w)
 
 
@@ -166,6 +168,25 @@ def _relaxed_energy(reference, deformed, grids, cons_levels, config, gmres, thro
             " fixed point. Raise max_iterations, loosen tol, or pass throw=False",
         )
     return value
+
+
+def _sphere_levels(reference, deformed, grid, levels, pins, features, dtype):
+    """`(grids, constraints, hold_rotation)` of the cubed-sphere levels (`relax`'s rules: `grid`
+    an integer `n`, or the default / `None` for the meshes' `n`; pins and features unit vectors;
+    the rotation held for meshes of one template). The surfaces must share their
+    parameterisation: there is no alignment search here (it is not differentiable)."""
+    from .._relax._sphere_api import _features, _points, check_sphere_grid
+    from .._relax._sphere_grid import level_sizes_sphere, sphere_grid
+    from .._relax._sphere_start import _constraints, _meshes, _shared
+    from .._surfaces._cubed_sphere import cubed_sphere
+
+    n = check_sphere_grid(None if isinstance(grid, tuple) else grid, reference, deformed)
+    grids = tuple(sphere_grid(k, dtype) for k in level_sizes_sphere(n, levels))
+    pins_arr = None if pins is None else _points(pins, "pins")
+    feats = _features(features, np.eye(3))
+    cons = tuple(_constraints(g.size, cubed_sphere(g.n).points, pins_arr, feats, dtype) for g in grids)
+    hold = _meshes(reference, deformed) and _shared(reference, deformed)
+    return grids, cons, hold
 
 
 def _positive_int(value, name: str, minimum: int = 1) -> int:
@@ -287,10 +308,10 @@ def relaxed_energy(
                 f"{name} must be an AbstractSurface (ParametricSurface, GridSurface, MeshSurface), "
                 f"got {type(surf).__name__}"
             )
-    if "sphere" in (reference.domain, deformed.domain):
+    if reference.domain != deformed.domain:
         raise ValueError(
-            "relaxed_energy is not implemented on the sphere domain (closed surfaces) yet; "
-            "use similarity(reference, deformed)"
+            "reference and deformed must share the parameter domain: it is "
+            f"{reference.domain!r} for reference and {deformed.domain!r} for deformed"
         )
     periodic = bool(reference.periodic_s)
     if periodic != bool(deformed.periodic_s):
@@ -298,9 +319,10 @@ def relaxed_energy(
             "reference and deformed must share the parameter domain: periodic_s is "
             f"{reference.periodic_s} for reference and {deformed.periodic_s} for deformed"
         )
-    ns, nt = check_grid(grid, periodic)
     if boundary not in BOUNDARIES:
         raise ValueError(f"boundary must be one of {BOUNDARIES}, got {boundary!r}")
+    if reference.domain == "sphere" and boundary != "slide":
+        raise ValueError(f"a closed surface has no boundary: boundary must be 'slide' (the default), got {boundary!r}")
     levels = _positive_int(levels, "levels")
     rtol, atol = check_tol(tol)
     max_iterations = _positive_int(max_iterations, "max_iterations")
@@ -312,20 +334,22 @@ def relaxed_energy(
     gmres_rtol = _positive_float(gmres_rtol, "gmres_rtol")
     gmres_max_steps = _positive_int(gmres_max_steps, "gmres_max_steps")
     gmres_restart = _positive_int(gmres_restart, "gmres_restart")
-    pins_arr = None if pins is None else as_points(pins, "pins", periodic)
-    feats = check_features(features, periodic)
     if mesh_grid is not None:
         mesh_grid = _check_mesh_grid(mesh_grid)
     if smooth_meshes:
         reference = _smooth_mesh(reference, mesh_grid, "reference")
         deformed = _smooth_mesh(deformed, mesh_grid, "deformed")
 
-    sizes = level_sizes(ns, nt, periodic, levels)
-    cons_levels = tuple(make_constraints(ls, lt, periodic, boundary, pins_arr, feats, dtype) for ls, lt in sizes)
+    if reference.domain == "sphere":
+        grids, cons_levels, hold = _sphere_levels(reference, deformed, grid, levels, pins, features, dtype)
+    else:
+        sizes = level_sizes(*check_grid(grid, periodic), periodic, levels)
+        pins_arr = None if pins is None else as_points(pins, "pins", periodic)
+        feats = check_features(features, periodic)
+        cons_levels = tuple(make_constraints(*size, periodic, boundary, pins_arr, feats, dtype) for size in sizes)
+        grids, hold = tuple(SquareGrid(ls, lt, periodic) for ls, lt in sizes), periodic and boundary == "slide"
     config = relax_config(
-        max_iterations=max_iterations, rtol=rtol, atol=atol, memory=memory, tikhonov=tikhonov,
-        hold_rotation=periodic and boundary == "slide",
+        max_iterations=max_iterations, rtol=rtol, atol=atol, memory=memory, tikhonov=tikhonov, hold_rotation=hold
     )
-    grids = tuple(SquareGrid(ls, lt, periodic) for ls, lt in sizes)
     gmres = lx.GMRES(rtol=gmres_rtol, atol=gmres_rtol, max_steps=gmres_max_steps, restart=gmres_restart)
     return _relaxed_energy(reference, deformed, grids, cons_levels, config, gmres, bool(throw))

@@ -10,10 +10,10 @@ import dataclasses
 import inspect
 
 import jax.numpy as jnp
-import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
 from .._relax._api import relax
+from .._relax._grid import SquareGrid
 from .._relax._levels import relax_levels
 from .._relax._setup import (
     BOUNDARIES,
@@ -26,11 +26,9 @@ from .._relax._setup import (
     make_constraints,
     relax_config,
 )
-from .._relax._grid import SquareGrid
 from .._relax._steps import RelaxConfig, geometry, local_step
 from .._surfaces._gridsurface import GridSurface
 from .._surfaces._surface import AbstractSurface
-from .._util.arrays import device_array
 
 DEFAULT_GRID = (16, 11)
 
@@ -53,17 +51,8 @@ def area_weights(reference: AbstractSurface, st: Float[ArrayLike, "ns nt 2"]) ->
 
 
 def _area_weights_from_jacobian(J, periodic_s: bool):
-    ns, nt = J.shape[:2]
     dA = jnp.linalg.norm(jnp.cross(J[..., 0], J[..., 1]), axis=-1)
-    ws = np.full(ns, 1.0 / ns) if periodic_s else _trapezoid(ns)
-    wt = _trapezoid(nt)
-    return dA * device_array(np.outer(ws, wt), dA.dtype)
-
-
-def _trapezoid(n: int) -> np.ndarray:
-    w = np.full(n, 1.0 / (n - 1))
-    w[[0, -1]] *= 0.5
-    return w
+    return dA * SquareGrid(J.shape[0], J.shape[1], periodic_s).quadrature(dA.dtype)
 
 
 def _weighted_energy(field, weights):

@@ -17,7 +17,6 @@ from .._relax._api import relax
 from .._relax._sphere_api import check_sphere_grid
 from .._relax._types import RelaxResult
 from .._surfaces._surface import AbstractSurface
-from .._util.arrays import device_array
 from ._matrix import assemble_matrix, pair_indices, relaxation_results
 from ._plan import DEFAULT_GRID, _weighted_energy
 
@@ -25,11 +24,9 @@ from ._plan import DEFAULT_GRID, _weighted_energy
 def sphere_area_weights(reference: AbstractSurface, res: RelaxResult) -> Float[Array, " n"]:
     """Reference area of each cubed-sphere grid point: the area density `|J_1 x J_2|` (per unit
     solid angle, in any orthonormal tangent frame) times the point's cell solid angle."""
-    from .._surfaces._cubed_sphere import cubed_sphere
-
     J = reference.jacobian(res.st)
     density = jnp.linalg.norm(jnp.cross(J[..., 0], J[..., 1]), axis=-1)
-    return density * device_array(cubed_sphere(res.grid_n).cell_areas, density.dtype)
+    return density * res.grid.quadrature(density.dtype)
 
 
 def sphere_grid_n(grid, surfaces) -> int:
