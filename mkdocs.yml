@@ -109,6 +109,7 @@ nav:
       - Relaxation: relaxation.md
       - Meshes and parameterisation: meshes.md
       - Closed surfaces (the sphere): closed-surfaces.md
+      - Domains (square, strip, sphere): domains.md
       - Similarity and Dask: similarity.md
       - Sequences of surfaces: sequences.md
       - Differentiability: differentiability.md

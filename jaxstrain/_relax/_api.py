@@ -12,17 +12,13 @@ from ._holes import relax_or_capped, retries_capped
 from ._pair import prepare_pair
 from ._run import Setup, run_relax
 from ._setup import (
-    BOUNDARIES,
-    SOLVERS,
+    RelaxOptions,
     as_points,
     check_features,
     check_grid,
-    check_iteration_options,
     check_levels,
-    check_tol,
     level_sizes,
     make_constraints,
-    relax_config,
     warn_if_uneven,
 )
 from ._sphere_api import relax_sphere
@@ -112,7 +108,7 @@ def relax(
       `sqrt(weight) (g(phi_u + d_u) - deformed(st_def))` (3D, the units of the edge rows).
     - `solver`: `"linear"` (the paper's implicit linear solve) or `"gradient"` (the same
       frozen-target least squares minimised by optimistix Gauss–Newton with matrix-free
-      LSMR; see Differentiability in the docs; no progress bar; on the sphere too).
+      LSMR; see Differentiability in the docs; on the sphere too).
     - `tol`: `rtol` or `(rtol, atol)`: stop a level when the change of the mean strain
       energy between iterations is `<= atol + rtol * energy`.
     - `max_iterations`: per level.
@@ -143,10 +139,11 @@ def relax(
     `ParametricSurface(..., domain="sphere")`), the relaxation runs on a cubed sphere
     (`grid` an integer `n`, 6 n^2 points, or the default: `n` from the meshes' vertex counts),
     after aligning the deformed surface's parameterisation over the rotations of the sphere and a
-    reflection; `pins` and `features` are then unit 3-vectors and the result a
-    `SphereRelaxResult` (`st`, `phi` (N, 3); `map` takes unit vectors).
+    reflection; `pins` and `features` are then unit 3-vectors and the result's `domain` is
+    `"sphere"` (`st`, `phi` (N, 3); `map` takes unit vectors). The same relaxation runs on every
+    domain (see Domains in the docs): `jit`, `vmap`, `progress` and `solver` work on each.
 
-    **Returns:** a `RelaxResult`.
+    **Returns:** a `RelaxResult` (its `domain` `"square"`, `"strip"` or `"sphere"`).
 
     **Under `jax.jit` and `jax.vmap`** (e.g. over a batch of `GridSurface`s) every level
     runs inside the caller's program: the arguments above are checked at trace time
@@ -162,7 +159,7 @@ def relax(
     no `pins` or `features`): when the strip relaxation is not accepted (result other than 0 or
     4), both are capped (`MeshSurface.capped`) and relaxed once more on the sphere (its default
     grid), as the command line's `--holes auto` does; the result is then a `CappedRelaxResult`
-    (a `SphereRelaxResult` with the capped meshes `reference`, `deformed`, the strip's result
+    (a `RelaxResult` on the sphere with the capped meshes `reference`, `deformed`, the strip's result
     `strip` and why, `holes`), which `transfer_correspondence` of the two tubes uses.
     """
     kwargs = dict(
@@ -186,12 +183,16 @@ def _relax(
                 f"{name} must be an AbstractSurface (ParametricSurface or MeshSurface), got {type(surf).__name__}"
             )
     _warn_inside_out(reference, deformed)
-    if "sphere" in (reference.domain, deformed.domain):  # closed surfaces: the cubed-sphere path
+    sphere = "sphere" in (reference.domain, deformed.domain)
+    options = RelaxOptions.checked(
+        boundary=boundary, solver=solver, tol=tol, max_iterations=max_iterations, memory=memory,
+        tikhonov=tikhonov, sphere=sphere,
+    )
+    if sphere:  # closed surfaces: the cubed-sphere set-up
         if align not in ("auto", None):
             raise ValueError(f"align must be 'auto' or None, got {align!r}")
         return relax_sphere(
-            reference, deformed, grid, 1 if levels is None else levels, boundary, pins, features,
-            solver, tol, max_iterations, progress, throw, memory=memory, tikhonov=tikhonov,
+            reference, deformed, grid, 1 if levels is None else levels, pins, features, options, progress, throw,
             smooth_meshes=smooth_meshes, align=None if align == "auto" else False, landmarks=landmarks,
         )
     if reference.periodic_s != deformed.periodic_s:
@@ -213,22 +214,13 @@ def _relax(
         reference, deformed = _smooth_if_mesh(reference, traced), _smooth_if_mesh(deformed, traced)
     ns, nt = check_grid(grid, periodic)
     sizes = level_sizes(ns, nt, periodic, check_levels(levels))
-    if boundary not in BOUNDARIES:
-        raise ValueError(f"boundary must be one of {BOUNDARIES}, got {boundary!r}")
-    if solver not in SOLVERS:
-        raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
-    rtol, atol = check_tol(tol)
-    check_iteration_options(max_iterations, memory, tikhonov)
     pins_arr = None if pins is None else as_points(pins, "pins", periodic)
     feats = check_features(features, periodic)
 
     dtype = jnp.result_type(float)
     grids = tuple(SquareGrid(ls, lt, periodic) for ls, lt in sizes)
     constraints = tuple(make_constraints(ls, lt, periodic, boundary, pins_arr, feats, dtype) for ls, lt in sizes)
-    config = relax_config(
-        max_iterations=max_iterations, rtol=rtol, atol=atol, memory=memory, tikhonov=tikhonov,
-        hold_rotation=periodic and boundary == "slide", solver=solver,
-    )
+    config = options.config(hold_rotation=periodic and boundary == "slide")
     setup = Setup(
         reference, deformed, grids, constraints, config, originals=originals, alignment=alignment,
         surface=surface, check=lambda measured: warn_if_uneven(measured[2], periodic, given_reference),

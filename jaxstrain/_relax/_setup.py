@@ -3,6 +3,7 @@ the similarity stage."""
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 
 import jax.numpy as jnp
@@ -48,19 +49,48 @@ def check_iteration_options(max_iterations, memory, tikhonov):
         raise ValueError(f"tikhonov must be finite and >= 0, got {tikhonov!r}")
 
 
-def relax_config(*, max_iterations, rtol, atol, memory, tikhonov, hold_rotation, solver="linear"):
-    """The static `RelaxConfig` of `relax`'s options, the same for every level and domain (also
-    used by the batched similarity and `relaxed_energy`). `hold_rotation`: on the strip
-    `boundary="slide"` (each ring's mean rotation held), on the sphere `keep_rotation`."""
-    return RelaxConfig(
-        max_iterations=int(max_iterations),
-        rtol=float(rtol),
-        atol=float(atol),
-        memory=int(memory),
-        tikhonov=float(tikhonov),
-        hold_rotation=bool(hold_rotation),
-        solver=str(solver),
-    )
+@dataclasses.dataclass(frozen=True)
+class RelaxOptions:
+    """`relax`'s iteration options, validated once (`RelaxOptions.checked`) and shared by `relax`
+    on every domain, the similarity plan and `relaxed_energy`; `config(hold_rotation)` is the
+    static `RelaxConfig` of every level."""
+
+    boundary: str
+    solver: str
+    rtol: float
+    atol: float
+    max_iterations: int
+    memory: int
+    tikhonov: float
+
+    @classmethod
+    def checked(cls, *, boundary="slide", solver="linear", tol=(1e-6, 1e-12), max_iterations=500, memory=5,
+                tikhonov=1e-3, sphere: bool = False) -> RelaxOptions:
+        """The options after their checks (a `ValueError` naming the one out of range)."""
+        if boundary not in BOUNDARIES:
+            raise ValueError(f"boundary must be one of {BOUNDARIES}, got {boundary!r}")
+        if sphere and boundary != "slide":
+            raise ValueError(
+                f"a closed surface has no boundary: boundary must be 'slide' (the default), got {boundary!r}"
+            )
+        if solver not in SOLVERS:
+            raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
+        rtol, atol = check_tol(tol)
+        check_iteration_options(max_iterations, memory, tikhonov)
+        return cls(boundary, solver, rtol, atol, int(max_iterations), int(memory), float(tikhonov))
+
+    def config(self, hold_rotation: bool) -> RelaxConfig:
+        """The static `RelaxConfig` of every level. `hold_rotation`: on the strip
+        `boundary="slide"` (each ring's mean rotation held), on the sphere `keep_rotation`."""
+        return RelaxConfig(
+            max_iterations=self.max_iterations,
+            rtol=self.rtol,
+            atol=self.atol,
+            memory=self.memory,
+            tikhonov=self.tikhonov,
+            hold_rotation=bool(hold_rotation),
+            solver=self.solver,
+        )
 
 
 def level_sizes(ns: int, nt: int, periodic_s: bool, levels: int) -> list[tuple[int, int]]:

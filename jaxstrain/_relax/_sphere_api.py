@@ -30,7 +30,7 @@ from .._util.arrays import device_array
 from .._util.compile import glue_compile_options
 from .._util.programs import stored_jit
 from ._run import Setup, run_relax
-from ._setup import check_iteration_options, check_levels, check_tol, relax_config
+from ._setup import RelaxOptions, check_levels
 from ._sphere_grid import level_sizes_sphere, sphere_grid, to_sphere
 from ._sphere_start import (  # noqa: F401 (_carried, _snap, _constraints: used from here)
     _carried,
@@ -107,22 +107,17 @@ def _features(features, R):
 def relax_sphere(
     reference: AbstractSurface,
     deformed: AbstractSurface,
-    grid=None,
-    levels: int = 1,
-    boundary: str = "slide",
-    pins=None,
-    features=None,
-    solver: str = "linear",
-    tol=(1e-6, 1e-12),
-    max_iterations: int = 500,
-    progress: bool = False,
-    throw: bool = True,
+    grid,
+    levels: int,
+    pins,
+    features,
+    options: RelaxOptions,
+    progress: bool,
+    throw: bool,
     *,
-    memory: int = 5,
-    tikhonov: float = 1e-3,
-    smooth_meshes: bool = True,
-    align: bool | None = None,
-    landmarks=None,
+    smooth_meshes: bool,
+    align: bool | None,
+    landmarks,
     keep_rotation: bool | None = None,
     start_from: str = "closest",
 ) -> RelaxResult:
@@ -145,9 +140,9 @@ def relax_sphere(
     (after a search, whose rotation is an estimate, and for other surfaces, whose start the
     relaxation may correct: measured on a star seen through a twist and a 0.05 rad tilt,
     holding kept the tilt, max error 0.075, energy 7e-4; free recovered the map to 8e-6).
-    `boundary` must stay `"slide"` (a closed surface has no boundary); `solver`
-    `"linear"` or `"gradient"` (`_sphere_gradient`); `smooth_meshes` relaxes meshes through `MeshSurface.to_grid_surface()`
-    (one bicubic patch per cube face), as on the square; `progress` shows no bar on the sphere.
+    `options` are `relax`'s, checked (`boundary` is `"slide"`: a closed surface has none);
+    `smooth_meshes` relaxes meshes through `MeshSurface.to_grid_surface()` (one bicubic patch
+    per cube face), as on the square.
     """
     from .._mesh._landmarks import LANDMARK_WEIGHT
     from .._mesh._sphere_align import align_sphere, parse_sphere_landmarks
@@ -160,10 +155,6 @@ def relax_sphere(
             "reference and deformed must share the parameter domain: it is "
             f"{reference.domain!r} for reference and {deformed.domain!r} for deformed"
         )
-    if boundary != "slide":
-        raise ValueError(f"a closed surface has no boundary: boundary must be 'slide' (the default), got {boundary!r}")
-    if solver not in ("linear", "gradient"):
-        raise ValueError(f"solver must be 'linear' or 'gradient', got {solver!r}")
     dtype = jnp.result_type(float)
     own = None  # frames of one connectivity, each with its own spherical map: vertex i <-> i
     if _same_template(reference, deformed):
@@ -171,8 +162,6 @@ def relax_sphere(
         deformed = own[1]
     n = check_sphere_grid(grid, reference, deformed)
     sizes = level_sizes_sphere(n, check_levels(levels))
-    rtol, atol = check_tol(tol)
-    check_iteration_options(max_iterations, memory, tikhonov)
     lm = parse_sphere_landmarks(reference, deformed, landmarks)  # validated even where not aligned
     if align is None:  # frames of one parameterisation need no search, landmarks or not
         align = not _shared(reference, deformed)
@@ -210,10 +199,7 @@ def relax_sphere(
     feats = _joined(user, _landmark_rows(lm, R, LANDMARK_WEIGHT))
     grids = tuple(sphere_grid(ln, dtype) for ln in sizes)
     constraints = tuple(_constraints(g.size, cubed_sphere(g.n).points, pins_arr, feats, dtype) for g in grids)
-    config = relax_config(
-        max_iterations=max_iterations, rtol=rtol, atol=atol, memory=memory, tikhonov=tikhonov,
-        hold_rotation=hold, solver=solver,
-    )
+    config = options.config(hold_rotation=hold)
     Rj = device_array(R, dtype)
 
     def finish(y):  # phi in the deformed surface's own parameters, as for any other pair
@@ -224,7 +210,7 @@ def relax_sphere(
         reference, work, grids, constraints, config, start=start, finish=finish, originals=originals,
         rotation=Rj, alignment=alignment,
     )
-    return run_relax(setup, progress=progress, throw=throw, tol=tol)
+    return run_relax(setup, progress=progress, throw=throw, tol=(options.rtol, options.atol))
 
 
 @stored_jit(compiler_options=glue_compile_options)

@@ -69,14 +69,12 @@ from .._relax._grid import SquareGrid
 from .._relax._levels import relax_levels
 from .._relax._results import RESULT_MESSAGES
 from .._relax._setup import (
-    BOUNDARIES,
+    RelaxOptions,
     as_points,
     check_features,
     check_grid,
-    check_tol,
     level_sizes,
     make_constraints,
-    relax_config,
 )
 from .._relax._steps import constraint_projector, rows_from_points
 from .._surfaces._surface import AbstractSurface
@@ -170,23 +168,22 @@ def _relaxed_energy(reference, deformed, grids, cons_levels, config, gmres, thro
     return value
 
 
-def _sphere_levels(reference, deformed, grid, levels, pins, features, dtype):
+def _sphere_levels(surfaces, grid, levels, pins, features, dtype):
     """`(grids, constraints, hold_rotation)` of the cubed-sphere levels (`relax`'s rules: `grid`
     an integer `n`, or the default / `None` for the meshes' `n`; pins and features unit vectors;
-    the rotation held for meshes of one template). The surfaces must share their
+    the rotation held for meshes of one template; `surfaces` as given). They must share their
     parameterisation: there is no alignment search here (it is not differentiable)."""
     from .._relax._sphere_api import _features, _points, check_sphere_grid
     from .._relax._sphere_grid import level_sizes_sphere, sphere_grid
     from .._relax._sphere_start import _constraints, _meshes, _shared
     from .._surfaces._cubed_sphere import cubed_sphere
 
-    n = check_sphere_grid(None if isinstance(grid, tuple) else grid, reference, deformed)
+    n = check_sphere_grid(None if isinstance(grid, tuple) else grid, *surfaces)
     grids = tuple(sphere_grid(k, dtype) for k in level_sizes_sphere(n, levels))
     pins_arr = None if pins is None else _points(pins, "pins")
     feats = _features(features, np.eye(3))
     cons = tuple(_constraints(g.size, cubed_sphere(g.n).points, pins_arr, feats, dtype) for g in grids)
-    hold = _meshes(reference, deformed) and _shared(reference, deformed)
-    return grids, cons, hold
+    return grids, cons, _meshes(*surfaces) and _shared(*surfaces)
 
 
 def _positive_int(value, name: str, minimum: int = 1) -> int:
@@ -284,7 +281,11 @@ def relaxed_energy(
 
     **Arguments:**
 
-    - `reference`, `deformed`: `AbstractSurface`s on the same parameter domain.
+    - `reference`, `deformed`: `AbstractSurface`s on the same parameter domain: the square,
+      the strip, or the sphere (closed surfaces: `grid` the cubed sphere's `n`, the default
+      from the surfaces as in `relax`; `pins` and `features` unit vectors; the surfaces must
+      share their parameterisation, e.g. parametric surfaces or `with_vertices` of one mesh:
+      there is no alignment search, it is not differentiable).
     - `grid`, `levels`, `boundary`, `pins`, `features`, `tol`, `max_iterations`, `memory`,
       `tikhonov`, `smooth_meshes`: as `relax`. With `levels > 1` the coarse levels only
       choose the finest level's starting point; the derivative is that of the finest
@@ -319,15 +320,12 @@ def relaxed_energy(
             "reference and deformed must share the parameter domain: periodic_s is "
             f"{reference.periodic_s} for reference and {deformed.periodic_s} for deformed"
         )
-    if boundary not in BOUNDARIES:
-        raise ValueError(f"boundary must be one of {BOUNDARIES}, got {boundary!r}")
-    if reference.domain == "sphere" and boundary != "slide":
-        raise ValueError(f"a closed surface has no boundary: boundary must be 'slide' (the default), got {boundary!r}")
+    sphere = reference.domain == "sphere"
+    options = RelaxOptions.checked(
+        boundary=boundary, tol=tol, max_iterations=max_iterations, memory=memory, tikhonov=tikhonov, sphere=sphere
+    )
     levels = _positive_int(levels, "levels")
-    rtol, atol = check_tol(tol)
-    max_iterations = _positive_int(max_iterations, "max_iterations")
-    memory = _positive_int(memory, "memory", 0)
-    tikhonov = _positive_float(tikhonov, "tikhonov", allow_zero=True)
+    given = (reference, deformed)
     dtype = jnp.result_type(float)
     if gmres_rtol is None:
         gmres_rtol = 1e-8 if dtype == jnp.float64 else 1e-4
@@ -340,16 +338,14 @@ def relaxed_energy(
         reference = _smooth_mesh(reference, mesh_grid, "reference")
         deformed = _smooth_mesh(deformed, mesh_grid, "deformed")
 
-    if reference.domain == "sphere":
-        grids, cons_levels, hold = _sphere_levels(reference, deformed, grid, levels, pins, features, dtype)
+    if sphere:
+        grids, cons_levels, hold = _sphere_levels(given, grid, levels, pins, features, dtype)
     else:
         sizes = level_sizes(*check_grid(grid, periodic), periodic, levels)
         pins_arr = None if pins is None else as_points(pins, "pins", periodic)
         feats = check_features(features, periodic)
         cons_levels = tuple(make_constraints(*size, periodic, boundary, pins_arr, feats, dtype) for size in sizes)
         grids, hold = tuple(SquareGrid(ls, lt, periodic) for ls, lt in sizes), periodic and boundary == "slide"
-    config = relax_config(
-        max_iterations=max_iterations, rtol=rtol, atol=atol, memory=memory, tikhonov=tikhonov, hold_rotation=hold
-    )
+    config = options.config(hold_rotation=hold)
     gmres = lx.GMRES(rtol=gmres_rtol, atol=gmres_rtol, max_steps=gmres_max_steps, restart=gmres_restart)
     return _relaxed_energy(reference, deformed, grids, cons_levels, config, gmres, bool(throw))

@@ -16,15 +16,12 @@ from .._relax._api import relax
 from .._relax._grid import SquareGrid
 from .._relax._levels import relax_levels
 from .._relax._setup import (
-    BOUNDARIES,
+    RelaxOptions,
     as_points,
     check_grid,
-    check_iteration_options,
     check_levels,
-    check_tol,
     level_sizes,
     make_constraints,
-    relax_config,
 )
 from .._relax._steps import RelaxConfig, geometry, local_step
 from .._surfaces._gridsurface import GridSurface
@@ -113,16 +110,12 @@ def make_plan(
     tikhonov = defaults["tikhonov"].default if tikhonov is None else tikhonov
     ns, nt = check_grid(grid, periodic_s)
     levels = check_levels(levels)
-    if boundary not in BOUNDARIES:
-        raise ValueError(f"boundary must be one of {BOUNDARIES}, got {boundary!r}")
-    rtol, atol = check_tol(tol)
-    check_iteration_options(max_iterations, memory, tikhonov)
+    options = RelaxOptions.checked(
+        boundary=boundary, tol=tol, max_iterations=max_iterations, memory=memory, tikhonov=tikhonov
+    )
     pins = None if pins is None else as_points(pins, "pins", periodic_s)
     dtype = jnp.result_type(float) if dtype is None else dtype
     sizes = level_sizes(ns, nt, periodic_s, levels)
     cons = tuple(make_constraints(ls, lt, periodic_s, boundary, pins, None, dtype) for ls, lt in sizes)
-    config = relax_config(
-        max_iterations=max_iterations, rtol=rtol, atol=atol, memory=memory, tikhonov=tikhonov,
-        hold_rotation=periodic_s and boundary == "slide",
-    )
+    config = options.config(hold_rotation=periodic_s and boundary == "slide")
     return PairPlan(tuple(SquareGrid(ls, lt, periodic_s) for ls, lt in sizes), config), cons
