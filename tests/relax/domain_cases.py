@@ -5,8 +5,8 @@ the same roles filled on each domain, built from the public API only.
 - `flat`: a shape a diagonal matrix stretches uniformly (a plane patch, a cylinder about z, the
   unit sphere), `skew` a reparameterisation of `D` that keeps the boundary (the wrong start).
 - `stretch`: the diagonal of that uniform stretch, `principal` its principal stretches (l1, l2).
-- `mesh()`: a small mesh of the domain's kind (disk, tube, closed) with no symmetry, `warp` a
-  smooth non-uniform deformation of it.
+- `mesh`: a small `MeshSurface` of the domain's kind (disk, tube, closed) with no symmetry,
+  `warp` a smooth deformation of its vertices whose strain varies.
 """
 
 from __future__ import annotations

@@ -120,8 +120,9 @@ def test_rigid_motion_gives_zero_strain(domain):
     ref = c.moved(np.eye(3), np.zeros(3))
     res = js.relax(ref, c.moved(_rotation(1), np.array([3.0, -1.0, 2.0])), grid=c.grid)
     assert res.converged
-    # float32 rounding of rotated points of size ~4 (the translation): measured <= 3e-6
-    assert _max_abs(res.strain_before) < 1e-5 and _max_abs(res.strain_after) < 1e-5
+    # float32 rounding of points of size ~4 (the translation) over grid edges of ~0.1: ~5e-6
+    # (measured <= 3e-6)
+    assert _max_abs(res.strain_before) < 3e-5 and _max_abs(res.strain_after) < 3e-5
     assert c.gap(res.phi, res.st) < 1e-5
 
 
@@ -133,7 +134,9 @@ def _phi(domain, deformed):
     return js.relax(c.reference, deformed, grid=c.grid, throw=False).phi
 
 
-_NO_TRACE = ("relax on the sphere is not traceable (NumPy on traced arrays)", Exception)
+_NO_TRACE = (
+    "relax on the sphere is not traceable (NumPy on traced arrays)", jax.errors.JAXTypeError
+)
 
 
 @pytest.mark.parametrize("domain", _domains(sphere=_NO_TRACE))
@@ -256,6 +259,7 @@ def test_align_recovers_a_renumbered_moved_copy(domain):
     with warnings.catch_warnings():
         warnings.simplefilter("error", UserWarning)  # a shape without symmetry: not ambiguous
         aligned, alignment = js.align(c.mesh, moved)
+    assert not alignment.ambiguous
     assert error(moved) > 0.1  # the new parameterisation is far off (measured >= 0.5)
     # a tube's shift is refined to about 1/2000 of a turn (align's docstring); measured 1.2e-4
     # (strip), 3e-7 (square); 1% of the diameter is test_sphere_relax.py's bound
