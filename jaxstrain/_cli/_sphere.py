@@ -31,7 +31,7 @@ def write_sphere_output(out: Path, arrays: dict, result, overwrite: bool) -> Non
     """npz: every array; a mesh format: the deformed grid points triangulated (the cubed sphere's
     dual cells), with the grid's point fields."""
     arrays = dict(
-        arrays, grid_triangles=np.asarray(result.interp[1]), rotation=np.asarray(result.rotation)
+        arrays, grid_triangles=np.asarray(result.grid.interp[1]), rotation=np.asarray(result.rotation)
     )
     if out.suffix.lower() == ".npz":
         from .._util.atomic import atomic_path
@@ -59,7 +59,7 @@ def sphere_figure(
     )  # aligned identity
     fig = sphere_relax_figure(
         st,
-        np.asarray(result.interp[1]),
+        np.asarray(result.grid.interp[1]),
         absolute(start, scale),
         arrays["def_points"],
         before,

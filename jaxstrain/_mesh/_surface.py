@@ -207,7 +207,7 @@ class MeshSurface(AbstractSurface):
 
         return _locate_batch(self, _check_st(st, self.on_sphere))
 
-    def to_grid_surface(self, shape: tuple[int, int] | None = None):
+    def to_grid_surface(self, shape: tuple[int, int] | int | None = None):
         """A smooth (`C^2`, bicubic) `GridSurface` through samples of this mesh on a parameter grid.
 
         The mesh is piecewise flat, so its Jacobian jumps across edges; the

@@ -224,3 +224,10 @@ def smooth_if_mesh(surface):
     from .._mesh._surface import MeshSurface
 
     return surface.to_grid_surface() if isinstance(surface, MeshSurface) else surface
+
+
+# public names for the similarity stage's relaxed_energy on the sphere
+sphere_points = _points
+sphere_features = _features
+sphere_constraints = _constraints
+meshes_of_one_template = lambda reference, deformed: _meshes(reference, deformed) and _shared(reference, deformed)  # noqa: E731

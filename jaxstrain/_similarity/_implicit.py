@@ -173,17 +173,17 @@ def _sphere_levels(surfaces, grid, levels, pins, features, dtype):
     an integer `n`, or the default / `None` for the meshes' `n`; pins and features unit vectors;
     the rotation held for meshes of one template; `surfaces` as given). They must share their
     parameterisation: there is no alignment search here (it is not differentiable)."""
-    from .._relax._sphere_api import _features, _points, check_sphere_grid
+    from .._relax._sphere_api import check_sphere_grid, meshes_of_one_template, sphere_constraints
+    from .._relax._sphere_api import sphere_features, sphere_points
     from .._relax._sphere_grid import level_sizes_sphere, sphere_grid
-    from .._relax._sphere_start import _constraints, _meshes, _shared
     from .._surfaces._cubed_sphere import cubed_sphere
 
     n = check_sphere_grid(None if isinstance(grid, tuple) else grid, *surfaces)
     grids = tuple(sphere_grid(k, dtype) for k in level_sizes_sphere(n, levels))
-    pins_arr = None if pins is None else _points(pins, "pins")
-    feats = _features(features, np.eye(3))
-    cons = tuple(_constraints(g.size, cubed_sphere(g.n).points, pins_arr, feats, dtype) for g in grids)
-    return grids, cons, _meshes(*surfaces) and _shared(*surfaces)
+    pins_arr = None if pins is None else sphere_points(pins, "pins")
+    feats = sphere_features(features, np.eye(3))
+    cons = tuple(sphere_constraints(g.size, cubed_sphere(g.n).points, pins_arr, feats, dtype) for g in grids)
+    return grids, cons, meshes_of_one_template(*surfaces)
 
 
 def _positive_int(value, name: str, minimum: int = 1) -> int:
@@ -233,7 +233,7 @@ def _smooth_mesh(surface, mesh_grid, name: str):
 def relaxed_energy(
     reference: AbstractSurface,
     deformed: AbstractSurface,
-    grid: tuple[int, int] = (16, 11),
+    grid: tuple[int, int] | int = (16, 11),
     levels: int = 1,
     boundary: str = "slide",
     pins: Float[ArrayLike, "k 2"] | None = None,
@@ -311,8 +311,9 @@ def relaxed_energy(
             )
     if reference.domain != deformed.domain:
         raise ValueError(
-            "reference and deformed must share the parameter domain: it is "
-            f"{reference.domain!r} for reference and {deformed.domain!r} for deformed"
+            f"reference and deformed must share the parameter domain: it is {reference.domain!r} "
+            f"for reference and {deformed.domain!r} for deformed (periodic_s {reference.periodic_s} "
+            f"and {deformed.periodic_s})"
         )
     periodic = bool(reference.periodic_s)
     if periodic != bool(deformed.periodic_s):

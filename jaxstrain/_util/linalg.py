@@ -12,9 +12,15 @@ import jax.numpy as jnp
 
 
 def safe_sqrt(x):
-    """`sqrt(max(x, 0))` whose gradient is 0 (not inf/NaN) at 0 ("double where")."""
-    positive = x > 0
-    return jnp.where(positive, jnp.sqrt(jnp.where(positive, x, 1.0)), 0.0)
+    """`sqrt(max(x, 0))` whose gradient is 0 (not inf/NaN) at 0 ("double where").
+
+    The inner guard is `max(x, tiny)`, not `where(x > 0, x, 1)`: XLA may compute `x` twice in
+    two fusions with different roundings, and where the two tests of `x > 0` disagreed the old
+    form returned `sqrt(1) = 1` for an `x` of 0 (measured at XLA optimisation level 0: principal
+    strain E1 = 0.9999998 at an exactly isotropic grid point of an identity map, E2 ~ 1e-7).
+    Now such a disagreement gives `sqrt(tiny)`, 1e-19 in float32."""
+    tiny = jnp.finfo(jnp.result_type(x, float)).tiny
+    return jnp.where(x > 0, jnp.sqrt(jnp.maximum(x, tiny)), 0.0)
 
 
 def safe_norm(v, axis=-1, keepdims=False):

@@ -121,18 +121,19 @@ def test_a_transfer_prepared_on_another_thread_is_the_one_used(meshes, tmp_path,
     # `prepare_transfer` compiles the program on a thread (the command line does it while the
     # relaxation compiles); the next transfer waits for it and exports nothing again
     from jaxstrain._mesh._transfer import prepare_transfer
+    from jaxstrain._relax._grid import SquareGrid
     from jaxstrain._relax._types import GridMap
     from jaxstrain._util import programs
 
     a, _ = meshes
     s, t = np.meshgrid(np.linspace(0, 1, 8, endpoint=False), np.linspace(0, 1, 5), indexing="ij")
     grid = jnp.asarray(np.stack([s, t], -1), jnp.float32)
-    quarter = GridMap(grid + jnp.asarray([0.25, 0.0], jnp.float32), grid, True)
+    quarter = GridMap(grid + jnp.asarray([0.25, 0.0], jnp.float32), SquareGrid(8, 5, True))
     monkeypatch.setattr(programs, "_DIR", tmp_path)
     exports = []
     real_export = programs._export
     monkeypatch.setattr(programs, "_export", lambda *x: (exports.append(1), real_export(*x))[1])
-    prepare_transfer(a, a, GridMap(grid, grid, True).map)  # another map of the same shapes
+    prepare_transfer(a, a, GridMap(grid, SquareGrid(8, 5, True)).map)  # another map of the same shapes
     c = transfer_correspondence(a, a, quarter.map)
     assert len(exports) == 1
     V = np.asarray(a.V)
