@@ -129,7 +129,7 @@ def relax(
       frozen-target least squares minimised by optimistix Gauss–Newton with matrix-free
       LSMR; see Differentiability in the docs; no progress bar; on the sphere too).
     - `tol`: `rtol` or `(rtol, atol)`: stop a level when the change of the mean strain
-      energy between iterations is `<= atol + rtol * energy`.
+      energy between iterations is `<= atol + rtol * energy` in 3 iterations in a row.
     - `max_iterations`: per level.
     - `progress`: show a tqdm bar (runs a Python loop of a jitted iteration).
     - `throw`: raise `RuntimeError` when a level does not converge; otherwise report it

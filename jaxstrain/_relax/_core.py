@@ -63,6 +63,14 @@ DIVERGENCE_FACTOR = 3.0
 # below it the variation is rounding noise of an already uniform strain (measured: a uniformly
 # stretched mesh tube, float64, starts at 7.5e-10 and reads 9.7e-9 one iteration later)
 DIVERGENCE_FLOOR = 1e-6
+# Converged: the energy change within atol + rtol * E in each of the last CONVERGENCE_WINDOW
+# iterations, not in one. Where the iteration does not contract (|f| levels off at ~1e-3 and the
+# energy wanders by 1e-4 .. 1e-2 relative per iteration, far above float32 rounding, ~1e-6), one
+# iteration's change falls below rtol by chance as the energy turns: measured on the 462 heart
+# pairs of examples/similarity_heart.py (24x16, rtol 1e-5), 280 of 331 one-iteration stops were
+# such chance hits (the energy then moved by a median 7e-4, 70 rtol, within 20 iterations); with
+# the window 209 of the pairs converge and the others stop by stagnation.
+CONVERGENCE_WINDOW = 3
 
 
 class State(eqx.Module):
@@ -173,10 +181,11 @@ def advance(state: State, phi, f, loc, converged, finite, min_area, cg_steps, co
     sphere's grid (`folded(phi, min_area) -> (points,) bool` replaces the square grid's
     `folded_points`: the corners of cells at or below the floor, see `_safe_step`).
 
-    Stops on: the energy settled (SUCCESS); no 0.1% gain of the best strain variation in
-    STAGNATION_PATIENCE iterations, or the variation back above DIVERGENCE_FACTOR times its best
-    after a gain (STAGNATED); NaN (NONFINITE); the variation above DIVERGENCE_FACTOR times its
-    start without any gain (DIVERGED); no fold-free step (STALLED). Every stop but SUCCESS (and
+    Stops on: the energy settled in each of the last CONVERGENCE_WINDOW iterations (SUCCESS); no
+    0.1% gain of the best strain variation in STAGNATION_PATIENCE iterations, or the variation
+    back above DIVERGENCE_FACTOR times its best after a gain (STAGNATED); NaN (NONFINITE); the
+    variation above DIVERGENCE_FACTOR times its start without any gain (DIVERGED); no fold-free
+    step (STALLED). Every stop but SUCCESS (and
     MAX_ITERATIONS) returns the map with the least variation seen."""
     if folded is None:
         folded = lambda p, m: folded_points(p, config.periodic_s, m)  # noqa: E731
@@ -212,7 +221,7 @@ def advance(state: State, phi, f, loc, converged, finite, min_area, cg_steps, co
     # down and threw the map away). A small step alone is no test: slow contraction.
     small = fnorm <= 4 * jnp.finfo(f.dtype).eps * np.sqrt(f.size)
     settled = jnp.abs(E - state.energy_prev) <= config.atol + 100 * config.rtol * jnp.abs(E)
-    converged = converged | (small & settled)
+    converged = (converged & _settled_before(state.hist_energy, k, config)) | (small & settled)
     # Stagnation: the strain variation (what the relaxation reduces) has not improved by
     # STAGNATION_GAIN on its best in STAGNATION_PATIENCE iterations. Hard cases (tapering or
     # bent tubes) otherwise drift for hundreds of iterations along near-neutral directions
@@ -268,6 +277,17 @@ def advance(state: State, phi, f, loc, converged, finite, min_area, cg_steps, co
         since_best=since_best,
         best_phi=best_phi,
     )
+
+
+def _settled_before(hist_energy, k, config: LevelConfig):
+    """Whether the energy change was within the tolerance in each of the CONVERGENCE_WINDOW - 1
+    iterations before iteration `k` as well (False until they exist)."""
+    ok = device_array(True)
+    for i in range(1, CONVERGENCE_WINDOW):
+        a = hist_energy[jnp.maximum(k - i, 0)]
+        b = hist_energy[jnp.maximum(k - i - 1, 0)]
+        ok = ok & (k > i) & (jnp.abs(a - b) <= config.atol + config.rtol * jnp.abs(a))
+    return ok
 
 
 def min_cell_area(geo: Geometry, config: RelaxConfig):

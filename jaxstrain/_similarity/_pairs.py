@@ -79,7 +79,7 @@ def similarity(
     - `align`, `landmarks`: as for `relax` (`"auto"`: two `MeshSurface`s are aligned first;
       landmarks fix the alignment and attract; with `symmetric` they are reversed for `b -> a`).
     - `relax_kwargs`: passed to `relax` (`levels`, `boundary`, `pins`, `tol`
-      (default here `(1e-5, 1e-12)`), `max_iterations` (default here 100), `memory`,
+      (default here `(1e-5, 1e-12)`), `max_iterations` (default here 500), `memory`,
       `tikhonov`, `throw`, `progress`, ...).
 
     **Returns:** a scalar array (dimensionless, >= 0).
@@ -261,7 +261,7 @@ def similarity_matrix(
       `MeshSurface` (shapes and targets) is aligned to it once (`jaxstrain.align`), so that all
       pairs start from aligned parameterisations; `None`: as given.
     - `relax_kwargs`: `levels`, `boundary`, `pins`, `tol` (default `(1e-5, 1e-12)`),
-      `max_iterations` (default 100), `memory`, `tikhonov`, as for `relax`.
+      `max_iterations` (default 500), `memory`, `tikhonov`, as for `relax`.
 
     **Closed surfaces** (all shapes and targets on the sphere domain: closed genus-0
     `MeshSurface`s, `ParametricSurface(..., domain="sphere")`): every entry is the pair distance

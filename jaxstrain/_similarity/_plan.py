@@ -38,7 +38,13 @@ DEFAULT_GRID = (16, 11)
 DEFAULT_TOL = (1e-5, 1e-12)
 
 
-DEFAULT_MAX_ITERATIONS = 100
+# iterations per level: a pair whose variation still gains 0.1% late stops by stagnation only
+# STAGNATION_PATIENCE (60) iterations after its last gain. Measured on the 462 heart pairs of
+# examples/similarity_heart.py (24x16): at 100, 31-35 of them reached the limit (their last gain
+# at iterations 40-99; energy still moving 1e-4 .. 1e-2 per iteration); without a limit every
+# pair stopped by iteration 244, 260 or 285 (three rounding realisations), converged or
+# stagnated. relax's default, 500, leaves that margin.
+DEFAULT_MAX_ITERATIONS = 500
 
 
 def area_weights(reference: AbstractSurface, st: Float[ArrayLike, "ns nt 2"]) -> Float[Array, "ns nt"]:

@@ -39,9 +39,9 @@ def sphere_grid_n(grid, surfaces) -> int:
 
 
 # On the sphere every pair is its own relaxation from an aligned start that is not the identity
-# of one grid: similarity's (1e-5, 1e-12) and 100 iterations stopped some starts early, so one
-# pair gave 0.01487 or 0.02336 by vertex numbering and pose, both "converged" (issue 30, item 7).
-# relax's defaults: 0.0238 for both.
+# of one grid: similarity's (1e-5, 1e-12) and 100 iterations (then) stopped some starts early,
+# so one pair gave 0.01487 or 0.02336 by vertex numbering and pose, both "converged" (issue 30,
+# item 7). relax's defaults: 0.0238 for both.
 SPHERE_TOL = (1e-6, 1e-12)
 SPHERE_MAX_ITERATIONS = 500
 

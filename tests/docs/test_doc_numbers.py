@@ -66,10 +66,12 @@ def test_generated_file_is_what_the_example_writes_from_its_counts():
     assert frames == len(shipped), "frames shipped changed: regenerate " + SNIPPET
 
 
-# Result counts are not bit-reproducible across CPUs: a pair that ends near the iteration limit
-# ends one side of it or the other with the order of a floating-point reduction (CI's 2-core
-# machine gave 406 accepted and 236 converged where this one gave 398 and 220 of 462). Counts agree
-# to 5% of the entries;
+# Result counts are not bit-reproducible across CPUs: where the energy wanders, whether a pair
+# converges (3 iterations within tolerance) or stagnates depends on the order of a floating-point
+# reduction (the example gave 102 of 462 entries converged here; other batchings and inputs
+# perturbed at float32 rounding 106, 114 and 118). Before that rule and the 500-iteration
+# default, CI's 2-core machine gave 406 accepted and 236 converged where this one gave 398 and
+# 220, pairs ending either side of 100 iterations. Counts agree to 5% of the entries;
 # the distances, frame labels and entry totals agree exactly or to their printed digits.
 COUNT_TOLERANCE = 0.05
 RESULT_COUNT = re.compile(r"(\d+)(?= converged| stagnated| with result)|\*\*(\d+)(?= of )")

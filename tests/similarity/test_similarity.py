@@ -264,9 +264,12 @@ def test_pair_of_meshes_equals_its_matrix_entry():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         a, b = jaxstrain.MeshSurface(V, F), jaxstrain.MeshSurface(W, G)
-        D = jaxstrain.similarity_matrix([a, b], **KW)
-        one = float(jaxstrain.similarity(a, b, **ONE))
-        both = float(jaxstrain.similarity(a, b, symmetric=True, **ONE))
+        # b -> a levels off near iteration 7 and then cycles (energy +-1e-3 relative): it stops
+        # by stagnation, measured after 62 to 101 iterations by the path's rounding (past 40)
+        kw, one_kw = dict(KW, max_iterations=300), dict(ONE, max_iterations=300)
+        D = jaxstrain.similarity_matrix([a, b], **kw)
+        one = float(jaxstrain.similarity(a, b, **one_kw))
+        both = float(jaxstrain.similarity(a, b, symmetric=True, **one_kw))
     assert one > 1e-3
     np.testing.assert_allclose(one, D[0, 1], rtol=1e-3)
     assert np.isfinite(both) and both > 0
