@@ -159,13 +159,7 @@ def test_progress_bar(domain, capsys):
 # --- 6: the implicit gradient ---------------------------------------------------------------
 
 
-@pytest.mark.parametrize(
-    "domain",
-    _domains(slow=("square", "strip"))[:2]
-    + [pytest.param("sphere", marks=pytest.mark.xfail(reason=ISSUE + "relaxed_energy on the sphere "
-       "works (an ellipsoid's gradient matches central differences to 5e-8) but not yet on this "
-       "case: not investigated"))],
-)
+@pytest.mark.parametrize("domain", _domains(slow=("square", "strip", "sphere")))  # 45-120 s each
 def test_relaxed_energy_gradient_matches_central_differences(domain):
     """d/dk of the relaxed energy of `flat` stretched by a diagonal with entry `loss_axis` k,
     through `skew`: uniform on the square and the strip, an ellipsoid on the sphere."""
@@ -278,9 +272,10 @@ def test_distortion_reports_the_same_numbers_on_every_mesh_kind(domain):
 
 @pytest.mark.parametrize(
     "domain",
-    ["square", pytest.param("strip", marks=pytest.mark.xfail(reason=ISSUE + "the strip's pair "
-     "path ends 0.5% or more from its batched run after the unification (a one-iteration "
-     "energy test stops by luck; branch simconv's 3-iteration window is the fix, not merged)")),
+    ["square", pytest.param("strip", marks=pytest.mark.xfail(reason="issue 26: under XLA level 0 (the "
+     "default set's flags) the strip's 0 -> 1 pair ends 7% from its matrix entry, both converged "
+     "(eager 135 iterations, batched 66; the energy wanders along a near-neutral direction); at "
+     "the default level they agree to 0.3%")),
      "sphere"],
 )
 def test_similarity_matrix_equals_the_pairs(domain):
