@@ -31,7 +31,7 @@ _LAZY = {
     "RESULTS": "._relax",
     "RelaxHistory": "._relax",
     "RelaxResult": "._relax",
-    "relax": "._relax",
+    "relax": "._pairing",
     "Track": "._sequence",
     "track": "._sequence",
     "similarity": "._similarity",
@@ -79,10 +79,10 @@ if _TYPE_CHECKING:  # imported on first use at run time (__getattr__); seen by t
     from ._mesh import ventricle_tube as ventricle_tube
     from ._mesh import write_mesh as write_mesh
     from ._mesh._param import parameterize as parameterize
+    from ._pairing import relax as relax
     from ._relax import RESULTS as RESULTS
     from ._relax import RelaxHistory as RelaxHistory
     from ._relax import RelaxResult as RelaxResult
-    from ._relax import relax as relax
     from ._sequence import Track as Track
     from ._sequence import track as track
     from ._similarity import similarity as similarity

@@ -7,7 +7,9 @@ from pathlib import Path
 import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "jaxstrain"
-STAGES = ("_util", "_surfaces", "_strain", "_mesh", "_relax", "_similarity", "_sequence", "_figures", "_cli")
+STAGES = (
+    "_util", "_surfaces", "_strain", "_mesh", "_relax", "_pairing", "_similarity", "_sequence", "_figures", "_cli"
+)
 MAX_LINES = 400
 
 
@@ -75,6 +77,14 @@ def test_no_import_cycles():
         if n not in state:
             visit(n)
     assert not cycles, "import cycles: " + "; ".join(" -> ".join(c) for c in cycles)
+
+
+def test_the_relaxation_engine_knows_no_meshes():
+    """`_relax` (grids, steps, level loop, result) imports nothing from `_mesh`: the mesh-pair work
+    (alignment, landmarks, holes, starts) is `_pairing`'s, above both (issue 27, item 5)."""
+    graph = _graph()
+    bad = sorted(f"{a} -> {b}" for a, bs in graph.items() for b in bs if _stage(a) == "_relax" and _stage(b) == "_mesh")
+    assert not bad, bad
 
 
 def test_stages_depend_in_one_direction():

@@ -147,7 +147,7 @@ def align_sphere_meshes(args, ref, dfm, same: bool, landmarks=None, lines=()):
         warnings.warn(mirror_words(alignment), UserWarning, stacklevel=2)
     # as relax decides (and warns about a tie): the least strain energy after a coarse relaxation
     # from each close alternative, so that a symmetric shape is never passed off as certain
-    from .._relax._sphere_api import choose_by_relaxation, smooth_if_mesh
+    from .._pairing._sphere_api import choose_by_relaxation, smooth_if_mesh
     from .._surfaces._rotated import RotatedSphereSurface
 
     alignment = choose_by_relaxation(smooth_if_mesh(ref), smooth_if_mesh(dfm), alignment)

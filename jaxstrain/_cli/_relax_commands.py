@@ -226,7 +226,7 @@ def _relax_inputs(args, inputs: MeshInputs, pins, strip_grid: bool = False):
     `(result, landmarks, landmark lines)`. `strip_grid`: `--grid` was meant for the strip (a
     tube capped by `--holes auto` gets the sphere's default `n`; so does the library's second
     relaxation, capped, of tubes whose strip relaxation did not converge)."""
-    from .._relax._api import relax
+    from .._pairing._api import relax
 
     ref, dfm = inputs.surfaces
     landmarks, lines = file_landmarks(args, inputs)
@@ -261,7 +261,7 @@ def _prepare_sphere_transfer(ref, dfm, grid) -> None:
     import jax.numpy as jnp
 
     from .._mesh._transfer import prepare_transfer
-    from .._relax._sphere_api import check_sphere_grid
+    from .._pairing._sphere_api import check_sphere_grid
     from .._relax._sphere_grid import sphere_grid
     from .._relax._types import GridMap
     from .._util.arrays import device_array

@@ -1,6 +1,6 @@
-"""Strain relaxation (paper Sec. 5): the grid, local step, filter, global step, solvers, `relax`."""
+"""Strain relaxation (paper Sec. 5), the engine: the domain grids, local step, filter, global step,
+solvers, level loop and result (`relax` itself, which pairs two surfaces, is `_pairing`'s)."""
 
-from ._api import relax as relax
 from ._results import RESULTS as RESULTS
 from ._types import RelaxHistory as RelaxHistory
 from ._types import RelaxResult as RelaxResult

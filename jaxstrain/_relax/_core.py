@@ -336,3 +336,6 @@ def iterate_until_stop(body, phi0, config: RelaxConfig):
         halvings=final.halvings,
     )
     return final.phi, stats
+
+
+safe_step = _safe_step  # for the sphere's closest-point start (`_pairing`)

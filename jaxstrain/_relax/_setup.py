@@ -4,11 +4,9 @@ the similarity stage."""
 from __future__ import annotations
 
 import dataclasses
-import warnings
 
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import ArrayLike, Float
 
 from ._steps import Constraints, RelaxConfig, host_constraints
 
@@ -125,19 +123,33 @@ def as_points(x, name: str, periodic_s: bool) -> np.ndarray:
     return arr
 
 
-def check_features(features, periodic_s: bool):
+def sphere_points(x, name: str) -> np.ndarray:
+    """Unit vectors (k, 3) from points on the sphere (normalised; a single point (3,) is k = 1)."""
+    from .._surfaces._sphere import check_sphere_points
+
+    arr = np.asarray(check_sphere_points(np.asarray(x, np.float64), name), np.float64)
+    arr = arr[None] if arr.ndim == 1 else arr
+    if arr.ndim != 2:
+        raise ValueError(f"{name} must have shape (k, 3), got {arr.shape}")
+    return arr / np.linalg.norm(arr, axis=1, keepdims=True)
+
+
+def check_features(features, periodic_s: bool, sphere: bool = False):
+    """`(ref points, def points, weights)` of `relax`'s `features`: parameter points of D (k, 2),
+    or on the sphere unit vectors (k, 3); `None` stays `None`."""
     if features is None:
         return None
+    ref, dfm, k = ("p_ref", "p_def", 3) if sphere else ("st_ref", "st_def", 2)
     try:
-        st_ref, st_def, weight = features
+        a, b, weight = features
     except (TypeError, ValueError):
         raise ValueError(
-            "features must be a triple (st_ref (k,2), st_def (k,2), weight scalar or (k,))"
+            f"features must be a triple ({ref} (k,{k}), {dfm} (k,{k}), weight scalar or (k,))"
         ) from None
-    a = as_points(st_ref, "features[0] (st_ref)", periodic_s)
-    b = as_points(st_def, "features[1] (st_def)", periodic_s)
+    parse = sphere_points if sphere else (lambda x, name: as_points(x, name, periodic_s))
+    a, b = parse(a, f"features[0] ({ref})"), parse(b, f"features[1] ({dfm})")
     if a.shape != b.shape:
-        raise ValueError(f"features: st_ref and st_def must have the same shape, got {a.shape} and {b.shape}")
+        raise ValueError(f"features: {ref} and {dfm} must have the same shape, got {a.shape} and {b.shape}")
     w = np.broadcast_to(np.asarray(weight, dtype=np.float64), (a.shape[0],)).copy()
     if not np.all(np.isfinite(w)) or np.any(w < 0):
         raise ValueError(f"features[2] (weight) must be finite and >= 0, got {weight!r}")
@@ -192,53 +204,3 @@ def make_constraints(
     else:
         fi, fst, fw = np.zeros((0,), np.int64), np.zeros((0, 2)), np.zeros((0,))
     return host_constraints(mask, fi, fst, fw, dtype)
-
-
-UNEVEN_CELL_FACTOR = 20.0  # warn when a grid cell holds this many times its even share of area
-
-
-def surface_area_shares(P: Float[ArrayLike, "ns nt 3"], periodic_s: bool) -> np.ndarray:
-    """Share of the surface area in each grid cell, (ns or ns-1, nt-1), from the grid points
-    `P` (ns, nt, 3) (each cell as two triangles)."""
-    P = np.asarray(P, float)
-    Q = np.concatenate([P, P[:1]], axis=0) if periodic_s else P
-    a, b, c, d = Q[:-1, :-1], Q[1:, :-1], Q[1:, 1:], Q[:-1, 1:]
-    area = 0.5 * (np.linalg.norm(np.cross(b - a, c - a), axis=-1) + np.linalg.norm(np.cross(c - a, d - a), axis=-1))
-    total = area.sum()
-    return area / total if total > 0 else area
-
-
-def reference_area_shares(P, periodic_s: bool, reference=None) -> np.ndarray:
-    """Share of the reference surface in each grid cell: exact (each uv triangle clipped to the
-    cells) when `reference` is a `MeshSurface`, else the chord areas of the grid
-    points `P` (ns, nt, 3) (`surface_area_shares`). The chords of a grid that does not resolve
-    the surface underestimate a crowded cell (measured on the harmonic map of the two-valve LV
-    strip at 24x20: 42.6x by chords, 99.5x exact)."""
-    import jax
-
-    from .._mesh._surface import MeshSurface
-
-    if not isinstance(reference, MeshSurface) or isinstance(reference.V, jax.core.Tracer):
-        return surface_area_shares(P, periodic_s)
-    from .._mesh._distortion import cell_area_shares
-
-    arrays = (np.asarray(reference.V), np.asarray(reference.F), np.asarray(reference.uv))
-    return cell_area_shares(*arrays, periodic_s, np.asarray(P).shape[:2])
-
-
-def warn_if_uneven(P, periodic_s: bool, reference=None):
-    """Warn when a few cells of the grid hold most of the reference surface (the relaxation
-    cannot resolve the surface there; measured on the two-valve LV strip: one cell of 16x10
-    held 30 %, and `relax` diverged even on the exact self-map). `reference`: the surface as
-    given to `relax` (a `MeshSurface`: exact shares, `reference_area_shares`)."""
-    shares = reference_area_shares(P, periodic_s, reference)
-    if shares.size and shares.max() > UNEVEN_CELL_FACTOR / shares.size:
-        i, j = np.unravel_index(int(np.argmax(shares)), shares.shape)
-        warnings.warn(
-            f"the reference parameterisation is very uneven: grid cell ({i}, {j}) holds "
-            f"{100 * shares.max():.1f}% of the surface area ({shares.size * shares.max():.0f}x its even "
-            "share), so the grid does not resolve the surface there and the relaxation may diverge "
-            "(result 5) or stall; use a finer grid or an even parameterisation (MeshSurface "
-            "balances its computed uv by default: balance=True)",
-            stacklevel=3,
-        )

@@ -14,7 +14,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from .._mesh import MeshSurface, transfer_correspondence
-from .._relax import relax
+from .._pairing import relax
 
 
 class VertexMap(eqx.Module):

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._mesh import transfer_correspondence
-from .._relax import relax
+from .._pairing import relax
 from .._strain import mesh_strain
 from ._frames import as_frames
 from ._maps import (

@@ -173,8 +173,13 @@ def _sphere_levels(surfaces, grid, levels, pins, features, dtype):
     an integer `n`, or the default / `None` for the meshes' `n`; pins and features unit vectors;
     the rotation held for meshes of one template; `surfaces` as given). They must share their
     parameterisation: there is no alignment search here (it is not differentiable)."""
-    from .._relax._sphere_api import check_sphere_grid, meshes_of_one_template, sphere_constraints
-    from .._relax._sphere_api import sphere_features, sphere_points
+    from .._pairing._sphere_api import (
+        check_sphere_grid,
+        meshes_of_one_template,
+        sphere_constraints,
+        sphere_features,
+        sphere_points,
+    )
     from .._relax._sphere_grid import level_sizes_sphere, sphere_grid
     from .._surfaces._cubed_sphere import cubed_sphere
 

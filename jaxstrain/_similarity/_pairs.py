@@ -10,7 +10,7 @@ from jaxtyping import Array, Float
 from .._mesh._align import ALIGN_MODES, align_pair
 from .._mesh._landmarks import reverse_landmarks
 from .._mesh._surface import MeshSurface
-from .._relax._api import relax
+from .._pairing._api import relax
 from .._relax._setup import (
     check_grid,
 )

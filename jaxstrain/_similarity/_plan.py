@@ -12,7 +12,7 @@ import inspect
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from .._relax._api import relax
+from .._pairing._api import relax
 from .._relax._grid import SquareGrid
 from .._relax._levels import relax_levels
 from .._relax._setup import (

@@ -13,8 +13,8 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from .._mesh._align import ALIGN_MODES
-from .._relax._api import relax
-from .._relax._sphere_api import check_sphere_grid
+from .._pairing._api import relax
+from .._pairing._sphere_api import check_sphere_grid
 from .._relax._types import RelaxResult
 from .._surfaces._surface import AbstractSurface
 from ._matrix import assemble_matrix, pair_indices, relaxation_results

@@ -262,7 +262,7 @@ def test_unwritable_figure_with_overwrite_keeps_the_old_output(tmp_path, capsys,
 def test_missing_output_folder_is_one_error_before_computing(tmp_path, capsys, pair, command, option, monkeypatch):
     """Case 6: a missing folder was found after a full relaxation (naming the hidden temporary
     file) for .vtk/.ply, while .npz, --figure and --csv silently created it: one rule now."""
-    import jaxstrain._relax._api as api
+    import jaxstrain._pairing._api as api
     import jaxstrain._similarity._pairs as pairs
 
     def never(*a, **k):

@@ -223,7 +223,7 @@ def test_closed_meshes_are_pinned_by_points_on_the_reference(small_closed, tmp_p
     """Issue 30 item 11: `--pins` takes `x y z` points, snapped to the reference mesh and given
     to `relax` as its parameter values (unit vectors on the sphere, `s t` on the square); `s t`
     on a closed mesh, a point far from the mesh, and mixed lines: one line naming the file."""
-    import jaxstrain._relax._api as api
+    import jaxstrain._pairing._api as api
     from jaxstrain import MeshSurface
     from jaxstrain._cli._inputs import load_mesh, pins_on_reference, read_pins
 
@@ -284,7 +284,7 @@ def test_an_inside_out_copy_pairs_vertex_i_and_a_unit_mismatch_is_named(small_cl
 def test_library_relax_warns_of_an_inside_out_copy(small_closed):
     import warnings
 
-    import jaxstrain._relax._api as api
+    import jaxstrain._pairing._api as api
     from jaxstrain import MeshSurface
     from jaxstrain._cli._inputs import load_mesh
 

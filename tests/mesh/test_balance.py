@@ -12,7 +12,7 @@ from jaxstrain._mesh._balance import balance_uv
 from jaxstrain._mesh._checks import check_uv_triangles, unwrap_triangles
 from jaxstrain._mesh._distortion import cell_area_shares, uv_distortion
 from jaxstrain._mesh._param import parameterize
-from jaxstrain._relax._setup import reference_area_shares, surface_area_shares
+from jaxstrain._pairing._uneven import reference_area_shares, surface_area_shares
 from tests.mesh_fixtures import heart
 
 

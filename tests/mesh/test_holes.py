@@ -66,7 +66,7 @@ def test_relax_caps_a_tube_whose_strip_relaxation_is_not_accepted():
     are relaxed again capped, once: a `CappedRelaxResult` saying why, with the strip's result and
     the capped meshes, which `transfer_correspondence` of the two tubes uses (rows of the input's
     vertices, faces of the input's). Under `holes="keep"` the strip's result stands."""
-    from jaxstrain._relax._holes import CappedRelaxResult
+    from jaxstrain._pairing._holes import CappedRelaxResult
 
     V, F, _ = regular_cylinder(n_s=16, n_t=6)
     ref, dfm = MeshSurface(V, F), MeshSurface(V * [1.1, 1.1, 0.9], F)

@@ -219,7 +219,7 @@ def test_relax_warns_when_a_few_cells_hold_most_of_the_area():
     cylinder do not."""
     import warnings
 
-    from jaxstrain._relax._setup import UNEVEN_CELL_FACTOR, surface_area_shares
+    from jaxstrain._pairing._uneven import UNEVEN_CELL_FACTOR, surface_area_shares
 
     ref, _ = heart_surfaces("two-valve")[0]
     with pytest.warns(UserWarning, match="very uneven"):
@@ -242,7 +242,7 @@ def test_uneven_warning_measures_a_mesh_reference_exactly():
     grid points say 43x); the balanced default map (1.2x) does not warn."""
     import warnings
 
-    from jaxstrain._relax._setup import warn_if_uneven
+    from jaxstrain._pairing._uneven import warn_if_uneven
 
     (V0, F), _ = _frames()
     harmonic = MeshSurface(V0, F, balance=False, holes="keep")  # the strip

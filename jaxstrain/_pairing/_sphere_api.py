@@ -22,16 +22,18 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
+from .._relax._run import Setup, run_relax
+from .._relax._setup import RelaxOptions, check_features, check_levels, sphere_points
+from .._relax._sphere_grid import level_sizes_sphere, sphere_grid, to_sphere
+from .._relax._types import RelaxResult
 from .._surfaces._cubed_sphere import cubed_sphere, default_sphere_n
 from .._surfaces._rotated import RotatedSphereSurface
-from .._surfaces._sphere import check_sphere_points, rotated_points
+from .._surfaces._sphere import rotated_points
 from .._surfaces._surface import AbstractSurface
 from .._util.arrays import device_array
 from .._util.compile import glue_compile_options
 from .._util.programs import stored_jit
-from ._run import Setup, run_relax
-from ._setup import RelaxOptions, check_levels
-from ._sphere_grid import level_sizes_sphere, sphere_grid, to_sphere
+from ._pair import smooth_if_mesh
 from ._sphere_start import (  # noqa: F401 (_carried, _snap, _constraints: used from here)
     _carried,
     _carried_map,
@@ -45,7 +47,6 @@ from ._sphere_start import (  # noqa: F401 (_carried, _snap, _constraints: used 
     ambiguity_words,
     choose_by_relaxation,
 )
-from ._types import RelaxResult
 
 SQUARE_DEFAULT_GRID = (32, 32)  # relax's default grid: on the sphere it means "pick n"
 
@@ -80,28 +81,13 @@ def _joined(feats, rows):
     return tuple(np.concatenate([p[i] for p in parts]) for i in range(4))
 
 
-def _points(x, name):
-    arr = np.asarray(check_sphere_points(np.asarray(x, np.float64), name), np.float64)
-    arr = arr[None] if arr.ndim == 1 else arr
-    if arr.ndim != 2:
-        raise ValueError(f"{name} must have shape (k, 3), got {arr.shape}")
-    return arr / np.linalg.norm(arr, axis=1, keepdims=True)
+_points = sphere_points
 
 
 def _features(features, R):
-    if features is None:
-        return None
-    try:
-        a, b, weight = features
-    except (TypeError, ValueError):
-        raise ValueError("features must be a triple (p_ref (k,3), p_def (k,3), weight scalar or (k,))") from None
-    a, b = _points(a, "features[0] (p_ref)"), _points(b, "features[1] (p_def)")
-    if a.shape != b.shape:
-        raise ValueError(f"features: p_ref and p_def must have the same shape, got {a.shape} and {b.shape}")
-    w = np.broadcast_to(np.asarray(weight, np.float64), (a.shape[0],)).copy()
-    if not np.all(np.isfinite(w)) or np.any(w < 0):
-        raise ValueError(f"features[2] (weight) must be finite and >= 0, got {weight!r}")
-    return a, b @ np.asarray(R), w  # p_def in the aligned frame: R^T p_def
+    """`features` on the sphere, `p_def` in the aligned frame (`R^T p_def`)."""
+    f = check_features(features, False, sphere=True)
+    return None if f is None else (f[0], f[1] @ np.asarray(R), f[2])
 
 
 def relax_sphere(
@@ -217,13 +203,6 @@ def relax_sphere(
 def _rotated_map(R, y, g):
     """`phi` on the deformed surface's own sphere: the aligned map rotated back by `R`."""
     return rotated_points(R, to_sphere(y, g))
-
-
-def smooth_if_mesh(surface):
-    """A `MeshSurface`'s smooth `SphereGridSurface` (`to_grid_surface`); others unchanged."""
-    from .._mesh._surface import MeshSurface
-
-    return surface.to_grid_surface() if isinstance(surface, MeshSurface) else surface
 
 
 # public names for the similarity stage's relaxed_energy on the sphere

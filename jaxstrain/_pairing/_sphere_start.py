@@ -8,12 +8,12 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
+from .._relax._levels import run_level_jit
+from .._relax._sphere_grid import from_sphere, sphere_grid
+from .._relax._steps import RelaxConfig, geometry, host_constraints, local_step
 from .._surfaces._rotated import RotatedSphereSurface
 from .._util.arrays import device_array
 from .._util.compile import fast_jit
-from ._levels import run_level_jit
-from ._sphere_grid import from_sphere, sphere_grid
-from ._steps import RelaxConfig, geometry, host_constraints, local_step
 
 CHECK_N, CHECK_ITERATIONS = 8, 60  # the coarse relaxation that decides between alignments
 CHECK_FACTOR = 1.5  # alternatives whose Procrustes score is within this factor of the best
@@ -198,8 +198,8 @@ def _closest_point_start(phi, g, R, dtype):
     frame (`work(p) = deformed(R p)`), shortened towards the aligned start (`y = 0`) only at the
     points of dual cells that would fold, and held where the chart would be left (the step
     control's `_safe_step`: a closest-point map folds where the surfaces' curvatures differ)."""
-    from ._core import _safe_step
-    from ._sphere_grid import sphere_folded_points
+    from .._relax._core import safe_step as _safe_step
+    from .._relax._sphere_grid import sphere_folded_points
 
     y = device_array(np.asarray(from_sphere(device_array(phi @ np.asarray(R, np.float64), dtype), g)), dtype)
     y = jnp.where(jnp.isfinite(y), y, 0.0)

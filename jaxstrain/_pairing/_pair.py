@@ -8,7 +8,7 @@ import numpy as np
 from .._mesh._align import align_pair, carry_uv
 from .._mesh._landmarks import LANDMARK_WEIGHT, landmark_features
 from .._mesh._surface import MeshSurface
-from ._setup import check_grid, level_sizes
+from .._relax._setup import check_grid, level_sizes
 
 # Levels `relax(levels=None)` uses for two independently parameterised meshes (an alignment was
 # searched). Measured on LV tube pairs 000 -> 004/008/012/016/020 (the deformed frame re-meshed,
@@ -77,3 +77,16 @@ def prepare_pair(reference, deformed, align, landmarks, features, grid, levels):
             except ValueError:  # the grid is too small for two levels
                 pass
     return aligned, alignment, features, grid, levels
+
+
+def smooth_if_mesh(surface, traced: bool = False):
+    """A `MeshSurface`'s smooth surface (`to_grid_surface()`: a `GridSurface`, on the sphere a
+    `SphereGridSurface`; see `relax(smooth_meshes=...)`); other surfaces unchanged."""
+    if not isinstance(surface, MeshSurface):
+        return surface
+    if traced:  # its default grid shape depends on the mesh's values
+        raise ValueError(
+            "relax under jax.jit/jax.vmap with a MeshSurface: pass mesh.to_grid_surface(shape) "
+            "(or smooth_meshes=False)"
+        )
+    return surface.to_grid_surface()

@@ -5,13 +5,9 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jaxtyping import ArrayLike, Float
 
-from .._surfaces._surface import AbstractSurface
-from .._util.mode import in_trace
-from ._grid import SquareGrid
-from ._holes import relax_or_capped, retries_capped
-from ._pair import prepare_pair
-from ._run import Setup, run_relax
-from ._setup import (
+from .._relax._grid import SquareGrid
+from .._relax._run import Setup, run_relax
+from .._relax._setup import (
     RelaxOptions,
     as_points,
     check_features,
@@ -19,10 +15,14 @@ from ._setup import (
     check_levels,
     level_sizes,
     make_constraints,
-    warn_if_uneven,
 )
+from .._relax._types import RelaxResult
+from .._surfaces._surface import AbstractSurface
+from .._util.mode import in_trace
+from ._holes import relax_or_capped, retries_capped
+from ._pair import prepare_pair, smooth_if_mesh
 from ._sphere_api import relax_sphere
-from ._types import RelaxResult
+from ._uneven import warn_if_uneven
 
 
 def relax(
@@ -211,7 +211,7 @@ def _relax(
     if traced and progress:  # (said before a mesh is smoothed)
         raise ValueError("progress=True needs concrete inputs (not under jax.jit/jax.vmap)")
     if smooth_meshes:
-        reference, deformed = _smooth_if_mesh(reference, traced), _smooth_if_mesh(deformed, traced)
+        reference, deformed = smooth_if_mesh(reference, traced), smooth_if_mesh(deformed, traced)
     ns, nt = check_grid(grid, periodic)
     sizes = level_sizes(ns, nt, periodic, check_levels(levels))
     pins_arr = None if pins is None else as_points(pins, "pins", periodic)
@@ -244,18 +244,3 @@ def _warn_inside_out(reference, deformed) -> None:
             f"relax: {INSIDE_OUT}; pass MeshSurface(V_def, F_ref) (the reference's faces) to pair them",
             UserWarning, stacklevel=3,
         )
-
-
-def _smooth_if_mesh(surface, traced: bool = False):
-    """A `MeshSurface`'s smooth `GridSurface` (see `relax(smooth_meshes=...)`); others unchanged."""
-    from .._mesh._surface import MeshSurface
-
-    if not isinstance(surface, MeshSurface):
-        return surface
-    if traced:  # its default grid shape depends on the mesh's values
-        raise ValueError(
-            "relax under jax.jit/jax.vmap with a MeshSurface: pass mesh.to_grid_surface(shape) "
-            "(or smooth_meshes=False)"
-        )
-    return surface.to_grid_surface()
-

@@ -10,8 +10,8 @@ import warnings
 
 import equinox as eqx
 
-from ._results import ACCEPTED, RESULT_MESSAGES
-from ._types import RelaxResult
+from .._relax._results import ACCEPTED, RESULT_MESSAGES
+from .._relax._types import RelaxResult
 
 
 class CappedRelaxResult(RelaxResult):
