@@ -40,31 +40,43 @@ def closest_point_params(reference, deformed, R, x) -> np.ndarray:
     the closed `deformed` mesh by closest point, as parameters of `deformed` (its own spherical
     map; unit vectors (N, 3)), after a rigid fit of the reference's vertices onto `deformed`
     (`rigid_fit`)."""
-    import igl
-
     x = np.asarray(x, np.float64)
     V, F = np.asarray(deformed.V, np.float64), np.asarray(deformed.F, np.int64)
-    A, b = rigid_fit(reference, deformed, R)
+    closest = _closest_points(V, F)
+    A, b = rigid_fit(reference, deformed, R, closest)
     P = np.asarray(reference(x), np.float64)
-    _, face, cp = igl.point_mesh_squared_distance(P @ A.T + b, V, F)
+    _, face, cp = closest(P @ A.T + b)
     bary = _barycentric(cp, V[F[face]])
     X = np.asarray(deformed.uv, np.float64)
     phi = np.einsum("nk,nkd->nd", bary, X[F[face]])
     return phi / np.linalg.norm(phi, axis=1, keepdims=True)
 
 
-def rigid_fit(reference, deformed, R):
+def _closest_points(V, F):
+    """`X -> (squared distances, faces, closest points)` of points `X` on the mesh `(V, F)`
+    (`igl.point_mesh_squared_distance`; its AABB tree built once where `igl.AABB` exists: the
+    ICP below asks ~440 times, and rebuilding the tree was half of each query)."""
+    import igl
+
+    if not hasattr(igl, "AABB"):
+        return lambda X: igl.point_mesh_squared_distance(X, V, F)
+    tree = igl.AABB()
+    tree.init(V, F)
+    return lambda X: tree.squared_distance(V, F, np.ascontiguousarray(X))
+
+
+def rigid_fit(reference, deformed, R, closest=None):
     """The rigid motion `(A, b)` (`x -> x @ A.T + b`) of the reference's vertices onto the
     deformed mesh with the least RMS closest-point distance after iterative closest points
     (`ICP_ITERATIONS` rounds, then four times as many for the best three), from each of 25 starts: the principal axes of the two vertex clouds
     aligned, the longest either way round and the others turned about it every 30 degrees (the
     other two axes of an elongated shape are nearly degenerate), and the fit of `reference(x)` to
     `deformed(R x)` at the reference's vertices (`R` the alignment of the parameter spheres).
-    The alignment's fit is kept unless another is `CLEARLY_CLOSER`."""
-    import igl
-
+    The alignment's fit is kept unless another is `CLEARLY_CLOSER`. `closest`:
+    `_closest_points` of the deformed mesh (built here by default)."""
     P = np.asarray(reference.V, np.float64)
     V, F = np.asarray(deformed.V, np.float64), np.asarray(deformed.F, np.int64)
+    closest = _closest_points(V, F) if closest is None else closest
     x = np.asarray(reference.uv, np.float64)
     starts = [_kabsch(P, np.asarray(deformed(x @ np.asarray(R, np.float64).T), np.float64))]
     ep, eq = _axes(P), _axes(V)
@@ -76,8 +88,8 @@ def rigid_fit(reference, deformed, R):
             starts.append((A, V.mean(axis=0) - P.mean(axis=0) @ A.T))
     def icp(A, b, rounds):
         for _ in range(rounds):
-            A, b = _kabsch(P, igl.point_mesh_squared_distance(P @ A.T + b, V, F)[2])
-        return A, b, float(np.sqrt(np.mean(igl.point_mesh_squared_distance(P @ A.T + b, V, F)[0])))
+            A, b = _kabsch(P, closest(P @ A.T + b)[2])
+        return A, b, float(np.sqrt(np.mean(closest(P @ A.T + b)[0])))
 
     aligned = icp(*starts[0], 5 * ICP_ITERATIONS)
     fits = sorted((icp(A, b, ICP_ITERATIONS) for A, b in starts[1:]), key=lambda f: f[2])

@@ -10,12 +10,14 @@ alignment's default criterion): both point sets centred, area-weighted, scaled t
 to a similarity; 1: unrelated). It is blind to rigid motions and a uniform scale of either
 surface, so the meshes may sit anywhere in space.
 
-Candidates: `N_CANDIDATES` rotations spread evenly over SO(3) (super-Fibonacci, Alexa 2022),
-each also composed with the reflection `diag(1, 1, -1)`; the best few distinct candidates (the scan's
-local minima, `FAR_ANGLE` apart or of the other reflection class) are refined by Nelder-Mead over
-a rotation vector with more samples. The alignment is ambiguous when the best two are within
-`AMBIGUOUS_GAP` (a shape with a symmetry, e.g. an ellipsoid's 180-degree turns), which warns;
-landmarks decide such cases. A nearly symmetric shape can fool the Procrustes score (measured: a
+Candidates: about `N_CANDIDATES` rotations spread evenly over SO(3) (super-Fibonacci, Alexa
+2022, tiled by the cube's rotations: `_sphere_search.scan_rotations`), each also composed with
+the reflection `diag(1, 1, -1)`, all scored at once; the best few distinct candidates
+(`FAR_ANGLE` apart or of the other reflection class) are refined together with more samples
+(`_sphere_refine.refine`, a batched model-based search over a rotation vector; it replaced a
+Nelder-Mead per candidate, ~115 sequential evaluations each). The alignment is ambiguous
+when the best two are within `AMBIGUOUS_GAP` (a shape with a symmetry, e.g. an ellipsoid's
+180-degree turns), which warns; landmarks decide such cases. A nearly symmetric shape can fool the Procrustes score (measured: a
 40k-face potato, truth 0.0399 against its 180-degree turn 0.0404): `relax` then decides among
 the alternatives by the strain energy left after a coarse relaxation from each.
 """
@@ -25,15 +27,22 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass
 
-import jax.numpy as jnp
 import numpy as np
 
-from .._surfaces._cubed_sphere import cubed_sphere
 from .._surfaces._rotated import RotatedSphereSurface
 from .._surfaces._surface import AbstractSurface
-from .._util.arrays import device_array
+from ._sphere_refine import refine
+from ._sphere_search import (  # noqa: F401  (the last two: importable from here)
+    MIRROR,
+    SphereScorer,
+    procrustes_distance,
+    scan_rotations,
+    super_fibonacci_rotations,
+)
 
-N_CANDIDATES = 1200  # rotations in the scan (x 2 with the reflection): ~14 degrees apart
+# the scan: ~N_CANDIDATES rotations (x 2 with the reflection), 9 degrees from any rotation on
+# average, 17 at most (`scan_rotations`)
+N_CANDIDATES = 2400
 FAR_ANGLE = np.radians(40.0)  # a runner-up of the same class is at least this far from the best
 # (runner_up - best) / runner_up below this: ambiguous (the open-surface alignment's threshold:
 # symmetric shapes tie to sampling noise, distinct alignments won by 0.04 or more there)
@@ -43,7 +52,6 @@ MAX_ALTERNATIVES = 4  # distinct candidates refined (and offered to relax's ener
 ALTERNATIVE_FACTOR = 2.5  # ... whose scan score is within this factor of the best
 LANDMARK_TOL = np.radians(30.0)  # a landmark farther than this on the sphere refuses a candidate
 SCAN_N, REFINE_N = 6, 14  # cubed-sphere sample grids: 216 points for the scan, 1176 to refine
-MIRROR = np.diag([1.0, 1.0, -1.0])
 # A mirror image (issue 30 item 5): where the best fit through an improper orthogonal map of R^3,
 # refined, is below this fraction of the best proper fit, refined, the deformed surface is taken
 # as the reference's mirror image (strain does not change under a reflection of R^3).
@@ -123,23 +131,6 @@ def rotation_angle(R) -> float:
     return float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
 
 
-def super_fibonacci_rotations(n: int) -> np.ndarray:
-    """`n` rotation matrices (n, 3, 3) spread evenly over SO(3) (Alexa 2022)."""
-    s = np.arange(n) + 0.5
-    phi, psi = np.sqrt(2.0), 1.533751168755204288118041
-    r, R = np.sqrt(s / n), np.sqrt(1.0 - s / n)
-    a, b = 2 * np.pi * s / phi, 2 * np.pi * s / psi
-    w, x, y, z = r * np.sin(a), r * np.cos(a), R * np.sin(b), R * np.cos(b)
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        axis=-2,
-    )
-
-
 def mirror_words(al) -> str:
     """One line: the deformed surface was fitted through a reflection of R^3."""
     return (
@@ -147,74 +138,6 @@ def mirror_words(al) -> str:
         f"fits it (Procrustes {al.score:.3g}), no rotation does; the correspondence pairs each point "
         "with its mirror point (the strain does not change under a reflection)"
     )
-
-
-def procrustes_distance(A, B, w, improper: bool = False):
-    """Similarity-invariant Procrustes distances between A (C|1, n, 3) and B (C|1, n, 3), weights
-    `w` (n,) summing to 1 (see the module docstring); `improper`: over the improper orthogonal
-    maps of R^3 instead of the rotations (a mirror image). **Returns:** (C,)."""
-    A = A - np.einsum("n,cnd->cd", w, A)[:, None]
-    B = B - np.einsum("n,cnd->cd", w, B)[:, None]
-    na = np.sqrt(np.einsum("n,cnd->c", w, A * A))
-    nb = np.sqrt(np.einsum("n,cnd->c", w, B * B))
-    M = np.matmul(np.swapaxes(A * w[None, :, None], 1, 2), B)
-    sv = np.linalg.svd(M, compute_uv=False)
-    sign = -1.0 if improper else 1.0
-    tr = sv[:, 0] + sv[:, 1] + sign * np.sign(np.linalg.det(M)) * sv[:, 2]
-    rho = tr / np.maximum(na * nb, np.finfo(float).tiny)
-    return np.sqrt(np.clip(1.0 - rho * rho, 0.0, None))
-
-
-def _exp(omega):
-    th = float(np.linalg.norm(omega))
-    K = np.array([[0, -omega[2], omega[1]], [omega[2], 0, -omega[0]], [-omega[1], omega[0], 0]])
-    if th < 1e-12:
-        return np.eye(3) + K
-    return np.eye(3) + np.sin(th) / th * K + (1 - np.cos(th)) / th**2 * K @ K
-
-
-class _Scorer:
-    """Samples of the reference and the candidates' scores on the deformed surface."""
-
-    def __init__(self, reference, deformed, n):
-        g = cubed_sphere(n)
-        self.p = g.points
-        P, J = reference.point_and_jacobian(device_array(self.p, jnp.result_type(float)))
-        area = (
-            np.linalg.norm(np.cross(np.asarray(J[..., 0]), np.asarray(J[..., 1])), axis=-1)
-            * g.cell_areas
-        )
-        self.w = area / area.sum()
-        self.A = np.asarray(P, np.float64)[None]
-        self.deformed = deformed
-        self.improper = False  # fits by improper orthogonal maps of R^3 (a mirror image)
-
-    def score(self, Rs):
-        Rs = np.asarray(Rs, np.float64).reshape(-1, 3, 3)
-        q = np.einsum("cij,nj->cni", Rs, self.p)
-        B = np.asarray(
-            self.deformed(device_array(q.reshape(-1, 3), jnp.result_type(float))), np.float64
-        )
-        return procrustes_distance(self.A, B.reshape(len(Rs), -1, 3), self.w, self.improper)
-
-
-def _refine(scorer: _Scorer, R0, allowed, step=0.12):
-    from scipy.optimize import minimize
-
-    def objective(omega):
-        R = R0 @ _exp(omega)
-        return float(scorer.score(R)[0]) if allowed(R) else 10.0
-
-    res = minimize(
-        objective,
-        np.zeros(3),
-        method="Nelder-Mead",
-        options=dict(
-            initial_simplex=step * np.vstack([np.zeros(3), np.eye(3)]), xatol=1e-4, fatol=1e-7
-        ),
-    )
-    R = R0 @ _exp(res.x)
-    return R, float(res.fun)
 
 
 def _landmark_mismatch(Rs, lm):
@@ -290,8 +213,10 @@ def _parse_landmarks(reference, deformed, landmarks):
     )
 
 
-def _alternatives(cands, refl, s, fine, allowed):
-    """The distinct refined candidates `(R, score)`, best first, from the scan scores `s`."""
+def _picks(cands, refl, s):
+    """Indices of the distinct scan candidates to refine, best first, from the scan scores `s`:
+    the best, then each next best at least `FAR_ANGLE` from those picked (or of the other
+    reflection class), within `ALTERNATIVE_FACTOR` of the best, at most `MAX_ALTERNATIVES`."""
     picked = []
     for i in np.argsort(s):
         if not np.isfinite(s[i]) or len(picked) == MAX_ALTERNATIVES or s[i] > ALTERNATIVE_FACTOR * s[picked[0] if picked else i]:
@@ -301,8 +226,14 @@ def _alternatives(cands, refl, s, fine, allowed):
         if np.any(same & (np.arccos(np.clip((tr - 1) / 2, -1, 1)) < FAR_ANGLE)):
             continue
         picked.append(int(i))
-    alternatives = []  # refined, best first; two that refined into one basin count once
-    for Ra, sa in sorted((_refine(fine, cands[i], allowed) for i in picked), key=lambda a: a[1]):
+    return picked
+
+
+def _distinct(refined):
+    """The refined candidates `(R, score)`, best first, two that refined into one basin once
+    (`None`: one that `refine` merged into a better one's basin)."""
+    alternatives = []
+    for Ra, sa in sorted((r for r in refined if r is not None), key=lambda a: a[1]):
         if all(np.linalg.det(Rb) * np.linalg.det(Ra) < 0 or rotation_angle(Rb.T @ Ra) > SAME_BASIN
                for Rb, _ in alternatives):
             alternatives.append((Ra, sa))
@@ -329,26 +260,26 @@ def align_sphere(reference, deformed, landmarks=None, *, warn: bool = True):
         if not isinstance(s, AbstractSurface) or s.domain != "sphere":
             raise ValueError(f"align_sphere: {name} must be a surface on the sphere domain")
     lm = _parse_landmarks(reference, deformed, landmarks)
-    cands = super_fibonacci_rotations(N_CANDIDATES)
-    cands = np.concatenate([cands, cands @ MIRROR])
-    refl = np.arange(len(cands)) >= N_CANDIDATES
+    reps, cands = scan_rotations(N_CANDIDATES)
+    refl = np.linalg.det(cands) < 0
     ok = np.ones(len(cands), bool) if lm is None else _landmark_mismatch(cands, lm) < LANDMARK_TOL
     if not ok.any():
         raise _contradiction(cands, lm)
-    scan = _Scorer(reference, deformed, SCAN_N)
-    fine = _Scorer(reference, deformed, REFINE_N)
+    scan = SphereScorer(reference, deformed, SCAN_N)
+    fine = SphereScorer(reference, deformed, REFINE_N)
 
     def allowed(R):
         return lm is None or _landmark_mismatch(R[None], lm)[0] < LANDMARK_TOL
 
-    s = np.where(ok, scan.score(cands), np.inf)
-    alternatives = _alternatives(cands, refl, s, fine, allowed)
-    mirror_3d = False
-    scan.improper = True
-    s_mirror = np.where(ok, scan.score(cands), np.inf)
-    if np.min(s_mirror) < np.min(s):  # a reflection of R^3 may fit better: refined, compared
-        fine.improper = True
-        mirrored = _alternatives(cands, refl, s_mirror, fine, allowed)
+    s, s_mirror = (np.where(ok, x, np.inf) for x in scan.scan(reps))
+    picks = _picks(cands, refl, s)
+    # a reflection of R^3 may fit better: its candidates refined too (in the same rounds), compared
+    mirror_picks = _picks(cands, refl, s_mirror) if np.min(s_mirror) < np.min(s) else []
+    starts = [cands[i] for i in picks + mirror_picks]
+    refined = refine(fine, starts, np.arange(len(starts)) >= len(picks), allowed)
+    alternatives, mirror_3d = _distinct(refined[: len(picks)]), False
+    if mirror_picks:
+        mirrored = _distinct(refined[len(picks):])
         if mirrored[0][1] < MIRROR_3D_FACTOR * alternatives[0][1]:
             alternatives, mirror_3d = mirrored, True
     R, score = alternatives[0]

@@ -164,7 +164,8 @@ def test_contradicting_landmarks_on_closed_meshes_name_the_line(tmp_path, capsys
     W, G = ellipsoid(3, (1.0, 1.5, 2.5))
     nearest = lambda p: int(np.argmin(np.linalg.norm(W - p, axis=1)))  # noqa: E731
     a, b = _write_obj(tmp_path / "a.obj", V, F), _write_obj(tmp_path / "b.obj", 1.1 * W, G)
-    pairs = [(i, nearest(V[i])) for i in range(4)] + [(4, nearest(-V[4]))]  # the last: far side
+    # the last: vertex 14's far side, 55 degrees from any fit of the others (test_align.py)
+    pairs = [(i, nearest(V[i])) for i in range(4)] + [(14, nearest(-V[14]))]
     path = tmp_path / "lm.txt"
     path.write_text("# reference deformed\n" + "\n".join(f"{i} {j}" for i, j in pairs) + "\n")
     for cmd, out in (("relax", "r.npz"), ("strain", "s.vtk")):

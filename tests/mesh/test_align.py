@@ -509,7 +509,9 @@ def _closed_pairs_with_one_contradiction():
     V, F = ellipsoid(2, (1.0, 1.5, 2.5))
     W, G = ellipsoid(3, (1.0, 1.5, 2.5))
     nearest = lambda p: int(np.argmin(np.linalg.norm(W - p, axis=1)))  # noqa: E731
-    pairs = np.array([(i, nearest(V[i])) for i in range(4)] + [(4, nearest(-V[4]))])
+    # vertex 14's far side: 55 degrees from any fit of the other four (vertex 4's, the pair used
+    # before, is within 27 degrees of one; only the coarser scan of 1200 rotations missed it)
+    pairs = np.array([(i, nearest(V[i])) for i in range(4)] + [(14, nearest(-V[14]))])
     return MeshSurface(V, F), MeshSurface(1.1 * W, G), pairs
 
 

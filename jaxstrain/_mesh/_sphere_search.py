@@ -1,0 +1,221 @@
+"""Scores of candidate orthogonal maps of the sphere for `align_sphere` (issue 26: the alignment
+was most of a re-meshed pair's warm time): the scan of thousands at once, and the local models
+that `_sphere_refine` steps with.
+
+Scores (`procrustes_distance`, the module docstring of `_sphere_align`) compare `reference(p)`
+with `deformed(R p)` on a cubed-sphere sample grid `p`. The grid is symmetric under the cube's
+48 orthogonal maps `S` (signed permutations: `S p_i` is another grid point, with that point's own
+weight on the reference side), so `deformed(R S p)` is `deformed(R p)` read in another order:
+the scan's candidates are ~100 rotations `R` each composed with all 48 `S` (`scan_rotations`),
+one evaluation of the deformed surface per `R` (the candidates before, 1200 rotations and their
+reflections, took one per candidate: 1.04M points for the proper and improper fits against 21k
+now), and the proper and the improper fit of R^3 both come from one 3 x 3 matrix per candidate.
+
+`SphereScorer.local` evaluates `deformed(R p)` with its Jacobian for a batch of `R` (in chunks
+of `CHUNK` rotations: one compiled program per mesh); the samples at `R exp(delta)` are to first
+order `B + G delta` (exact inside each triangle of a mesh), reduced to the statistics of the
+Procrustes score's model (`_sphere_refine`).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax.numpy as jnp
+import numpy as np
+
+from .._surfaces._cubed_sphere import FACE_FRAMES, cubed_sphere
+from .._util.arrays import device_array
+
+MIRROR = np.diag([1.0, 1.0, -1.0])
+CHUNK = 6  # rotations per evaluation of the deformed surface and its Jacobian
+
+
+def _octahedral():
+    import itertools
+
+    out = []
+    for perm in itertools.permutations(range(3)):
+        for signs in itertools.product((1.0, -1.0), repeat=3):
+            S = np.zeros((3, 3))
+            S[np.arange(3), perm] = signs
+            out.append(S)
+    return np.array(out)  # the identity first
+
+
+OCTAHEDRAL = _octahedral()  # (48, 3, 3): the signed permutations (24 rotations, 24 reflections)
+
+
+def super_fibonacci_rotations(n: int) -> np.ndarray:
+    """`n` rotation matrices (n, 3, 3) spread evenly over SO(3) (Alexa 2022)."""
+    s = np.arange(n) + 0.5
+    phi, psi = np.sqrt(2.0), 1.533751168755204288118041
+    r, R = np.sqrt(s / n), np.sqrt(1.0 - s / n)
+    a, b = 2 * np.pi * s / phi, 2 * np.pi * s / psi
+    w, x, y, z = r * np.sin(a), r * np.cos(a), R * np.sin(b), R * np.cos(b)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        axis=-2,
+    )
+
+
+def scan_rotations(n: int):
+    """The scan's candidates: `(reps (K, 3, 3), candidates (48 K, 3, 3))`, `candidates[48 j +
+    s] = reps[j] @ OCTAHEDRAL[s]`: of `n` super-Fibonacci rotations those nearer the identity than
+    any of their turns `R S` by the cube's rotations (K ~ n / 24), each composed with the cube's
+    48 orthogonal maps. The rotations among them (24 K) cover SO(3) about as evenly as `n`
+    super-Fibonacci rotations (measured at n = 2400: every rotation within 17.3 degrees of one,
+    9.05 on average; 16.1 and 9.08 for the 2400 themselves), and the sample grid's symmetry
+    makes each representative's 48 candidates one evaluation of the deformed surface."""
+    R = super_fibonacci_rotations(n)
+    tr = np.einsum("kij,sji->ks", R, OCTAHEDRAL[np.linalg.det(OCTAHEDRAL) > 0])
+    reps = R[tr[:, 0] >= tr.max(axis=1) - 1e-12]
+    return reps, np.matmul(reps[:, None], OCTAHEDRAL[None]).reshape(-1, 3, 3)
+
+
+def procrustes_distance(A, B, w, improper=False):
+    """Similarity-invariant Procrustes distances between A (C|1, n, 3) and B (C|1, n, 3), weights
+    `w` (n,) summing to 1 (the `_sphere_align` module docstring); `improper` (bool or (C,)): over
+    the improper orthogonal maps of R^3 instead of the rotations (a mirror image).
+    **Returns:** (C,)."""
+    rho = _correlations(A, B, w)
+    return _distance(np.where(np.asarray(improper, bool), rho[1], rho[0]))
+
+
+def _correlations(A, B, w):
+    """`(rho_proper, rho_improper)` (2, C): the largest correlations over rotations and over
+    improper orthogonal maps."""
+    A = A - np.einsum("n,cnd->cd", w, A)[:, None]
+    B = B - np.einsum("n,cnd->cd", w, B)[:, None]
+    na = np.sqrt(np.einsum("n,cnd->c", w, A * A))
+    nb = np.sqrt(np.einsum("n,cnd->c", w, B * B))
+    M = np.matmul(np.swapaxes(A * w[None, :, None], 1, 2), B)
+    sv = np.linalg.svd(M, compute_uv=False)
+    d = np.sign(np.linalg.det(M)) * sv[:, 2]
+    den = np.maximum(na * nb, np.finfo(float).tiny)
+    return np.stack([sv[:, 0] + sv[:, 1] + d, sv[:, 0] + sv[:, 1] - d]) / den
+
+
+def _distance(rho):
+    return np.sqrt(np.clip(1.0 - rho * rho, 0.0, None))
+
+
+def rotvec_exp(omega):
+    """The rotation matrix `exp([omega]x)` of a rotation vector (3,)."""
+    th = float(np.linalg.norm(omega))
+    K = np.array([[0, -omega[2], omega[1]], [omega[2], 0, -omega[0]], [-omega[1], omega[0], 0]])
+    if th < 1e-12:
+        return np.eye(3) + K
+    return np.eye(3) + np.sin(th) / th * K + (1 - np.cos(th)) / th**2 * K @ K
+
+
+def _tangent_frames(q):
+    """`tangent_frame` (`_surfaces._sphere`) on the host: its columns `(t1, t2)` (..., 3) at the
+    unit vectors `q` (..., 3)."""
+    e1 = FACE_FRAMES[np.argmax(q @ FACE_FRAMES[:, 0].T, axis=-1), 1]
+    t1 = e1 - np.sum(e1 * q, axis=-1, keepdims=True) * q
+    t1 /= np.linalg.norm(t1, axis=-1, keepdims=True)
+    x, y, z = (q[..., i] for i in range(3))
+    a, b, c = (t1[..., i] for i in range(3))
+    return t1, np.stack([y * c - z * b, z * a - x * c, x * b - y * a], axis=-1)
+
+
+@functools.lru_cache(maxsize=4)
+def _grid_symmetry(n: int) -> np.ndarray:
+    """`inv` (48, N): the cubed-sphere grid `p` (N points) is symmetric under the cube's
+    orthogonal maps, `S_s p_inv[s, m] = p_m`."""
+    from scipy.spatial import cKDTree
+
+    p = np.asarray(cubed_sphere(n).points, np.float64)
+    dist, perm = cKDTree(p).query(np.einsum("sij,nj->sni", OCTAHEDRAL, p))  # S_s p_i = p_perm[s, i]
+    assert dist.max() < 1e-9 and all(len(np.unique(q)) == len(p) for q in perm)
+    return np.argsort(perm, axis=1)
+
+
+class SphereScorer:
+    """Samples of the reference (`cubed_sphere(n)`, area weights) and the candidates' scores on
+    the deformed surface."""
+
+    def __init__(self, reference, deformed, n):
+        g = cubed_sphere(n)
+        self.p = np.asarray(g.points, np.float64)
+        self.dtype = jnp.result_type(float)
+        P, J = reference.point_and_jacobian(device_array(self.p, self.dtype))
+        J = np.asarray(J, np.float64)
+        area = np.linalg.norm(np.cross(J[..., 0], J[..., 1]), axis=-1) * g.cell_areas
+        self.w = area / area.sum()
+        self.A = np.asarray(P, np.float64)[None]
+        self.deformed = deformed
+        Ac = self.A[0] - self.w @ self.A[0]
+        self.Aw, self.na = Ac * self.w[:, None], float(np.sqrt(self.w @ np.sum(Ac * Ac, axis=1)))
+        self.n = n
+        self.sw = np.sqrt(self.w)
+
+    def _points(self, Rs):
+        q = np.matmul(self.p, np.swapaxes(Rs, 1, 2)).reshape(-1, 3)
+        B = self.deformed(device_array(q, self.dtype))
+        return np.asarray(B, np.float64).reshape(len(Rs), -1, 3)
+
+    def score(self, Rs, improper=False):
+        """Scores (C,) of orthogonal maps `Rs` (C, 3, 3) (`improper`: fits of R^3 through a
+        reflection)."""
+        Rs = np.asarray(Rs, np.float64).reshape(-1, 3, 3)
+        return procrustes_distance(self.A, self._points(Rs), self.w, improper)
+
+    def scan(self, reps):
+        """Scores of the candidates `reps[j] @ OCTAHEDRAL[s]` (`scan_rotations`: index
+        `48 j + s`) by rotations and by improper maps of R^3: `(proper, improper)`, each
+        (48 K,), from one evaluation of the deformed surface per representative (K, 3, 3)."""
+        B = self._points(np.asarray(reps, np.float64))  # (K, n, 3)
+        K, n = B.shape[:2]
+        # the scan's weights and weighted reference samples in the order that pairs them with
+        # deformed(R p_m): sample i = inv[s, m] for the candidate R S_s
+        inv = _grid_symmetry(self.n)
+        Ws, As = self.w[inv], np.swapaxes(self.Aw[inv], 1, 2)  # (48, n), (48, 3, n)
+        Bf = np.moveaxis(B, 0, 1).reshape(n, 3 * K)
+        # candidate (j, s) sees deformed(R_j p_perm[s, i]) at sample i
+        M = (As.reshape(-1, n) @ Bf).reshape(48, 3, K, 3).transpose(2, 0, 1, 3)
+        mean = (Ws @ Bf).reshape(48, K, 3)
+        nb2 = Ws @ np.sum(B * B, axis=-1).T - np.sum(mean * mean, axis=-1)  # (48, K)
+        sv = np.linalg.svd(M.reshape(-1, 3, 3), compute_uv=False)
+        d = np.sign(np.linalg.det(M.reshape(-1, 3, 3))) * sv[:, 2]
+        den = np.maximum(self.na * np.sqrt(np.maximum(nb2.T.ravel(), 0.0)), np.finfo(float).tiny)
+        rho = np.stack([sv[:, 0] + sv[:, 1] + d, sv[:, 0] + sv[:, 1] - d]) / den
+        return _distance(rho[0]), _distance(rho[1])
+
+    def local(self, Rs):
+        """The local models `(Ms (C, 4, 3, 3), H (C, 4, 4))` at `Rs` (C, 3, 3): with `X = (B, G_1,
+        G_2, G_3)` the centred deformed samples and their derivatives along `R exp(delta)` (the
+        derivative of a surface at `q` along a tangent vector `v` is `J T(q)^T v`), `H` their
+        weighted Gram matrix and `Ms[a]` the weighted products of the reference samples with
+        `X[a]`: `M(delta) = Ms[0] + delta . Ms[1:]`, `nb^2(delta) = y^T H y` (`y = (1, delta)`);
+        at `delta = 0` the score exactly."""
+        Rs = np.asarray(Rs, np.float64).reshape(-1, 3, 3)
+        C, n = len(Rs), len(self.p)
+        # in batches of CHUNK rotations (the last one padded): one program shape per mesh
+        Cp = -(-C // CHUNK) * CHUNK
+        Rp = np.concatenate([Rs, np.broadcast_to(Rs[:1], (Cp - C, 3, 3))])
+        q = np.matmul(self.p, np.swapaxes(Rp, 1, 2)).reshape(-1, CHUNK * n, 3)
+        out = [self.deformed.point_and_jacobian(device_array(qq, self.dtype)) for qq in q]
+        x = np.concatenate([np.asarray(device_array(qq, self.dtype), np.float64) for qq in q])
+        P = np.concatenate([np.asarray(o[0], np.float64) for o in out])[: C * n]
+        J = np.concatenate([np.asarray(o[1], np.float64) for o in out])[: C * n]
+        q = x[: C * n].reshape(C, n, 3)
+        t1, t2 = _tangent_frames(q / np.linalg.norm(q, axis=-1, keepdims=True))
+        # d q / d delta_k = R (e_k x p) = det(R) r_k x q (r_k = R e_k), whose frame coordinates
+        # are det(R) T^T (r_k x q) = det(R) (r_k . t2, -r_k . t1); its image is J times those
+        det = np.sign(np.linalg.det(Rs))[:, None, None, None]
+        a = det * np.swapaxes(np.matmul(t2, Rs), 1, 2)[..., None]  # (C, 3, n, 1)
+        b = det * np.swapaxes(np.matmul(t1, Rs), 1, 2)[..., None]
+        J = J.reshape(C, 1, n, 3, 2)
+        X = np.empty((C, 4, n, 3))
+        X[:, 0] = P.reshape(C, n, 3)
+        X[:, 1:] = J[..., 0] * a - J[..., 1] * b  # (C, 3, n, 3): d B / d delta_k
+        X -= np.matmul(self.w, X)[:, :, None]
+        Xw = (X * self.sw[:, None]).reshape(C, 4, 3 * n)
+        H = np.matmul(Xw, np.swapaxes(Xw, 1, 2))
+        return np.matmul(self.Aw.T[None, None], X), H
