@@ -4,6 +4,11 @@ and a default `relax` of two independently meshed 40k-face closed surfaces (targ
 The relaxed pair is one asymmetric shape (an ellipsoid-like potato) meshed as a Fibonacci hull and
 as a UV sphere, the second with permuted vertices and moved rigidly; the truth is that rigid
 motion, so the rows also report the correspondence error against it (fraction of the diameter).
+
+A real pair (issue 26: at most 0.5 s warm, parameterisation excluded): the shipped LV endocardium,
+valve holes capped, frame 000 against frame 008 re-meshed (Loop-upsampled, decimated back to its
+face count), vertices permuted and moved rigidly; `align_sphere` alone, and the default `relax`
+with its median distance from the template correspondence (vertex i of both frames).
 """
 
 from __future__ import annotations
@@ -104,5 +109,77 @@ def _relax_rows(mode, repeats):
     )]
 
 
+def remeshed_lv_pair(frame: int = 8, seed: int = 1):
+    """`(V0, F0), (V, F), truth`: the capped LV at frame 000, frame `frame` re-meshed, its vertices
+    and faces permuted and the mesh moved rigidly, and where each original reference vertex truly
+    lies (its own vertex in frame `frame`, moved too)."""
+    from importlib.resources import files
+
+    import igl
+    import trimesh
+
+    from jaxstrain._mesh._closed import cap_holes
+
+    heart = files("jaxstrain") / "data" / "heart-bivme"
+
+    def load(k):
+        m = trimesh.load(str(heart / f"patient1_LV_ENDOCARDIAL_{k:03d}.obj"), process=False, force="mesh")
+        return np.asarray(m.vertices, float), np.asarray(m.faces, np.int64)
+
+    nv = len(load(0)[0])
+    (V0, F0), (V1, F1) = cap_holes(*load(0)), cap_holes(*load(frame))
+    U, G = igl.upsample(V1, F1)
+    Vd, Fd = (np.asarray(a) for a in igl.decimate(U, G.astype(np.int32), len(F1))[:2])
+    used = np.unique(Fd)
+    remap = np.full(len(Vd), -1)
+    remap[used] = np.arange(len(used))
+    Vd, Fd = Vd[used].astype(float), remap[Fd]
+    rng = np.random.default_rng(seed)
+    perm = rng.permutation(len(Vd))
+    Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    Q *= np.sign(np.linalg.det(Q))
+    return (V0, F0), (Vd[perm] @ Q.T + 100.0, np.argsort(perm)[Fd]), V1[:nv] @ Q.T + 100.0
+
+
+def _real_pair_rows(repeats):
+    import warnings
+
+    import jaxstrain as js
+    from jaxstrain._mesh._sphere_align import align_sphere
+
+    (V0, F0), (V, F), truth = remeshed_lv_pair()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ref, dfm = js.MeshSurface(V0, F0), js.MeshSurface(V, F)
+
+    def align():
+        return align_sphere(ref, dfm, warn=False)[1]
+
+    def relax():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return js.relax(ref, dfm, throw=False)
+
+    n_faces = len(F0) + len(F)
+    t_align = measure(align, repeats=repeats, min_calls=2, budget=30.0)
+    al = align()
+    t_relax = measure(relax, repeats=repeats, min_calls=2, budget=60.0)
+    res = block(relax())
+    xyz = np.asarray(js.transfer_correspondence(ref, dfm, res).xyz, float)[: len(truth)]
+    dist = np.linalg.norm(xyz - truth, axis=1)
+    common = dict(unit="faces/s", target_kind="max_s", x=n_faces, x_label="faces")
+    pair = f"re-meshed capped LV pair 000 -> 008 ({len(F0)} + {len(F)} faces)"
+    return [
+        row(NAME, f"align_sphere, {pair}, warm", n_faces, t_align, first_call_s=t_align["warmup_s"],
+            alignment=al.describe(), **common),
+        row(NAME, f"relax default, {pair}, warm", n_faces, t_relax, target=0.5,
+            first_call_s=t_relax["warmup_s"], iterations=list(res.iterations), result=res.result,
+            alignment=res.alignment.describe() + f" ({res.alignment.decided_by})",
+            distance_from_template_median=float(np.median(dist)),
+            distance_from_template_p90=float(np.percentile(dist, 90)), **common),
+    ]
+
+
 def run(mode: str = "full", repeats: int = 3) -> list[dict]:
-    return _param_rows(mode, repeats) + _relax_rows(mode, repeats)
+    real = [] if mode == "tiny" else _real_pair_rows(repeats)
+    return _param_rows(mode, repeats) + _relax_rows(mode, repeats) + real

@@ -1,7 +1,8 @@
 """The refinement behind `align_sphere`: a few candidate orthogonal maps of the sphere refined to
 local minima of the Procrustes score, all in the same rounds, one batched evaluation of the
 deformed surface per round (issue 26: the Nelder-Mead it replaced took ~115 sequential
-evaluations per candidate, ~0.8 s of a re-meshed LV pair's 1.3 s alignment).
+evaluations per candidate, most of a re-meshed LV pair's 1.0-1.1 s warm alignment; now the
+alignment takes 0.2-0.35 s, 2 shared cores).
 
 The model (`SphereScorer.local`): the deformed samples at `R exp(delta)` to first order, `B + G
 delta`, in the Procrustes score exactly. It is maximised in closed form (`_model_steps`); being
@@ -9,10 +10,11 @@ first order in the samples with a large residual (the two spherical maps differ 
 rotation), its step falls short of the minimum by a steady factor near it, which the line's gain
 learns (`_line_gain`).
 
-Measured against the Nelder-Mead on 10 pairs (re-meshed LV frames, a capsule, an ellipsoid, a
-chiral shape and its mirror image, a potato, landmarks): the same alternatives, runner-ups,
-ambiguity and mirror decisions; best scores equal within 5e-8 (either way: the score's own
-bumps at that level, in float64 too).
+Measured against the Nelder-Mead on 10 pairs (re-meshed capped LV frames, a capsule, an
+ellipsoid, a chiral shape and its mirror image, a potato, landmarks): the same runner-ups,
+ambiguity and mirror decisions; best scores equal within 5e-8 either way (the score's own bumps
+at that level, in float64 too). On a degenerate pair (a sphere against an ellipsoid: every
+rotation scores within 3e-4 of the best) which local minimum wins is luck: 3e-5 higher there.
 """
 
 from __future__ import annotations
