@@ -105,10 +105,10 @@ def test_interrupt_while_importing(tmp_path, out_dir):
 def test_interrupt_while_compiling(tmp_path, out_dir):
     """A SIGINT during XLA compilation gave a segfault (exit -11) with the cache off."""
     run = _Run(_relax_argv(out_dir, grid=(23, 19)), tmp_path)
-    started = run.wait_for(lambda r: any("Compiling jit(_relax_and_measure)" in x for x in r.lines))
+    started = run.wait_for(lambda r: any("Compiling jit(relax_and_measure)" in x for x in r.lines))
     assert started, run.lines[-20:]
     time.sleep(0.5)
-    assert not any("Finished XLA compilation of jit(_relax_and_measure)" in x for x in run.lines)
+    assert not any("Finished XLA compilation of jit(relax_and_measure)" in x for x in run.lines)
     _check(run, out_dir)
 
 
@@ -116,7 +116,7 @@ def test_interrupt_while_compiling(tmp_path, out_dir):
 def test_interrupt_while_the_relaxation_runs_without_progress(tmp_path, out_dir):
     """With --no-progress the relaxation is one XLA program; Ctrl-C is seen at once anyway."""
     run = _Run(_relax_argv(out_dir, grid=(160, 120)), tmp_path)
-    done = run.wait_for(lambda r: any("Finished XLA compilation of jit(_relax_and_measure)" in x for x in r.lines))
+    done = run.wait_for(lambda r: any("Finished XLA compilation of jit(relax_and_measure)" in x for x in r.lines))
     assert done, run.lines[-20:]
     time.sleep(1.0)
     assert run.proc.poll() is None  # still relaxing

@@ -140,8 +140,8 @@ def test_similarity_on_the_sphere():
     against 0.022050 at n = 8)."""
     a, b = shapes.sphere(1.0, domain="sphere"), shapes.sphere(1.1, domain="sphere")
     assert float(js.similarity(a, b, grid=8)) == pytest.approx(2 * ((1.1**2 - 1) / 2) ** 2, rel=1e-3)
-    with pytest.raises(ValueError, match="not implemented on the sphere"):
-        js.relaxed_energy(a, b)
+    # relaxed_energy runs on the sphere too (issue 27): the same number
+    assert float(js.relaxed_energy(a, b, grid=8)) == pytest.approx(float(js.similarity(a, b, grid=8)), rel=1e-4)
 
 
 def test_bad_input_on_the_sphere():
