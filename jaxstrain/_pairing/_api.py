@@ -5,7 +5,6 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jaxtyping import ArrayLike, Float
 
-from .._relax._grid import SquareGrid
 from .._relax._run import Setup, run_relax
 from .._relax._setup import (
     RelaxOptions,
@@ -14,7 +13,7 @@ from .._relax._setup import (
     check_grid,
     check_levels,
     level_sizes,
-    make_constraints,
+    square_levels,
 )
 from .._relax._types import RelaxResult
 from .._surfaces._surface import AbstractSurface
@@ -218,8 +217,7 @@ def _relax(
     feats = check_features(features, periodic)
 
     dtype = jnp.result_type(float)
-    grids = tuple(SquareGrid(ls, lt, periodic) for ls, lt in sizes)
-    constraints = tuple(make_constraints(ls, lt, periodic, boundary, pins_arr, feats, dtype) for ls, lt in sizes)
+    grids, constraints = square_levels(sizes, periodic, boundary, pins_arr, feats, dtype)
     config = options.config(hold_rotation=periodic and boundary == "slide")
     setup = Setup(
         reference, deformed, grids, constraints, config, originals=originals, alignment=alignment,

@@ -154,7 +154,7 @@ def relax_sphere(
     # hold the rotation for frames of one template (meshes sharing a parameterisation): their
     # start is the template's correspondence; not for other surfaces given on one domain (a
     # star seen through a twist and a tilt: held, the tilt stayed, max error 0.075)
-    template = own is not None or (_meshes(reference, deformed) and _shared(reference, deformed))
+    template = own is not None or meshes_of_one_template(reference, deformed)
     hold = template if keep_rotation is None else bool(keep_rotation)
     alignment, R = None, np.eye(3)
     if align:
@@ -183,8 +183,7 @@ def relax_sphere(
     if user is not None and own is not None:  # p_def given in the deformed mesh's own map
         user = (user[0], np.asarray(_carried_map(own[0], own[1], user[1]), np.float64), user[2])
     feats = _joined(user, _landmark_rows(lm, R, LANDMARK_WEIGHT))
-    grids = tuple(sphere_grid(ln, dtype) for ln in sizes)
-    constraints = tuple(_constraints(g.size, cubed_sphere(g.n).points, pins_arr, feats, dtype) for g in grids)
+    grids, constraints = sphere_levels(sizes, pins_arr, feats, dtype)
     config = options.config(hold_rotation=hold)
     Rj = device_array(R, dtype)
 
@@ -205,8 +204,18 @@ def _rotated_map(R, y, g):
     return rotated_points(R, to_sphere(y, g))
 
 
+def sphere_levels(sizes, pins, features, dtype):
+    """`(grids, constraints)` of the cubed-sphere levels `sizes` (coarse to fine; `pins` and
+    `features` parsed): what `relax` and `relaxed_energy` relax on."""
+    grids = tuple(sphere_grid(n, dtype) for n in sizes)
+    return grids, tuple(_constraints(g.size, cubed_sphere(g.n).points, pins, features, dtype) for g in grids)
+
+
+def meshes_of_one_template(reference, deformed) -> bool:
+    """Two meshes sharing their parameterisation (`with_vertices` of one mesh): the rotation held."""
+    return _meshes(reference, deformed) and _shared(reference, deformed)
+
+
 # public names for the similarity stage's relaxed_energy on the sphere
 sphere_points = _points
 sphere_features = _features
-sphere_constraints = _constraints
-meshes_of_one_template = lambda reference, deformed: _meshes(reference, deformed) and _shared(reference, deformed)  # noqa: E731

@@ -204,3 +204,13 @@ def make_constraints(
     else:
         fi, fst, fw = np.zeros((0,), np.int64), np.zeros((0, 2)), np.zeros((0,))
     return host_constraints(mask, fi, fst, fw, dtype)
+
+
+def square_levels(sizes, periodic_s: bool, boundary: str, pins, features, dtype):
+    """`(grids, constraints)` of the levels `sizes` (coarse to fine) on the square or the strip:
+    what `relax`, the similarity plan and `relaxed_energy` relax on."""
+    from ._grid import SquareGrid
+
+    grids = tuple(SquareGrid(ls, lt, periodic_s) for ls, lt in sizes)
+    constraints = tuple(make_constraints(ls, lt, periodic_s, boundary, pins, features, dtype) for ls, lt in sizes)
+    return grids, constraints

@@ -228,12 +228,9 @@ def tikhonov_mu(a, b, Jg, tikhonov):
 
 
 def constraint_projector(grid, phi, cons: Constraints, config: RelaxConfig):
-    """The projector onto the free unknowns, the neutral rotation held where `config` says."""
-    if config.hold_rotation:
-        project = grid.neutral_projector(phi, cons.mask)
-        if project is not None:
-            return project
-    return None
+    """The projector onto the free unknowns with the neutral rotation held, where `config` holds
+    it (`None` otherwise, or where the domain has none)."""
+    return grid.neutral_projector(phi, cons.mask) if config.hold_rotation else None
 
 
 def global_step(geo: Geometry, loc: Local, phi, cons: Constraints, feat_points, config: RelaxConfig):

@@ -65,7 +65,6 @@ from jax import lax
 from jaxtyping import Array, ArrayLike, Float
 
 from .._relax._core import SUCCESS, RelaxConfig, feature_points, geometry, local_step
-from .._relax._grid import SquareGrid
 from .._relax._levels import relax_levels
 from .._relax._results import RESULT_MESSAGES
 from .._relax._setup import (
@@ -74,7 +73,7 @@ from .._relax._setup import (
     check_features,
     check_grid,
     level_sizes,
-    make_constraints,
+    square_levels,
 )
 from .._relax._steps import constraint_projector, rows_from_points
 from .._surfaces._surface import AbstractSurface
@@ -176,18 +175,16 @@ def _sphere_levels(surfaces, grid, levels, pins, features, dtype):
     from .._pairing._sphere_api import (
         check_sphere_grid,
         meshes_of_one_template,
-        sphere_constraints,
         sphere_features,
+        sphere_levels,
         sphere_points,
     )
-    from .._relax._sphere_grid import level_sizes_sphere, sphere_grid
-    from .._surfaces._cubed_sphere import cubed_sphere
+    from .._relax._sphere_grid import level_sizes_sphere
 
     n = check_sphere_grid(None if isinstance(grid, tuple) else grid, *surfaces)
-    grids = tuple(sphere_grid(k, dtype) for k in level_sizes_sphere(n, levels))
     pins_arr = None if pins is None else sphere_points(pins, "pins")
     feats = sphere_features(features, np.eye(3))
-    cons = tuple(sphere_constraints(g.size, cubed_sphere(g.n).points, pins_arr, feats, dtype) for g in grids)
+    grids, cons = sphere_levels(level_sizes_sphere(n, levels), pins_arr, feats, dtype)
     return grids, cons, meshes_of_one_template(*surfaces)
 
 
@@ -350,8 +347,8 @@ def relaxed_energy(
         sizes = level_sizes(*check_grid(grid, periodic), periodic, levels)
         pins_arr = None if pins is None else as_points(pins, "pins", periodic)
         feats = check_features(features, periodic)
-        cons_levels = tuple(make_constraints(*size, periodic, boundary, pins_arr, feats, dtype) for size in sizes)
-        grids, hold = tuple(SquareGrid(ls, lt, periodic) for ls, lt in sizes), periodic and boundary == "slide"
+        grids, cons_levels = square_levels(sizes, periodic, boundary, pins_arr, feats, dtype)
+        hold = periodic and boundary == "slide"
     config = options.config(hold_rotation=hold)
     gmres = lx.GMRES(rtol=gmres_rtol, atol=gmres_rtol, max_steps=gmres_max_steps, restart=gmres_restart)
     return _relaxed_energy(reference, deformed, grids, cons_levels, config, gmres, bool(throw))

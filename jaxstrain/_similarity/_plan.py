@@ -21,7 +21,7 @@ from .._relax._setup import (
     check_grid,
     check_levels,
     level_sizes,
-    make_constraints,
+    square_levels,
 )
 from .._relax._steps import RelaxConfig, geometry, local_step
 from .._surfaces._gridsurface import GridSurface
@@ -122,6 +122,6 @@ def make_plan(
     pins = None if pins is None else as_points(pins, "pins", periodic_s)
     dtype = jnp.result_type(float) if dtype is None else dtype
     sizes = level_sizes(ns, nt, periodic_s, levels)
-    cons = tuple(make_constraints(ls, lt, periodic_s, boundary, pins, None, dtype) for ls, lt in sizes)
+    grids, cons = square_levels(sizes, periodic_s, boundary, pins, None, dtype)
     config = options.config(hold_rotation=periodic_s and boundary == "slide")
-    return PairPlan(tuple(SquareGrid(ls, lt, periodic_s) for ls, lt in sizes), config), cons
+    return PairPlan(grids, config), cons

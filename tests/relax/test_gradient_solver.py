@@ -8,7 +8,7 @@ import pytest
 
 import jaxstrain as js
 from jaxstrain import parameter_grid, shapes
-from jaxstrain._pairing._api import make_constraints
+from jaxstrain._relax._setup import make_constraints
 from jaxstrain._relax._core import RelaxConfig, geometry, global_step, local_step
 from jaxstrain._relax._gradient import GradientOptions, gradient_global_step
 from jaxstrain._relax._grid import SquareGrid

@@ -8,7 +8,7 @@ import pytest
 
 import jaxstrain
 from jaxstrain import ParametricSurface, parameter_grid, relax, shapes
-from jaxstrain._pairing._api import make_constraints
+from jaxstrain._relax._setup import make_constraints
 from jaxstrain._relax._core import (
     RelaxConfig,
     geometry,
