@@ -92,6 +92,7 @@ SLOW_CASES = {
     # the install plus default tests from a fresh clone measured 7.2 min with these in it
     "relax/test_sphere_gradient.py::test_one_gauss_newton_step_is_the_linear_global_step": 12,
     "similarity/test_similarity_sphere.py::test_entries_are_the_pair_similarities": 10,
+    "similarity/test_similarity_sphere.py::test_closed_similarity_does_not_depend_on_numbering_and_pose": 61,
     "similarity/test_similarity_sphere.py::test_symmetric_and_targets": 2,
     "similarity/test_similarity_sphere.py::test_dask_equals_local": 2,
     # ... and again 7.1 min once: the two longest default cases (cold cache, fresh clone)

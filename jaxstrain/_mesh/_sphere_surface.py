@@ -49,11 +49,10 @@ def sphere_locator(X, F, resolution=None):
     return build_sphere_locator(X, F, resolution)
 
 
-def evaluate_sphere(mesh, p, want_point: bool, want_jacobian: bool):
-    """Locate unit vectors `p` (..., 3) on the sphere-parameterised `mesh`, then interpolate."""
-    batch = p.shape[:-1]
-    x = p.reshape(-1, 3).astype(mesh.grid.data.dtype)
-    face, bary, inside = locate_sphere_flat(mesh.grid, x)
+def interpolated(mesh, face, bary, inside, batch, want_point: bool):
+    """`(out, corners)`: the located points' `face`, `bary`, `inside` (shaped `batch`) and, if
+    `want_point`, their `point` on `mesh` (barycentric interpolation of the corners (N, 3, 3)).
+    Shared by every parameter domain's evaluation."""
     c = mesh.V[mesh.F[face]]  # N, 3 (corners), 3 (xyz)
     out = {
         "face": face.reshape(batch),
@@ -64,6 +63,15 @@ def evaluate_sphere(mesh, p, want_point: bool, want_jacobian: bool):
         b = bary.astype(c.dtype)
         pt = b[:, 0:1] * c[:, 0] + b[:, 1:2] * c[:, 1] + b[:, 2:3] * c[:, 2]
         out["point"] = pt.reshape(batch + (3,))
+    return out, c
+
+
+def evaluate_sphere(mesh, p, want_point: bool, want_jacobian: bool):
+    """Locate unit vectors `p` (..., 3) on the sphere-parameterised `mesh`, then interpolate."""
+    batch = p.shape[:-1]
+    x = p.reshape(-1, 3).astype(mesh.grid.data.dtype)
+    face, bary, inside = locate_sphere_flat(mesh.grid, x)
+    out, c = interpolated(mesh, face, bary, inside, batch, want_point)
     if want_jacobian:
         d = mesh.grid.data  # (9, #F): rows 3k..3k+2 the edge-plane normal c_k
         C = [jnp.stack([d[3 * k + i][face] for i in range(3)], axis=-1).astype(c.dtype) for k in range(3)]

@@ -16,7 +16,17 @@ from .._util.programs import stored_jit
 from ._checks import check_mesh, check_uv, check_uv_triangles, triangulate, unwrap_triangles
 from ._locate import TriangleGrid, build_grid, locate_flat
 from ._repair_report import RepairReport
-from ._surface_input import _capped, _centred, _check_st, _renumber, _repaired, _sphere_input, capped_fields, sphere_uv
+from ._sphere_surface import evaluate_sphere, interpolated
+from ._surface_input import (
+    _capped,
+    _centred,
+    _check_st,
+    _renumber,
+    _repaired,
+    _sphere_input,
+    capped_fields,
+    sphere_uv,
+)
 
 
 class MeshSurface(AbstractSurface):
@@ -333,25 +343,13 @@ class MeshSurface(AbstractSurface):
 def _evaluate(mesh, st, want_point: bool, want_jacobian: bool):
     """Batch evaluation on the flattened points: locate once, then interpolate."""
     if mesh.on_sphere:
-        from ._sphere_surface import evaluate_sphere
-
         return evaluate_sphere(mesh, st, want_point, want_jacobian)
     batch = st.shape[:-1]
     x = st.reshape(-1, 2).astype(mesh.grid.data.dtype)
     if mesh.periodic_s:
         x = x.at[:, 0].set(jnp.mod(x[:, 0], 1.0))
     tri, bary, inside = locate_flat(mesh.grid, x)
-    face = mesh.grid.tri_id[tri]
-    c = mesh.V[mesh.F[face]]  # N, 3 (corners), 3 (xyz)
-    out = {
-        "face": face.reshape(batch),
-        "bary": bary.reshape(batch + (3,)),
-        "inside": inside.reshape(batch),
-    }
-    if want_point:
-        b = bary.astype(c.dtype)
-        p = b[:, 0:1] * c[:, 0] + b[:, 1:2] * c[:, 1] + b[:, 2:3] * c[:, 2]
-        out["point"] = p.reshape(batch + (3,))
+    out, c = interpolated(mesh, mesh.grid.tri_id[tri], bary, inside, batch, want_point)
     if want_jacobian:
         inv = mesh.grid.data[tri, 6:].astype(c.dtype)  # N, 4: row-major 2x2
         e1, e2 = c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]  # N, 3

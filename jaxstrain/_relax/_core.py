@@ -182,39 +182,61 @@ def advance(state: State, phi, f, loc, converged, finite, min_area, cg_steps, co
     """Take the fixed-point step `f` (the global step's displacement): Anderson-accelerated,
     fold-checked with halving, and record history. Shared by every global-step solver and domain
     (`folded(phi, floor) -> (points,) bool`, the grid's: the corners of cells at or below the
-    floor, see `_safe_step`).
+    floor, see `_safe_step`). The stopping rules are `_stops`'."""
+    fold = lambda p: folded(p, min_area)  # noqa: E731
+    fnorm = jnp.sqrt(jnp.sum(f * f))
+    new_phi, mem, n_half, step_ok = _accelerated_step(state, phi, f, fnorm, config, fold)
+    stop, code, keep_best, best = _stops(state, loc, f, fnorm, converged, finite, step_ok, config)
+    best_variation, since_best, best_phi = best
+    new_phi = jnp.where(stop, jnp.where(keep_best, best_phi, phi), new_phi)
+    idx = jnp.minimum(state.k, config.max_iterations - 1)
+    return State(
+        phi=new_phi,
+        mem=mem,
+        x_prev=phi,
+        f_prev=f,
+        fnorm_prev=fnorm,
+        energy_prev=loc.energy,
+        k=state.k + 1,
+        done=stop,
+        code=code,
+        hist_energy=state.hist_energy.at[idx].set(loc.energy),
+        hist_variation=state.hist_variation.at[idx].set(loc.variation),
+        cg_steps=state.cg_steps + cg_steps,
+        halvings=state.halvings + n_half,
+        best_variation=best_variation,
+        since_best=since_best,
+        best_phi=best_phi,
+    )
+
+
+def _accelerated_step(state: State, phi, f, fnorm, config: RelaxConfig, fold):
+    """The Anderson candidate where it folds no cell, else the halved plain step (`_safe_step`):
+    `(new_phi, memory, halvings, ok)`."""
+    if config.memory <= 0:
+        new_phi, n_half, step_ok = _safe_step(phi, f, config.max_halvings, fold)
+        return new_phi, state.mem, n_half, step_ok
+    where = lambda c, a, b: jax.tree_util.tree_map(lambda x, y: jnp.where(c, x, y), a, b)  # noqa: E731
+    mem = where(state.k > 0, anderson.push(state.mem, phi - state.x_prev, f - state.f_prev), state.mem)
+    mem = where(fnorm > config.restart_growth * state.fnorm_prev, anderson.restart(mem), mem)
+    cand = anderson.step(mem, phi, f)
+    cand_ok = ~jnp.any(fold(cand))
+    plain, n_half, plain_ok = _safe_step(phi, f, config.max_halvings, fold)
+    mem = where(cand_ok, mem, anderson.restart(mem))
+    return jnp.where(cand_ok, cand, plain), mem, jnp.where(cand_ok, 0, n_half), cand_ok | plain_ok
+
+
+def _stops(state: State, loc, f, fnorm, converged, finite, step_ok, config: RelaxConfig):
+    """The stopping rules after a step: `(stop, code, keep_best, (best_variation, since_best,
+    best_phi))`, `keep_best` where the map with the least variation seen is the result.
 
     Stops on: the energy settled in each of the last CONVERGENCE_WINDOW iterations (SUCCESS); no
     0.1% gain of the best strain variation in STAGNATION_PATIENCE iterations, or the variation
     back above DIVERGENCE_FACTOR times its best after a gain (STAGNATED); NaN (NONFINITE); the
     variation above DIVERGENCE_FACTOR times its start without any gain (DIVERGED); no fold-free
-    step (STALLED). Every stop but SUCCESS (and
-    MAX_ITERATIONS) returns the map with the least variation seen."""
-    fold = lambda p: folded(p, min_area)  # noqa: E731
-    E = loc.energy
-    k = state.k
-    fnorm = jnp.sqrt(jnp.sum(f * f))
-    d = f
-
-    mem = state.mem
-    if config.memory > 0:
-        have_prev = k > 0
-        grew = fnorm > config.restart_growth * state.fnorm_prev
-        mem_pushed = anderson.push(mem, phi - state.x_prev, f - state.f_prev)
-        mem = jax.tree_util.tree_map(
-            lambda a, b: jnp.where(have_prev, a, b), mem_pushed, mem
-        )
-        mem = jax.tree_util.tree_map(lambda a, b: jnp.where(grew, a, b), anderson.restart(mem), mem)
-        cand = anderson.step(mem, phi, f)
-        cand_ok = ~jnp.any(fold(cand))
-        plain, n_half, plain_ok = _safe_step(phi, d, config.max_halvings, fold)
-        new_phi = jnp.where(cand_ok, cand, plain)
-        mem = jax.tree_util.tree_map(lambda a, b: jnp.where(cand_ok, a, b), mem, anderson.restart(mem))
-        step_ok = cand_ok | plain_ok
-        n_half = jnp.where(cand_ok, 0, n_half)
-    else:
-        new_phi, n_half, step_ok = _safe_step(phi, d, config.max_halvings, fold)
-
+    step (STALLED). SUCCESS and MAX_ITERATIONS return the current map, and so does the patience
+    stop at a settled energy; the others the map with the least variation seen."""
+    E, k = loc.energy, state.k
     # Also converged: the fixed-point step at rounding level (RMS below 4 eps in parameter
     # units) while the energy has settled to 100 rtol. In float32 the energy can keep
     # drifting by ~5e-5 relative per iteration there, so the energy test alone may never
@@ -228,9 +250,11 @@ def advance(state: State, phi, f, loc, converged, finite, min_area, cg_steps, co
     # bent tubes) otherwise drift for hundreds of iterations along near-neutral directions
     # with the energy wandering by a few percent and no further gain in uniformity.
     improved = loc.variation < (1.0 - STAGNATION_GAIN) * state.best_variation
-    best_variation = jnp.where(improved, loc.variation, state.best_variation)
-    since_best = jnp.where(improved, 0, state.since_best + 1)
-    best_phi = jnp.where(improved, phi, state.best_phi)
+    best = (
+        jnp.where(improved, loc.variation, state.best_variation),
+        jnp.where(improved, 0, state.since_best + 1),
+        jnp.where(improved, state.phi, state.best_phi),
+    )
     # (NaN at k = 0: the comparisons are False)
     start = state.hist_variation[0]
     blown = (
@@ -240,54 +264,37 @@ def advance(state: State, phi, f, loc, converged, finite, min_area, cg_steps, co
         & ~converged
     )
     gained = state.best_variation < (1.0 - STAGNATION_GAIN) * start
-    stagnated = ((since_best >= STAGNATION_PATIENCE) | (blown & gained)) & ~converged
+    patience = (best[1] >= STAGNATION_PATIENCE) & ~converged
+    stagnated = patience | (blown & gained)
     diverged = blown & ~gained
     stop = converged | stagnated | ~finite | ~step_ok | diverged
-    code = jnp.where(
-        converged,
-        SUCCESS,
-        jnp.where(
-            stagnated,
-            STAGNATED,
-            jnp.where(
-                ~finite,
-                NONFINITE,
-                jnp.where(diverged, DIVERGED, jnp.where(~step_ok, STALLED, MAX_ITERATIONS)),
-            ),
-        ),
+    code = jnp.select(
+        [converged, stagnated, ~finite, diverged, ~step_ok],
+        [SUCCESS, STAGNATED, NONFINITE, DIVERGED, STALLED],
+        MAX_ITERATIONS,
     )
-    # on stagnation, divergence, a fold or NaN the map with the least variation seen is the result
-    keep_best = stagnated | diverged | ~finite | ~step_ok
-    new_phi = jnp.where(stop, jnp.where(keep_best, best_phi, phi), new_phi)
-    idx = jnp.minimum(k, config.max_iterations - 1)
-    return State(
-        phi=new_phi,
-        mem=mem,
-        x_prev=phi,
-        f_prev=f,
-        fnorm_prev=fnorm,
-        energy_prev=E,
-        k=k + 1,
-        done=stop,
-        code=code,
-        hist_energy=state.hist_energy.at[idx].set(E),
-        hist_variation=state.hist_variation.at[idx].set(loc.variation),
-        cg_steps=state.cg_steps + cg_steps,
-        halvings=state.halvings + n_half,
-        best_variation=best_variation,
-        since_best=since_best,
-        best_phi=best_phi,
-    )
+    # On stagnation, divergence, a fold or NaN the map with the least variation seen is the
+    # result, except on a patience stop at a settled energy (within 100 rtol in each of the last
+    # CONVERGENCE_WINDOW iterations: a fixed point within float32 rounding, which the rtol window
+    # missed): the current map. The least variation can be a transient of the first iterations,
+    # no relaxed state. Measured (sphere -> ellipsoid (1, 1.4, 2), n = 8, the sphere renumbered
+    # and moved): the variation was least at iteration 1 and settled 16% higher while the energy
+    # fell from 0.857 to 0.829 and then moved by at most 2e-6 relative per iteration; the patience
+    # stop at 62 returned iteration 1's map, a similarity of 0.910, where the same pair in the
+    # file's numbering converged at 52 to 0.831 (issue 30, item 7).
+    at_rest = patience & ~blown & settled & _settled_before(state.hist_energy, k, config, 100.0)
+    keep_best = (stagnated & ~at_rest) | diverged | ~finite | ~step_ok
+    return stop, code, keep_best, best
 
 
-def _settled_before(hist_energy, k, config: RelaxConfig):
-    """Whether the energy change was within the tolerance in each of the CONVERGENCE_WINDOW - 1
-    iterations before iteration `k` as well (False until they exist)."""
+def _settled_before(hist_energy, k, config: RelaxConfig, scale: float = 1.0):
+    """Whether the energy change was within the tolerance (`rtol` times `scale`) in each of the
+    CONVERGENCE_WINDOW - 1 iterations before iteration `k` as well (False until they exist)."""
     ok = device_array(True)
     for i in range(1, CONVERGENCE_WINDOW):
         a = hist_energy[jnp.maximum(k - i, 0)]
         b = hist_energy[jnp.maximum(k - i - 1, 0)]
-        ok = ok & (k > i) & (jnp.abs(a - b) <= config.atol + config.rtol * jnp.abs(a))
+        ok = ok & (k > i) & (jnp.abs(a - b) <= config.atol + scale * config.rtol * jnp.abs(a))
     return ok
 
 

@@ -48,8 +48,8 @@ _MESSAGES = {
     NONFINITE: "the strain energy became NaN or inf; the map with the least strain variation "
     "is returned",
     STAGNATED: "converged: the strain variation stopped improving (no 0.1% gain in 60 "
-    "iterations, or it grew back to 3x its best); the map with the least variation is returned "
-    "(not an exact fixed point)",
+    "iterations, or it grew back to 3x its best); the map with the least variation is returned, "
+    "or the last one where the energy had settled to 100x rtol (not an exact fixed point)",
     DIVERGED: "diverged: the strain variation grew to 3x its start without improving on it "
     "(the iteration is not a descent; typically the grid does not resolve the surfaces: check "
     "that no few cells of the parameter domain hold most of the area); the start map is returned",

@@ -47,7 +47,7 @@ class RelaxResult(eqx.Module):
       fold-over, 3 non-finite, 5 diverged: the variation grew to 3x its start without
       improving on it, the start map is returned); else 4 if a level stagnated (the strain
       variation stopped improving, or grew back to 3x its best: the least-variation map is
-      kept), else 0; `message` explains it.
+      kept, or the last one where the energy had settled to 100 rtol), else 0; `message` explains it.
     - `grid`: the finest level's grid (`domain`, `shape`; on the sphere `n`, also `grid_n`).
     - `rotation`: on the sphere the alignment of the two spherical maps (3, 3) (`det = -1` for a
       reflection); `None` elsewhere.

@@ -70,7 +70,12 @@ def cube_cell_of(P, n: int):
 
 def _face_points(n: int, ks):
     """Unit vectors (6, len, len, 3) at equiangular angles `ks` (fractions of pi/2 from -pi/4)."""
-    t = np.tan(-np.pi / 4 + ks * (np.pi / 2))
+    return face_grid_points(np.tan(-np.pi / 4 + ks * (np.pi / 2)))
+
+
+def face_grid_points(t):
+    """Unit vectors (6, len, len, 3) of the grids `(t_i, t_j)` of gnomonic coordinates on each
+    cube face (`FACE_FRAMES`: the face centre plus `t_i` and `t_j` times its two axes)."""
     A, B = np.meshgrid(t, t, indexing="ij")
     Y = (
         FACE_FRAMES[:, None, None, 0]

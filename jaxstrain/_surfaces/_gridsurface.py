@@ -134,6 +134,18 @@ def _basis(a):
     return w, dw
 
 
+
+def bicubic(block, a, b, na, nb, what: str):
+    """One bicubic B-spline patch (`block` (4, 4, 3) coefficients) at the cell fractions
+    `(a, b)`, the cells `na`, `nb` per unit parameter: `(point, (f_a, f_b))`, each `None` where
+    `what` (`"point"`, `"jacobian"`, `"both"`) leaves it out. Shared by the square's and the cubed
+    sphere's grid surfaces."""
+    (wa, dwa), (wb, dwb) = _basis(a), _basis(b)
+    point = jnp.einsum("a,b,abk->k", wa, wb, block) if what in ("point", "both") else None
+    if what not in ("jacobian", "both"):
+        return point, (None, None)
+    return point, (jnp.einsum("a,b,abk->k", dwa * na, wb, block), jnp.einsum("a,b,abk->k", wa, dwb * nb, block))
+
 def _cell(x, m: int, periodic: bool):
     """Cell index, fraction and cells per unit for parameter `x` on an axis of `m` samples."""
     ncell = m if periodic else m - 1
@@ -281,13 +293,9 @@ def _evaluate(points, st, periodic: bool, what: str):
         i, a, ns = _cell(x[0], ms, periodic)
         j, b, nt = _cell(x[1], mt, False)
         block = jax.lax.dynamic_slice(coef, (i, j, jnp.zeros_like(i)), (4, 4, 3))
-        (ws, dws), (wt, dwt) = _basis(a), _basis(b)
-        out = []
-        if what in ("point", "both"):
-            out.append(jnp.einsum("a,b,abk->k", ws, wt, block))
-        if what in ("jacobian", "both"):
-            fs = jnp.einsum("a,b,abk->k", dws * ns, wt, block)
-            ft = jnp.einsum("a,b,abk->k", ws, dwt * nt, block)
+        point, (fs, ft) = bicubic(block, a, b, ns, nt, what)
+        out = [] if point is None else [point]
+        if fs is not None:
             out.append(jnp.stack([fs, ft], axis=-1))
         return tuple(out)
 

@@ -24,8 +24,8 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from .._util.arrays import device_array
-from ._cubed_sphere import FACE_FRAMES
-from ._gridsurface import _basis, _cell, _prefilter
+from ._cubed_sphere import FACE_FRAMES, face_grid_points
+from ._gridsurface import _cell, _prefilter, bicubic
 from ._sphere import tangent_frame
 from ._surface import AbstractSurface
 
@@ -40,14 +40,7 @@ def half_width(m: int) -> float:
 def patch_points(m: int) -> np.ndarray:
     """Unit vectors (6, m, m, 3) of the sample grids of the 6 patches."""
     L = half_width(m)
-    t = np.tan(np.linspace(-L, L, m))
-    A, B = np.meshgrid(t, t, indexing="ij")
-    Y = (
-        FACE_FRAMES[:, None, None, 0]
-        + A[None, :, :, None] * FACE_FRAMES[:, None, None, 1]
-        + B[None, :, :, None] * FACE_FRAMES[:, None, None, 2]
-    )
-    return Y / np.linalg.norm(Y, axis=-1, keepdims=True)
+    return face_grid_points(np.tan(np.linspace(-L, L, m)))
 
 
 class SphereGridSurface(AbstractSurface):
@@ -127,13 +120,9 @@ def _evaluate(points, p, what: str):
         # one index dtype (argmax gives int64 under jax_enable_x64, the cells int32)
         start = tuple(k.astype(jnp.int32) for k in (face, i, j, jnp.zeros_like(i)))
         block = jax.lax.dynamic_slice(coef, start, (1, 4, 4, 3))[0]
-        (wu, dwu), (wv, dwv) = _basis(fa), _basis(fb)
-        out = []
-        if what in ("point", "both"):
-            out.append(jnp.einsum("a,b,abk->k", wu, wv, block))
-        if what in ("jacobian", "both"):
-            fu = jnp.einsum("a,b,abk->k", dwu * nu, wv, block)
-            fv = jnp.einsum("a,b,abk->k", wu, dwv * nv, block)
+        point, (fu, fv) = bicubic(block, fa, fb, nu, nv, what)
+        out = [] if point is None else [point]
+        if fu is not None:
             # d(u, v)/dp along the tangent frame: du/dp = (e1 - a e) / (pe (1 + a^2) 2L)
             du = (e1 - a * e) / (pe * (1 + a * a) * 2 * L) @ Tx
             dv = (e2 - b * e) / (pe * (1 + b * b) * 2 * L) @ Tx

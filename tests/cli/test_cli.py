@@ -455,6 +455,17 @@ def test_relax_holes_cap_refusals(tmp_path, capsys, option, text, said):
     assert code == 2 and all(words in line for words in said), line
 
 
+def test_relax_strip_pins_on_tubes_that_auto_capped_are_refused(tmp_path, capsys):
+    """Issue 30 item 11: `s t` pins are points of the strip; `--holes auto` capped the raw LV (its
+    strip grid cannot follow it), so they mean nothing there: one line, naming the way out."""
+    path = tmp_path / "pins.txt"
+    path.write_text("0.5 0.5\n")
+    code, _, err = _run(["relax", HEART0, HEART8, "-o", tmp_path / "r.npz", "--pins", path, "--no-progress"], capsys)
+    line = _one_error_line(err)
+    assert code == 2 and "pins are parameter points of the square or strip" in line, line
+    assert "capped holes" in line and "--holes keep keeps them" in line and not (tmp_path / "r.npz").exists()
+
+
 def test_relax_holes_cap_refuses_a_strip_grid(tmp_path, capsys):
     """`--holes cap` relaxes on the cubed sphere: an NS NT grid is refused, not replaced."""
     code, _, err = _run(

@@ -202,11 +202,12 @@ def test_one_face_hole_is_capped_as_a_puncture_and_real_disks_are_kept():
     `holes="auto"` caps it (saying why); a hemisphere and a deep bag keep their rim."""
     from tests.sphere_fixtures import icosphere
 
-    V, F = icosphere(3)
-    V, F = np.asarray(V), np.asarray(F)
-    with pytest.warns(UserWarning, match=r"capped 1 boundary loops \(holes='auto': its one boundary loop \(3 edges, .* is a puncture"):
-        mesh = MeshSurface(V, np.delete(F, 7, 0))
-    assert mesh.domain == "sphere" and len(mesh.repair.cap_loops) == 1
+    for level in (1, 3):  # 80 faces (the loop 0.55 x sqrt(area) long) and 1280 (0.12)
+        V, F = icosphere(level)
+        V, F = np.asarray(V), np.asarray(F)
+        with pytest.warns(UserWarning, match=r"capped 1 boundary loops \(holes='auto': its one boundary loop \(3 edges, .* is a puncture"):
+            mesh = MeshSurface(V, np.delete(F, 7, 0))
+        assert mesh.domain == "sphere" and len(mesh.repair.cap_loops) == 1
     z = V[F].mean(axis=1)[:, 2]
     for keep in (z < 0.0, z < 0.9):  # a hemisphere; a sphere without its cap above z = 0.9
         disk = _quiet(V, F[keep])

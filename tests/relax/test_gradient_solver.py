@@ -73,10 +73,11 @@ def test_converged_map_agrees_with_linear_solver_rings_fixed():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="since the 3-iteration convergence window (issue 26) the gradient solver "
-                   "with a pin stagnates (result 4 after 67 iterations) where the linear one converges "
-                   "(40): their maps are 8.9e-3 apart (radius 1), not 1e-3; to be investigated")
 def test_converged_map_agrees_with_linear_solver_rings_sliding_and_pin():
+    """Since the 3-iteration convergence window the gradient solver with a pin stops by patience
+    (result 4) where the linear one converges; it returned its least-variation map, an early
+    iterate 8.9e-3 from the linear map. The patience stop at a settled energy returns the
+    relaxed map (`_core._stops`)."""
     pin = np.array([[0.25, 0.5]])
     res = _agree("slide", pin)
     np.testing.assert_allclose(res.map(pin), pin, atol=1e-9)

@@ -120,9 +120,9 @@ def test_independently_meshed_shapes_are_aligned_per_pair():
 def test_closed_similarity_runs_to_relax_tolerance():
     """Issue 30, item 7: on the sphere similarity stopped at its own tol=1e-5 (measured here: 20
     iterations where relax ran 23, or 57 at XLA's default optimisation), so the distance depended on where a start happened to stop
-    (vertex numbering, pose). Now relax's defaults: the same distance as the relaxation. (A renumbered, moved copy
-    of this ellipsoid still gave 0.908 against 0.828 when run after the CLI tests: not yet
-    within 2%, see the report.)"""
+    (vertex numbering, pose). Now relax's defaults: the same distance as the relaxation. (A
+    renumbered, moved copy still gave 0.910 against 0.831: the patience stop returned an early
+    map, see `test_closed_similarity_does_not_depend_on_numbering_and_pose`.)"""
     from jaxstrain._similarity._sphere import sphere_area_weights
     from jaxstrain._similarity._plan import _weighted_energy
     from tests.sphere_fixtures import icosphere, uv_sphere
@@ -137,3 +137,27 @@ def test_closed_similarity_runs_to_relax_tolerance():
     d = float(jaxstrain.similarity(a, b))
     assert float(D[0, 0]) == pytest.approx(d, rel=1e-6)
     assert d == pytest.approx(float(_weighted_energy(res.strain_after, sphere_area_weights(a, res))), rel=1e-3)
+
+
+def test_closed_similarity_does_not_depend_on_numbering_and_pose():
+    """Issue 30, item 7: a sphere renumbered and moved against an ellipsoid (1, 1.4, 2) stopped by
+    patience (result 4) at 62 iterations and returned the map of least strain variation, which
+    was iteration 1's (its variation settles 16% higher as the energy relaxes), so its
+    similarity read 0.910 where the file's numbering gave 0.831. The patience stop at a settled
+    energy now returns the relaxed map."""
+    from scipy.spatial.transform import Rotation
+
+    from tests.sphere_fixtures import uv_sphere
+
+    V, F = (np.asarray(x) for x in icosphere(2))
+    Vu, Fu = (np.asarray(x) for x in uv_sphere((16, 12)))
+    B = Vu / np.linalg.norm(Vu, axis=1, keepdims=True) * [1.0, 1.4, 2.0]
+    rng = np.random.default_rng(1)
+    perm = rng.permutation(len(V))
+    moved = (V[perm] @ Rotation.random(random_state=6).as_matrix().T) + rng.normal(size=3)
+    refs = [jaxstrain.MeshSurface(V, F), jaxstrain.MeshSurface(moved, np.argsort(perm)[F])]
+    with pytest.warns(UserWarning, match="ambiguous"):  # a sphere: every rotation scores alike
+        D, info = jaxstrain.similarity_matrix(refs, targets=[jaxstrain.MeshSurface(B, Fu)], return_info=True)
+    assert set(np.asarray(info["result"]).ravel()) <= set(ACCEPTED)
+    # measured: 0.8310 and 0.8310 (0.9099 for the moved copy before)
+    assert float(D[1, 0]) == pytest.approx(float(D[0, 0]), rel=0.01)

@@ -1,0 +1,65 @@
+"""The relaxation's stopping rules (`_core.advance`) on made-up states: which code, and which map
+is returned (the current one, or the one with the least strain variation seen)."""
+
+from types import SimpleNamespace
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxstrain._relax._core import STAGNATION_PATIENCE, advance, init_state
+from jaxstrain._relax._results import DIVERGED, STAGNATED
+from jaxstrain._relax._steps import RelaxConfig
+
+CONFIG = RelaxConfig(memory=0, max_iterations=200)
+K = 70  # iterations done
+
+
+def _step(energies, variation, start_variation=1.2, since_best=STAGNATION_PATIENCE - 1):
+    """One `advance` after `energies` (the history, the last one the current energy) with the
+    best variation 1.0 reached `since_best` iterations ago at the map `best`."""
+    phi = jnp.zeros((4, 4, 2))
+    best = phi + 0.01
+    hist = jnp.full((CONFIG.max_iterations,), jnp.nan).at[: K].set(jnp.asarray(energies[:-1]))
+    state = init_state(phi, CONFIG)
+    state = eqx.tree_at(
+        lambda s: (s.k, s.hist_energy, s.hist_variation, s.energy_prev, s.best_variation, s.since_best, s.best_phi),
+        state,
+        (jnp.asarray(K), hist, state.hist_variation.at[0].set(start_variation), jnp.asarray(energies[-2]),
+         jnp.asarray(1.0), jnp.asarray(since_best), best),
+    )
+    loc = SimpleNamespace(energy=jnp.asarray(energies[-1]), variation=jnp.asarray(variation))
+    f = jnp.full_like(phi, 1e-3)  # no rounding-level step
+    never = lambda p, floor: jnp.zeros(p.shape[:-1], bool)  # noqa: E731
+    new = advance(state, phi, f, loc, jnp.asarray(False), jnp.asarray(True), 0.0, 0, CONFIG, never)
+    return bool(new.done), int(new.code), np.asarray(new.phi), np.asarray(best), np.asarray(phi)
+
+
+def test_patience_stop_at_a_settled_energy_returns_the_current_map():
+    """Issue 30, item 7: the least variation may be a transient of the first iterations; where the
+    energy has settled (here 2e-6 relative per iteration, above rtol = 1e-6 but far below 100 rtol),
+    the relaxed current map is the result."""
+    E = 0.83 * (1 + 2e-6 * (np.arange(K + 1) % 2))
+    done, code, got, best, current = _step(E, 1.16)
+    assert done and code == STAGNATED
+    np.testing.assert_array_equal(got, current)
+
+
+@pytest.mark.parametrize("wander", [1e-3, 3e-4])
+def test_patience_stop_with_a_wandering_energy_returns_the_least_variation_map(wander):
+    E = 0.83 * (1 + wander * (np.arange(K + 1) % 2))
+    done, code, got, best, _ = _step(E, 1.16)
+    assert done and code == STAGNATED
+    np.testing.assert_array_equal(got, best)
+
+
+def test_blow_up_returns_the_least_variation_map_even_at_a_settled_energy():
+    E = np.full(K + 1, 0.83)
+    E[-1] *= 1 + 2e-6
+    done, code, got, best, _ = _step(E, 3.5)  # 3.5x the best, above the start: after a gain
+    assert done and code == STAGNATED
+    np.testing.assert_array_equal(got, best)
+    done, code, got, best, _ = _step(E, 3.5, start_variation=1.0, since_best=5)  # no gain on the start
+    assert done and code == DIVERGED
+    np.testing.assert_array_equal(got, best)
