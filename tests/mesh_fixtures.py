@@ -1,4 +1,5 @@
-"""Meshes shared by the mesh tests: two triangulations of one cylinder, the LV endocardium."""
+"""Meshes shared by the mesh tests: two triangulations of one cylinder, the LV endocardium, a
+curved square patch."""
 
 from importlib.resources import files
 
@@ -56,3 +57,17 @@ def heart(frame: int):
         str(HEART / f"patient1_LV_ENDOCARDIAL_{frame:03d}.obj"), process=False, force="mesh"
     )
     return np.asarray(m.vertices), np.asarray(m.faces)
+
+
+def grid_patch(n, height, flip=False):
+    """A curved square patch `(V, F)` over the n x n grid of [0, 1]^2 (z = `height(x, y)`), every
+    cell cut along one diagonal (`flip`: the other one); the cells at two corners are boundary
+    ears, which `MeshSurface` keeps at its corners."""
+    x, y = np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n))
+    P = np.c_[x.ravel(), y.ravel()]
+    F = []
+    for j in range(n - 1):
+        for i in range(n - 1):
+            a, b, c, d = j * n + i, j * n + i + 1, (j + 1) * n + i, (j + 1) * n + i + 1
+            F += [[a, b, c], [b, d, c]] if flip else [[a, b, d], [a, d, c]]
+    return np.c_[P, height(P[:, 0], P[:, 1])], np.asarray(F)

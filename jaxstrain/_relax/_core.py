@@ -61,6 +61,13 @@ DIVERGENCE_FACTOR = 3.0
 # below it the variation is rounding noise of an already uniform strain (measured: a uniformly
 # stretched mesh tube, float64, starts at 7.5e-10 and reads 9.7e-9 one iteration later)
 DIVERGENCE_FLOOR = 1e-6
+# ... and above this fraction of the strain energy (an RMS deviation of 10% of the RMS strain):
+# a start that is already uniform becomes less uniform wherever a landmark or feature asks for
+# another map, which is no divergence. Measured: a uniformly stretched sheet (E = 0.22, energy
+# 0.097) with one landmark pairing a vertex with its neighbour went from 2e-13 to 2.9e-4 in one
+# iteration and was stopped as diverged, the landmark thrown away; diverging grids reach a
+# large part of the energy (the raw two-valve LV strip: 0.017 -> 0.053).
+DIVERGENCE_RELATIVE = 1e-2
 # Converged: the energy change within atol + rtol * E in each of the last CONVERGENCE_WINDOW
 # iterations, not in one. Where the iteration does not contract (|f| levels off at ~1e-3 and the
 # energy wanders by 1e-4 .. 1e-2 relative per iteration, far above float32 rounding, ~1e-6), one
@@ -261,6 +268,7 @@ def _stops(state: State, loc, f, fnorm, converged, finite, step_ok, config: Rela
         (loc.variation > DIVERGENCE_FACTOR * state.best_variation)
         & (loc.variation > start)
         & (loc.variation > DIVERGENCE_FLOOR)
+        & (loc.variation > DIVERGENCE_RELATIVE * loc.energy)
         & ~converged
     )
     gained = state.best_variation < (1.0 - STAGNATION_GAIN) * start

@@ -31,6 +31,7 @@ from tests.align_cases import (
     scramble,
     true_pairs,
 )
+from tests.mesh_fixtures import grid_patch
 
 
 def _surfaces(case):
@@ -556,16 +557,7 @@ def test_ambiguous_alignment_warning_says_the_runner_up_in_words():
 
 
 def _height_grid(n, flip):
-    """A curved square patch on an n x n grid, all cells cut along one diagonal: the cells at two
-    corners are boundary ears, which `MeshSurface` keeps at its corners."""
-    x, y = np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n))
-    P = np.c_[x.ravel(), y.ravel()]
-    F = []
-    for j in range(n - 1):
-        for i in range(n - 1):
-            a, b, c, d = j * n + i, j * n + i + 1, (j + 1) * n + i, (j + 1) * n + i + 1
-            F += [[a, b, c], [b, d, c]] if flip else [[a, b, d], [a, d, c]]
-    return np.c_[P, 0.2 * np.sin(3 * P[:, 0]) * P[:, 1]], np.asarray(F)
+    return grid_patch(n, lambda x, y: 0.2 * np.sin(3 * x) * y, flip)
 
 
 def test_disk_landmarks_that_move_the_corners_off_the_ears():

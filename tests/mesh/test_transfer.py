@@ -6,7 +6,7 @@ import pytest
 
 from jaxstrain import MeshSurface
 from jaxstrain._mesh._transfer import transfer_correspondence
-from tests.mesh_fixtures import jittered_cylinder, regular_cylinder, stretch
+from tests.mesh_fixtures import grid_patch, jittered_cylinder, regular_cylinder, stretch
 
 
 @pytest.fixture(scope="module")
@@ -141,14 +141,8 @@ def test_a_transfer_prepared_on_another_thread_is_the_one_used(meshes, tmp_path,
 
 
 def _grid_patch(n=8):
-    x, y = np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n))
-    P = np.c_[x.ravel(), y.ravel()]
-    F = []
-    for j in range(n - 1):
-        for i in range(n - 1):
-            a, b, c, d = j * n + i, j * n + i + 1, (j + 1) * n + i, (j + 1) * n + i + 1
-            F += [[a, b, d], [a, d, c]]
-    return np.c_[P, 0.1 * P[:, 0] * P[:, 1]], np.asarray(F), P
+    V, F = grid_patch(n, lambda x, y: 0.1 * x * y)
+    return V, F, V[:, :2]
 
 
 def test_a_vertex_in_no_face_is_not_inside():

@@ -63,3 +63,25 @@ def test_blow_up_returns_the_least_variation_map_even_at_a_settled_energy():
     done, code, got, best, _ = _step(E, 3.5, start_variation=1.0, since_best=5)  # no gain on the start
     assert done and code == DIVERGED
     np.testing.assert_array_equal(got, best)
+
+
+def test_a_landmark_on_a_uniform_pair_is_no_divergence():
+    """A uniformly stretched sheet (E = 0.22) whose start is exactly uniform: a landmark pairing a
+    vertex with its neighbour makes the strain less uniform (variation 2e-13 -> 2.9e-4 in one
+    iteration, 0.3% of the energy). That was stopped as diverged (result 5) and the landmark
+    thrown away; the divergence rule now also asks for DIVERGENCE_RELATIVE of the energy."""
+    import jaxstrain
+    from tests.mesh_fixtures import grid_patch
+
+    V, F = grid_patch(12, lambda x, y: 0.1 * np.sin(3 * x) * np.cos(2 * y))
+    M = jaxstrain.MeshSurface(V, F)
+    D = M.with_vertices(1.2 * V)
+    i, j = 5 * 12 + 6, 5 * 12 + 7
+    free = jaxstrain.relax(M, D)
+    pulled = jaxstrain.relax(M, D, landmarks=np.array([[i, j]]))
+    assert free.result == 0 and pulled.converged  # measured: result 0 after 15 iterations
+
+    def distance(res):
+        return float(np.linalg.norm(np.asarray(jaxstrain.transfer_correspondence(M, D, res).xyz)[i] - 1.2 * V[j]))
+
+    assert distance(pulled) < 0.5 * distance(free)
