@@ -38,7 +38,10 @@ OTHER_PAIRS = tuple(
     (f"patient1_LV_ENDOCARDIAL_{a}.obj", f"patient1_LV_ENDOCARDIAL_{b}.obj")
     for a, b in (("004", "008"), ("012", "016"), ("020", "000"))
 )
-TARGET_S = {("relax", "warm"): 3.0, ("relax", "other"): 3.0, ("relax", "empty"): 8.0, ("strain", "warm"): 2.0}  # issue 18
+# the shipped cycle's 22 frames (005, 010 and 014 are not shipped), for `track`
+CYCLE = (0, 1, 2, 3, 4, 6, 7, 8, 9, 11, 12, 13, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24)
+TARGET_S = {("relax", "warm"): 3.0, ("relax", "other"): 3.0, ("relax", "empty"): 8.0, ("strain", "warm"): 2.0,  # issue 18
+            ("track", "empty"): 60.0}  # issue 28
 
 
 def _env(cache: str) -> dict:
@@ -54,6 +57,11 @@ def _command(cmd: str, out_dir: str, pair=PAIR) -> list[str]:
     a, b = (str(DATA / name) for name in pair)
     if cmd == "relax":
         return [sys.executable, "-m", "jaxstrain", "relax", a, b, "-o", f"{out_dir}/r.npz", "--no-figure", "--overwrite"]
+    if cmd == "track":  # the whole beat, as the issue's user runs it: curves, CSV and figure
+        frames = [str(DATA / f"patient1_LV_ENDOCARDIAL_{k:03d}.obj") for k in CYCLE]
+        return [sys.executable, "-m", "jaxstrain", "track", *frames, "-o", f"{out_dir}/t.npz", "--csv",
+                f"{out_dir}/t.csv", "--figure", f"{out_dir}/t.png", "--periodic", "--times", *map(str, CYCLE),
+                "--period", "25", "--overwrite", "--no-progress"]
     if cmd == "strain":
         return [sys.executable, "-m", "jaxstrain", "strain", a, b, "-o", f"{out_dir}/s.vtk", "--overwrite"]
     return [sys.executable, "-c", "import jax.numpy"]
@@ -89,16 +97,20 @@ def _timed(cmd: str, cache_mode: str, repeats: int) -> tuple[list[float], list[f
 
 def run(mode: str = "full", repeats: int = 7) -> list[dict]:
     """Rows: the import floor, `strain` (warm, empty cache), `relax` (warm, another pair on the
-    warm cache, empty cache)."""
+    warm cache, empty cache), and in full mode `track` of the shipped cycle (empty cache, once)."""
     n = 1 if mode == "tiny" else (2 if mode == "quick" else 3)
     cases = [("import", "warm"), ("strain", "warm"), ("relax", "warm")]
     if mode != "tiny":
         cases += [("relax", "other"), ("strain", "empty"), ("relax", "empty")]
+    if mode == "full":
+        cases += [("track", "empty")]
     rows = []
     for cmd, cache_mode in cases:
-        walls, cpus = _timed(cmd, cache_mode, n)
+        walls, cpus = _timed(cmd, cache_mode, 1 if cmd == "track" else n)  # track: ~1 min a run
         timing = {"median_s": statistics.median(walls), "min_s": min(walls), "times_s": walls, "warmup_s": 0.0}
         label = ("python -c 'import jax.numpy' (the floor of every command)" if cmd == "import" else
+                 "jaxstrain track, the shipped LV cycle (22 frames, --periodic, CSV and figure; empty cache)"
+                 if cmd == "track" else
                  f"jaxstrain {cmd} LV 000 -> 004, 3072 faces{', --no-figure' if cmd == 'relax' else ''} "
                  f"({cache_mode} cache)" if cache_mode != "other" else
                  "jaxstrain relax, another LV pair each run (004 -> 008, 012 -> 016, 020 -> 000), "

@@ -70,6 +70,59 @@ def _template_smoothness(truth, tr):
     return float(np.nanmedian(rms_second_difference(truth, tr.times, tr.periodic, tr.period)))
 
 
+def _remeshed(meshes):
+    """The cycle with every frame but the reference meshed anew (loop subdivision + edge collapse),
+    its vertices permuted and moved rigidly: `(frames, truth_home, homes, closest_mm)`, the
+    closest-point baseline per frame (each reference vertex's closest point on frame k, placed
+    by the true motion, against the template's position)."""
+    import igl
+
+    from tests.align_cases import remesh, scramble
+
+    rng = np.random.default_rng(0)
+    frames, homes, closest = [meshes[0]], [lambda X: X], [0.0]
+    V0 = np.asarray(meshes[0][0], float)
+    for V, F in meshes[1:]:
+        Vd, Fd = remesh(V, F)
+        Vm, Fm, Vh, home = scramble(Vd, Fd, rng)
+        frames.append((Vm, Fm))
+        homes.append(home)
+        _, _, cp = igl.point_mesh_squared_distance(V0, np.asarray(Vh, float), np.asarray(Fm, np.int64))
+        closest.append(float(np.median(np.linalg.norm(cp - np.asarray(V, float), axis=1))))
+    return frames, homes, np.asarray(closest)
+
+
+def _remeshed_case(meshes, pair_s):
+    """`track` (default method) of the re-meshed cycle against the template's correspondence:
+    per-frame median distance, its ratio to the closest-point baseline, the closure, and the
+    per-frame area-weighted mean E1, E2 against the template's (issue 28's second target)."""
+    import dataclasses
+
+    import jaxstrain
+    from jaxstrain._sequence._track import _strain
+
+    frames, homes, closest = _remeshed(meshes)
+    t0 = time.perf_counter()
+    tr = jaxstrain.track(frames, times=FRAMES, periodic=True, period=25)
+    total = time.perf_counter() - t0
+    truth = np.stack([np.asarray(V, float) for V, _ in meshes])
+    home_xyz = np.stack([h(X) for h, X in zip(homes, tr.vertex_xyz, strict=True)])
+    err = np.median(np.linalg.norm(home_xyz - truth, axis=-1), axis=1)
+    template = dataclasses.replace(tr, vertex_xyz=truth, strain=_strain(tr.reference_V, truth, tr.reference_F))
+    got, want = tr.curves(), template.curves()
+    mean_gap = {k: float(np.max(np.abs(np.asarray(got[k]) - np.asarray(want[k])))) for k in ("E1", "E2")}
+    ratio = np.divide(err[1:], closest[1:])
+    timing = {"median_s": total, "min_s": total, "times_s": [total], "warmup_s": total}
+    extra = dict(
+        method="direct", frames=len(FRAMES), result=tr.result.tolist(), iterations=tr.iterations.tolist(),
+        all_converged=tr.all_converged, median_error_mm=err.round(3).tolist(), max_frame_error_mm=float(err.max()),
+        closest_point_mm=closest.round(3).tolist(), max_error_ratio=float(ratio.max()), closure_mm=tr.closure,
+        closure_max_mm=tr.closure_max, max_mean_E1_gap=mean_gap["E1"], max_mean_E2_gap=mean_gap["E2"],
+        smoothness_mm=tr.smoothness, pair_s=pair_s, ratio_to_pair=total / pair_s,
+    )
+    return row(NAME, "LV cycle re-meshed, direct", len(FRAMES), timing, unit="frames/s", **extra)
+
+
 def run(mode: str = "full", repeats: int = 3) -> list[dict]:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the caps' line and float32 rounding notes
@@ -82,6 +135,12 @@ def run(mode: str = "full", repeats: int = 3) -> list[dict]:
             print(f"  {r['case']}: {r['median_s']:.1f} s ({r['ratio_to_pair']:.1f} pairs), closure "
                   f"{r['closure_mm']:.3f} mm, worst frame median error {r['max_frame_error_mm']:.2f} mm, smoothness "
                   f"{r['smoothness_mm']:.3f} mm (template {r['template_smoothness_mm']:.3f} mm)", flush=True)
+        if mode == "full":  # every frame but the reference meshed anew (one cold run: alignment searches)
+            r = _remeshed_case(meshes, pair_s)
+            rows.append(r)
+            print(f"  {r['case']}: {r['median_s']:.1f} s, worst frame median error {r['max_frame_error_mm']:.2f} mm "
+                  f"({r['max_error_ratio']:.2f}x closest point at worst), closure {r['closure_mm']:.3f} mm, mean E1/E2 "
+                  f"within {r['max_mean_E1_gap']:.3f}/{r['max_mean_E2_gap']:.3f} of the template's", flush=True)
         if {"direct", "frame-to-frame"} <= set(tracks):  # drift: composed frame-to-frame against direct, per frame
             d = np.median(np.linalg.norm(tracks["frame-to-frame"].vertex_xyz - tracks["direct"].vertex_xyz, axis=-1), axis=1)
             rows[METHODS[mode].index("frame-to-frame")]["drift_mm"] = d.round(3).tolist()

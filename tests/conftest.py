@@ -93,6 +93,8 @@ SLOW_CASES = {
     "relax/test_sphere_gradient.py::test_one_gauss_newton_step_is_the_linear_global_step": 12,
     "similarity/test_similarity_sphere.py::test_entries_are_the_pair_similarities": 10,
     "similarity/test_similarity_sphere.py::test_closed_similarity_does_not_depend_on_numbering_and_pose": 61,
+    "relax/test_mixed_holes.py::test_cli_relax_caps_the_kept_tube": 25,
+    "relax/test_mixed_holes.py::test_track_caps_the_kept_frame": 15,
     "similarity/test_similarity_sphere.py::test_symmetric_and_targets": 2,
     "similarity/test_similarity_sphere.py::test_dask_equals_local": 2,
     # ... and again 7.1 min once: the two longest default cases (cold cache, fresh clone)

@@ -266,6 +266,13 @@ def mesh_surfaces(paths, meshes=None, holes: str = "keep") -> MeshInputs:
         if first is None:
             first, first_F = surface, F
         surfaces.append(surface)
+    if holes == "auto":  # tubes kept on the strip capped where the others were (the library's rule)
+        from .._mesh._caps import one_domain
+
+        try:
+            surfaces = one_domain(surfaces)
+        except ValueError as err:
+            raise InputError(f"the tubes kept on the strip cannot be capped as the others were ({one_line(err)})") from err
     if len(paths) > 2 and len({_topology(s) for s in surfaces}) > 1:
         groups = {}
         for path, surface in zip(paths, surfaces, strict=True):

@@ -146,3 +146,21 @@ def cap_faces_uv(mesh) -> np.ndarray:
     """(K, 3, 3) the fan faces of a capped `MeshSurface` on its sphere map (its last K faces)."""
     n_caps = len(mesh.repair.cap_owner)
     return np.asarray(mesh.uv, np.float64)[np.asarray(mesh.F)[len(mesh.F) - n_caps:]]
+
+
+MIXED_REASON = "holes='auto': capped as the other meshes' loops were"
+
+
+def one_domain(surfaces) -> list:
+    """The surfaces on one parameter domain where `holes="auto"` decided each mesh on its own:
+    tubes it kept on the strip are capped (`MeshSurface.capped`) where another surface is a capped
+    mesh with as many loops (e.g. frames of a ventricle meshed anew, some capped for cells too
+    uneven for the strip and some not), so that every pair relaxes on the sphere. Anything else
+    is returned as it is (the callers refuse a mixture); `ValueError` if a tube cannot be capped."""
+    surfaces = list(surfaces)
+    capped = {len(s.repair.cap_loops) for s in surfaces if getattr(s, "domain", None) == "sphere"
+              and getattr(s, "repair", None) is not None and len(s.repair.cap_loops)}
+    kept = [getattr(s, "holes", None) == "auto" and s.domain == "strip" for s in surfaces]
+    if not any(kept) or capped != {2}:  # a tube has two loops
+        return surfaces
+    return [s.capped(MIXED_REASON) if keep else s for s, keep in zip(surfaces, kept, strict=True)]

@@ -233,14 +233,17 @@ def wait_prepared() -> None:
 
 def _capped_pair(reference, deformed, phi):
     """The capped meshes a result of `relax` relaxed in place of the strip meshes it was given
-    (`CappedRelaxResult`: `holes="auto"` tubes relaxed again capped), else the two as given."""
+    (`CappedRelaxResult`: `holes="auto"` tubes relaxed again capped, or the one of them that
+    `holes="auto"` kept on the strip capped as the other), else the two as given."""
     result = getattr(phi, "__self__", phi)
     capped = getattr(result, "reference", None), getattr(result, "deformed", None)
-    if not getattr(result, "holes", "") or reference.on_sphere or not all(isinstance(m, MeshSurface) for m in capped):
-        return reference, deformed
-    if capped[0].repair.n_vertices_in == reference.repair.n_vertices_in:  # made from these inputs
-        return capped
-    return reference, deformed
+    given = (reference, deformed)
+    if (not getattr(result, "holes", "") or all(getattr(m, "on_sphere", False) for m in given)
+            or not all(isinstance(m, MeshSurface) for m in capped + given)):
+        return given
+    if all(c.repair.n_vertices_in == m.repair.n_vertices_in for c, m in zip(capped, given, strict=True)):
+        return capped  # made from these inputs
+    return given
 
 
 def _relaxed_surface(deformed, result):

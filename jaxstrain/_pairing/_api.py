@@ -18,7 +18,7 @@ from .._relax._setup import (
 from .._relax._types import RelaxResult
 from .._surfaces._surface import AbstractSurface
 from .._util.mode import in_trace
-from ._holes import relax_or_capped, retries_capped
+from ._holes import capped_as_the_other, relax_capped, relax_or_capped, retries_capped
 from ._pair import prepare_pair, smooth_if_mesh
 from ._sphere_api import relax_sphere
 from ._uneven import warn_if_uneven
@@ -159,7 +159,10 @@ def relax(
     4), both are capped (`MeshSurface.capped`) and relaxed once more on the sphere (its default
     grid), as the command line's `--holes auto` does; the result is then a `CappedRelaxResult`
     (a `RelaxResult` on the sphere with the capped meshes `reference`, `deformed`, the strip's result
-    `strip` and why, `holes`), which `transfer_correspondence` of the two tubes uses.
+    `strip` and why, `holes`), which `transfer_correspondence` of the two tubes uses. Where
+    `holes="auto"` capped one tube and kept the other (each mesh decided on its own, e.g. a frame
+    meshed anew), the kept one is capped too and the pair relaxes on the sphere (a
+    `CappedRelaxResult` without `strip`).
     """
     kwargs = dict(
         grid=grid, levels=levels, boundary=boundary, pins=pins, features=features, solver=solver, tol=tol,
@@ -168,6 +171,9 @@ def relax(
     )
     if retries_capped(reference, deformed, pins, features):
         return relax_or_capped(_relax, reference, deformed, kwargs, throw)
+    mixed = capped_as_the_other(reference, deformed, pins, features)
+    if mixed is not None:
+        return relax_capped(_relax, mixed, kwargs, throw)
     return _relax(reference, deformed, throw=throw, **kwargs)
 
 

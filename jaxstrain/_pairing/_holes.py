@@ -57,8 +57,30 @@ def relax_or_capped(relax_one, reference, deformed, kwargs: dict, throw: bool):
         if throw:
             raise RuntimeError(f"relax did not converge: {RESULT_MESSAGES[code]}; pass throw=False to get the result anyway") from err
         return strip
-    result = relax_one(*pair, throw=throw, **{**kwargs, "grid": None})
+    return relax_capped(relax_one, pair, {**kwargs, "grid": None}, throw, strip, why)
+
+
+def capped_as_the_other(reference, deformed, pins, features):
+    """The pair capped where `holes="auto"` capped one tube and kept the other on the strip
+    (`one_domain`), without strip-only `pins` or `features`; else `None`."""
+    from .._mesh._caps import one_domain
+
+    if pins is not None or features is not None:
+        return None
+    try:
+        pair = one_domain([reference, deformed])
+    except ValueError:  # the kept tube cannot be capped: relax refuses the two domains
+        return None
+    return None if pair[0] is reference and pair[1] is deformed else tuple(pair)
+
+
+def relax_capped(relax_one, pair, kwargs: dict, throw: bool, strip=None, why: str = ""):
+    """`relax_one` of the capped meshes `pair`, as a `CappedRelaxResult` (with the strip's result
+    `strip` and why they were capped)."""
+    from .._mesh._caps import MIXED_REASON
+
+    result = relax_one(*pair, throw=throw, **kwargs)
     fields = {name: getattr(result, name) for name in result.__dataclass_fields__}
-    fields.update(reference=pair[0], deformed=pair[1], strip=strip, holes=why)
+    fields.update(reference=pair[0], deformed=pair[1], strip=strip, holes=why or MIXED_REASON)
     return CappedRelaxResult(**fields)
 

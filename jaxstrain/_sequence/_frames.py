@@ -7,6 +7,7 @@ import warnings
 import numpy as np
 
 from .._mesh import MeshSurface
+from .._mesh._caps import one_domain
 from .._util.precision import with_origin
 
 
@@ -41,10 +42,21 @@ def as_frames(surfaces, reference: int) -> tuple[list, np.ndarray, np.ndarray]:
             frames.append(ref.with_input_vertices(np.asarray(item[0], np.float64)))
         else:
             frames.append(_surface(item, k))
+    frames = _one_domain(frames)
+    return frames, V_ref, F_ref
+
+
+def _one_domain(frames: list) -> list:
+    """The frames on one parameter domain (`one_domain`: tubes `holes="auto"` kept on the strip
+    capped where others were capped); other mixtures are refused."""
+    try:
+        frames = one_domain(frames)
+    except ValueError as err:
+        raise ValueError(f"the tubes kept on the strip cannot be capped as the other frames were ({err})") from err
     domains = {f.domain for f in frames}
     if len(domains) > 1:
         raise ValueError(f"the frames are on different parameter domains {sorted(domains)}: they cannot be tracked")
-    return frames, V_ref, F_ref
+    return frames
 
 
 def _pair(item, k):
