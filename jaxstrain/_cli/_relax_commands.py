@@ -55,102 +55,119 @@ def cmd_relax(args) -> int:
 def _relax(args) -> int:
     holes = getattr(args, "holes", "auto")
     inputs = mesh_surfaces([args.reference, args.deformed], holes=holes)
-    pins, pin_lines = read_pins(args.pins) if args.pins else (None, [])
     out = reserve_output(args, args.output, (".npz",) + FIELD_FORMATS)
     figure = Path(args.figure) if args.figure else out.with_suffix(".png")
     if not args.no_figure:
         reserve_output(args, figure, (".png",), "figure")
-    if pins is not None and pins.shape[1] == 3:  # points on the reference: its parameter values
-        pins = pins_on_reference(args.pins, pins, pin_lines, inputs.surfaces[0], inputs.scale)
-    elif pins is not None and inputs.capped:
-        raise InputError(
-            "--pins are parameter points of the square or strip: not with "
-            + ("--holes cap" if holes == "cap" else f"capped holes ({_reason(inputs.surfaces[0])}; --holes keep keeps them)")
-        )
-    elif pins is not None:  # 's t': refused on the sphere
-        pins = pins_on_reference(args.pins, pins, pin_lines, inputs.surfaces[0], inputs.scale)
+    pins = _pins(args, inputs, holes)
     # a tube that --holes auto capped gets the sphere's default grid (--grid was meant for the strip)
     result, landmarks, lines = _relax_inputs(args, inputs, pins, strip_grid=holes == "auto" and inputs.capped == 2)
     if getattr(result, "holes", ""):  # the library relaxed the tubes again capped
         inputs.surfaces = [result.reference, result.deformed]
     why = "" if holes == "cap" else _reason(inputs.surfaces[0])
-    ref, dfm = inputs.surfaces
-    scale = inputs.scale
+    ref = inputs.surfaces[0]
     sphere = ref.domain == "sphere"
-    alignment = result.alignment
-    if not sphere:  # phi maps onto the aligned mesh (on the sphere: onto dfm, rotation applied)
-        dfm = result.deformed
-    grid = [result.grid_n] * 2 if sphere else [int(n) for n in np.shape(result.st)[:2]]
+    # phi maps onto the aligned mesh (on the sphere: onto the deformed mesh, rotation applied)
+    dfm = inputs.surfaces[1] if sphere else result.deformed
+    arrays, before, after, real, caps, reference = _relax_arrays(args, inputs, ref, dfm, result)
+    if on_reference(args) and out.suffix.lower() != ".npz":
+        write_reference_mesh(out, arrays, reference, args.overwrite)
+    elif sphere:
+        write_sphere_output(out, arrays, result, args.overwrite)
+    else:
+        _write_relax_output(out, arrays, ref.periodic_s, args.overwrite)
+    if not args.no_figure:
+        _relax_figure(args, figure, ref, dfm, result, arrays, before, after, inputs.scale, caps)
+    commit(args)
+    n_landmarks = 0 if landmarks is None else len(lines)
+    summary, text = _relax_summary(args, inputs, result, (before, after, real), reference, why, n_landmarks, (out, figure))
+    emit(args, summary, text)
+    converged = summary["converged"]
+    if not converged:
+        print(
+            f"{PROG}: warning: the relaxation did not converge ({outcome(summary['result'])}); "
+            "the result was written anyway",
+            file=sys.stderr,
+        )
+    return 3 if not converged and args.strict else 0
+
+
+def _pins(args, inputs: MeshInputs, holes: str):
+    """The reference parameter values of `--pins` (`None` without): `x y z` points snapped to the
+    reference mesh, `s t` as they are (refused on capped meshes and on the sphere)."""
+    if not args.pins:
+        return None
+    pins, pin_lines = read_pins(args.pins)
+    if pins.shape[1] == 2 and inputs.capped:
+        raise InputError(
+            "--pins are parameter points of the square or strip: not with "
+            + ("--holes cap" if holes == "cap" else f"capped holes ({_reason(inputs.surfaces[0])}; --holes keep keeps them)")
+        )
+    return pins_on_reference(args.pins, pins, pin_lines, inputs.surfaces[0], inputs.scale)
+
+
+def _relax_arrays(args, inputs: MeshInputs, ref, dfm, result):
+    """The output's arrays (grid, strain before and after, the caps' points, and with
+    `--on-reference` every vertex and face of the reference file):
+    `(arrays, before, after, real, caps, reference)`, `real` the grid points on the files'
+    surface (off the caps)."""
     before, after = field_arrays(result.strain_before), field_arrays(result.strain_after)
     same_connectivity = np.array_equal(inputs.meshes[0][1], inputs.meshes[1][1]) and (
         inputs.meshes[0][0].shape == inputs.meshes[1][0].shape
     )
     if not same_connectivity:
         same_surface_guard(
-            args.reference,
-            args.deformed,
-            inputs.meshes[0],
-            inputs.meshes[1],
-            (after["E1"], after["E2"]),
+            args.reference, args.deformed, inputs.meshes[0], inputs.meshes[1], (after["E1"], after["E2"]),
             "relaxed correspondence",
         )
-    st, phi = np.asarray(result.st), np.asarray(result.phi)
+    st = np.asarray(result.st)
     arrays = {
         "st": st,
-        "phi": phi,
-        "ref_points": absolute(result.ref_points, scale),
-        "def_points": absolute(result.def_points, scale),
+        "phi": np.asarray(result.phi),
+        "ref_points": absolute(result.ref_points, inputs.scale),
+        "def_points": absolute(result.def_points, inputs.scale),
         **{f"{k}_before": v for k, v in before.items()},
         **{f"{k}_after": v for k, v in after.items()},
     }
-    real = np.ones(len(st.reshape(-1, st.shape[-1])), bool)  # grid points on the files' surface
+    real = np.ones(len(st.reshape(-1, st.shape[-1])), bool)
     caps = None
     if inputs.capped:  # capped meshes: the points whose reference lies on a cap
         caps = cap_faces_uv(ref)
         arrays["grid_on_cap"] = grid_on_cap(ref, st)
         real = ~arrays["grid_on_cap"]
-    on_ref = on_reference(args)
     reference = None
-    if on_ref:  # the correspondence and strain of every vertex and face of the reference file
+    if on_reference(args):  # the correspondence and strain of every vertex and face of the reference file
         arrays.update(_vertex_correspondence(inputs, ref, dfm, result.map))
         reference = reference_strain(inputs, ref, dfm, result, arrays["vertex_xyz"], _vertex_correspondence)
         arrays.update(reference["arrays"])
-    if on_ref and out.suffix.lower() != ".npz":
-        write_reference_mesh(out, arrays, reference, args.overwrite)
-    elif sphere:
-        write_sphere_output(out, arrays, result, args.overwrite)
-    else:
-        _write_relax_output(out, arrays, ref.periodic_s, args.overwrite)
-    if not args.no_figure and sphere:
-        sphere_figure(
-            figure,
-            dfm,
-            result,
-            arrays,
-            before,
-            after,
-            scale,
-            f"{Path(args.reference).name} -> {Path(args.deformed).name}: relaxed on the sphere"
-            + (" (holes capped)" if caps is not None else ""),
-            caps=caps,
-        )
-    elif not args.no_figure:
-        from ..plot import relax_figure, save_figure
+    return arrays, before, after, real, caps, reference
 
-        origin = np.asarray(dfm.origin if dfm.origin is not None else np.zeros(3))
-        fig = relax_figure(
-            st,
-            absolute(np.asarray(dfm(st), np.float64) + origin, scale),
-            arrays["def_points"],
-            before,
-            after,
-            phi_before=st,
-            phi_after=phi,
-            periodic_s=ref.periodic_s,
-            title=f"{Path(args.reference).name} -> {Path(args.deformed).name}: relaxed",
-        )
-        save_figure(fig, figure)
-    commit(args)
+
+def _relax_figure(args, figure, ref, dfm, result, arrays, before, after, scale, caps) -> None:
+    """The figure: the sphere's maps, or the grid on the deformed surface before and after."""
+    names = f"{Path(args.reference).name} -> {Path(args.deformed).name}"
+    if ref.domain == "sphere":
+        title = f"{names}: relaxed on the sphere" + (" (holes capped)" if caps is not None else "")
+        sphere_figure(figure, dfm, result, arrays, before, after, scale, title, caps=caps)
+        return
+    from ..plot import relax_figure, save_figure
+
+    st = arrays["st"]
+    origin = np.asarray(dfm.origin if dfm.origin is not None else np.zeros(3))
+    fig = relax_figure(
+        st, absolute(np.asarray(dfm(st), np.float64) + origin, scale), arrays["def_points"], before, after,
+        phi_before=st, phi_after=arrays["phi"], periodic_s=ref.periodic_s, title=f"{names}: relaxed",
+    )
+    save_figure(fig, figure)
+
+
+def _relax_summary(args, inputs: MeshInputs, result, fields, reference, why, n_landmarks, outputs):
+    """`(summary, lines)`: the JSON summary and the printed lines of a relaxation (`fields`: the
+    grid's strain before and after and the points off the caps; `outputs`: the files written)."""
+    before, after, real = fields
+    out, figure = outputs
+    sphere = inputs.surfaces[0].domain == "sphere"
+    grid = [result.grid_n] * 2 if sphere else [int(n) for n in np.shape(result.st)[:2]]
     converged = bool(np.asarray(result.converged))
     code = int(result.result)
     summary = {
@@ -159,8 +176,8 @@ def _relax(args) -> int:
         "grid": grid,
         "boundary": args.boundary,
         "levels": int(len(np.atleast_1d(result.iterations))),
-        "alignment": describe(alignment),
-        "landmarks": 0 if landmarks is None else len(lines),
+        "alignment": describe(result.alignment),
+        "landmarks": n_landmarks,
         "holes_capped": inputs.capped,
         "holes_reason": why or None,
         "converged": converged,
@@ -189,18 +206,11 @@ def _relax(args) -> int:
                 f"{reference['mean_before']:.4g} -> {reference['mean_after']:.4g}"
             ]
         ),
-        *alignment_line(alignment),
+        *alignment_line(result.alignment),
         *capped_line(inputs.capped, why),
         f"wrote {out}" + ("" if args.no_figure else f" and {figure}"),
     ]
-    emit(args, summary, lines)
-    if not converged:
-        print(
-            f"{PROG}: warning: the relaxation did not converge ({outcome(code)}); "
-            "the result was written anyway",
-            file=sys.stderr,
-        )
-    return 3 if not converged and args.strict else 0
+    return summary, lines
 
 
 def _reason(surface) -> str:
