@@ -115,9 +115,7 @@ class SphereAlignment:
         }
 
     def describe(self) -> str:
-        angle = np.degrees(
-            rotation_angle(self.rotation @ (MIRROR if self.reflected else np.eye(3)))
-        )
+        angle = turn_degrees(self.rotation)
         amb = " AMBIGUOUS" if self.ambiguous else ""
         return (
             f"sphere: rotation by {angle:.1f} deg"
@@ -129,6 +127,13 @@ class SphereAlignment:
 def rotation_angle(R) -> float:
     """The angle (radians) of a rotation matrix."""
     return float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
+
+
+def turn_degrees(R) -> float:
+    """The angle (degrees) of an orthogonal matrix's rotation: of `R diag(1, 1, -1)` when
+    `det R = -1`."""
+    R = np.asarray(R, np.float64)
+    return float(np.degrees(rotation_angle(R @ MIRROR if np.linalg.det(R) < 0 else R)))
 
 
 def mirror_words(al) -> str:
@@ -305,3 +310,25 @@ def align_sphere(reference, deformed, landmarks=None, *, warn: bool = True):
 
 
 parse_sphere_landmarks = _parse_landmarks  # for the relaxation stage (a public name)
+
+
+def align_closed(reference, deformed, landmarks=None):
+    """`align` for two closed `MeshSurface`s: `align_sphere`'s choice (no warning: `align` says
+    it), as an `Alignment` (`domain "sphere"`) and the deformed mesh with its map turned.
+
+    **Arguments:** `reference`, `deformed` closed meshes; `landmarks` as for `align`.
+
+    **Returns:** `(turned_map(deformed, R), alignment)`: `aligned(p) = deformed(R p)`.
+    """
+    from ._alignment import Alignment
+    from ._sphere_surface import turned_map
+
+    _, sa = align_sphere(reference, deformed, landmarks, warn=False)
+    R, R2 = np.asarray(sa.rotation, np.float64), np.asarray(sa.runner_up_rotation, np.float64)
+    runner = (turn_degrees(R2), bool(np.linalg.det(R2) < 0), False) if np.all(np.isfinite(R2)) else None
+    al = Alignment(
+        "sphere", turn_degrees(R), bool(sa.reflected), False, "procrustes", float(sa.score),
+        float(sa.runner_up), runner, bool(sa.ambiguous), int(sa.n_landmarks), float(sa.landmark_max),
+        rotation=tuple(map(tuple, R.tolist())), mirror_3d=bool(sa.mirror_3d),
+    )
+    return turned_map(deformed, R), al

@@ -80,3 +80,24 @@ def evaluate_sphere(mesh, p, want_point: bool, want_jacobian: bool):
             J = J + c[:, k, :, None] * gT[:, None, :]
         out["jacobian"] = J.reshape(batch + (3, 2))
     return out
+
+
+def turned_map(mesh, R):
+    """The closed `mesh` with its spherical map turned by the orthogonal `R` (3, 3): the
+    `MeshSurface` `p -> mesh(R p)`, its uv `R^T uv` and a new locator (its resolution kept). A
+    reflection (`det R = -1`) also reverses every face, so that the map stays positively
+    oriented (the surface's points and Jacobians are those of the turned map either way); `V`,
+    `origin` and `repair` are the mesh's."""
+    import equinox as eqx
+
+    from .._util.arrays import device_array
+
+    R = np.asarray(R, np.float64)
+    X = np.asarray(mesh.uv, np.float64) @ R
+    X /= np.linalg.norm(X, axis=1, keepdims=True)
+    F = np.asarray(mesh.F)
+    if np.linalg.det(R) < 0:
+        F = np.ascontiguousarray(F[:, ::-1])
+    grid = sphere_locator(X, F, mesh.grid.resolution)
+    fields = (device_array(X, dtype=mesh.uv.dtype), device_array(F, dtype=mesh.F.dtype), grid)
+    return eqx.tree_at(lambda m: (m.uv, m.F, m.grid), mesh, fields)

@@ -93,7 +93,7 @@ def choose_by_relaxation(reference, deformed, alignment):
 def ambiguity_words(alignment, other=None) -> str:
     """One line, in words: which alignments tie (the chosen one and `other`, by default the
     Procrustes runner-up) and what decides (issue 26, item 4)."""
-    from .._mesh._sphere_align import MIRROR, rotation_angle
+    from .._mesh._sphere_align import turn_degrees
 
     R = alignment.rotation
     R2 = alignment.runner_up_rotation if other is None else np.asarray(other)
@@ -106,7 +106,7 @@ def ambiguity_words(alignment, other=None) -> str:
     if np.all(np.isfinite(R2)):
         D = R.T @ R2
         refl = np.linalg.det(D) < 0
-        angle = np.degrees(rotation_angle(D @ MIRROR if refl else D))
+        angle = turn_degrees(D)
         other = f"; the other one is the chosen one turned by {angle:.0f} degrees" + (
             " with a reflection" if refl else ""
         )

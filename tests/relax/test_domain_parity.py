@@ -218,18 +218,20 @@ def test_landmarks_mean_the_same_and_attract(domain):
 
 def _renumbered_and_moved(c, seed=0):
     """The case's mesh with its vertices renumbered and moved rigidly (parameterised anew), and
-    where each reference vertex truly is."""
+    where each reference vertex truly is. The spherical map comes out the same for the copy (to
+    1.4e-7 of the diameter: it follows the mesh), so on the sphere it is turned by a rotation, as
+    another triangulation's map may be."""
     V, F = np.asarray(c.mesh.V, np.float64), np.asarray(c.mesh.F)
     perm = np.random.default_rng(seed).permutation(len(V))
     R, t = _rotation(2), np.array([3.0, -1.0, 2.0])
-    return js.MeshSurface(V[perm] @ R.T + t, np.argsort(perm)[F]), V @ R.T + t
+    moved = (V[perm] @ R.T + t, np.argsort(perm)[F])
+    if c.name != "sphere":
+        return js.MeshSurface(*moved), V @ R.T + t
+    X = np.asarray(js.MeshSurface(*moved).uv, np.float64) @ _rotation(4)
+    return js.MeshSurface(*moved, X / np.linalg.norm(X, axis=1, keepdims=True)), V @ R.T + t
 
 
-@pytest.mark.parametrize(
-    "domain",
-    _domains(sphere=("js.align on closed meshes runs the disk's search (and crashes in it)",
-                      (ValueError, RuntimeError))),
-)
+@pytest.mark.parametrize("domain", _domains())
 def test_align_recovers_a_renumbered_moved_copy(domain):
     c = case(domain)
     moved, truth = _renumbered_and_moved(c)
@@ -244,7 +246,7 @@ def test_align_recovers_a_renumbered_moved_copy(domain):
     assert not alignment.ambiguous
     assert error(moved) > 0.1  # the new parameterisation is far off (measured >= 0.5)
     # a tube's shift is refined to about 1/2000 of a turn (align's docstring); measured 1.2e-4
-    # (strip), 3e-7 (square); 1% of the diameter is test_sphere_relax.py's bound
+    # (strip), 3e-7 (square), 3.6e-6 (sphere); 1% of the diameter is test_sphere_relax.py's bound
     assert error(aligned) < 0.01
 
 
