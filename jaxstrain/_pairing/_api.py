@@ -20,7 +20,7 @@ from .._surfaces._surface import AbstractSurface
 from .._util.mode import in_trace
 from ._holes import relax_or_capped, retries_capped
 from ._pair import prepare_pair, smooth_if_mesh
-from ._sphere_api import relax_sphere
+from ._sphere_api import sphere_setup
 from ._uneven import warn_if_uneven
 
 
@@ -171,11 +171,30 @@ def relax(
     return _relax(reference, deformed, throw=throw, **kwargs)
 
 
-def _relax(
-    reference, deformed, grid, levels, boundary, pins, features, solver, tol, max_iterations, progress, throw, *,
+def _relax(reference, deformed, throw, progress, **kwargs):
+    """`relax` on the parameter domain of the two surfaces: set up, then run."""
+    setup, tol = relax_setup(reference, deformed, progress=progress, **kwargs)
+    return run_relax(setup, progress=progress, throw=throw, tol=tol)
+
+
+def setup_with_defaults(reference, deformed, **relax_kwargs) -> tuple[Setup, tuple]:
+    """What `relax(reference, deformed, **relax_kwargs)` runs (its defaults filled in; `throw`
+    ignored), set up: `(Setup, tol)`. For runs that batch many pairs (`similarity_matrix`)."""
+    import inspect
+
+    bound = inspect.signature(relax).bind(reference, deformed, **relax_kwargs)
+    bound.apply_defaults()
+    args = dict(bound.arguments)
+    args.pop("throw")
+    return relax_setup(**args)
+
+
+def relax_setup(
+    reference, deformed, grid, levels, boundary, pins, features, solver, tol, max_iterations, progress, *,
     memory, tikhonov, smooth_meshes, align, landmarks,
-):
-    """`relax` on the parameter domain of the two surfaces."""
+) -> tuple[Setup, tuple]:
+    """`relax`'s checks and set-up on the parameter domain of the two surfaces: `(Setup, tol)`
+    (`tol` as the non-convergence message names it)."""
     for name, surf in (("reference", reference), ("deformed", deformed)):
         if not isinstance(surf, AbstractSurface):
             raise ValueError(
@@ -190,10 +209,11 @@ def _relax(
     if sphere:  # closed surfaces: the cubed-sphere set-up
         if align not in ("auto", None):
             raise ValueError(f"align must be 'auto' or None, got {align!r}")
-        return relax_sphere(
-            reference, deformed, grid, 1 if levels is None else levels, pins, features, options, progress, throw,
+        setup = sphere_setup(
+            reference, deformed, grid, 1 if levels is None else levels, pins, features, options,
             smooth_meshes=smooth_meshes, align=None if align == "auto" else False, landmarks=landmarks,
         )
+        return setup, (options.rtol, options.atol)
     if reference.periodic_s != deformed.periodic_s:
         raise ValueError(
             "reference and deformed must share the parameter domain: periodic_s is "
@@ -223,7 +243,7 @@ def _relax(
         reference, deformed, grids, constraints, config, originals=originals, alignment=alignment,
         surface=surface, check=lambda measured: warn_if_uneven(measured[2], periodic, given_reference),
     )
-    return run_relax(setup, progress=progress, throw=throw, tol=tol)
+    return setup, tol
 
 
 def _warn_inside_out(reference, deformed) -> None:

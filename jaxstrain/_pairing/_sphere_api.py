@@ -22,10 +22,9 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
-from .._relax._run import Setup, run_relax
+from .._relax._run import Setup
 from .._relax._setup import RelaxOptions, check_features, check_levels, sphere_points
 from .._relax._sphere_grid import level_sizes_sphere, sphere_grid, to_sphere
-from .._relax._types import RelaxResult
 from .._surfaces._cubed_sphere import cubed_sphere, default_sphere_n
 from .._surfaces._rotated import RotatedSphereSurface
 from .._surfaces._sphere import rotated_points
@@ -90,7 +89,7 @@ def _features(features, R):
     return None if f is None else (f[0], f[1] @ np.asarray(R), f[2])
 
 
-def relax_sphere(
+def sphere_setup(
     reference: AbstractSurface,
     deformed: AbstractSurface,
     grid,
@@ -98,16 +97,16 @@ def relax_sphere(
     pins,
     features,
     options: RelaxOptions,
-    progress: bool,
-    throw: bool,
     *,
     smooth_meshes: bool,
     align: bool | None,
     landmarks,
     keep_rotation: bool | None = None,
     start_from: str = "closest",
-) -> RelaxResult:
-    """`relax` for two surfaces on the sphere (see `relax` and the module docstring).
+) -> Setup:
+    """The relaxation of two surfaces on the sphere, set up to run (see `relax` and the module
+    docstring): aligned, smoothed, its start, levels and constraints chosen. `relax` runs it
+    (`run_relax`); `similarity_matrix` batches the runs of many pairs.
 
     Sphere-specific arguments: `grid` an integer `n` (6 n^2 points) or `'auto'` (relax's square
     default `(32, 32)` also means auto: `n` from the meshes' vertex counts, 16 for parametric
@@ -191,11 +190,10 @@ def relax_sphere(
         phi = _rotated_map(Rj, y, grids[-1])
         return phi if own is None else _carried_map(own[1], own[0], phi)
 
-    setup = Setup(
+    return Setup(
         reference, work, grids, constraints, config, start=start, finish=finish, originals=originals,
         rotation=Rj, alignment=alignment,
     )
-    return run_relax(setup, progress=progress, throw=throw, tol=(options.rtol, options.atol))
 
 
 @stored_jit(compiler_options=glue_compile_options)

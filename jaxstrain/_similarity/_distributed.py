@@ -16,25 +16,18 @@ import numpy as np
 
 from .._surfaces._gridsurface import GridSurface
 from .._util.arrays import device_array
-from ._plan import pair_distance
+from ._plan import map_pairs, pair_distance
 
 
 def _batch_impl(ref_points, def_points, cons, plan, sequential: bool):
-    """Distances of a chunk of pairs. On CPU the pairs run one after another inside the
-    program (`lax.map`): a vmapped relaxation runs every pair for as many iterations (and
-    inner CG steps) as the slowest one and evaluates both sides of every branch, which
-    measured 2-7x slower on 2 cores; on accelerators the pairs are vmapped (parallel lanes).
-    `sequential` is chosen by the platform of the devices the chunk runs on."""
-
-
+    """Distances of a chunk of pairs (`map_pairs`: `lax.map` on CPU, `vmap` on accelerators;
+    `sequential` is chosen by the platform of the devices the chunk runs on)."""
     periodic = plan.periodic_s
 
-    def one(p, q):
-        return pair_distance(GridSurface(p, periodic), GridSurface(q, periodic), cons, plan)
+    def one(pq):
+        return pair_distance(GridSurface(pq[0], periodic), GridSurface(pq[1], periodic), cons, plan)
 
-    if sequential:
-        return jax.lax.map(lambda pq: one(*pq), (ref_points, def_points))
-    return jax.vmap(one)(ref_points, def_points)
+    return map_pairs(one, (ref_points, def_points), sequential)
 
 
 _batch = eqx.filter_jit(_batch_impl)

@@ -149,7 +149,7 @@ def as_grid_surfaces(shapes, grid=DEFAULT_GRID, samples=None, name: str = "shape
     if any(s.domain == "sphere" for s in shapes):
         raise ValueError(
             f"{name}: closed surfaces (the sphere domain) have no (ms, mt) grid of samples; "
-            "similarity_matrix relaxes them pair by pair"
+            "similarity_matrix sets them up pair by pair"
         )
     kinds = {bool(s.periodic_s) for s in shapes}
     if len(kinds) > 1:
@@ -265,20 +265,28 @@ def similarity_matrix(
 
     **Closed surfaces** (all shapes and targets on the sphere domain: closed genus-0
     `MeshSurface`s, `ParametricSurface(..., domain="sphere")`): every entry is the pair distance
-    `similarity(shapes[i], shapes[j], grid=n, align=align, **relax_kwargs)`, one `relax` on the
-    cubed sphere each (the shapes are not resampled onto one grid, so pairs are not batched into
-    one program). Each pair is aligned on its own, over the sphere's rotations and a reflection
-    (`align="auto"`; `None`: the parameterisations as given), unless the two share a
-    parameterisation (the same mesh with moved vertices). `grid` is the cubed sphere's `n`
+    `similarity(shapes[i], shapes[j], grid=n, align=align, **relax_kwargs)` (up to rounding:
+    measured within 3e-7 relative at XLA's default level, 2e-4 at level 0, where a pair that
+    stops by stagnation in one rounding and converges in the other can differ by 1e-3). The
+    shapes are not resampled onto one grid: each pair is set up as its own `relax` on the cubed
+    sphere, one after another (its alignment, its start), then the relaxations of a chunk's pairs
+    whose set-ups share one structure (surface types and array shapes, e.g. meshes of one vertex
+    count, which smooth to one sample grid) run as one program, `lax.map` on CPU and `jax.vmap`
+    on accelerators as above (each such group size compiles once). Each pair is aligned on its
+    own, over the sphere's rotations and a reflection (`align="auto"`; `None`: the
+    parameterisations as given), unless the two share a parameterisation (the same mesh with
+    moved vertices). `grid` is the cubed sphere's `n`
     (6 n^2 points); the default takes `n` from the smallest vertex count of all the meshes
     (`relax`'s rule, 8 to 32; 16 without meshes), one `n` for the whole matrix, so an entry
     equals the pair's `similarity` at that `n`. Cost per pair: its alignment and relaxation;
     measured on 2 CPU cores with 162-vertex icosphere meshes at `n = 4`: about 2.3 s for a pair
     that needs aligning (mostly the alignment's search), 0.06 s for a pair of one
     parameterisation once compiled (the first pair compiled for about 9 s; a new surface
-    structure, e.g. each distinct `ParametricSurface`, compiles again). Pairs run one after
-    another, or with `client=` one Dask task per `chunk_size` pairs (default 1), with the same
-    values as the local path. `samples` and `devices` do not apply; `info["alignment"]` is an
+    structure, e.g. each distinct `ParametricSurface`, compiles again); batched on 2 CPU cores,
+    12 pairs of one parameterisation warm, 1.0 s (n = 4) and 8.0 s (n = 8) against 0.5 s and
+    8.8 s pair by pair. Chunks of `chunk_size` pairs (default 16 on CPU, 256 on an accelerator)
+    run here, or with `client=` one Dask task per chunk (default 1 pair: the searches spread
+    over the workers), with the same values as the local path. `samples` and `devices` do not apply; `info["alignment"]` is an
     (n, m) object array: `[i, j]` the `SphereAlignment` of the direction `i -> j` (`None` where
     nothing was aligned; with `targets` and `symmetric`, `info["alignment_reverse"]` has the
     directions `targets[j] -> shapes[i]`), and `info["grid"]` is `n`. A mix of closed and other

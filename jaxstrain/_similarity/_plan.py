@@ -89,6 +89,17 @@ def pair_distance(reference: GridSurface, deformed: GridSurface, cons: tuple, pl
     return jnp.sum(weights * energy) / jnp.sum(weights), record.code(jnp), sum(record.iterations)
 
 
+def map_pairs(one, pairs, sequential: bool):
+    """`one` over the leading pair axis of the pytree `pairs`: `lax.map` (one pair after
+    another inside the program) where `sequential`, else `vmap`. On CPU a vmapped relaxation
+    runs every pair for as many iterations (and inner CG steps) as the slowest one and
+    evaluates both sides of every branch, which measured 2-7x slower on 2 cores; on
+    accelerators the pairs are parallel lanes."""
+    import jax
+
+    return jax.lax.map(one, pairs) if sequential else jax.vmap(one)(pairs)
+
+
 def energy_from_F(F):
     """`E1^2 + E2^2 = ||E||_F^2`, `E = (F^T F - I) / 2`, for (..., 2, 2) deformation gradients."""
     E = 0.5 * (jnp.einsum("...ki,...kj->...ij", F, F) - jnp.eye(2, dtype=F.dtype))

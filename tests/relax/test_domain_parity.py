@@ -295,5 +295,7 @@ def test_similarity_matrix_equals_the_pairs(domain):
         pair = float(js.similarity(family[a], family[b], **kw))
         # not closer than the pair path is to itself compiled another way: on the strip, one
         # pair's eager and jitted similarity differ by 1.7e-3 relative (1.5e-3 at tol 1e-7;
-        # all converged); the batch was 1.4e-3 from eager. Square 3e-5, sphere 0 (same path)
-        np.testing.assert_allclose(D[a, b], pair, rtol=5e-3)
+        # all converged); the batch was 1.4e-3 from eager. Square 3e-5; sphere (its batch one
+        # program over the levels, the pair a program per level) 1.9e-4 at XLA level 0 (the
+        # default set's flags), 3.1e-7 at the default level
+        np.testing.assert_allclose(D[a, b], pair, rtol=1e-3 if domain == "sphere" else 5e-3)

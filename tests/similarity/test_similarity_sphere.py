@@ -1,11 +1,12 @@
 """similarity_matrix of closed surfaces (the sphere domain): every entry the pair `similarity`,
 symmetric, against targets, on Dask, and the refusals (a mix of closed and open shapes, ...)."""
 
+import equinox as eqx
 import numpy as np
 import pytest
 
 import jaxstrain
-from jaxstrain import shapes
+from jaxstrain import AbstractSurface, shapes
 from jaxstrain._relax._results import ACCEPTED
 from jaxstrain._similarity._plan import DEFAULT_GRID
 from jaxstrain._similarity._sphere import sphere_grid_n
@@ -123,8 +124,8 @@ def test_closed_similarity_runs_to_relax_tolerance():
     (vertex numbering, pose). Now relax's defaults: the same distance as the relaxation. (A renumbered, moved copy
     of this ellipsoid still gave 0.908 against 0.828 when run after the CLI tests: not yet
     within 2%, see the report.)"""
-    from jaxstrain._similarity._sphere import sphere_area_weights
     from jaxstrain._similarity._plan import _weighted_energy
+    from jaxstrain._similarity._sphere import sphere_area_weights
     from tests.sphere_fixtures import icosphere, uv_sphere
 
     V, F = icosphere(2)
@@ -136,4 +137,67 @@ def test_closed_similarity_runs_to_relax_tolerance():
     assert int(info["iterations"][0, 0]) == res.iterations[-1]  # the relaxation's own stop
     d = float(jaxstrain.similarity(a, b))
     assert float(D[0, 0]) == pytest.approx(d, rel=1e-6)
-    assert d == pytest.approx(float(_weighted_energy(res.strain_after, sphere_area_weights(a, res))), rel=1e-3)
+    assert d == pytest.approx(float(_weighted_energy(res.strain_after, sphere_area_weights(a, res.grid))), rel=1e-3)
+
+
+def _groups(monkeypatch):
+    """The sizes of the batches `similarity_matrix` forms on the sphere (recorded per call:
+    `None` for a pair run alone)."""
+    import jaxstrain._similarity._sphere as sphere
+
+    sizes, batches = [], sphere._batches
+
+    def spy(setups):
+        for members, args in batches(setups):
+            sizes.append(None if args is None else len(members))
+            yield members, args
+
+    monkeypatch.setattr(sphere, "_batches", spy)
+    return sizes
+
+
+def test_relaxations_of_one_structure_are_batched(family, monkeypatch):
+    """Two frames of one mesh and a parametric sphere: the pairs batch by the structure of their
+    set-up (mesh -> mesh, mesh -> sphere, sphere -> mesh: three programs of two pairs each), and
+    every entry is the pair `similarity`, up to rounding: the batch is one program over the
+    levels, the pair one per level. Measured: 1.2e-7 relative at XLA's default level; 9.5e-4 at
+    level 0 (the default test set's flags), where the sphere -> stretched mesh pair stagnates
+    after 63 iterations in the batch and converges after 51 alone (both accepted)."""
+    shapes_ = [family[0], family[1], shapes.sphere(1.3, domain="sphere")]
+    sizes = _groups(monkeypatch)
+    D = jaxstrain.similarity_matrix(shapes_, **KW)
+    assert sorted(sizes) == [2, 2, 2]
+    off = ~np.eye(3, dtype=bool)
+    for i, j in zip(*np.nonzero(off), strict=True):
+        pair = float(jaxstrain.similarity(shapes_[i], shapes_[j], **KW))
+        assert D[i, j] == pytest.approx(pair, rel=2e-3)
+
+
+class _Scaled(AbstractSurface):
+    """A user's surface on the sphere with a Python number as a field (a pytree leaf that is no
+    array: a jitted pair holds it static, a batch would have to trace it)."""
+
+    base: AbstractSurface
+    k: float
+    periodic_s: bool = eqx.field(static=True)
+    on_sphere: bool = eqx.field(static=True)
+
+    def __init__(self, base, k):
+        self.base, self.k, self.periodic_s, self.on_sphere = base, k, False, True
+
+    def _point(self, st):
+        return self.k * self.base._point(st)
+
+    def _jacobian(self, st):
+        return self.k * self.base._jacobian(st)
+
+
+def test_surfaces_with_leaves_that_are_no_arrays_run_alone(monkeypatch):
+    """Such pairs are not batched: each runs as `similarity` runs it (the same programs: equal)."""
+    shapes_ = [_Scaled(shapes.sphere(domain="sphere"), k) for k in (1.0, 1.2)]
+    sizes = _groups(monkeypatch)
+    D = jaxstrain.similarity_matrix(shapes_, **KW)
+    assert sizes == [None, None]
+    pair = float(jaxstrain.similarity(shapes_[0], shapes_[1], **KW))
+    assert D[0, 1] == pytest.approx(pair, rel=1e-6)
+    assert D[0, 1] == pytest.approx(2 * 0.22**2, rel=1e-3)  # a uniform stretch by 1.2: a fixed point
