@@ -198,11 +198,18 @@ def _closest_point_start(phi, g, R, dtype):
     frame (`work(p) = deformed(R p)`), shortened towards the aligned start (`y = 0`) only at the
     points of dual cells that would fold, and held where the chart would be left (the step
     control's `_safe_step`: a closest-point map folds where the surfaces' curvatures differ)."""
+    return _fold_free_start(device_array(phi @ np.asarray(R, np.float64), dtype), g)
+
+
+@fast_jit
+def _fold_free_start(phi, g):
+    """`_closest_point_start` on the device, one program (`phi` already in the aligned frame):
+    traced op by op, its two step-control loops were lowered anew at every call (0.2 s)."""
     from .._relax._core import safe_step as _safe_step
     from .._relax._sphere_grid import sphere_folded_points
 
-    y = device_array(np.asarray(from_sphere(device_array(phi @ np.asarray(R, np.float64), dtype), g)), dtype)
+    y = from_sphere(phi, g)
     y = jnp.where(jnp.isfinite(y), y, 0.0)
     zero = jnp.zeros_like(y)
     y0, _, ok = _safe_step(zero, y, 12, lambda v: sphere_folded_points(v, g, 0.0))
-    return y0 if bool(ok) else zero
+    return jnp.where(ok, y0, zero)
