@@ -155,21 +155,27 @@ def interpolation_triangles(quads: np.ndarray, tris: np.ndarray) -> np.ndarray:
 
 def sphere_grid(n: int, dtype=None, interp: bool = True) -> SphereGrid:
     """The `SphereGrid` of `cubed_sphere(n)` in `dtype` (default JAX's float), with its
-    triangulation's locator (`interp`: for prolongation and `RelaxResult.map`; built once per `n`
-    and float type, 16 ms at n = 8, 97 ms at n = 24)."""
+    triangulation's locator (`interp`: for prolongation and `RelaxResult.map`). Built once per
+    `n`, float type and `interp` (its arrays are immutable; measured 11 ms at n = 8 and 87 ms at
+    n = 24 besides the locator, which a warm `relax` spent again at every call)."""
+    return _sphere_grid(int(n), jnp.dtype(jnp.result_type(float) if dtype is None else dtype), bool(interp))
+
+
+@functools.lru_cache(maxsize=16)
+def _sphere_grid(n: int, dtype, interp: bool) -> SphereGrid:
     g = cubed_sphere(n)
-    dtype = jnp.result_type(float) if dtype is None else dtype
     i32 = jnp.int32
-    return SphereGrid(
-        x=device_array(g.points, dtype),
-        B=device_array(g.frames, dtype),
-        nbr=device_array(g.neighbours, i32),
-        rev=device_array(g.reverse, i32),
-        w=device_array(g.weights, dtype),
-        tris=device_array(fold_triangles(g.dual_quads, g.dual_triangles), i32),
-        n=int(n),
-        interp=grid_interpolator(n, dtype) if interp else None,
-    )
+    with jax.ensure_compile_time_eval():  # concrete arrays, also when first built inside a trace
+        return SphereGrid(
+            x=device_array(g.points, dtype),
+            B=device_array(g.frames, dtype),
+            nbr=device_array(g.neighbours, i32),
+            rev=device_array(g.reverse, i32),
+            w=device_array(g.weights, dtype),
+            tris=device_array(fold_triangles(g.dual_quads, g.dual_triangles), i32),
+            n=int(n),
+            interp=grid_interpolator(n, dtype) if interp else None,
+        )
 
 
 def grid_interpolator(n: int, dtype=None):

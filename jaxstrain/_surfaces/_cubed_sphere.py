@@ -18,6 +18,7 @@ diagonal neighbour across the corner does not exist: its slot holds the centre i
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -137,7 +138,13 @@ def cubed_sphere(n: int) -> CubedSphere:
     """
     if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 2:
         raise ValueError(f"cubed_sphere: n must be an integer >= 2, got {n!r}")
-    n = int(n)
+    return _cubed_sphere(int(n))
+
+
+@functools.lru_cache(maxsize=16)
+def _cubed_sphere(n: int) -> CubedSphere:
+    """`cubed_sphere(n)`, built once per `n` (9 ms at n = 8, 46 ms at n = 24; a warm `relax` on the
+    sphere asked for it five times), its arrays read-only: every caller shares them."""
     N = 6 * n * n
     centres = _face_points(n, (np.arange(n) + 0.5) / n).reshape(N, 3)
     corners = _face_points(n, np.arange(n + 1) / n)  # 6, n+1, n+1, 3
@@ -234,8 +241,7 @@ def cubed_sphere(n: int) -> CubedSphere:
 
     quads = ring(np.flatnonzero(cnt == 4), 4)
     tris = ring(np.flatnonzero(cnt == 3), 3)
-    return CubedSphere(
-        n=n,
+    arrays = dict(
         points=centres,
         neighbours=nbr,
         weights=weights,
@@ -245,6 +251,9 @@ def cubed_sphere(n: int) -> CubedSphere:
         dual_quads=np.asarray(quads, dtype=np.int64).reshape(-1, 4),
         dual_triangles=np.asarray(tris, dtype=np.int64).reshape(-1, 3),
     )
+    for a in arrays.values():
+        a.flags.writeable = False
+    return CubedSphere(n=n, **arrays)
 
 
 def default_sphere_n(*surfaces) -> int:
