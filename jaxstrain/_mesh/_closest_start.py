@@ -17,16 +17,21 @@ from __future__ import annotations
 import numpy as np
 
 ICP_ITERATIONS = 10
+ICP_POINTS = 256  # reference vertices the rigid fits move (a fixed random subset of larger meshes)
+SCREEN_POINTS = 128  # of those, the ones that rank the 25 starts (64 ranked the capsule's wrongly)
+PLANE_ITERATIONS = 10  # point-to-plane rounds of the best fits
 CLEARLY_CLOSER = 0.8  # another rigid fit replaces the alignment's below this RMS ratio
 
 
 def _kabsch(P, Q):
-    """The rigid motion `x -> x @ A.T + b` that best takes points `P` onto `Q` (least squares)."""
-    cp, cq = P.mean(axis=0), Q.mean(axis=0)
-    U, _, Vt = np.linalg.svd((Q - cq).T @ (P - cp))
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
-    A = U @ D @ Vt
-    return A, cq - cp @ A.T
+    """The rigid motions `x -> x @ A[k].T + b[k]` that best take points `P` (m, 3) onto each
+    `Q[k]` (K, m, 3) (least squares): `A` (K, 3, 3), `b` (K, 3)."""
+    cp, cq = P.mean(axis=0), Q.mean(axis=1)
+    U, _, Vt = np.linalg.svd(np.einsum("kmi,mj->kij", Q - cq[:, None], P - cp))
+    D = np.ones((len(Q), 3))
+    D[:, 2] = np.sign(np.linalg.det(U @ Vt))
+    A = (U * D[:, None]) @ Vt
+    return A, cq - np.einsum("kij,j->ki", A, cp)
 
 
 def orthogonal_fit(x, y) -> np.ndarray:
@@ -55,7 +60,8 @@ def closest_point_params(reference, deformed, R, x) -> np.ndarray:
 def _closest_points(V, F):
     """`X -> (squared distances, faces, closest points)` of points `X` on the mesh `(V, F)`
     (`igl.point_mesh_squared_distance`; its AABB tree built once where `igl.AABB` exists: the
-    ICP below asks ~440 times, and rebuilding the tree was half of each query)."""
+    fit and the start ask 23 times (440 before the batched fit), and rebuilding the tree was half
+    of each query)."""
     import igl
 
     if not hasattr(igl, "AABB"):
@@ -67,36 +73,85 @@ def _closest_points(V, F):
 
 def rigid_fit(reference, deformed, R, closest=None):
     """The rigid motion `(A, b)` (`x -> x @ A.T + b`) of the reference's vertices onto the
-    deformed mesh with the least RMS closest-point distance after iterative closest points
-    (`ICP_ITERATIONS` rounds, then four times as many for the best three), from each of 25 starts: the principal axes of the two vertex clouds
-    aligned, the longest either way round and the others turned about it every 30 degrees (the
-    other two axes of an elongated shape are nearly degenerate), and the fit of `reference(x)` to
-    `deformed(R x)` at the reference's vertices (`R` the alignment of the parameter spheres).
-    The alignment's fit is kept unless another is `CLEARLY_CLOSER`. `closest`:
-    `_closest_points` of the deformed mesh (built here by default)."""
+    deformed mesh with the least RMS closest-point distance, from each of 25 starts: the
+    principal axes of the two vertex clouds aligned, the longest either way round and the others
+    turned about it every 30 degrees (the other two axes of an elongated shape are nearly
+    degenerate), and the fit of `reference(x)` to `deformed(R x)` at the reference's vertices
+    (`R` the alignment of the parameter spheres). Every start takes `ICP_ITERATIONS` rounds of
+    iterative closest points (point to point, `SCREEN_POINTS` of the reference's vertices); the
+    alignment's and the best three then take `PLANE_ITERATIONS` rounds point to plane
+    (`_plane_step`, `ICP_POINTS` vertices: a fixed random subset, the first `SCREEN_POINTS` of it
+    screen). The alignment's fit is kept unless another is `CLEARLY_CLOSER`. Every start of a
+    round is in one closest-point query. `closest`: `_closest_points` of the deformed mesh (built here by default)."""
     P = np.asarray(reference.V, np.float64)
     V, F = np.asarray(deformed.V, np.float64), np.asarray(deformed.F, np.int64)
     closest = _closest_points(V, F) if closest is None else closest
-    x = np.asarray(reference.uv, np.float64)
-    starts = [_kabsch(P, np.asarray(deformed(x @ np.asarray(R, np.float64).T), np.float64))]
-    ep, eq = _axes(P), _axes(V)
+    ep, eq, shift = _axes(P), _axes(V), V.mean(axis=0) - P.mean(axis=0)
+    keep = np.random.default_rng(0).permutation(len(P))[:ICP_POINTS]
+    P, x = P[keep], np.asarray(reference.uv, np.float64)[keep]
+    A0, b0 = _kabsch(P, np.asarray(deformed(x @ np.asarray(R, np.float64).T), np.float64)[None])
+    As, bs = [A0[0]], [b0[0]]
     for flip in (1.0, -1.0):  # the long axis either way, and every 30 degrees about it
         for a in np.radians(np.arange(0, 360, 30)):
             c, s_ = np.cos(a), np.sin(a)
             turn = np.array([[flip, 0.0, 0.0], [0.0, c, -s_], [0.0, s_, c]]) @ np.diag([1.0, 1.0, flip])
-            A = eq @ turn @ ep.T
-            starts.append((A, V.mean(axis=0) - P.mean(axis=0) @ A.T))
-    def icp(A, b, rounds):
-        for _ in range(rounds):
-            A, b = _kabsch(P, closest(P @ A.T + b)[2])
-        return A, b, float(np.sqrt(np.mean(closest(P @ A.T + b)[0])))
-
-    aligned = icp(*starts[0], 5 * ICP_ITERATIONS)
-    fits = sorted((icp(A, b, ICP_ITERATIONS) for A, b in starts[1:]), key=lambda f: f[2])
-    best = min((icp(A, b, 4 * ICP_ITERATIONS) for A, b, _ in fits[:3]), key=lambda f: f[2])
+            As.append(eq @ turn @ ep.T)
+            bs.append(shift + P.mean(axis=0) - P.mean(axis=0) @ As[-1].T)
+    A, b, S = np.stack(As), np.stack(bs), P[:SCREEN_POINTS]
+    for _ in range(ICP_ITERATIONS):  # point to point: ranks the starts' basins
+        A, b = _kabsch(S, closest(_moved(S, A, b))[2].reshape(len(A), len(S), 3))
+    d2 = closest(_moved(S, A, b))[0].reshape(len(A), len(S))
+    pick = np.concatenate([[0], 1 + np.argsort(d2[1:].mean(axis=1), kind="stable")[:3]])  # alignment's, best 3
+    A, b = A[pick], b[pick]
+    normals = _face_normals(V, F)
+    for _ in range(PLANE_ITERATIONS):
+        A, b = _plane_step(P, A, b, closest, normals)
+    rms = np.sqrt(closest(_moved(P, A, b))[0].reshape(len(A), len(P)).mean(axis=1))
+    best = 1 + int(np.argmin(rms[1:]))
     # the alignment's fit unless another is clearly closer: on a symmetric shape the copies tie,
     # and the alignment (or its landmarks) chose among them
-    return (best if best[2] < CLEARLY_CLOSER * aligned[2] else aligned)[:2]
+    k = best if rms[best] < CLEARLY_CLOSER * rms[0] else 0
+    return A[k], b[k]
+
+
+def _face_normals(V, F):
+    n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), np.finfo(float).tiny)
+
+
+def _plane_step(P, A, b, closest, normals):
+    """One point-to-plane round for each rigid motion `(A[k], b[k])` of the points `P` (m, 3):
+    the small turn `w` and shift `t` about the moved points' centre `c` that minimise
+    `sum ((X + w x (X - c) + t - q) . n)^2` (`q` the closest points on the mesh, `n` their
+    faces' normals), damped by `1e-6` of its trace where a direction slides (a surface of
+    revolution)."""
+    K, m = len(A), len(P)
+    X = _moved(P, A, b)
+    _, face, q = closest(X)
+    X, q, n = X.reshape(K, m, 3), q.reshape(K, m, 3), normals[face].reshape(K, m, 3)
+    c = X.mean(axis=1)
+    J = np.concatenate([np.cross(X - c[:, None], n), n], axis=-1)  # (K, m, 6)
+    H = np.einsum("kmi,kmj->kij", J, J)
+    H += 1e-6 * np.trace(H, axis1=1, axis2=2)[:, None, None] * np.eye(6)
+    d = -np.linalg.solve(H, np.einsum("kmi,km->ki", J, np.sum((X - q) * n, axis=-1))[..., None])[..., 0]
+    W = _rotation(d[:, :3])
+    return W @ A, np.einsum("kij,kj->ki", W, b - c) + c + d[:, 3:]
+
+
+def _rotation(w):
+    """Rotation matrices (K, 3, 3) of rotation vectors `w` (K, 3) (Rodrigues)."""
+    th = np.linalg.norm(w, axis=1)[:, None, None]
+    Kx = np.zeros((len(w), 3, 3))
+    Kx[:, 0, 1], Kx[:, 0, 2], Kx[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
+    Kx -= np.swapaxes(Kx, 1, 2)
+    s = np.where(th > 1e-12, np.sin(th) / np.maximum(th, 1e-12), 1.0)
+    c = np.where(th > 1e-12, (1 - np.cos(th)) / np.maximum(th, 1e-12) ** 2, 0.5)
+    return np.eye(3) + s * Kx + c * Kx @ Kx
+
+
+def _moved(P, A, b):
+    """`P` (m, 3) moved by each rigid motion `(A[k], b[k])`, stacked: (K m, 3), contiguous."""
+    return np.ascontiguousarray((np.einsum("mj,kij->kmi", P, A) + b[:, None]).reshape(-1, 3))
 
 
 def _axes(P):
