@@ -45,6 +45,35 @@ def test_closest_point_params_of_an_overlaid_copy_are_the_copy():
     np.testing.assert_allclose(Q @ Q.T, np.eye(3), atol=1e-9)
 
 
+def test_rigid_fit_finds_a_rigid_motion_in_few_batched_queries():
+    """The capsule and a copy of it turned by 100 degrees about its long axis and moved: the fit
+    (from the principal axes; the alignment's start given as the identity, far off) recovers
+    the motion, asking the mesh's closest points 22 times (one query per round for all starts;
+    440 before, one per start and round)."""
+    from jaxstrain._mesh._closest_start import _closest_points, rigid_fit
+
+    V, F = _capsule()
+    a = np.radians(100.0)
+    Q = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    W = V @ Q.T + [2.0, -1.0, 0.5]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ref, dfm = jaxstrain.MeshSurface(V, F), jaxstrain.MeshSurface(W, F)
+    Vd, Fd = np.asarray(dfm.V, float), np.asarray(dfm.F, np.int64)  # dfm.V: centred (dfm.origin)
+    closest, calls = _closest_points(Vd, Fd), []
+
+    def counted(X):
+        calls.append(len(X))
+        return closest(X)
+
+    A, b = rigid_fit(ref, dfm, np.eye(3), counted)
+    P = np.asarray(ref.V, float)
+    moved = P @ A.T + b + (0.0 if dfm.origin is None else np.asarray(dfm.origin))
+    truth = (P + (0.0 if ref.origin is None else np.asarray(ref.origin))) @ Q.T + [2.0, -1.0, 0.5]
+    assert np.abs(moved - truth).max() < 1e-3  # of a length of 5
+    assert len(calls) == 22 and max(calls) == 25 * 128
+
+
 @pytest.mark.slow
 def test_remeshed_moved_capsule_relaxes_near_the_truth():
     """Measured: from the rotation start the relaxation ended a median 4.46 (of a length of 5) from

@@ -140,3 +140,16 @@ def test_bad_n():
     for bad in (1, 0, 2.5, True):
         with pytest.raises(ValueError, match="integer >= 2"):
             cubed_sphere(bad)
+
+
+def test_grids_are_built_once_and_shared_read_only():
+    """`cubed_sphere(n)` and `sphere_grid(n)` are cached (a warm relax rebuilt them at every
+    call): the same objects again, the host arrays read-only so that no caller changes another's."""
+    from jaxstrain._relax._sphere_grid import sphere_grid
+
+    g = cubed_sphere(5)
+    assert cubed_sphere(5) is g
+    with pytest.raises(ValueError, match="read-only"):
+        g.points[0, 0] = 0.0
+    assert sphere_grid(5) is sphere_grid(5) and sphere_grid(5, interp=False) is not sphere_grid(5)
+    assert sphere_grid(5, interp=False).interp is None
