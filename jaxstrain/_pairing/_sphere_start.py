@@ -174,7 +174,7 @@ def _less_strained_start(meshes, reference, deformed, g, R):
     its mean grid strain energy is below the rotation start's (`y = 0` under `R`), else
     `(None, R)`: the method's own measure decides. Measured on a capsule (radius 1, length 5,
     one bump) and a re-meshed, permuted, moved copy: the rotation start relaxed to a median
-    4.5 from the truth; this start to 0.26."""
+    4.5 from the truth; this start to 0.28 (0.24 with the unbatched rigid fit before)."""
     from .._mesh._closest_start import closest_point_params, orthogonal_fit
 
     x = np.asarray(g.x, np.float64)

@@ -77,7 +77,8 @@ def test_rigid_fit_finds_a_rigid_motion_in_few_batched_queries():
 @pytest.mark.slow
 def test_remeshed_moved_capsule_relaxes_near_the_truth():
     """Measured: from the rotation start the relaxation ended a median 4.46 (of a length of 5) from
-    the truth, with E1 median 0.15 on an isometric copy; from the closest points 0.26."""
+    the truth, with E1 median 0.15 on an isometric copy; from the closest points 0.28 (0.24 with
+    the unbatched rigid fit before)."""
     V, ref, dfm, home = _pair()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
