@@ -8,7 +8,9 @@ motion, so the rows also report the correspondence error against it (fraction of
 A real pair (issue 26: at most 0.5 s warm, parameterisation excluded): the shipped LV endocardium,
 valve holes capped, frame 000 against frame 008 re-meshed (Loop-upsampled, decimated back to its
 face count), vertices permuted and moved rigidly; `align_sphere` alone, and the default `relax`
-with its median distance from the template correspondence (vertex i of both frames).
+with its median distance from the template correspondence (vertex i of both frames); and the
+same over the whole shipped cycle, every pair 000 -> k re-meshed that way, each timed warm (its
+own warm-up call first): the median and the largest of the pairs' times.
 """
 
 from __future__ import annotations
@@ -141,34 +143,66 @@ def remeshed_lv_pair(frame: int = 8, seed: int = 1):
     return (V0, F0), (Vd[perm] @ Q.T + 100.0, np.argsort(perm)[Fd]), V1[:nv] @ Q.T + 100.0
 
 
-def _real_pair_rows(repeats):
+def shipped_frames() -> list[int]:
+    """The frames k > 0 of the shipped LV endocardium cycle."""
+    from importlib.resources import files
+
+    heart = files("jaxstrain") / "data" / "heart-bivme"
+    names = [p.name for p in heart.iterdir() if p.name.startswith("patient1_LV_ENDOCARDIAL_")]
+    return sorted(k for k in (int(n.rsplit("_", 1)[1].split(".")[0]) for n in names) if k > 0)
+
+
+def _pair_surfaces(frame):
+    """`(ref, dfm, truth)`: `remeshed_lv_pair(frame)` as two `MeshSurface`s (parameterised here)."""
     import warnings
 
     import jaxstrain as js
-    from jaxstrain._mesh._sphere_align import align_sphere
 
-    (V0, F0), (V, F), truth = remeshed_lv_pair()
+    (V0, F0), (V, F), truth = remeshed_lv_pair(frame)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        ref, dfm = js.MeshSurface(V0, F0), js.MeshSurface(V, F)
+        return js.MeshSurface(V0, F0), js.MeshSurface(V, F), truth
 
-    def align():
-        return align_sphere(ref, dfm, warn=False)[1]
+
+def _relaxer(ref, dfm):
+    """A default `relax` of the pair, its warnings silenced (the capping's, the alignment's)."""
+    import warnings
+
+    import jaxstrain as js
 
     def relax():
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             return js.relax(ref, dfm, throw=False)
 
-    n_faces = len(F0) + len(F)
+    return relax
+
+
+def _template_distance(ref, dfm, res, truth):
+    """Distances (mm) of the relaxed correspondence of the reference's vertices from `truth`."""
+    import jaxstrain as js
+
+    xyz = np.asarray(js.transfer_correspondence(ref, dfm, res).xyz, float)[: len(truth)]
+    return np.linalg.norm(xyz - truth, axis=1)
+
+
+def _real_pair_rows(repeats):
+    from jaxstrain._mesh._sphere_align import align_sphere
+
+    ref, dfm, truth = _pair_surfaces(8)
+
+    def align():
+        return align_sphere(ref, dfm, warn=False)[1]
+
+    relax = _relaxer(ref, dfm)
+    n_faces = len(ref.F) + len(dfm.F)
     t_align = measure(align, repeats=repeats, min_calls=2, budget=30.0)
     al = align()
     t_relax = measure(relax, repeats=repeats, min_calls=2, budget=60.0)
     res = block(relax())
-    xyz = np.asarray(js.transfer_correspondence(ref, dfm, res).xyz, float)[: len(truth)]
-    dist = np.linalg.norm(xyz - truth, axis=1)
+    dist = _template_distance(ref, dfm, res, truth)
     common = dict(unit="faces/s", target_kind="max_s", x=n_faces, x_label="faces")
-    pair = f"re-meshed capped LV pair 000 -> 008 ({len(F0)} + {len(F)} faces)"
+    pair = f"re-meshed capped LV pair 000 -> 008 ({len(ref.F)} + {len(dfm.F)} faces)"
     return [
         row(NAME, f"align_sphere, {pair}, warm", n_faces, t_align, first_call_s=t_align["warmup_s"],
             alignment=al.describe(), **common),
@@ -180,6 +214,34 @@ def _real_pair_rows(repeats):
     ]
 
 
+def _cycle_rows(repeats):
+    """One row over the shipped cycle: each pair 000 -> k re-meshed (`remeshed_lv_pair`), its
+    default `relax` timed warm (`repeats` calls after one warm-up; the pair's median); the row's
+    times are the median and the largest over the pairs."""
+    per = []
+    for k in shipped_frames():
+        ref, dfm, truth = _pair_surfaces(k)
+        relax = _relaxer(ref, dfm)
+        t = measure(relax, repeats=repeats, min_calls=1, min_time=0.0, budget=10.0)
+        res = block(relax())
+        dist = _template_distance(ref, dfm, res, truth)
+        per.append(dict(frame=k, warm_s=t["median_s"], first_s=t["warmup_s"], result=int(res.result),
+                        iterations=int(res.iterations[-1]), faces=len(ref.F) + len(dfm.F),
+                        distance_from_template_median=float(np.median(dist))))
+    times = [p["warm_s"] for p in per]
+    timing = dict(median_s=float(np.median(times)), min_s=min(times), times_s=times,
+                  warmup_s=max(p["first_s"] for p in per))
+    medians = [p["distance_from_template_median"] for p in per]
+    n_faces = int(np.median([p["faces"] for p in per]))
+    return [row(
+        NAME, f"relax default, the shipped cycle 000 -> k re-meshed ({len(per)} pairs, ~{n_faces} faces), "
+        "warm, median over the pairs", n_faces, timing, unit="faces/s", target=0.5, target_kind="max_s",
+        max_s=max(times), results=[p["result"] for p in per], pairs=per,
+        distance_from_template_median_of_pairs=float(np.median(medians)),
+        distance_from_template_worst_pair=float(max(medians)), x=n_faces, x_label="faces",
+    )]
+
+
 def run(mode: str = "full", repeats: int = 3) -> list[dict]:
-    real = [] if mode == "tiny" else _real_pair_rows(repeats)
+    real = [] if mode == "tiny" else _real_pair_rows(repeats) + _cycle_rows(1 if mode == "quick" else repeats)
     return _param_rows(mode, repeats) + _relax_rows(mode, repeats) + real
