@@ -86,3 +86,33 @@ def test_remeshed_moved_capsule_relaxes_near_the_truth():
     assert result.converged
     xyz = home(np.asarray(jaxstrain.transfer_correspondence(ref, dfm, result).xyz, float))
     assert np.median(np.linalg.norm(xyz - V, axis=1)) < 0.5
+
+
+def _bend(V, kappa=0.2, bulge=0.1):
+    """The capsule bent about an axis parallel to y at radius 1 / kappa, and bulged around z = 0."""
+    x, y, z = V.T
+    r = 1 + bulge * np.exp(-(z**2) / 0.8)
+    x, y = x * r, y * r
+    R = 1 / kappa
+    th = z / R
+    return np.stack([-((R - x) * np.cos(th) - R), y, (R - x) * np.sin(th)], 1)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="issue 26: the coarse check among four alignment candidates "
+                   "picks an end-to-end copy (4.4 of a length of 5 from the truth, strain energy 0.0299 "
+                   "against 0.0302 for the best-scored one at 0.41, the true map 0.018); no warning")
+def test_bent_capsule_remeshed_relaxes_near_the_truth():
+    """Issue 26: a closed non-convex surface that deforms (the capsule bent and bulged, re-meshed,
+    permuted, moved): converged, and near the true correspondence."""
+    V, F = _capsule()
+    W = _bend(V)
+    Wr, Gr = remesh(W, F)
+    Wm, Gm, _, home = scramble(Wr, Gr, np.random.default_rng(1), translation=5.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ref, dfm = jaxstrain.MeshSurface(V, F), jaxstrain.MeshSurface(Wm, Gm)
+        result = jaxstrain.relax(ref, dfm, throw=False)
+    assert result.converged
+    xyz = home(np.asarray(jaxstrain.transfer_correspondence(ref, dfm, result).xyz, float))
+    assert np.median(np.linalg.norm(xyz - W, axis=1)) < 1.0
