@@ -42,11 +42,13 @@ def _template_error(ref, dfm, result, V_true, home):
     return float(np.median(np.linalg.norm(home(np.asarray(corr.xyz, np.float64)) - V_true, axis=1)))
 
 
-def _closest(V0, V_home, F, V_true):
+def closest_point_error(V0, V_home, F, V_true):
+    """The closest-point baseline (mm): the median distance from the template's position of each
+    reference vertex's closest point on the deformed mesh placed by the true motion."""
     import igl
 
     _, _, cp = igl.point_mesh_squared_distance(np.asarray(V0, float), np.asarray(V_home, float), np.asarray(F, np.int64))
-    return float(np.median(np.linalg.norm(cp - V_true, axis=1)))
+    return float(np.median(np.linalg.norm(cp - np.asarray(V_true, float), axis=1)))
 
 
 def _case(a, b, remeshed, repeats):
@@ -67,7 +69,7 @@ def _case(a, b, remeshed, repeats):
     extra = dict(result=int(result.result), converged=bool(result.converged), iterations=list(result.iterations),
                  domain=ref.domain, faces=int(len(F0)))
     if remeshed:
-        extra.update(median_error_mm=_template_error(ref, dfm, result, V1, home), closest_point_mm=_closest(V0, Vh, Fm, V1))
+        extra.update(median_error_mm=_template_error(ref, dfm, result, V1, home), closest_point_mm=closest_point_error(V0, Vh, Fm, V1))
         extra["error_ratio"] = extra["median_error_mm"] / extra["closest_point_mm"]
     name = f"LV {a:03d}->{b:03d}" + (" remeshed" if remeshed else "")
     return row(NAME, name, len(F0), timing, unit="faces/s", **extra)

@@ -75,8 +75,7 @@ def _remeshed(meshes):
     its vertices permuted and moved rigidly: `(frames, truth_home, homes, closest_mm)`, the
     closest-point baseline per frame (each reference vertex's closest point on frame k, placed
     by the true motion, against the template's position)."""
-    import igl
-
+    from benchmarks.bench_cycle import closest_point_error
     from tests.align_cases import remesh, scramble
 
     rng = np.random.default_rng(0)
@@ -87,8 +86,7 @@ def _remeshed(meshes):
         Vm, Fm, Vh, home = scramble(Vd, Fd, rng)
         frames.append((Vm, Fm))
         homes.append(home)
-        _, _, cp = igl.point_mesh_squared_distance(V0, np.asarray(Vh, float), np.asarray(Fm, np.int64))
-        closest.append(float(np.median(np.linalg.norm(cp - np.asarray(V, float), axis=1))))
+        closest.append(closest_point_error(V0, Vh, Fm, V))
     return frames, homes, np.asarray(closest)
 
 
@@ -112,7 +110,8 @@ def _remeshed_case(meshes, pair_s):
     got, want = tr.curves(), template.curves()
     mean_gap = {k: float(np.max(np.abs(np.asarray(got[k]) - np.asarray(want[k])))) for k in ("E1", "E2")}
     ratio = np.divide(err[1:], closest[1:])
-    timing = {"median_s": total, "min_s": total, "times_s": [total], "warmup_s": total}
+    # one cold run (alignment searches and compilation included): no separate warm-up
+    timing = {"median_s": total, "min_s": total, "times_s": [total], "warmup_s": 0.0}
     extra = dict(
         method="direct", frames=len(FRAMES), result=tr.result.tolist(), iterations=tr.iterations.tolist(),
         all_converged=tr.all_converged, median_error_mm=err.round(3).tolist(), max_frame_error_mm=float(err.max()),

@@ -193,7 +193,7 @@ def advance(state: State, phi, f, loc, converged, finite, min_area, cg_steps, co
     fold = lambda p: folded(p, min_area)  # noqa: E731
     fnorm = jnp.sqrt(jnp.sum(f * f))
     new_phi, mem, n_half, step_ok = _accelerated_step(state, phi, f, fnorm, config, fold)
-    stop, code, keep_best, best = _stops(state, loc, f, fnorm, converged, finite, step_ok, config)
+    stop, code, keep_best, best = _stops(state, phi, loc, f, fnorm, converged, finite, step_ok, config)
     best_variation, since_best, best_phi = best
     new_phi = jnp.where(stop, jnp.where(keep_best, best_phi, phi), new_phi)
     idx = jnp.minimum(state.k, config.max_iterations - 1)
@@ -233,8 +233,8 @@ def _accelerated_step(state: State, phi, f, fnorm, config: RelaxConfig, fold):
     return jnp.where(cand_ok, cand, plain), mem, jnp.where(cand_ok, 0, n_half), cand_ok | plain_ok
 
 
-def _stops(state: State, loc, f, fnorm, converged, finite, step_ok, config: RelaxConfig):
-    """The stopping rules after a step: `(stop, code, keep_best, (best_variation, since_best,
+def _stops(state: State, phi, loc, f, fnorm, converged, finite, step_ok, config: RelaxConfig):
+    """The stopping rules after a step at the map `phi`: `(stop, code, keep_best, (best_variation, since_best,
     best_phi))`, `keep_best` where the map with the least variation seen is the result.
 
     Stops on: the energy settled in each of the last CONVERGENCE_WINDOW iterations (SUCCESS); no
@@ -260,7 +260,7 @@ def _stops(state: State, loc, f, fnorm, converged, finite, step_ok, config: Rela
     best = (
         jnp.where(improved, loc.variation, state.best_variation),
         jnp.where(improved, 0, state.since_best + 1),
-        jnp.where(improved, state.phi, state.best_phi),
+        jnp.where(improved, phi, state.best_phi),
     )
     # (NaN at k = 0: the comparisons are False)
     start = state.hist_variation[0]
