@@ -147,10 +147,11 @@ def align_sphere_meshes(args, ref, dfm, same: bool, landmarks=None, lines=()):
         warnings.warn(mirror_words(alignment), UserWarning, stacklevel=2)
     # as relax decides (and warns about a tie): the least strain energy after a coarse relaxation
     # from each close alternative, so that a symmetric shape is never passed off as certain
-    from .._pairing._sphere_api import choose_by_relaxation, smooth_if_mesh
+    from .._pairing._sphere_api import choose_by_relaxation, closest_starts, smooth_if_mesh
     from .._surfaces._rotated import RotatedSphereSurface
 
-    alignment = choose_by_relaxation(smooth_if_mesh(ref), smooth_if_mesh(dfm), alignment)
+    smooth = smooth_if_mesh(ref), smooth_if_mesh(dfm)
+    alignment = choose_by_relaxation(*smooth, alignment, closest_starts((ref, dfm), *smooth))
     return RotatedSphereSurface(dfm, alignment.rotation), alignment
 
 

@@ -45,6 +45,7 @@ from ._sphere_start import (  # noqa: F401 (_carried, _snap, _constraints: used 
     _snap,
     ambiguity_words,
     choose_by_relaxation,
+    closest_starts,
 )
 
 SQUARE_DEFAULT_GRID = (32, 32)  # relax's default grid: on the sphere it means "pick n"
@@ -168,11 +169,13 @@ def sphere_setup(
     originals = (reference, deformed)  # a far-away MeshSurface's origin is added to its points
     if smooth_meshes:
         reference, deformed = smooth_if_mesh(reference), smooth_if_mesh(deformed)
-    if alignment is not None and landmarks is None:
-        alignment = choose_by_relaxation(reference, deformed, alignment)
+    closest = align and pins is None and landmarks is None and _meshes(*originals) and start_from == "closest"
+    if alignment is not None and landmarks is None:  # each alternative from the start it would take
+        starts = closest_starts(originals, reference, deformed) if closest else None
+        alignment = choose_by_relaxation(reference, deformed, alignment, starts)
         R = alignment.rotation
     start = None  # after a search: the closest points, where they strain less than the rotation
-    if align and pins is None and landmarks is None and _meshes(*originals) and start_from == "closest":
+    if closest:
         start, R = _less_strained_start(originals, reference, deformed, sphere_grid(sizes[0], dtype), R)
         if start is not None:
             alignment = dataclasses.replace(alignment, rotation=R, reflected=bool(np.linalg.det(R) < 0))

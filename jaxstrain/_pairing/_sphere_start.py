@@ -50,12 +50,20 @@ def _constraints(N, x, pins, feats, dtype):
     return host_constraints(mask, fi, fst, fw, dtype)
 
 
-def choose_by_relaxation(reference, deformed, alignment):
+def choose_by_relaxation(reference, deformed, alignment, start=None):
     """Among the alignment's alternatives with a Procrustes score within `CHECK_FACTOR` of the
     best, keep the one whose start relaxes to the least strain energy (a coarse `CHECK_N` grid,
     `CHECK_ITERATIONS` iterations at most): the quantity the method trusts decides where the
     similarity-invariant point fit cannot (a nearly symmetric shape). Warns when the best two
-    energies are within `CHECK_AMBIGUOUS` (a symmetric shape: landmarks decide)."""
+    energies are within `CHECK_AMBIGUOUS` (a symmetric shape: landmarks decide).
+
+    `start(R, g) -> (y, R2)`: each alternative's start on the check grid `g` (chart coordinates
+    under the rotation `R2`; `None` for `y = 0`), the one `relax` would take from it (the
+    closest points of two meshes, `_less_strained_start`); default the rotation itself. Measured
+    on a bent and bulged capsule re-meshed (issue 26): from the rotations the coarse energies
+    were 0.069, 0.063, 0.078, 0.048 and the last (an end-to-end copy, 4.4 of a length of 5 from
+    the truth) was kept without a warning; from each one's closest points 0.031 (the true one),
+    0.039, 0.034, 0.028: a near tie, said as one."""
     import dataclasses
     import warnings
 
@@ -70,8 +78,9 @@ def choose_by_relaxation(reference, deformed, alignment):
     config = RelaxConfig(max_iterations=CHECK_ITERATIONS, hold_rotation=True)
     energies = []
     for R in cands:
-        work = RotatedSphereSurface(deformed, R)
-        _, stats = run_level_jit(reference, work, g.identity(), cons, g, config)
+        y, R2 = (None, R) if start is None else start(R, g)
+        work = RotatedSphereSurface(deformed, R2)
+        _, stats = run_level_jit(reference, work, g.identity() if y is None else y, cons, g, config)
         e = np.asarray(stats["energy"])[: int(stats["iterations"])]
         energies.append(float(np.nanmin(e)) if e.size and np.isfinite(e).any() else np.inf)
     order = np.argsort(energies)
@@ -191,6 +200,13 @@ def _less_strained_start(meshes, reference, deformed, g, R):
 def _start_energy(reference, work, y, g):
     """The mean strain energy of the grid's local step at `y` (the map `p -> work(p + ...)`)."""
     return local_step(geometry(reference, g), work, y).energy
+
+
+def closest_starts(meshes, reference, deformed):
+    """`start(R, g) -> (y, R2)` for `choose_by_relaxation`: the start `relax` takes from the
+    alignment `R` of the two `meshes` (`reference`, `deformed`: the surfaces relaxed, e.g. their
+    smooth patches), the closest points where they strain less than the rotation."""
+    return lambda R, g: _less_strained_start(meshes, reference, deformed, g, R)
 
 
 def _closest_point_start(phi, g, R, dtype):

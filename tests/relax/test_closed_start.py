@@ -99,12 +99,14 @@ def _bend(V, kappa=0.2, bulge=0.1):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="issue 26: the coarse check among four alignment candidates "
-                   "picks an end-to-end copy (4.4 of a length of 5 from the truth, strain energy 0.0299 "
-                   "against 0.0302 for the best-scored one at 0.41, the true map 0.018); no warning")
-def test_bent_capsule_remeshed_relaxes_near_the_truth():
+def test_bent_capsule_remeshed_is_said_to_be_ambiguous_and_landmarks_decide():
     """Issue 26: a closed non-convex surface that deforms (the capsule bent and bulged, re-meshed,
-    permuted, moved): converged, and near the true correspondence."""
+    permuted, moved). Four alignments have close Procrustes scores (0.273 .. 0.279). Relaxed
+    coarsely, each from the start `relax` would take from it (its closest points), they reach
+    0.031 (the true one), 0.039, 0.034 and 0.028 (an end-to-end copy): a near tie, and the
+    result must say so (before: from the rotations alone, 0.069, 0.063, 0.078, 0.048, the copy
+    kept 4.4 of a length of 5 from the truth, no warning). Two landmark pairs (the capsule's
+    ends) then decide: a median 0.34 from the truth."""
     V, F = _capsule()
     W = _bend(V)
     Wr, Gr = remesh(W, F)
@@ -112,7 +114,17 @@ def test_bent_capsule_remeshed_relaxes_near_the_truth():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         ref, dfm = jaxstrain.MeshSurface(V, F), jaxstrain.MeshSurface(Wm, Gm)
+    with pytest.warns(UserWarning, match="ambiguous"):
         result = jaxstrain.relax(ref, dfm, throw=False)
+    assert result.converged and result.alignment.ambiguous
+    err = np.linalg.norm(home(np.asarray(jaxstrain.transfer_correspondence(ref, dfm, result).xyz, float)) - W, axis=1)
+    assert np.median(err) > 1.0  # the copy (were it near the truth, the warning would be noise)
+    Wh = home(Wm)
+    ends = [int(np.argmax(V[:, 2])), int(np.argmin(V[:, 2]))]
+    pairs = np.array([[i, int(np.argmin(np.linalg.norm(Wh - W[i], axis=1)))] for i in ends])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = jaxstrain.relax(ref, dfm, landmarks=pairs, throw=False)
     assert result.converged
     xyz = home(np.asarray(jaxstrain.transfer_correspondence(ref, dfm, result).xyz, float))
-    assert np.median(np.linalg.norm(xyz - W, axis=1)) < 1.0
+    assert np.median(np.linalg.norm(xyz - W, axis=1)) < 0.5
