@@ -85,3 +85,30 @@ def test_a_landmark_on_a_uniform_pair_is_no_divergence():
         return float(np.linalg.norm(np.asarray(jaxstrain.transfer_correspondence(M, D, res).xyz)[i] - 1.2 * V[j]))
 
     assert distance(pulled) < 0.5 * distance(free)
+
+
+def test_a_landmark_on_a_uniform_sphere_pulls():
+    """The same on the sphere (the parity case's mesh scaled by 1.2): the start is exactly
+    uniform, so its variation (9e-14) is the least a run ever sees, and a patience stop that
+    returned the least-variation map gave back the start, the landmark ignored (issue 26).
+    Measured now: result 0 after 30 iterations, the landmark's vertex 0.557 -> 0.139 from its
+    partner."""
+    import jaxstrain
+    from tests.relax.domain_cases import case
+
+    c = case("sphere")
+    M = c.mesh
+    V = np.asarray(M.V, float)
+    D = M.with_vertices(1.2 * V)
+    uv, F = np.asarray(M.uv), np.asarray(M.F)
+    i = int(np.argmin(np.linalg.norm(uv - [0.0, 0.0, 1.0], axis=1)))
+    ring = np.unique(F[(F == i).any(axis=1)])
+    j = int(ring[ring != i][0])
+    free = jaxstrain.relax(M, D, grid=c.grid)
+    pulled = jaxstrain.relax(M, D, grid=c.grid, landmarks=np.array([[i, j]]))
+    assert free.result == 0 and pulled.converged
+
+    def distance(res):
+        return float(np.linalg.norm(np.asarray(jaxstrain.transfer_correspondence(M, D, res).xyz)[i] - 1.2 * V[j]))
+
+    assert distance(pulled) < 0.5 * distance(free)
