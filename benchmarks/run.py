@@ -27,6 +27,7 @@ BENCHMARKS = {
     "sphere": "benchmarks.bench_sphere",
     "cycle": "benchmarks.bench_cycle",
     "sequence": "benchmarks.bench_sequence",
+    "objective": "benchmarks.bench_objective",
 }
 DEFAULT_OUT = Path(__file__).resolve().parent / "results"
 
