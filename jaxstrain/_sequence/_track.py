@@ -12,6 +12,7 @@ import numpy as np
 from .._mesh import transfer_correspondence
 from .._pairing import relax
 from .._strain import mesh_strain
+from ._dask import check_client, run_tasks
 from ._frames import as_frames
 from ._maps import (
     VertexMap,
@@ -41,6 +42,7 @@ def track(
     period: float | None = None,
     drift: bool = False,
     progress: bool = False,
+    client=None,
     **relax_options,
 ) -> Track:
     """Put every frame of a sequence of surfaces in correspondence with a reference frame.
@@ -79,6 +81,10 @@ def track(
       report `Track.drift`, the per-frame median distance between the composed frame-to-frame
       positions and the direct ones.
     - `progress`: a tqdm bar over the frames.
+    - `client`: a `dask.distributed.Client`: the independent relaxations become tasks on its
+      workers, in this process's precision: `"direct"` one task per frame, `"blend"` one per way
+      around the cycle (the closing leg runs here). The other methods are one chain of legs and
+      refuse a client. The result is the same as without one.
     - `relax_options`: passed to every `relax` (`grid`, `levels`, `tol`, `max_iterations`, ...);
       `throw` is always False (each frame's outcome is in `Track.converged` / `Track.result`).
 
@@ -105,6 +111,7 @@ def track(
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    check_client(client, method)
     relax_options.pop("throw", None)
     start = time.perf_counter()
     frames, V_ref, F_ref = as_frames(surfaces, reference)
@@ -113,12 +120,12 @@ def track(
     if method == "blend" and not periodic:
         raise ValueError("method 'blend' blends the compositions both ways around a cycle: it needs periodic=True")
     if method == "blend":
-        xyz, info, back = _blend(frames, reference, relax_options, progress, times, period)
+        xyz, info, back = _blend(frames, reference, relax_options, progress, times, period, client)
     elif method == "frame-to-frame":
         xyz, info, back = _frame_to_frame(frames, reference, periodic, relax_options, progress)
     else:
         warm = _warm_order(n, reference, periodic, times, period) if method == "direct-warm" else None
-        xyz, info, back = _direct(frames, reference, periodic, relax_options, progress, warm)
+        xyz, info, back = _direct(frames, reference, periodic, relax_options, progress, warm, client)
     closure = (None, None) if back is None else miss(back[0], V_ref)
     drift_curve = None
     if drift:
@@ -158,10 +165,10 @@ def _note(info, k, result):
     info["results"][k] = result
 
 
-def _direct(frames, r, periodic, options, progress, warm=None):
-    """Relax `r -> k` for every frame; the closing leg `r-1 -> r` from the direct map's points.
-    `warm`: `(k, neighbour)` in the order to relax them, each frame's relaxation started from
-    the neighbour's map (`_warm_leg`)."""
+def _direct(frames, r, periodic, options, progress, warm=None, client=None):
+    """Relax `r -> k` for every frame (with `client` as Dask tasks); the closing leg `r-1 -> r`
+    from the direct map's points. `warm`: `(k, neighbour)` in the order to relax them, each
+    frame's relaxation started from the neighbour's map (`_warm_leg`)."""
     ref = frames[r]
     n = len(frames)
     xyz = np.full((n, ref.repair.n_vertices_in, 3), np.nan)
@@ -171,14 +178,19 @@ def _direct(frames, r, periodic, options, progress, warm=None):
     order = [(k, r) for k in range(n) if k != r] if warm is None else warm
     bar = _bar(n - 1 + bool(periodic), progress, "track")
     try:
-        for k, nb in order:
-            if nb != r and shares_uv(surfaces[nb], frames[k]):
+        if warm is None:  # independent frames: here, or one Dask task each
+            legs = run_tasks(relax_leg, [(ref, frames[k], ref.uv, options) for k, _ in order], client, bar)
+        for i, (k, nb) in enumerate(order):
+            if warm is None:
+                result, points[k], surfaces[k] = legs[i]
+            elif nb != r and shares_uv(surfaces[nb], frames[k]):
                 result, points[k], surfaces[k] = _warm_leg(ref, frames[k], points[nb], options)
             else:
                 result, points[k], surfaces[k] = relax_leg(ref, frames[k], ref.uv, options)
             _note(info, k, result)
             xyz[k] = positions(ref, surfaces[k], points[k])
-            _tick(bar)
+            if warm is not None:
+                _tick(bar)
         back = _close(frames, r, points[(r - 1) % n], options, bar) if periodic else None
     finally:
         if bar is not None:
@@ -219,16 +231,14 @@ def _frame_to_frame(frames, r, periodic, options, progress):
     n = len(frames)
     xyz = np.full((n, ref.repair.n_vertices_in, 3), np.nan)
     info = _record(n)
-    points, surfaces = {r: ref.uv}, {r: ref}
     xyz[r] = positions(ref, ref, ref.uv)
     legs = leg_order(n, r, periodic)
     bar = _bar(len(legs) + bool(periodic), progress, "track")
     try:
-        for a, b in legs:
-            result, points[b], surfaces[b] = relax_leg(surfaces[a], frames[b], points[a], options)
-            _note(info, b, result)
+        points, surfaces, results = _compose(frames, r, legs, options, bar)
+        for _, b in legs:
+            _note(info, b, results[b])
             xyz[b] = positions(ref, surfaces[b], points[b])
-            _tick(bar)
         back = None
         if periodic:
             last = (r - 1) % n
@@ -239,7 +249,17 @@ def _frame_to_frame(frames, r, periodic, options, progress):
     return xyz, info, back
 
 
-def _blend(frames, r, options, progress, times, period):
+def _compose(frames, r, legs, options, bar=None):
+    """The reference's parameter points carried along the legs `(a, b)` from frame `r`, each leg
+    relaxed: `(points, surfaces, results)`, dicts by frame."""
+    points, surfaces, results = {r: frames[r].uv}, {r: frames[r]}, {}
+    for a, b in legs:
+        results[b], points[b], surfaces[b] = relax_leg(surfaces[a], frames[b], points[a], options)
+        _tick(bar)
+    return points, surfaces, results
+
+
+def _blend(frames, r, options, progress, times, period, client=None):
     """Forward `r -> r+1 -> ...` and backward `r -> r-1 -> ...` compositions around the cycle,
     blended at frame k with weights `1 - w_k` and `w_k`, `w_k` the phase of frame k after the
     reference (`(t_k - t_r) / period`, wrapped): near the reference on either side the short
@@ -251,15 +271,14 @@ def _blend(frames, r, options, progress, times, period):
     info = _record(n)
     xyz[r] = positions(ref, ref, ref.uv)
     bar = _bar(2 * (n - 1) + 1, progress, "track")
-    ways = {}
+    ways = (leg_order(n, r, True), reverse_leg_order(n, r))  # forward, backward
     try:
-        for way, legs in (("forward", leg_order(n, r, True)), ("backward", reverse_leg_order(n, r))):
-            points, surfaces, results = {r: ref.uv}, {r: ref}, {}
-            for a, b in legs:
-                results[b], points[b], surfaces[b] = relax_leg(surfaces[a], frames[b], points[a], options)
-                _tick(bar)
-            ways[way] = (points, surfaces, results)
-        (pf, sf, rf), (pb, sb, rb) = ways["forward"], ways["backward"]
+        if client is None:
+            done = [_compose(frames, r, legs, options, bar) for legs in ways]
+        else:  # one Dask task per way, the bar advanced as each finishes
+            done = run_tasks(_compose, [(frames, r, legs, options) for legs in ways], client, bar,
+                             [len(legs) for legs in ways])
+        (pf, sf, rf), (pb, sb, rb) = done
         blended = {}
         for k in range(n):
             if k == r:
