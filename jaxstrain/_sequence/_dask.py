@@ -39,15 +39,8 @@ def run_tasks(fn, calls, client, bar, weights=None) -> list:
             if bar is not None:
                 bar.update(w)
         return out
-    from distributed import as_completed
+    from .._util.tasks import gather
 
     x64 = bool(jax.config.jax_enable_x64)
     futures = [client.submit(_task, fn, args, x64, pure=False) for args in calls]
-    position = {f.key: k for k, f in enumerate(futures)}
-    try:
-        for fut in as_completed(futures):
-            if bar is not None:
-                bar.update(weights[position[fut.key]])
-        return client.gather(futures)
-    finally:  # only this call's keys: frees the workers' memory now
-        client.cancel(futures)
+    return gather(client, futures, weights, bar)

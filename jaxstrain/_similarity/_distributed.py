@@ -200,7 +200,7 @@ def run_chunked(ref_idx, def_idx, size, local, *, progress, client, pool, task, 
 
 
 def _run_dask(client, pool, chunks, counts, task, bar):
-    from distributed import as_completed
+    from .._util.tasks import gather
 
     fn, args = task
     # hash=False: a key of its own. A content-hashed key is shared with any other scatter of
@@ -209,12 +209,4 @@ def _run_dask(client, pool, chunks, counts, task, bar):
     # In a list: a list given alone is scattered element by element
     (pool_f,) = client.scatter([pool], broadcast=True, hash=False)
     futures = [client.submit(fn, pool_f, r, d, *args, pure=False) for r, d in chunks]
-    position = {f.key: k for k, f in enumerate(futures)}
-    try:
-        for fut in as_completed(futures):
-            if bar is not None:
-                bar.update(counts[position[fut.key]])
-        return client.gather(futures)
-    finally:  # only this call's keys (pure=False tasks, unhashed data): frees worker memory now
-        client.cancel(futures)
-        client.cancel(pool_f)
+    return gather(client, futures, counts, bar, also=(pool_f,))
