@@ -62,15 +62,20 @@ def relax_or_capped(relax_one, reference, deformed, kwargs: dict, throw: bool):
 
 def capped_as_the_other(reference, deformed, pins, features):
     """The pair capped where `holes="auto"` capped one tube and kept the other on the strip
-    (`one_domain`), without strip-only `pins` or `features`; else `None`."""
+    (`one_domain`), without strip-only `pins` or `features`; else `None`. `ValueError` naming
+    why where the kept tube cannot be capped (as `track` says it)."""
     from .._mesh._caps import one_domain
 
     if pins is not None or features is not None:
         return None
     try:
         pair = one_domain([reference, deformed])
-    except ValueError:  # the kept tube cannot be capped: relax refuses the two domains
-        return None
+    except ValueError as err:
+        raise ValueError(
+            "reference and deformed must share the parameter domain: holes='auto' capped one tube "
+            f"and kept the other on the strip, which cannot be capped as the other was ({err}); "
+            "pass holes='keep' to both MeshSurfaces to relax them on the strip"
+        ) from err
     return None if pair[0] is reference and pair[1] is deformed else tuple(pair)
 
 

@@ -54,6 +54,18 @@ def test_relax_caps_the_kept_tube_and_transfers_in_input_numbering(pair):
     assert np.median(np.linalg.norm(xyz - pair["V7"], axis=1)) < 8.0
 
 
+def test_relax_says_why_the_kept_tube_could_not_be_capped(pair, monkeypatch):
+    """Where capping the kept tube fails, `relax` names the capping's reason (before: it went on to
+    "must share the parameter domain" with the reason lost; `track` said it already)."""
+
+    def cannot(self, reason):
+        raise ValueError("loop 1 is not a simple closed curve")
+
+    monkeypatch.setattr(type(pair["dfm"]), "capped", cannot)
+    with pytest.raises(ValueError, match=r"cannot be capped as the other was \(loop 1 is not a simple"):
+        jaxstrain.relax(pair["ref"], pair["dfm"])
+
+
 def test_track_caps_the_kept_frame(pair):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
