@@ -105,8 +105,10 @@ def test_bent_capsule_remeshed_is_said_to_be_ambiguous_and_landmarks_decide():
     coarsely, each from the start `relax` would take from it (its closest points), they reach
     0.031 (the true one), 0.039, 0.034 and 0.028 (an end-to-end copy): a near tie, and the
     result must say so (before: from the rotations alone, 0.069, 0.063, 0.078, 0.048, the copy
-    kept 4.4 of a length of 5 from the truth, no warning). Two landmark pairs (the capsule's
-    ends) then decide: a median 0.34 from the truth."""
+    kept 4.4 of a length of 5 from the truth, no warning). The tie is real by the method's
+    measure: on the n = 8 grid the true map has energy 0.040 and variation 5.9e-3, the maps
+    relaxed from the true candidate and from the copy 0.031 / 1.9e-3 and 0.030 / 1.8e-3. Two
+    landmark pairs (the capsule's ends) decide: a median 0.34 from the truth."""
     V, F = _capsule()
     W = _bend(V)
     Wr, Gr = remesh(W, F)
