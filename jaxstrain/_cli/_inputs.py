@@ -80,15 +80,6 @@ def compact(V, F) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.asarray(V)[keep], new[np.asarray(F)], keep
 
 
-def expand(values, keep, nv: int):
-    """Per-vertex `values` of the compacted mesh back on all `nv` vertices (NaN for unused ones)."""
-    values = np.asarray(values)
-    dtype = values.dtype if np.issubdtype(values.dtype, np.floating) else np.float64
-    out = np.full((nv,) + values.shape[1:], np.nan, dtype=dtype)
-    out[keep] = values
-    return out
-
-
 def warn_unused(path, F, nv: int) -> np.ndarray | None:
     """Warn once when the file has vertices no face uses; returns their indices (or `None`)."""
     import warnings
@@ -144,12 +135,6 @@ def pair_checks(paths, meshes) -> list:
             )
             out[k] = (V, F0)
     return out
-
-
-def load_pins(path) -> np.ndarray:
-    """Pins from a text file: `(k, 2)` reference parameter points `s t` or `(k, 3)` points
-    `x y z` on the reference mesh (`pins_on_reference` snaps them), one per line (`read_pins`)."""
-    return read_pins(path)[0]
 
 
 def read_pins(path):

@@ -8,11 +8,6 @@ import jax.numpy as jnp
 import numpy as np
 
 
-def is_traced(*xs) -> bool:
-    """Whether any of `xs` (arrays or pytrees) holds a JAX tracer (we are inside `jit`/`grad`/`vmap`)."""
-    return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves(xs))
-
-
 def _as_array(x):
     """JAX arrays and tracers as they are (no copy to the host); anything else through NumPy."""
     return x if isinstance(x, (jax.Array, jax.core.Tracer)) else np.asarray(x)

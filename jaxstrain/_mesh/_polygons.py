@@ -8,11 +8,6 @@ import numpy as np
 _RTOL = 1e-12  # a triangle is degenerate below this area relative to the squared mesh size
 
 
-def _area2(a, b, c):
-    """Twice the 3D triangle areas."""
-    return np.linalg.norm(np.cross(b - a, c - a), axis=-1)
-
-
 def _min_area(V) -> float:
     size = float(np.ptp(V, axis=0).max()) if len(V) else 0.0
     return 2.0 * _RTOL * max(size, np.finfo(float).tiny) ** 2

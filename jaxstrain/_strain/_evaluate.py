@@ -72,22 +72,6 @@ def _circle(samples, dtype):
     return np.cos(ang).astype(dtype), np.sin(ang).astype(dtype)
 
 
-def circle_offsets(Jf, B, radius, samples: int):
-    """Parameter offsets (..., K, 2) whose images lie on a tangent circle of `radius` (3D units).
-
-    Solves `B^T Jf delta_k = radius (cos a_k, sin a_k)` for `K = samples`
-    equally spaced angles (first order in `radius`; symmetric, so the
-    second-order error of a least-squares fit cancels). `B` must be the frame
-    of `Jf` (`e1` along `df/ds`).
-    """
-    _, _, x00, x01, x11 = _frame_parts(Jf)
-    cos, sin = _circle(samples, Jf.dtype)
-    r = device_array(radius, Jf.dtype)[..., None]
-    dt = r * sin / _nonzero(x11)[..., None]
-    ds = (r * cos - x01[..., None] * dt) / _nonzero(x00)[..., None]
-    return jnp.stack([ds, dt], axis=-1)
-
-
 def default_radius(Jf):
     """1% of the local length scale `sqrt(|f_s x f_t|)` (the patch size for a unit domain)."""
     area = jnp.linalg.norm(jnp.cross(Jf[..., 0], Jf[..., 1]), axis=-1)

@@ -13,7 +13,7 @@ import pytest
 import trimesh
 
 import jaxstrain
-from jaxstrain._cli._inputs import load_mesh, load_pins
+from jaxstrain._cli._inputs import load_mesh, read_pins
 from jaxstrain._cli._main import main
 from jaxstrain._cli._parts import heart_frame
 
@@ -175,18 +175,18 @@ def test_unexpected_error_one_line_and_debug(monkeypatch, tmp_path, capsys):
         main(["strain", str(HEART0), str(HEART8), "-o", str(tmp_path / "o.vtk"), "--debug"])
 
 
-def test_load_pins(tmp_path):
+def test_read_pins(tmp_path):
     p = tmp_path / "pins.txt"
     p.write_text("# s t\n0.0 0.5\n0.25, 0.5  # comment\n\n")
-    np.testing.assert_allclose(load_pins(p), [[0.0, 0.5], [0.25, 0.5]])
+    np.testing.assert_allclose(read_pins(p)[0], [[0.0, 0.5], [0.25, 0.5]])
     p.write_text("0.1 0.2 0.3\n")  # a point on the reference mesh (issue 30 item 11)
-    np.testing.assert_allclose(load_pins(p), [[0.1, 0.2, 0.3]])
+    np.testing.assert_allclose(read_pins(p)[0], [[0.1, 0.2, 0.3]])
     p.write_text("0.1 0.2 0.3 0.4\n")
     with pytest.raises(ValueError, match="line 1"):
-        load_pins(p)
+        read_pins(p)[0]
     p.write_text("0.1 1.5\n")
     with pytest.raises(ValueError, match="outside"):
-        load_pins(p)
+        read_pins(p)[0]
 
 
 # --------------------------------------------------------------------------- commands on engine parts
