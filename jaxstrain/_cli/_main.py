@@ -78,11 +78,30 @@ def _version() -> str:
     return __version__
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _flags(p, *flags) -> None:
+    """`store_true` options `(flag, help)`, in order."""
+    for flag, text in flags:
+        p.add_argument(flag, action="store_true", help=text)
+
+
+def _add_grid_argument(p, text: str) -> None:
+    p.add_argument("--grid", nargs=2, type=int, default=None, metavar=("NS", "NT"), help=text)
+
+
+def _add_mesh_pair(p, formats: str, output: str) -> None:
+    """`REF`, `DEF` and `-o/--output`."""
+    p.add_argument("reference", metavar="REF", help="reference mesh" + formats)
+    p.add_argument("deformed", metavar="DEF", help="deformed mesh" + formats)
+    p.add_argument("-o", "--output", required=True, metavar="OUT", help=output)
+
+
+def _common_parser() -> argparse.ArgumentParser:
+    """The options every subcommand has (`--json`, `--overwrite`, `--progress`, ...)."""
     common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("--json", action="store_true", help="print a machine-readable JSON result")
-    common.add_argument(
-        "--overwrite", action="store_true", help="replace existing outputs (default: refuse)"
+    _flags(
+        common,
+        ("--json", "print a machine-readable JSON result"),
+        ("--overwrite", "replace existing outputs (default: refuse)"),
     )
     bar = common.add_mutually_exclusive_group()
     bar.add_argument(
@@ -95,15 +114,10 @@ def build_parser() -> argparse.ArgumentParser:
     bar.add_argument(
         "--no-progress", dest="progress", action="store_false", help="no progress bars"
     )
-    common.add_argument(
-        "--float64",
-        action="store_true",
-        help="compute in float64 (jax_enable_x64); default float32",
-    )
-    common.add_argument(
-        "--strict",
-        action="store_true",
-        help="exit with status 3 when a relaxation did not converge (default: warn, exit 0)",
+    _flags(
+        common,
+        ("--float64", "compute in float64 (jax_enable_x64); default float32"),
+        ("--strict", "exit with status 3 when a relaxation did not converge (default: warn, exit 0)"),
     )
     common.add_argument(
         "--debug",
@@ -111,17 +125,10 @@ def build_parser() -> argparse.ArgumentParser:
         default=argparse.SUPPRESS,
         help="show the full traceback on errors",
     )
+    return common
 
-    parser = argparse.ArgumentParser(
-        prog=PROG,
-        description="Mechanical strain between surfaces in 3D, strain-relaxed correspondence "
-        "and strain-based shape similarity. Map direction: reference -> deformed; principal "
-        "Green strains E1 >= E2, dimensionless.",
-    )
-    parser.add_argument("--version", action="version", version=f"{PROG} {_version()}")
-    parser.add_argument("--debug", action="store_true", help="show the full traceback on errors")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
+def _add_demo_parser(sub, common) -> None:
     p = sub.add_parser(
         "demo",
         parents=[common],
@@ -136,7 +143,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="DIR",
         help="output folder (default: ./jaxstrain-demo)",
     )
-    p.add_argument("--quick", action="store_true", help="smaller grids, six frames of the beat (a fast smoke run)")
+    _flags(p, ("--quick", "smaller grids, six frames of the beat (a fast smoke run)"))
     p.add_argument(
         "--parts",
         nargs="+",
@@ -146,6 +153,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=cmd_demo)
 
+
+def _add_strain_parser(sub, common) -> None:
     p = sub.add_parser(
         "strain",
         parents=[common],
@@ -157,11 +166,7 @@ def build_parser() -> argparse.ArgumentParser:
         "per-vertex fields E1, E2, energy, J (and per-face stretches, principal "
         "directions) on the reference mesh.",
     )
-    p.add_argument("reference", metavar="REF", help="reference mesh (.obj .ply .off .stl)")
-    p.add_argument("deformed", metavar="DEF", help="deformed mesh (.obj .ply .off .stl)")
-    p.add_argument(
-        "-o", "--output", required=True, metavar="OUT", help="output mesh (.ply or .vtk)"
-    )
+    _add_mesh_pair(p, " (.obj .ply .off .stl)", "output mesh (.ply or .vtk)")
     p.add_argument(
         "--method",
         choices=["auto", "faces", "domain"],
@@ -180,6 +185,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_align_arguments(p)
     p.set_defaults(func=cmd_strain)
 
+
+def _add_relax_parser(sub, common) -> None:
     p = sub.add_parser(
         "relax",
         parents=[common],
@@ -193,18 +200,10 @@ def build_parser() -> argparse.ArgumentParser:
         "vertex; or that mesh with those fields as .vtk/.vtu/.ply, --mesh grid for the "
         "deformed grid) and a before/after figure.",
     )
-    p.add_argument("reference", metavar="REF", help="reference mesh")
-    p.add_argument("deformed", metavar="DEF", help="deformed mesh")
-    p.add_argument(
-        "-o", "--output", required=True, metavar="OUT", help="output (.npz, .ply or .vtk)"
-    )
-    p.add_argument(
-        "--grid",
-        nargs=2,
-        type=int,
-        default=None,
-        metavar=("NS", "NT"),
-        help="grid size (default: from the meshes, about a third as many points as REF has "
+    _add_mesh_pair(p, "", "output (.npz, .ply or .vtk)")
+    _add_grid_argument(
+        p,
+        "grid size (default: from the meshes, about a third as many points as REF has "
         "vertices, 64 to 512, in the proportion of its lengths along s and t; closed meshes: "
         "N N cells per cube face side, default from the meshes)",
     )
@@ -227,22 +226,21 @@ def build_parser() -> argparse.ArgumentParser:
         help="text file of pins, one per line: reference parameter points 's t' (square, strip) "
         "or points 'x y z' on the reference mesh (snapped to it; any domain, closed meshes too)",
     )
-    p.add_argument(
-        "--raw-mesh",
-        action="store_true",
-        help="relax on the piecewise-flat meshes themselves (default: on smooth bicubic "
-        "surfaces through samples of each mesh, which the relaxation's linearisation needs)",
-    )
+    _flags(p, ("--raw-mesh", "relax on the piecewise-flat meshes themselves (default: on smooth "
+                             "bicubic surfaces through samples of each mesh, which the "
+                             "relaxation's linearisation needs)"))
     _add_holes_argument(p, "; and a tube kept on the strip whose strip relaxation does not converge is "
                         "relaxed again capped (the library's relax does the same)")
     p.add_argument("--mesh", choices=["reference", "grid"], default="reference", help="what a "
                    ".vtk/.vtu/.ply OUT holds: REF's mesh with the strain before and after, per face "
                    "and vertex (default), or the relaxation's deformed grid")
     p.add_argument("--figure", metavar="PNG", help="figure path (default: OUT with .png)")
-    p.add_argument("--no-figure", action="store_true", help="do not draw the figure")
+    _flags(p, ("--no-figure", "do not draw the figure"))
     _add_align_arguments(p)
     p.set_defaults(func=cmd_relax)
 
+
+def _add_similarity_parser(sub, common) -> None:
     p = sub.add_parser(
         "similarity",
         parents=[common],
@@ -254,24 +252,36 @@ def build_parser() -> argparse.ArgumentParser:
         "rotations and a reflection.",
     )
     p.add_argument("shapes", nargs="+", metavar="MESH", help="two or more mesh files")
-    p.add_argument(
-        "--grid",
-        nargs=2,
-        type=int,
-        default=None,
-        metavar=("NS", "NT"),
-        help="grid size (default 16 11); closed meshes: N N, the cubed sphere's N cells per "
+    _add_grid_argument(
+        p,
+        "grid size (default 16 11); closed meshes: N N, the cubed sphere's N cells per "
         "face side (6 N^2 points; the two numbers must be equal), default from the meshes "
         "(6 N^2 near a quarter of the smallest vertex count, N in 8..32), one N for all pairs",
     )
     p.add_argument("--csv", metavar="FILE", help="also write the table (or matrix) as CSV")
-    p.add_argument("--matrix", action="store_true", help="print the distance matrix, not pairs")
-    p.add_argument(
-        "--symmetric", action="store_true", help="average both directions (a symmetric matrix)"
+    _flags(
+        p,
+        ("--matrix", "print the distance matrix, not pairs"),
+        ("--symmetric", "average both directions (a symmetric matrix)"),
     )
     _add_holes_argument(p)
     _add_align_arguments(p)
     p.set_defaults(func=cmd_similarity)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    common = _common_parser()
+    parser = argparse.ArgumentParser(
+        prog=PROG,
+        description="Mechanical strain between surfaces in 3D, strain-relaxed correspondence "
+        "and strain-based shape similarity. Map direction: reference -> deformed; principal "
+        "Green strains E1 >= E2, dimensionless.",
+    )
+    parser.add_argument("--version", action="version", version=f"{PROG} {_version()}")
+    parser.add_argument("--debug", action="store_true", help="show the full traceback on errors")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for add in (_add_demo_parser, _add_strain_parser, _add_relax_parser, _add_similarity_parser):
+        add(sub, common)
     add_track_parser(sub, common)
     return parser
 
