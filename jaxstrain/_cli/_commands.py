@@ -74,7 +74,6 @@ def _face_centroids_uv(uv, F, periodic_s: bool) -> np.ndarray:
 
 
 def cmd_strain(args) -> int:
-    from .._mesh._ops import face_to_vertex
     from .._strain._mesh_strain import mesh_strain
 
     (V_ref, F_ref), (V_def, F_def) = pair_checks(
@@ -87,20 +86,8 @@ def cmd_strain(args) -> int:
     for path, (V, F) in ((args.reference, (V_ref, F_ref)), (args.deformed, (V_def, F_def))):
         check_precision(path, V, F, scale)
     same = V_ref.shape == V_def.shape and np.array_equal(F_ref, F_def)
-    method = args.method
     note = seam_note([args.reference, args.deformed], [(V_ref, F_ref), (V_def, F_def)])
-    if method == "faces" and not same:
-        raise InputError(
-            f"{args.reference} and {args.deformed} do not share connectivity "
-            f"({V_ref.shape[0]} vs {V_def.shape[0]} vertices, {F_ref.shape[0]} vs "
-            f"{F_def.shape[0]} faces); per-face strain needs vertex i of one to be vertex i of "
-            "the other (use --method domain to correspond through the parameter domain)" + note
-        )
-    if method == "auto":
-        method = "faces" if same else "domain"
-    on_deformed = args.on == "deformed"
-    if on_deformed and method != "faces":
-        raise InputError("--on deformed needs two meshes with the same connectivity")
+    method = _strain_method(args, (V_ref, F_ref), (V_def, F_def), same, note)
     unused = warn_unused(args.reference, F_ref, len(V_ref))
     if not same:
         warn_unused(args.deformed, F_def, len(V_def))
@@ -117,29 +104,10 @@ def cmd_strain(args) -> int:
             args, (V_ref, F_ref), (V_def, F_def), same, note
         )
     faces = field_arrays(field)
-    vertices = {
-        k: np.asarray(face_to_vertex(faces[k], V_ref, F_ref), dtype=float)
-        for k in ("E1", "E2", "energy", "J")
-    }
-    if unused is not None:  # vertices in no face: NaN, so that rows still match the file
-        for v in vertices.values():
-            v[unused] = np.nan
-    V_out = V_def if on_deformed else V_ref
+    vertices = _vertex_fields(faces, V_ref, F_ref, unused)
+    V_out = V_def if args.on == "deformed" else V_ref
     write_mesh_fields(out, V_out, F_ref, vertices, faces, args.overwrite)
-    figure = None
-    if args.figure:
-        from ..plot import mesh_strain_figure, save_figure
-
-        fig = mesh_strain_figure(
-            V_fig[0] if method != "faces" else V_fig,
-            V_fig[1] if method != "faces" else F_ref,
-            faces,
-            uv=uv,
-            surface="deformed" if method == "faces" else "reference",
-            title=f"{Path(args.reference).name} -> {Path(args.deformed).name}",
-        )
-        save_figure(fig, Path(args.figure))
-        figure = str(args.figure)
+    figure = _strain_figure(args, method, V_fig, F_ref, faces, uv)
     commit(args)
     result = {
         "reference": str(args.reference),
@@ -156,21 +124,76 @@ def cmd_strain(args) -> int:
         "J": stats(faces["J"]),
         "fields": {"per_face": sorted(faces), "per_vertex": sorted(vertices)},
     }
-    lines = [
-        f"strain {args.reference} -> {args.deformed} ({method}, {F_ref.shape[0]} faces)",
-        f"  E1 median {result['E1']['median']:.4g} [{result['E1']['min']:.4g}, "
-        f"{result['E1']['max']:.4g}]; E2 median {result['E2']['median']:.4g} "
-        f"[{result['E2']['min']:.4g}, {result['E2']['max']:.4g}] (Green strain, dimensionless)",
+    emit(args, result, _strain_lines(args, result, alignment, capped))
+    return 0
+
+
+def _strain_method(args, ref_mesh, def_mesh, same: bool, note: str) -> str:
+    """`--method` decided (`auto`: faces when the connectivity matches) and checked with `--on`."""
+    (V_ref, F_ref), (V_def, F_def) = ref_mesh, def_mesh
+    method = args.method
+    if method == "faces" and not same:
+        raise InputError(
+            f"{args.reference} and {args.deformed} do not share connectivity "
+            f"({V_ref.shape[0]} vs {V_def.shape[0]} vertices, {F_ref.shape[0]} vs "
+            f"{F_def.shape[0]} faces); per-face strain needs vertex i of one to be vertex i of "
+            "the other (use --method domain to correspond through the parameter domain)" + note
+        )
+    if method == "auto":
+        method = "faces" if same else "domain"
+    if args.on == "deformed" and method != "faces":
+        raise InputError("--on deformed needs two meshes with the same connectivity")
+    return method
+
+
+def _vertex_fields(faces, V, F, unused) -> dict:
+    """Area-weighted per-vertex E1, E2, energy, J; NaN at the vertices in no face (`unused`), so
+    that rows still match the file."""
+    from .._mesh._ops import face_to_vertex
+
+    vertices = {
+        k: np.asarray(face_to_vertex(faces[k], V, F), dtype=float)
+        for k in ("E1", "E2", "energy", "J")
+    }
+    if unused is not None:
+        for v in vertices.values():
+            v[unused] = np.nan
+    return vertices
+
+
+def _strain_figure(args, method: str, V_fig, F_ref, faces, uv) -> str | None:
+    """`--figure`: E1, E2 drawn on the deformed mesh (faces) or the reference (domain)."""
+    if not args.figure:
+        return None
+    from ..plot import mesh_strain_figure, save_figure
+
+    fig = mesh_strain_figure(
+        V_fig[0] if method != "faces" else V_fig,
+        V_fig[1] if method != "faces" else F_ref,
+        faces,
+        uv=uv,
+        surface="deformed" if method == "faces" else "reference",
+        title=f"{Path(args.reference).name} -> {Path(args.deformed).name}",
+    )
+    save_figure(fig, Path(args.figure))
+    return str(args.figure)
+
+
+def _strain_lines(args, result: dict, alignment, capped) -> list[str]:
+    """The human-readable summary of `strain`."""
+    E1, E2, figure = result["E1"], result["E2"], result["figure"]
+    return [
+        f"strain {args.reference} -> {args.deformed} ({result['method']}, {result['faces']} faces)",
+        f"  E1 median {E1['median']:.4g} [{E1['min']:.4g}, {E1['max']:.4g}]; E2 median "
+        f"{E2['median']:.4g} [{E2['min']:.4g}, {E2['max']:.4g}] (Green strain, dimensionless)",
         *alignment_line(alignment),
         *(
             [f"  holes: {capped[0]} boundary loops capped ({capped[1] or '--holes cap'}), the closed "
              "meshes corresponding through the sphere; the strain is of the file's faces"]
             if capped[0] else []
         ),
-        f"wrote {out}" + (f" and {figure}" if figure else ""),
+        f"wrote {result['output']}" + (f" and {figure}" if figure else ""),
     ]
-    emit(args, result, lines)
-    return 0
 
 
 def _domain_strain(args, ref_mesh, def_mesh, same: bool, note: str):
