@@ -27,20 +27,14 @@ from ._sphere import sphere_grid_arg
 
 
 def cmd_similarity(args) -> int:
-    from .._relax._results import ACCEPTED
     from .._similarity._pairs import similarity_matrix
-    from .._similarity._plan import DEFAULT_GRID
-    from .._similarity._sphere import sphere_grid_n
 
     if len(args.shapes) < 2:
         raise InputError("similarity needs at least two mesh files")
     inputs = mesh_surfaces(args.shapes, holes=getattr(args, "holes", "auto"))
     surfaces = inputs.surfaces
     sphere = surfaces[0].domain == "sphere"
-    if sphere:  # closed meshes: one cubed sphere for every pair (`--grid N N` or from the meshes)
-        grid = sphere_grid_n(sphere_grid_arg(args.grid), surfaces)
-    else:
-        grid = tuple(args.grid or DEFAULT_GRID)
+    grid = _similarity_grid(args, surfaces, sphere)
     if args.csv:
         reserve_output(args, args.csv, (".csv",), "CSV table")
     kwargs = {
@@ -53,38 +47,13 @@ def cmd_similarity(args) -> int:
         kwargs["progress"] = True
     fixed = None
     if getattr(args, "landmarks", None):  # they fix the alignment of the second shape to the first
-        if len(surfaces) != 2:
-            raise InputError(
-                f"--landmarks needs exactly two shapes (pairs between them), got {len(surfaces)}"
-            )
-        landmarks, lines = file_landmarks(args, inputs)
-        surfaces = list(surfaces)
-        if sphere:
-            (Va, Fa), (Vb, Fb) = inputs.meshes[:2]
-            same = Va.shape == Vb.shape and np.array_equal(Fa, Fb)
-            surfaces[1], fixed = align_sphere_meshes(
-                args, surfaces[0], surfaces[1], same, landmarks, lines
-            )
-        else:
-            surfaces[1], fixed = align_meshes(args, surfaces[0], surfaces[1], landmarks, lines)
+        surfaces, fixed = _landmark_alignment(args, inputs, sphere)
         kwargs["align"] = None
     D, info = similarity_matrix(surfaces, return_info=True, **kwargs)
-    n = len(surfaces)
-    if sphere:  # aligned pair by pair: each entry's alignment (direction i -> j) in `pairs`
-        pair_alignment, alignments = info["alignment"], None
-        if fixed is not None:
-            pair_alignment[0, 1] = fixed
-    else:
-        pair_alignment = np.full((n, n), None, dtype=object)
-        alignments = [None, fixed] if fixed is not None else info.get("alignment") or [None] * n
+    pair_alignment, alignments = _alignments(info, sphere, fixed, len(surfaces))
     D = np.asarray(D, float)
-    codes = np.asarray(info.get("result", np.zeros_like(D))).astype(int)
-    off = ~np.eye(len(surfaces), dtype=bool)
-    accepted = [int(c) for c in ACCEPTED]
-    failed = off & ~np.isin(codes, accepted)  # entries (with --symmetric: either direction)
-    directed = np.asarray(info.get("result_directed", codes)).astype(int)  # each relaxation's
-    failed_runs = [(i, j, directed[i, j]) for i, j in np.argwhere(off & ~np.isin(directed, accepted))]
-    not_converged = len(failed_runs)
+    codes, failed, failed_runs = _failures(D, info)
+    relaxations = int(np.count_nonzero(~np.eye(len(surfaces), dtype=bool)))
     names = [str(p) for p in args.shapes]
     _similarity_guard(inputs, D, names)
     pairs = [
@@ -112,10 +81,79 @@ def cmd_similarity(args) -> int:
         "csv": args.csv,
         "symmetric": args.symmetric,
         "alignment": None if alignments is None else [describe(a) for a in alignments],
-        "not_converged": not_converged,  # relaxations, not matrix entries
-        "relaxations": int(np.count_nonzero(off)),
+        "not_converged": len(failed_runs),  # relaxations, not matrix entries
+        "relaxations": relaxations,
         "units": "area-weighted mean strain energy (dimensionless)",
     }
+    emit(args, result, _similarity_lines(args, names, D, pairs))
+    if failed_runs:
+        for line in not_converged_lines(names, failed_runs, relaxations, args.symmetric):
+            print(line, file=sys.stderr)
+    return 3 if failed_runs and args.strict else 0
+
+
+def _similarity_grid(args, surfaces, sphere: bool):
+    """`--grid`: `(NS, NT)` (default `DEFAULT_GRID`); closed meshes: one cubed sphere's `N` for
+    every pair (`--grid N N` or from the meshes)."""
+    from .._similarity._plan import DEFAULT_GRID
+    from .._similarity._sphere import sphere_grid_n
+
+    if sphere:
+        return sphere_grid_n(sphere_grid_arg(args.grid), surfaces)
+    return tuple(args.grid or DEFAULT_GRID)
+
+
+def _landmark_alignment(args, inputs: MeshInputs, sphere: bool):
+    """`--landmarks` (two shapes): the second surface aligned to the first by them. Returns the
+    surfaces (a list) and that `Alignment`."""
+    surfaces = inputs.surfaces
+    if len(surfaces) != 2:
+        raise InputError(
+            f"--landmarks needs exactly two shapes (pairs between them), got {len(surfaces)}"
+        )
+    landmarks, lines = file_landmarks(args, inputs)
+    surfaces = list(surfaces)
+    if sphere:
+        (Va, Fa), (Vb, Fb) = inputs.meshes[:2]
+        same = Va.shape == Vb.shape and np.array_equal(Fa, Fb)
+        surfaces[1], fixed = align_sphere_meshes(
+            args, surfaces[0], surfaces[1], same, landmarks, lines
+        )
+    else:
+        surfaces[1], fixed = align_meshes(args, surfaces[0], surfaces[1], landmarks, lines)
+    return surfaces, fixed
+
+
+def _alignments(info: dict, sphere: bool, fixed, n: int):
+    """`(pair_alignment (n, n), alignments)`: on the sphere each entry's alignment (direction
+    i -> j, aligned pair by pair) and no per-shape list; else no per-entry alignment and each
+    shape's (`fixed`: the landmarks' alignment of the second shape)."""
+    if sphere:
+        pair_alignment = info["alignment"]
+        if fixed is not None:
+            pair_alignment[0, 1] = fixed
+        return pair_alignment, None
+    alignments = [None, fixed] if fixed is not None else info.get("alignment") or [None] * n
+    return np.full((n, n), None, dtype=object), alignments
+
+
+def _failures(D, info: dict):
+    """`(codes, failed, failed_runs)`: each entry's outcome code, the off-diagonal entries that
+    were not accepted (with --symmetric: either direction) and the relaxations that were not,
+    as `(i, j, code)` from `result_directed`."""
+    from .._relax._results import ACCEPTED
+
+    codes = np.asarray(info.get("result", np.zeros_like(D))).astype(int)
+    off = ~np.eye(len(D), dtype=bool)
+    accepted = [int(c) for c in ACCEPTED]
+    failed = off & ~np.isin(codes, accepted)
+    directed = np.asarray(info.get("result_directed", codes)).astype(int)  # each relaxation's
+    failed_runs = [(i, j, directed[i, j]) for i, j in np.argwhere(off & ~np.isin(directed, accepted))]
+    return codes, failed, failed_runs
+
+
+def _similarity_lines(args, names, D, pairs) -> list[str]:
+    """The distances as a matrix (`--matrix`) or as a table of pairs."""
     if args.matrix:
         lines = [f"[{i}] {n}" for i, n in enumerate(names)]
         lines.append("distance (row: reference, column: deformed; mean strain energy)")
@@ -126,11 +164,7 @@ def cmd_similarity(args) -> int:
         lines += [f"{p['a']}\t{p['b']}\t{p['distance']:.6g}" for p in pairs]
     if args.csv:
         lines.append(f"wrote {args.csv}")
-    emit(args, result, lines)
-    if not_converged:
-        for line in not_converged_lines(names, failed_runs, int(np.count_nonzero(off)), args.symmetric):
-            print(line, file=sys.stderr)
-    return 3 if not_converged and args.strict else 0
+    return lines
 
 
 def not_converged_lines(names, failed_runs, relaxations: int, symmetric: bool) -> list[str]:
