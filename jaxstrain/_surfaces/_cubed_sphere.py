@@ -152,9 +152,43 @@ def _cubed_sphere(n: int) -> CubedSphere:
     sphere asked for it five times), its arrays read-only: every caller shares them."""
     N = 6 * n * n
     centres = _face_points(n, (np.arange(n) + 0.5) / n).reshape(N, 3)
+    vid, corner_xyz = _corner_vertices(n)
+    # cell -> its 4 corner vertices, by local corner (ci, cj)
+    ci = np.arange(n)
+    cv = np.empty((6, n, n, 2, 2), dtype=np.int64)
+    for a in (0, 1):
+        for b in (0, 1):
+            cv[:, :, :, a, b] = vid[:, ci[:, None] + a, ci[None, :] + b]
+    cv = cv.reshape(N, 2, 2)
+    vc, cnt = _vertex_cells(cv, corner_xyz.shape[0])
+    nbr, weights, reverse = _stencil(cv, vc)
+    # cell areas (solid angles of the spherical quads)
+    q = corner_xyz[cv.reshape(N, 4)]  # corners (0,0), (0,1), (1,0), (1,1)
+    area = _solid_angle(q[:, 0], q[:, 2], q[:, 3]) + _solid_angle(q[:, 0], q[:, 3], q[:, 1])
+    ring = functools.partial(_dual_ring, vc, corner_xyz, centres)
+    arrays = dict(
+        points=centres,
+        neighbours=nbr,
+        weights=weights,
+        reverse=reverse,
+        frames=_tangent_frames(centres, n),
+        cell_areas=area,
+        dual_quads=np.asarray(ring(np.flatnonzero(cnt == 4), 4), dtype=np.int64).reshape(-1, 4),
+        dual_triangles=np.asarray(ring(np.flatnonzero(cnt == 3), 3), dtype=np.int64).reshape(-1, 3),
+    )
+    for a in arrays.values():
+        a.flags.writeable = False
+    return CubedSphere(n=n, **arrays)
+
+
+def _corner_vertices(n: int):
+    """The cell corners as shared vertices: `(vid (6, n+1, n+1), xyz (#vertices, 3))`, the vertex
+    of each face's corner grid and the unit vectors of the vertices.
+
+    Exact identity of the cell corners: every coordinate of a corner on the cube surface is one of
+    `t_k = tan(-pi/4 + k pi/(2n))`, `k = 0..n`, with `t_{n-k} = -t_k`; the corner is keyed by
+    those `k`."""
     corners = _face_points(n, np.arange(n + 1) / n)  # 6, n+1, n+1, 3
-    # exact identity of the cell corners: every coordinate of a corner on the cube surface is one
-    # of t_k = tan(-pi/4 + k pi/(2n)), k = 0..n, with t_{n-k} = -t_k; key the corner by those k
     kk = np.arange(n + 1)
     K = np.zeros((6, n + 1, n + 1, 3), dtype=np.int64)
     for c in range(6):
@@ -169,17 +203,14 @@ def _cubed_sphere(n: int) -> CubedSphere:
     vid = vid.reshape(6, n + 1, n + 1)
     corner_xyz = np.zeros((vid.max() + 1, 3))
     corner_xyz[vid.ravel()] = corners.reshape(-1, 3)
-    # cell -> its 4 corner vertices, by local corner (ci, cj)
-    ci = np.arange(n)
-    cv = np.empty((6, n, n, 2, 2), dtype=np.int64)
-    for a in (0, 1):
-        for b in (0, 1):
-            cv[:, :, :, a, b] = vid[:, ci[:, None] + a, ci[None, :] + b]
-    cv = cv.reshape(N, 2, 2)
-    nvert = corner_xyz.shape[0]
-    # vertex -> up to 4 cells
+    return vid, corner_xyz
+
+
+def _vertex_cells(cv, nvert: int):
+    """`(vc (nvert, 4), count (nvert,))`: the up to 4 cells at each corner vertex (-1 where
+    fewer), from the cells' corners `cv` (N, 2, 2)."""
     vc = np.full((nvert, 4), -1, dtype=np.int64)
-    flat_v = cv.reshape(N, 4)
+    flat_v = cv.reshape(cv.shape[0], 4)
     order = np.argsort(flat_v.ravel(), kind="stable")
     sv = flat_v.ravel()[order]
     cells_sorted = order // 4
@@ -187,6 +218,13 @@ def _cubed_sphere(n: int) -> CubedSphere:
     cnt = np.bincount(sv, minlength=nvert)
     rank = np.arange(sv.size) - start[sv]
     vc[sv, rank] = cells_sorted
+    return vc, cnt
+
+
+def _stencil(cv, vc):
+    """`(neighbours, weights, reverse)` (N, 8) in `OFFSETS` order (see `CubedSphere`) from the
+    cells' corners `cv` and the cells at each corner `vc`."""
+    N = cv.shape[0]
     p_idx = np.arange(N)
     nbr = np.full((N, 8), -1, dtype=np.int64)
 
@@ -223,42 +261,31 @@ def _cubed_sphere(n: int) -> CubedSphere:
     back = nbr[nbr] == p_idx[:, None, None]  # N, 8, 8
     back &= ~missing[nbr]
     reverse = np.where(back.any(axis=2) & ~missing, np.argmax(back, axis=2), -1)
-    # tangent frames: t1 = e1 projected onto the tangent plane (= d point / d xi direction)
+    return nbr, weights, reverse
+
+
+def _tangent_frames(centres, n: int):
+    """Frames (N, 3, 2): `t1` = the face's `e1` projected onto the tangent plane (= d point / d xi
+    direction), `t2 = normal x t1`."""
     face = np.repeat(np.arange(6), n * n)
     e1 = FACE_FRAMES[face, 1]
     t1 = e1 - np.sum(e1 * centres, axis=1, keepdims=True) * centres
     t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
     t2 = np.cross(centres, t1)
-    frames = np.stack([t1, t2], axis=-1)
-    # cell areas (solid angles of the spherical quads)
-    q = corner_xyz[cv.reshape(N, 4)]  # corners (0,0), (0,1), (1,0), (1,1)
-    area = _solid_angle(q[:, 0], q[:, 2], q[:, 3]) + _solid_angle(q[:, 0], q[:, 3], q[:, 1])
-    # dual cells: the grid points around each corner vertex, counter-clockwise seen from outside
-    def ring(sel, m):
-        cs = vc[sel, :m]
-        nrm = corner_xyz[sel]
-        ref = np.cross(nrm, [0.3, 0.5, 0.7])
-        ref /= np.linalg.norm(ref, axis=1, keepdims=True)
-        ref2 = np.cross(nrm, ref)
-        d = centres[cs] - nrm[:, None]
-        ang = np.arctan2(np.einsum("vkj,vj->vk", d, ref2), np.einsum("vkj,vj->vk", d, ref))
-        return np.take_along_axis(cs, np.argsort(ang, axis=1), axis=1)
+    return np.stack([t1, t2], axis=-1)
 
-    quads = ring(np.flatnonzero(cnt == 4), 4)
-    tris = ring(np.flatnonzero(cnt == 3), 3)
-    arrays = dict(
-        points=centres,
-        neighbours=nbr,
-        weights=weights,
-        reverse=reverse,
-        frames=frames,
-        cell_areas=area,
-        dual_quads=np.asarray(quads, dtype=np.int64).reshape(-1, 4),
-        dual_triangles=np.asarray(tris, dtype=np.int64).reshape(-1, 3),
-    )
-    for a in arrays.values():
-        a.flags.writeable = False
-    return CubedSphere(n=n, **arrays)
+
+def _dual_ring(vc, corner_xyz, centres, sel, m: int):
+    """The dual cells of the corner vertices `sel` with `m` cells each: the grid points around
+    each, counter-clockwise seen from outside."""
+    cs = vc[sel, :m]
+    nrm = corner_xyz[sel]
+    ref = np.cross(nrm, [0.3, 0.5, 0.7])
+    ref /= np.linalg.norm(ref, axis=1, keepdims=True)
+    ref2 = np.cross(nrm, ref)
+    d = centres[cs] - nrm[:, None]
+    ang = np.arctan2(np.einsum("vkj,vj->vk", d, ref2), np.einsum("vkj,vj->vk", d, ref))
+    return np.take_along_axis(cs, np.argsort(ang, axis=1), axis=1)
 
 
 def default_sphere_n(*surfaces) -> int:
