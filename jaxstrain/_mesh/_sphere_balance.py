@@ -3,6 +3,7 @@ without flipping a triangle, so that a quasi-uniform grid on the sphere resolves
 
 from __future__ import annotations
 
+import functools
 import time
 
 import igl
@@ -213,79 +214,29 @@ def balance_area(
             "balance_area needs a bijective spherical map X (#V by 3 unit vectors, no flipped "
             "triangle, covering the sphere once), e.g. from conformal_sphere_map"
         )
-
-    def areas(X):
-        return spherical_areas(X, F) / (4 * np.pi)
-
-    a = areas(X)
+    a = _shares(X, F)
     A = face_areas(V, F)
     A = A / A.sum()
     if strength < 1.0:
         A = A**strength * a ** (1.0 - strength)
         A = A / A.sum()
     wv = np.bincount(F.ravel(), weights=np.repeat(A, 3), minlength=nv)
-
-    def smooth_energy(a):
-        # the vertex-averaged log ratio: what the Poisson step controls and a grid sees; a few
-        # rough faces must not block a step that evens out the density everywhere else
-        if np.any(a <= 0):
-            return np.inf
-        gv = np.bincount(F.ravel(), weights=np.repeat(A * np.log(A / a), 3), minlength=nv) / wv
-        return float(np.sum(wv * gv * gv) / 3.0)
-
+    smooth_energy = functools.partial(_smooth_energy, F, A, wv)
     E = _area_energy(A, a)
     hist_rms, halvings, damped = [np.sqrt(E)], [], []
     for _it in range(max_iterations):
         if np.sqrt(E) < tol:
             break
-        g = np.log(A / a)
-        # flat chord triangles: Laplacian, areas and normals of the current mesh
-        L = igl.cotmatrix(X, F)
-        if clamp:
-            L = _clamped(L)
-        cr = np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]])
-        area2 = np.linalg.norm(cr, axis=1)
-        normal = cr / area2[:, None]
-        af = 0.5 * area2
-        g = g - np.sum(af * g) / af.sum()
-        b = np.bincount(F.ravel(), weights=np.repeat(af * g / 3.0, 3), minlength=nv)
-        K = (-L).tocsr()
-        if preconditioner is None or _it >= REFACTOR_AFTER:
-            # the start's factorisation preconditions well only near the start: refactor the current
-            # Laplacian (measured on a 40k-face star: 16 preconditioned steps per solve at the 5th
-            # iteration, one with the current factors; 0.6 s -> 0.25 s a solve)
-            preconditioner = _pinned_solver(K, np.array([0]))[1]
-        M = LinearOperator((nv, nv), matvec=preconditioner, dtype=np.float64)
-        phi, _ = cg(K, -b, rtol=1e-3, maxiter=100, M=M)
-        gf = _face_gradient(X, F, phi, area2, normal) * af[:, None]
-        u = np.zeros((nv, 3))
-        for k in range(3):
-            for c in range(3):
-                u[:, c] += np.bincount(F[:, k], gf[:, c], nv)
-        u /= np.bincount(F.ravel(), weights=np.repeat(af, 3), minlength=nv)[:, None]
-        u -= np.sum(u * X, axis=1, keepdims=True) * X
-        q = _quality(X, F)
-        Xn, qn, alpha, ok = _safe_move(X, F, u, q, max_halvings)
-        accepted = False
-        Es = smooth_energy(a)
-        for h in range(5):  # noqa: B007 (h is recorded below)
-            if ok:
-                an = areas(Xn)
-                if smooth_energy(an) < Es:
-                    accepted = True
-                    break
-            u = 0.5 * u  # the energy rose: shorten the whole step
-            Xn, qn, alpha, ok = _safe_move(X, F, u, q, max_halvings)
-        halvings.append(h if accepted else -1)
-        damped.append(float(np.mean(alpha < 1)) if accepted else 1.0)
-        if accepted:
-            X, a, q = Xn, an, qn
-        for _ in range(sweeps):
-            Xn, qn, _, ok = _safe_move(X, F, _local_sweep(X, F, A, 0.5), q, 4)
-            if ok:
-                an = areas(Xn)
-                if _area_energy(A, an) < _area_energy(A, a):
-                    X, a, q = Xn, an, qn
+        # the start's factorisation preconditions well only near the start: later iterations
+        # refactor the current Laplacian (measured on a 40k-face star: 16 preconditioned steps per
+        # solve at the 5th iteration, one with the current factors; 0.6 s -> 0.25 s a solve)
+        u, preconditioner = _poisson_direction(
+            X, F, np.log(A / a), clamp, None if _it >= REFACTOR_AFTER else preconditioner
+        )
+        X, a, q, h, d = _poisson_move(X, F, u, a, smooth_energy, max_halvings)
+        halvings.append(h)
+        damped.append(d)
+        X, a = _local_sweeps(X, F, A, a, q, sweeps)
         En = _area_energy(A, a)
         gain = 1.0 - np.sqrt(En / E)
         E = En
@@ -303,3 +254,79 @@ def balance_area(
         seconds=time.perf_counter() - t0,
     )
     return X, info
+
+
+def _shares(X, F):
+    """Each spherical triangle's share of the sphere (#F,), summing to 1."""
+    return spherical_areas(X, F) / (4 * np.pi)
+
+
+def _smooth_energy(F, A, wv, a):
+    """`sum_v A_v mean(log(A / a))_v^2 / 3`: the vertex-averaged log ratio is what the Poisson
+    step controls and a grid sees; a few rough faces must not block a step that evens out the
+    density everywhere else. `wv` (#V,): the vertex sums of `A`."""
+    if np.any(a <= 0):
+        return np.inf
+    gv = np.bincount(F.ravel(), weights=np.repeat(A * np.log(A / a), 3), minlength=wv.size) / wv
+    return float(np.sum(wv * gv * gv) / 3.0)
+
+
+def _poisson_direction(X, F, g, clamp: bool, preconditioner):
+    """The smooth step (#V, 3) for the log area ratio `g` (#F,): solve `Lap phi = g - mean(g)` on
+    the current chord mesh (cotangent Laplacian, FEM right-hand side, conjugate gradients) and
+    average the face gradients of `phi` at the vertices, in their tangent planes. Returns it and
+    the preconditioner used (`None`: the sparse LU of the current Laplacian, one vertex pinned)."""
+    nv = X.shape[0]
+    # flat chord triangles: Laplacian, areas and normals of the current mesh
+    L = igl.cotmatrix(X, F)
+    if clamp:
+        L = _clamped(L)
+    cr = np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]])
+    area2 = np.linalg.norm(cr, axis=1)
+    normal = cr / area2[:, None]
+    af = 0.5 * area2
+    g = g - np.sum(af * g) / af.sum()
+    b = np.bincount(F.ravel(), weights=np.repeat(af * g / 3.0, 3), minlength=nv)
+    K = (-L).tocsr()
+    if preconditioner is None:
+        preconditioner = _pinned_solver(K, np.array([0]))[1]
+    M = LinearOperator((nv, nv), matvec=preconditioner, dtype=np.float64)
+    phi, _ = cg(K, -b, rtol=1e-3, maxiter=100, M=M)
+    gf = _face_gradient(X, F, phi, area2, normal) * af[:, None]
+    u = np.zeros((nv, 3))
+    for k in range(3):
+        for c in range(3):
+            u[:, c] += np.bincount(F[:, k], gf[:, c], nv)
+    u /= np.bincount(F.ravel(), weights=np.repeat(af, 3), minlength=nv)[:, None]
+    u -= np.sum(u * X, axis=1, keepdims=True) * X
+    return u, preconditioner
+
+
+def _poisson_move(X, F, u, a, smooth_energy, max_halvings: int):
+    """The step `u`, shortened locally where triangles would flip (`_safe_move`) and halved as a
+    whole (up to 5 times) while `smooth_energy` does not decrease. Returns `(X, a, q, halvings,
+    damped)`: the map, its shares and qualities, the halvings (-1: no step taken, the map kept)
+    and the fraction of vertices whose step was shortened locally (1.0 with no step)."""
+    q = _quality(X, F)
+    Xn, qn, alpha, ok = _safe_move(X, F, u, q, max_halvings)
+    Es = smooth_energy(a)
+    for h in range(5):
+        if ok:
+            an = _shares(Xn, F)
+            if smooth_energy(an) < Es:
+                return Xn, an, qn, h, float(np.mean(alpha < 1))
+        u = 0.5 * u  # the energy rose: shorten the whole step
+        Xn, qn, alpha, ok = _safe_move(X, F, u, q, max_halvings)
+    return X, a, q, -1, 1.0
+
+
+def _local_sweeps(X, F, A, a, q, sweeps: int):
+    """`sweeps` Jacobi sweeps of `_local_sweep`, each kept only if nothing flips and the face
+    energy decreases. Returns the map and its shares."""
+    for _ in range(sweeps):
+        Xn, qn, _, ok = _safe_move(X, F, _local_sweep(X, F, A, 0.5), q, 4)
+        if ok:
+            an = _shares(Xn, F)
+            if _area_energy(A, an) < _area_energy(A, a):
+                X, a, q = Xn, an, qn
+    return X, a
