@@ -49,45 +49,11 @@ def check_closed_genus0(V, F, name: str = "F"):
     F = np.asarray(F, dtype=np.int64)
     nv, nf = V.shape[0], F.shape[0]
     pre = "the mesh has no parameterisation" if name == "F" else f"the mesh of {name} has no parameterisation"
-    used = np.zeros(nv, bool)
-    used[F.ravel()] = True
-    if not used.all():
-        bad = np.flatnonzero(~used)
-        raise ValueError(
-            f"{pre}: V has {bad.size} vertices in no face (first {bad[:5].tolist()}); remove "
-            f"them (e.g. trimesh's remove_unreferenced_vertices); {SUPPORTED_CLOSED}"
-        )
-    rep = (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 0] == F[:, 2])
-    if rep.any():
-        raise ValueError(
-            f"{pre}: {int(rep.sum())} faces repeat a vertex (first "
-            f"{np.flatnonzero(rep)[:5].tolist()}); {SUPPORTED_CLOSED}"
-        )
-    src = F.ravel()  # half-edge h = 3 f + k runs F[f, k] -> F[f, k + 1]
-    dst = F[:, [1, 2, 0]].ravel()
-    key = src * nv + dst
-    und = np.minimum(src, dst) * nv + np.maximum(src, dst)
-    u_keys, u_inv, u_cnt = np.unique(und, return_inverse=True, return_counts=True)
-    if np.any(u_cnt > 2):
-        bad = u_keys[u_cnt > 2]
-        raise ValueError(
-            f"{pre}: it is non-manifold: {bad.size} edges are shared by more than two faces "
-            f"(first {[(int(k // nv), int(k % nv)) for k in bad[:3]]}); {SUPPORTED_CLOSED}"
-        )
-    n_open = int(np.sum(u_cnt == 1))
-    order = np.argsort(key)
-    skey = key[order]
-    dup = skey[1:] == skey[:-1]
-    if dup.any():
-        raise ValueError(
-            f"{pre}: it is not consistently oriented (or non-orientable): {int(dup.sum())} edges "
-            "are used twice in the same direction (fix the winding, e.g. "
-            f"trimesh.repair.fix_winding); {SUPPORTED_CLOSED}"
-        )
+    _check_faces(F, nv, pre)
+    src, dst, order, skey, n_open, n_edges = _half_edges(F, nv, pre)
     # components of the vertex graph
     adj = sp.coo_matrix((np.ones(src.size), (src, dst)), shape=(nv, nv))
     ncomp = int(csgraph.connected_components(adj, directed=False)[0])
-    n_edges = u_keys.size
     euler = nv - n_edges + nf
     problems = []
     if ncomp != 1:
@@ -102,22 +68,7 @@ def check_closed_genus0(V, F, name: str = "F"):
             "with cap_holes)"
         )
     if not problems:
-        # fans: the half-edge h (i -> j) of face f is followed around i by the twin of the
-        # half-edge (k -> i) of the same face; one cycle per vertex iff vertex-manifold
-        prev_in_face = 3 * (np.arange(3 * nf) // 3) + (np.arange(3 * nf) + 2) % 3
-        twin_key = src * nv + src[prev_in_face]  # twin of (k -> i) is (i -> k)
-        pos = np.searchsorted(skey, twin_key)
-        nxt = order[pos]
-        g = sp.coo_matrix((np.ones(3 * nf), (np.arange(3 * nf), nxt)), shape=(3 * nf, 3 * nf))
-        n_fans, cyc = csgraph.connected_components(g, directed=True, connection="weak")
-        if n_fans != nv:
-            fans = np.zeros(nv, dtype=np.int64)
-            np.add.at(fans, src[np.unique(cyc, return_index=True)[1]], 1)
-            bad = np.flatnonzero(fans > 1)
-            raise ValueError(
-                f"{pre}: it is non-manifold at {bad.size} vertices (first {bad[:5].tolist()}): "
-                f"the faces around them do not form one fan; {SUPPORTED_CLOSED}"
-            )
+        _check_fans(src, order, skey, nv, pre)
         if euler != 2:
             g = (2 - euler) // 2
             problems.append(
@@ -132,6 +83,75 @@ def check_closed_genus0(V, F, name: str = "F"):
             + SUPPORTED_CLOSED
         )
     return V, F
+
+
+def _check_faces(F, nv: int, pre: str) -> None:
+    """Refuse vertices in no face and faces that repeat a vertex (`pre`: the message's start)."""
+    used = np.zeros(nv, bool)
+    used[F.ravel()] = True
+    if not used.all():
+        bad = np.flatnonzero(~used)
+        raise ValueError(
+            f"{pre}: V has {bad.size} vertices in no face (first {bad[:5].tolist()}); remove "
+            f"them (e.g. trimesh's remove_unreferenced_vertices); {SUPPORTED_CLOSED}"
+        )
+    rep = (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 0] == F[:, 2])
+    if rep.any():
+        raise ValueError(
+            f"{pre}: {int(rep.sum())} faces repeat a vertex (first "
+            f"{np.flatnonzero(rep)[:5].tolist()}); {SUPPORTED_CLOSED}"
+        )
+
+
+def _half_edges(F, nv: int, pre: str):
+    """The half-edges `h = 3 f + k` (`src[h] = F[f, k] -> dst[h] = F[f, k + 1]`), refusing edges
+    shared by more than two faces and edges used twice in one direction. Returns `(src, dst,
+    order, sorted keys, boundary edges, edges)`: `order` sorts the keys `src * nv + dst`."""
+    src = F.ravel()
+    dst = F[:, [1, 2, 0]].ravel()
+    key = src * nv + dst
+    und = np.minimum(src, dst) * nv + np.maximum(src, dst)
+    u_keys, u_cnt = np.unique(und, return_counts=True)
+    if np.any(u_cnt > 2):
+        bad = u_keys[u_cnt > 2]
+        raise ValueError(
+            f"{pre}: it is non-manifold: {bad.size} edges are shared by more than two faces "
+            f"(first {[(int(k // nv), int(k % nv)) for k in bad[:3]]}); {SUPPORTED_CLOSED}"
+        )
+    order = np.argsort(key)
+    skey = key[order]
+    dup = skey[1:] == skey[:-1]
+    if dup.any():
+        raise ValueError(
+            f"{pre}: it is not consistently oriented (or non-orientable): {int(dup.sum())} edges "
+            "are used twice in the same direction (fix the winding, e.g. "
+            f"trimesh.repair.fix_winding); {SUPPORTED_CLOSED}"
+        )
+    return src, dst, order, skey, int(np.sum(u_cnt == 1)), u_keys.size
+
+
+def _check_fans(src, order, skey, nv: int, pre: str) -> None:
+    """Refuse non-manifold vertices. The half-edge h (i -> j) of face f is followed around i by
+    the twin of the half-edge (k -> i) of the same face; one cycle per vertex iff vertex-manifold
+    (a closed, consistently oriented mesh: every twin exists)."""
+    import scipy.sparse as sp
+    from scipy.sparse import csgraph
+
+    nh = src.size
+    prev_in_face = 3 * (np.arange(nh) // 3) + (np.arange(nh) + 2) % 3
+    twin_key = src * nv + src[prev_in_face]  # twin of (k -> i) is (i -> k)
+    pos = np.searchsorted(skey, twin_key)
+    nxt = order[pos]
+    g = sp.coo_matrix((np.ones(nh), (np.arange(nh), nxt)), shape=(nh, nh))
+    n_fans, cyc = csgraph.connected_components(g, directed=True, connection="weak")
+    if n_fans != nv:
+        fans = np.zeros(nv, dtype=np.int64)
+        np.add.at(fans, src[np.unique(cyc, return_index=True)[1]], 1)
+        bad = np.flatnonzero(fans > 1)
+        raise ValueError(
+            f"{pre}: it is non-manifold at {bad.size} vertices (first {bad[:5].tolist()}): "
+            f"the faces around them do not form one fan; {SUPPORTED_CLOSED}"
+        )
 
 
 def sphere_orientation(X, F):
