@@ -39,15 +39,23 @@ cmd_demo, cmd_relax, cmd_similarity, cmd_strain = (
 )
 
 
+def _choice(p, flag: str, choices: list[str], text: str) -> None:
+    """An option with `choices`, the first of them the default."""
+    p.add_argument(flag, choices=choices, default=choices[0], help=text)
+
+
+def _flags(p, *flags) -> None:
+    """`store_true` options `(flag, help)`, in order."""
+    for flag, text in flags:
+        p.add_argument(flag, action="store_true", help=text)
+
+
 def _add_align_arguments(p) -> None:
     """`--align` and `--landmarks` on a subcommand's parser (read in `_align`)."""
-    p.add_argument(
-        "--align",
-        choices=["auto", "none"],
-        default="auto",
-        help="auto (default): align the parameterisations of two meshes with their own uv "
-        "(tube: rotation, reflection, loop order; disk: boundary placement; the same faces: "
-        "vertex i <-> vertex i); none: the identity on the parameter domain as computed",
+    _choice(
+        p, "--align", ["auto", "none"], "auto (default): align the parameterisations of two meshes "
+        "with their own uv (tube: rotation, reflection, loop order; disk: boundary placement; the "
+        "same faces: vertex i <-> vertex i); none: the identity on the parameter domain as computed"
     )
     p.add_argument(
         "--landmarks",
@@ -60,28 +68,14 @@ def _add_align_arguments(p) -> None:
 
 
 def _add_holes_argument(p, more: str = "") -> None:
-    p.add_argument(
-        "--holes",
-        choices=["auto", "keep", "cap"],
-        default="auto",
-        help="open meshes, as the library's MeshSurface(V, F, holes=...): 'keep' maps a tube to the "
-        "strip and a disk to the square; 'cap' closes every boundary loop by a fan around its "
-        "centre and maps the closed mesh to the sphere (any number of loops); 'auto' (default) "
-        "caps meshes with more than two loops and tubes whose strip map has needle cells (the "
-        "LV's two valve rings, side by side), and keeps the rest" + more,
+    _choice(
+        p, "--holes", ["auto", "keep", "cap"], "open meshes, as the library's MeshSurface(V, F, "
+        "holes=...): 'keep' maps a tube to the strip and a disk to the square; 'cap' closes every "
+        "boundary loop by a fan around its centre and maps the closed mesh to the sphere (any "
+        "number of loops); 'auto' (default) caps meshes with more than two loops and tubes whose "
+        "strip map has needle cells (the LV's two valve rings, side by side), and keeps the rest"
+        + more,
     )
-
-
-def _version() -> str:
-    from .. import __version__
-
-    return __version__
-
-
-def _flags(p, *flags) -> None:
-    """`store_true` options `(flag, help)`, in order."""
-    for flag, text in flags:
-        p.add_argument(flag, action="store_true", help=text)
 
 
 def _add_grid_argument(p, text: str) -> None:
@@ -93,6 +87,12 @@ def _add_mesh_pair(p, formats: str, output: str) -> None:
     p.add_argument("reference", metavar="REF", help="reference mesh" + formats)
     p.add_argument("deformed", metavar="DEF", help="deformed mesh" + formats)
     p.add_argument("-o", "--output", required=True, metavar="OUT", help=output)
+
+
+def _version() -> str:
+    from .. import __version__
+
+    return __version__
 
 
 def _common_parser() -> argparse.ArgumentParser:
@@ -119,12 +119,8 @@ def _common_parser() -> argparse.ArgumentParser:
         ("--float64", "compute in float64 (jax_enable_x64); default float32"),
         ("--strict", "exit with status 3 when a relaxation did not converge (default: warn, exit 0)"),
     )
-    common.add_argument(
-        "--debug",
-        action="store_true",
-        default=argparse.SUPPRESS,
-        help="show the full traceback on errors",
-    )
+    common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                        help="show the full traceback on errors")
     return common
 
 
@@ -137,20 +133,12 @@ def _add_demo_parser(sub, common) -> None:
         "the real LV endocardium (000 -> 008) on embedded data; writes PNG figures "
         "and summary.json.",
     )
-    p.add_argument(
-        "--out",
-        default="jaxstrain-demo",
-        metavar="DIR",
-        help="output folder (default: ./jaxstrain-demo)",
-    )
+    p.add_argument("--out", default="jaxstrain-demo", metavar="DIR",
+                   help="output folder (default: ./jaxstrain-demo)")
     _flags(p, ("--quick", "smaller grids, six frames of the beat (a fast smoke run)"))
-    p.add_argument(
-        "--parts",
-        nargs="+",
-        metavar="PART",
-        choices=["fig1", "fig1_sphere", "fig8", "fig9", "fig10", "fig12", "heart", "track"],
-        help="run only these parts (fig1 fig1_sphere fig8 fig9 fig10 fig12 heart track)",
-    )
+    parts = ["fig1", "fig1_sphere", "fig8", "fig9", "fig10", "fig12", "heart", "track"]
+    p.add_argument("--parts", nargs="+", metavar="PART", choices=parts,
+                   help=f"run only these parts ({' '.join(parts)})")
     p.set_defaults(func=cmd_demo)
 
 
@@ -167,19 +155,11 @@ def _add_strain_parser(sub, common) -> None:
         "directions) on the reference mesh.",
     )
     _add_mesh_pair(p, " (.obj .ply .off .stl)", "output mesh (.ply or .vtk)")
-    p.add_argument(
-        "--method",
-        choices=["auto", "faces", "domain"],
-        default="auto",
-        help="faces: same connectivity, per face; domain: through the parameter "
-        "domain; auto (default): faces when the connectivity matches",
-    )
-    p.add_argument(
-        "--on",
-        choices=["reference", "deformed"],
-        default="reference",
-        help="which vertex positions the output mesh carries (default: reference)",
-    )
+    _choice(p, "--method", ["auto", "faces", "domain"], "faces: same connectivity, per face; "
+            "domain: through the parameter domain; auto (default): faces when the connectivity "
+            "matches")
+    _choice(p, "--on", ["reference", "deformed"],
+            "which vertex positions the output mesh carries (default: reference)")
     p.add_argument("--figure", metavar="PNG", help="also draw E1, E2 into this PNG")
     _add_holes_argument(p, " (with --method domain)")
     _add_align_arguments(p)
@@ -207,19 +187,10 @@ def _add_relax_parser(sub, common) -> None:
         "vertices, 64 to 512, in the proportion of its lengths along s and t; closed meshes: "
         "N N cells per cube face side, default from the meshes)",
     )
-    p.add_argument(
-        "--levels",
-        type=int,
-        default=None,
-        metavar="N",
-        help="hierarchy levels (default: 2 after a searched alignment, else 1)",
-    )
-    p.add_argument(
-        "--boundary",
-        choices=["slide", "fixed"],
-        default="slide",
-        help="boundary rows slide along their boundary (default) or stay fixed",
-    )
+    p.add_argument("--levels", type=int, default=None, metavar="N",
+                   help="hierarchy levels (default: 2 after a searched alignment, else 1)")
+    _choice(p, "--boundary", ["slide", "fixed"],
+            "boundary rows slide along their boundary (default) or stay fixed")
     p.add_argument(
         "--pins",
         metavar="FILE",
@@ -231,9 +202,9 @@ def _add_relax_parser(sub, common) -> None:
                              "relaxation's linearisation needs)"))
     _add_holes_argument(p, "; and a tube kept on the strip whose strip relaxation does not converge is "
                         "relaxed again capped (the library's relax does the same)")
-    p.add_argument("--mesh", choices=["reference", "grid"], default="reference", help="what a "
-                   ".vtk/.vtu/.ply OUT holds: REF's mesh with the strain before and after, per face "
-                   "and vertex (default), or the relaxation's deformed grid")
+    _choice(p, "--mesh", ["reference", "grid"], "what a .vtk/.vtu/.ply OUT holds: REF's mesh "
+            "with the strain before and after, per face and vertex (default), or the relaxation's "
+            "deformed grid")
     p.add_argument("--figure", metavar="PNG", help="figure path (default: OUT with .png)")
     _flags(p, ("--no-figure", "do not draw the figure"))
     _add_align_arguments(p)
