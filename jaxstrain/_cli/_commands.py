@@ -98,16 +98,16 @@ def cmd_strain(args) -> int:
                 "--landmarks needs --method domain (per-face strain pairs vertex i with vertex i)"
             )
         field = mesh_strain(V_ref, V_def, F_ref)
-        V_fig = V_def
+        mesh_fig = (V_def, F_ref)
     else:
-        field, uv, V_fig, alignment, capped = _domain_strain(
+        field, uv, mesh_fig, alignment, capped = _domain_strain(
             args, (V_ref, F_ref), (V_def, F_def), same, note
         )
     faces = field_arrays(field)
     vertices = _vertex_fields(faces, V_ref, F_ref, unused)
     V_out = V_def if args.on == "deformed" else V_ref
     write_mesh_fields(out, V_out, F_ref, vertices, faces, args.overwrite)
-    figure = _strain_figure(args, method, V_fig, F_ref, faces, uv)
+    figure = _strain_figure(args, method, mesh_fig, faces, uv)
     commit(args)
     result = {
         "reference": str(args.reference),
@@ -135,8 +135,8 @@ def _strain_method(args, ref_mesh, def_mesh, same: bool, note: str) -> str:
     if method == "faces" and not same:
         raise InputError(
             f"{args.reference} and {args.deformed} do not share connectivity "
-            f"({V_ref.shape[0]} vs {V_def.shape[0]} vertices, {F_ref.shape[0]} vs "
-            f"{F_def.shape[0]} faces); per-face strain needs vertex i of one to be vertex i of "
+            f"({len(V_ref)} vs {len(V_def)} vertices, {len(F_ref)} vs {len(F_def)} faces); "
+            "per-face strain needs vertex i of one to be vertex i of "
             "the other (use --method domain to correspond through the parameter domain)" + note
         )
     if method == "auto":
@@ -147,8 +147,7 @@ def _strain_method(args, ref_mesh, def_mesh, same: bool, note: str) -> str:
 
 
 def _vertex_fields(faces, V, F, unused) -> dict:
-    """Area-weighted per-vertex E1, E2, energy, J; NaN at the vertices in no face (`unused`), so
-    that rows still match the file."""
+    """Area-weighted per-vertex E1, E2, energy, J; NaN at the vertices in no face (`unused`)."""
     from .._mesh._ops import face_to_vertex
 
     vertices = {
@@ -161,15 +160,14 @@ def _vertex_fields(faces, V, F, unused) -> dict:
     return vertices
 
 
-def _strain_figure(args, method: str, V_fig, F_ref, faces, uv) -> str | None:
+def _strain_figure(args, method: str, mesh, faces, uv) -> str | None:
     """`--figure`: E1, E2 drawn on the deformed mesh (faces) or the reference (domain)."""
     if not args.figure:
         return None
     from ..plot import mesh_strain_figure, save_figure
 
     fig = mesh_strain_figure(
-        V_fig[0] if method != "faces" else V_fig,
-        V_fig[1] if method != "faces" else F_ref,
+        *mesh,
         faces,
         uv=uv,
         surface="deformed" if method == "faces" else "reference",

@@ -28,21 +28,21 @@ from ._sphere import sphere_grid_arg
 
 def cmd_similarity(args) -> int:
     from .._similarity._pairs import similarity_matrix
+    from .._similarity._plan import DEFAULT_GRID
+    from .._similarity._sphere import sphere_grid_n
 
     if len(args.shapes) < 2:
         raise InputError("similarity needs at least two mesh files")
     inputs = mesh_surfaces(args.shapes, holes=getattr(args, "holes", "auto"))
     surfaces = inputs.surfaces
     sphere = surfaces[0].domain == "sphere"
-    grid = _similarity_grid(args, surfaces, sphere)
+    if sphere:  # closed meshes: one cubed sphere for every pair (`--grid N N` or from the meshes)
+        grid = sphere_grid_n(sphere_grid_arg(args.grid), surfaces)
+    else:
+        grid = tuple(args.grid or DEFAULT_GRID)
     if args.csv:
         reserve_output(args, args.csv, (".csv",), "CSV table")
-    kwargs = {
-        "grid": grid,
-        "symmetric": args.symmetric,
-        "throw": False,
-        "align": align_mode(args),
-    }
+    kwargs = {"grid": grid, "symmetric": args.symmetric, "throw": False, "align": align_mode(args)}
     if progress_enabled(args):
         kwargs["progress"] = True
     fixed = None
@@ -50,25 +50,18 @@ def cmd_similarity(args) -> int:
         surfaces, fixed = _landmark_alignment(args, inputs, sphere)
         kwargs["align"] = None
     D, info = similarity_matrix(surfaces, return_info=True, **kwargs)
-    pair_alignment, alignments = _alignments(info, sphere, fixed, len(surfaces))
+    n = len(surfaces)
+    if sphere:  # aligned pair by pair: each entry's alignment (direction i -> j) in `pairs`
+        pair_alignment, alignments = info["alignment"], None
+        if fixed is not None:
+            pair_alignment[0, 1] = fixed
+    else:
+        pair_alignment = None
+        alignments = [None, fixed] if fixed is not None else info.get("alignment") or [None] * n
     D = np.asarray(D, float)
-    codes, failed, failed_runs = _failures(D, info)
-    relaxations = int(np.count_nonzero(~np.eye(len(surfaces), dtype=bool)))
     names = [str(p) for p in args.shapes]
     _similarity_guard(inputs, D, names)
-    pairs = [
-        {
-            "a": names[i],
-            "b": names[j],
-            "distance": float(D[i, j]),
-            "result": int(codes[i, j]),
-            **({"message": outcome(codes[i, j])} if failed[i, j] else {}),
-            **({"alignment": describe(pair_alignment[i, j])} if sphere else {}),
-        }
-        for i in range(len(names))
-        for j in range(len(names))
-        if i != j
-    ]
+    pairs, failed_runs = _pair_rows(names, D, info, pair_alignment)
     if args.csv:
         _write_csv(args, names, D, pairs)
     commit(args)
@@ -82,30 +75,18 @@ def cmd_similarity(args) -> int:
         "symmetric": args.symmetric,
         "alignment": None if alignments is None else [describe(a) for a in alignments],
         "not_converged": len(failed_runs),  # relaxations, not matrix entries
-        "relaxations": relaxations,
+        "relaxations": n * (n - 1),
         "units": "area-weighted mean strain energy (dimensionless)",
     }
     emit(args, result, _similarity_lines(args, names, D, pairs))
     if failed_runs:
-        for line in not_converged_lines(names, failed_runs, relaxations, args.symmetric):
+        for line in not_converged_lines(names, failed_runs, n * (n - 1), args.symmetric):
             print(line, file=sys.stderr)
     return 3 if failed_runs and args.strict else 0
 
 
-def _similarity_grid(args, surfaces, sphere: bool):
-    """`--grid`: `(NS, NT)` (default `DEFAULT_GRID`); closed meshes: one cubed sphere's `N` for
-    every pair (`--grid N N` or from the meshes)."""
-    from .._similarity._plan import DEFAULT_GRID
-    from .._similarity._sphere import sphere_grid_n
-
-    if sphere:
-        return sphere_grid_n(sphere_grid_arg(args.grid), surfaces)
-    return tuple(args.grid or DEFAULT_GRID)
-
-
 def _landmark_alignment(args, inputs: MeshInputs, sphere: bool):
-    """`--landmarks` (two shapes): the second surface aligned to the first by them. Returns the
-    surfaces (a list) and that `Alignment`."""
+    """`(surfaces, alignment)`: the second of two surfaces aligned to the first by `--landmarks`."""
     surfaces = inputs.surfaces
     if len(surfaces) != 2:
         raise InputError(
@@ -116,40 +97,37 @@ def _landmark_alignment(args, inputs: MeshInputs, sphere: bool):
     if sphere:
         (Va, Fa), (Vb, Fb) = inputs.meshes[:2]
         same = Va.shape == Vb.shape and np.array_equal(Fa, Fb)
-        surfaces[1], fixed = align_sphere_meshes(
-            args, surfaces[0], surfaces[1], same, landmarks, lines
-        )
+        surfaces[1], fixed = align_sphere_meshes(args, *surfaces, same, landmarks, lines)
     else:
-        surfaces[1], fixed = align_meshes(args, surfaces[0], surfaces[1], landmarks, lines)
+        surfaces[1], fixed = align_meshes(args, *surfaces, landmarks, lines)
     return surfaces, fixed
 
 
-def _alignments(info: dict, sphere: bool, fixed, n: int):
-    """`(pair_alignment (n, n), alignments)`: on the sphere each entry's alignment (direction
-    i -> j, aligned pair by pair) and no per-shape list; else no per-entry alignment and each
-    shape's (`fixed`: the landmarks' alignment of the second shape)."""
-    if sphere:
-        pair_alignment = info["alignment"]
-        if fixed is not None:
-            pair_alignment[0, 1] = fixed
-        return pair_alignment, None
-    alignments = [None, fixed] if fixed is not None else info.get("alignment") or [None] * n
-    return np.full((n, n), None, dtype=object), alignments
-
-
-def _failures(D, info: dict):
-    """`(codes, failed, failed_runs)`: each entry's outcome code, the off-diagonal entries that
-    were not accepted (with --symmetric: either direction) and the relaxations that were not,
-    as `(i, j, code)` from `result_directed`."""
+def _pair_rows(names, D, info: dict, pair_alignment):
+    """The rows `i -> j` (`i != j`) of the table, and the relaxations `(i, j, code)` that were not
+    accepted (with --symmetric an entry fails when either direction did)."""
     from .._relax._results import ACCEPTED
 
     codes = np.asarray(info.get("result", np.zeros_like(D))).astype(int)
-    off = ~np.eye(len(D), dtype=bool)
+    off = ~np.eye(len(names), dtype=bool)
     accepted = [int(c) for c in ACCEPTED]
-    failed = off & ~np.isin(codes, accepted)
+    failed = off & ~np.isin(codes, accepted)  # entries (with --symmetric: either direction)
     directed = np.asarray(info.get("result_directed", codes)).astype(int)  # each relaxation's
     failed_runs = [(i, j, directed[i, j]) for i, j in np.argwhere(off & ~np.isin(directed, accepted))]
-    return codes, failed, failed_runs
+    pairs = [
+        {
+            "a": names[i],
+            "b": names[j],
+            "distance": float(D[i, j]),
+            "result": int(codes[i, j]),
+            **({"message": outcome(codes[i, j])} if failed[i, j] else {}),
+            **({} if pair_alignment is None else {"alignment": describe(pair_alignment[i, j])}),
+        }
+        for i in range(len(names))
+        for j in range(len(names))
+        if i != j
+    ]
+    return pairs, failed_runs
 
 
 def _similarity_lines(args, names, D, pairs) -> list[str]:
