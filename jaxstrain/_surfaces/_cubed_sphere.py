@@ -153,12 +153,8 @@ def _cubed_sphere(n: int) -> CubedSphere:
     N = 6 * n * n
     centres = _face_points(n, (np.arange(n) + 0.5) / n).reshape(N, 3)
     vid, corner_xyz = _corner_vertices(n)
-    # cell -> its 4 corner vertices, by local corner (ci, cj)
-    ci = np.arange(n)
-    cv = np.empty((6, n, n, 2, 2), dtype=np.int64)
-    for a in (0, 1):
-        for b in (0, 1):
-            cv[:, :, :, a, b] = vid[:, ci[:, None] + a, ci[None, :] + b]
+    # cell -> its 4 corner vertices, by local corner (a, b)
+    cv = np.stack([vid[:, a : a + n, b : b + n] for a in (0, 1) for b in (0, 1)], -1)
     cv = cv.reshape(N, 2, 2)
     vc, cnt = _vertex_cells(cv, corner_xyz.shape[0])
     nbr, weights, reverse = _stencil(cv, vc)
@@ -182,13 +178,10 @@ def _cubed_sphere(n: int) -> CubedSphere:
 
 
 def _corner_vertices(n: int):
-    """The cell corners as shared vertices: `(vid (6, n+1, n+1), xyz (#vertices, 3))`, the vertex
-    of each face's corner grid and the unit vectors of the vertices.
-
-    Exact identity of the cell corners: every coordinate of a corner on the cube surface is one of
-    `t_k = tan(-pi/4 + k pi/(2n))`, `k = 0..n`, with `t_{n-k} = -t_k`; the corner is keyed by
-    those `k`."""
+    """`(vid (6, n+1, n+1), xyz (#vertices, 3))`: the shared vertex at each face's cell corners."""
     corners = _face_points(n, np.arange(n + 1) / n)  # 6, n+1, n+1, 3
+    # exact identity of the cell corners: every coordinate of a corner on the cube surface is one
+    # of t_k = tan(-pi/4 + k pi/(2n)), k = 0..n, with t_{n-k} = -t_k; key the corner by those k
     kk = np.arange(n + 1)
     K = np.zeros((6, n + 1, n + 1, 3), dtype=np.int64)
     for c in range(6):
@@ -207,8 +200,7 @@ def _corner_vertices(n: int):
 
 
 def _vertex_cells(cv, nvert: int):
-    """`(vc (nvert, 4), count (nvert,))`: the up to 4 cells at each corner vertex (-1 where
-    fewer), from the cells' corners `cv` (N, 2, 2)."""
+    """`(vc (nvert, 4), count (nvert,))`: the up to 4 cells at each corner vertex (-1: none)."""
     vc = np.full((nvert, 4), -1, dtype=np.int64)
     flat_v = cv.reshape(cv.shape[0], 4)
     order = np.argsort(flat_v.ravel(), kind="stable")
@@ -222,8 +214,7 @@ def _vertex_cells(cv, nvert: int):
 
 
 def _stencil(cv, vc):
-    """`(neighbours, weights, reverse)` (N, 8) in `OFFSETS` order (see `CubedSphere`) from the
-    cells' corners `cv` and the cells at each corner `vc`."""
+    """`(neighbours, weights, reverse)` (N, 8) in `OFFSETS` order (see `CubedSphere`)."""
     N = cv.shape[0]
     p_idx = np.arange(N)
     nbr = np.full((N, 8), -1, dtype=np.int64)
@@ -265,8 +256,7 @@ def _stencil(cv, vc):
 
 
 def _tangent_frames(centres, n: int):
-    """Frames (N, 3, 2): `t1` = the face's `e1` projected onto the tangent plane (= d point / d xi
-    direction), `t2 = normal x t1`."""
+    """Frames (N, 3, 2): `t1` = the face's `e1` in the tangent plane (d point / d xi)."""
     face = np.repeat(np.arange(6), n * n)
     e1 = FACE_FRAMES[face, 1]
     t1 = e1 - np.sum(e1 * centres, axis=1, keepdims=True) * centres
@@ -276,8 +266,7 @@ def _tangent_frames(centres, n: int):
 
 
 def _dual_ring(vc, corner_xyz, centres, sel, m: int):
-    """The dual cells of the corner vertices `sel` with `m` cells each: the grid points around
-    each, counter-clockwise seen from outside."""
+    """The grid points around each corner vertex `sel` (`m` each), counter-clockwise."""
     cs = vc[sel, :m]
     nrm = corner_xyz[sel]
     ref = np.cross(nrm, [0.3, 0.5, 0.7])
