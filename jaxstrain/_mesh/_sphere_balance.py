@@ -236,7 +236,12 @@ def balance_area(
         X, a, q, h, d = _poisson_move(X, F, u, a, smooth_energy, max_halvings)
         halvings.append(h)
         damped.append(d)
-        X, a = _local_sweeps(X, F, A, a, q, sweeps)
+        for _ in range(sweeps):
+            Xn, qn, _, ok = _safe_move(X, F, _local_sweep(X, F, A, 0.5), q, 4)
+            if ok:
+                an = _shares(Xn, F)
+                if _area_energy(A, an) < _area_energy(A, a):
+                    X, a, q = Xn, an, qn
         En = _area_energy(A, a)
         gain = 1.0 - np.sqrt(En / E)
         E = En
@@ -262,9 +267,8 @@ def _shares(X, F):
 
 
 def _smooth_energy(F, A, wv, a):
-    """`sum_v A_v mean(log(A / a))_v^2 / 3`: the vertex-averaged log ratio is what the Poisson
-    step controls and a grid sees; a few rough faces must not block a step that evens out the
-    density everywhere else. `wv` (#V,): the vertex sums of `A`."""
+    """`sum_v A_v mean(log(A / a))_v^2 / 3` (`wv`: the vertex sums of `A`): the vertex-averaged log
+    ratio is what the Poisson step controls and a grid sees, unlike a few rough faces."""
     if np.any(a <= 0):
         return np.inf
     gv = np.bincount(F.ravel(), weights=np.repeat(A * np.log(A / a), 3), minlength=wv.size) / wv
@@ -272,10 +276,8 @@ def _smooth_energy(F, A, wv, a):
 
 
 def _poisson_direction(X, F, g, clamp: bool, preconditioner):
-    """The smooth step (#V, 3) for the log area ratio `g` (#F,): solve `Lap phi = g - mean(g)` on
-    the current chord mesh (cotangent Laplacian, FEM right-hand side, conjugate gradients) and
-    average the face gradients of `phi` at the vertices, in their tangent planes. Returns it and
-    the preconditioner used (`None`: the sparse LU of the current Laplacian, one vertex pinned)."""
+    """`(u (#V, 3), preconditioner)`: the Poisson step for the log area ratio `g` (`balance_area`,
+    part 1); `preconditioner` `None`: the sparse LU of the current Laplacian."""
     nv = X.shape[0]
     # flat chord triangles: Laplacian, areas and normals of the current mesh
     L = igl.cotmatrix(X, F)
@@ -303,10 +305,8 @@ def _poisson_direction(X, F, g, clamp: bool, preconditioner):
 
 
 def _poisson_move(X, F, u, a, smooth_energy, max_halvings: int):
-    """The step `u`, shortened locally where triangles would flip (`_safe_move`) and halved as a
-    whole (up to 5 times) while `smooth_energy` does not decrease. Returns `(X, a, q, halvings,
-    damped)`: the map, its shares and qualities, the halvings (-1: no step taken, the map kept)
-    and the fraction of vertices whose step was shortened locally (1.0 with no step)."""
+    """`(X, a, q, halvings, damped)` after the step `u`, shortened locally (`_safe_move`) and halved
+    while `smooth_energy` does not decrease (halvings -1, damped 1.0: no step, `X` kept)."""
     q = _quality(X, F)
     Xn, qn, alpha, ok = _safe_move(X, F, u, q, max_halvings)
     Es = smooth_energy(a)
@@ -318,15 +318,3 @@ def _poisson_move(X, F, u, a, smooth_energy, max_halvings: int):
         u = 0.5 * u  # the energy rose: shorten the whole step
         Xn, qn, alpha, ok = _safe_move(X, F, u, q, max_halvings)
     return X, a, q, -1, 1.0
-
-
-def _local_sweeps(X, F, A, a, q, sweeps: int):
-    """`sweeps` Jacobi sweeps of `_local_sweep`, each kept only if nothing flips and the face
-    energy decreases. Returns the map and its shares."""
-    for _ in range(sweeps):
-        Xn, qn, _, ok = _safe_move(X, F, _local_sweep(X, F, A, 0.5), q, 4)
-        if ok:
-            an = _shares(Xn, F)
-            if _area_energy(A, an) < _area_energy(A, a):
-                X, a, q = Xn, an, qn
-    return X, a
