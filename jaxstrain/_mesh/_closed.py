@@ -104,10 +104,9 @@ def _check_faces(F, nv: int, pre: str) -> None:
 
 
 def _half_edges(F, nv: int, pre: str):
-    """The half-edges `h = 3 f + k` (`src[h] = F[f, k] -> dst[h] = F[f, k + 1]`), refusing edges
-    shared by more than two faces and edges used twice in one direction. Returns `(src, dst,
-    order, sorted keys, boundary edges, edges)`: `order` sorts the keys `src * nv + dst`."""
-    src = F.ravel()
+    """`(src, dst, order, sorted keys, boundary edges, edges)` of the half-edges; refuses edges of
+    more than two faces or used twice in one direction. `order` sorts the keys `src * nv + dst`."""
+    src = F.ravel()  # half-edge h = 3 f + k runs F[f, k] -> F[f, k + 1]
     dst = F[:, [1, 2, 0]].ravel()
     key = src * nv + dst
     und = np.minimum(src, dst) * nv + np.maximum(src, dst)
@@ -131,12 +130,12 @@ def _half_edges(F, nv: int, pre: str):
 
 
 def _check_fans(src, order, skey, nv: int, pre: str) -> None:
-    """Refuse non-manifold vertices. The half-edge h (i -> j) of face f is followed around i by
-    the twin of the half-edge (k -> i) of the same face; one cycle per vertex iff vertex-manifold
-    (a closed, consistently oriented mesh: every twin exists)."""
+    """Refuse non-manifold vertices of a closed, consistently oriented mesh."""
     import scipy.sparse as sp
     from scipy.sparse import csgraph
 
+    # fans: the half-edge h (i -> j) of face f is followed around i by the twin of the
+    # half-edge (k -> i) of the same face; one cycle per vertex iff vertex-manifold
     nh = src.size
     prev_in_face = 3 * (np.arange(nh) // 3) + (np.arange(nh) + 2) % 3
     twin_key = src * nv + src[prev_in_face]  # twin of (k -> i) is (i -> k)
