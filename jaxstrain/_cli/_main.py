@@ -95,65 +95,51 @@ def _version() -> str:
     return __version__
 
 
+def _subparser(sub, common, name: str, func, text: str, description: str):
+    """A subcommand with the common options, running `func`."""
+    p = sub.add_parser(name, parents=[common], help=text, description=description)
+    p.set_defaults(func=func)
+    return p
+
+
 def _common_parser() -> argparse.ArgumentParser:
     """The options every subcommand has (`--json`, `--overwrite`, `--progress`, ...)."""
     common = argparse.ArgumentParser(add_help=False)
-    _flags(
-        common,
-        ("--json", "print a machine-readable JSON result"),
-        ("--overwrite", "replace existing outputs (default: refuse)"),
-    )
+    _flags(common, ("--json", "print a machine-readable JSON result"),
+           ("--overwrite", "replace existing outputs (default: refuse)"))
     bar = common.add_mutually_exclusive_group()
-    bar.add_argument(
-        "--progress",
-        dest="progress",
-        action="store_true",
-        default=None,
-        help="show progress bars on stderr (default: when stderr is a terminal)",
-    )
-    bar.add_argument(
-        "--no-progress", dest="progress", action="store_false", help="no progress bars"
-    )
-    _flags(
-        common,
-        ("--float64", "compute in float64 (jax_enable_x64); default float32"),
-        ("--strict", "exit with status 3 when a relaxation did not converge (default: warn, exit 0)"),
-    )
+    bar.add_argument("--progress", dest="progress", action="store_true", default=None,
+                     help="show progress bars on stderr (default: when stderr is a terminal)")
+    bar.add_argument("--no-progress", dest="progress", action="store_false",
+                     help="no progress bars")
+    _flags(common, ("--float64", "compute in float64 (jax_enable_x64); default float32"),
+           ("--strict", "exit with status 3 when a relaxation did not converge (default: warn, "
+                        "exit 0)"))
     common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                         help="show the full traceback on errors")
     return common
 
 
 def _add_demo_parser(sub, common) -> None:
-    p = sub.add_parser(
-        "demo",
-        parents=[common],
-        help="run the paper's examples and the real heart",
-        description="Reproduce paper Figs. 1 (also relaxed on the sphere), 8, 9, 10, a Fig. 12 analogue and "
-        "the real LV endocardium (000 -> 008) on embedded data; writes PNG figures "
-        "and summary.json.",
-    )
+    p = _subparser(sub, common, "demo", cmd_demo, "run the paper's examples and the real heart",
+                   "Reproduce paper Figs. 1 (also relaxed on the sphere), 8, 9, 10, a Fig. 12 "
+                   "analogue and the real LV endocardium (000 -> 008) on embedded data; writes PNG "
+                   "figures and summary.json.")
     p.add_argument("--out", default="jaxstrain-demo", metavar="DIR",
                    help="output folder (default: ./jaxstrain-demo)")
     _flags(p, ("--quick", "smaller grids, six frames of the beat (a fast smoke run)"))
     parts = ["fig1", "fig1_sphere", "fig8", "fig9", "fig10", "fig12", "heart", "track"]
     p.add_argument("--parts", nargs="+", metavar="PART", choices=parts,
                    help=f"run only these parts ({' '.join(parts)})")
-    p.set_defaults(func=cmd_demo)
 
 
 def _add_strain_parser(sub, common) -> None:
-    p = sub.add_parser(
-        "strain",
-        parents=[common],
-        help="strain between two meshes",
-        description="Strain of the map REF -> DEF. Same connectivity: exact "
-        "per-face strain (vertex i <-> vertex i). Otherwise both meshes are "
-        "parameterised (disk -> square, tube -> periodic strip) and correspond "
-        "through the parameter domain. Writes per-face and area-weighted "
-        "per-vertex fields E1, E2, energy, J (and per-face stretches, principal "
-        "directions) on the reference mesh.",
-    )
+    p = _subparser(sub, common, "strain", cmd_strain, "strain between two meshes",
+                   "Strain of the map REF -> DEF. Same connectivity: exact per-face strain (vertex "
+                   "i <-> vertex i). Otherwise both meshes are parameterised (disk -> square, tube "
+                   "-> periodic strip) and correspond through the parameter domain. Writes "
+                   "per-face and area-weighted per-vertex fields E1, E2, energy, J (and per-face "
+                   "stretches, principal directions) on the reference mesh.")
     _add_mesh_pair(p, " (.obj .ply .off .stl)", "output mesh (.ply or .vtk)")
     _choice(p, "--method", ["auto", "faces", "domain"], "faces: same connectivity, per face; "
             "domain: through the parameter domain; auto (default): faces when the connectivity "
@@ -163,30 +149,23 @@ def _add_strain_parser(sub, common) -> None:
     p.add_argument("--figure", metavar="PNG", help="also draw E1, E2 into this PNG")
     _add_holes_argument(p, " (with --method domain)")
     _add_align_arguments(p)
-    p.set_defaults(func=cmd_strain)
 
 
 def _add_relax_parser(sub, common) -> None:
-    p = sub.add_parser(
-        "relax",
-        parents=[common],
-        help="refine the correspondence by strain relaxation",
-        description="Relax the correspondence REF -> DEF on an NS x NT grid so "
-        "that strain varies smoothly (paper Sec. 5; two closed meshes: on a cubed sphere, "
-        "after aligning their spherical maps). Writes the refined "
-        "correspondence and strain before/after (.npz arrays, including for every "
-        "reference vertex its corresponding point on DEF: vertex_xyz, vertex_face, "
-        "vertex_bary, and the strain of the reference mesh before and after, per face and per "
-        "vertex; or that mesh with those fields as .vtk/.vtu/.ply, --mesh grid for the "
-        "deformed grid) and a before/after figure.",
-    )
+    p = _subparser(sub, common, "relax", cmd_relax,
+                   "refine the correspondence by strain relaxation",
+                   "Relax the correspondence REF -> DEF on an NS x NT grid so that strain varies "
+                   "smoothly (paper Sec. 5; two closed meshes: on a cubed sphere, after aligning "
+                   "their spherical maps). Writes the refined correspondence and strain "
+                   "before/after (.npz arrays, including for every reference vertex its "
+                   "corresponding point on DEF: vertex_xyz, vertex_face, vertex_bary, and the "
+                   "strain of the reference mesh before and after, per face and per vertex; or "
+                   "that mesh with those fields as .vtk/.vtu/.ply, --mesh grid for the deformed "
+                   "grid) and a before/after figure.")
     _add_mesh_pair(p, "", "output (.npz, .ply or .vtk)")
-    _add_grid_argument(
-        p,
-        "grid size (default: from the meshes, about a third as many points as REF has "
-        "vertices, 64 to 512, in the proportion of its lengths along s and t; closed meshes: "
-        "N N cells per cube face side, default from the meshes)",
-    )
+    _add_grid_argument(p, "grid size (default: from the meshes, about a third as many points as "
+                       "REF has vertices, 64 to 512, in the proportion of its lengths along s and "
+                       "t; closed meshes: N N cells per cube face side, default from the meshes)")
     p.add_argument("--levels", type=int, default=None, metavar="N",
                    help="hierarchy levels (default: 2 after a searched alignment, else 1)")
     _choice(p, "--boundary", ["slide", "fixed"],
@@ -208,36 +187,25 @@ def _add_relax_parser(sub, common) -> None:
     p.add_argument("--figure", metavar="PNG", help="figure path (default: OUT with .png)")
     _flags(p, ("--no-figure", "do not draw the figure"))
     _add_align_arguments(p)
-    p.set_defaults(func=cmd_relax)
 
 
 def _add_similarity_parser(sub, common) -> None:
-    p = sub.add_parser(
-        "similarity",
-        parents=[common],
-        help="strain-based shape distances",
-        description="Area-weighted mean strain energy after relaxation between "
-        "each pair of shapes (dimensionless; about 0 for a reparameterised copy). All meshes "
-        "must share the topology: disks, tubes, or closed (genus 0); closed meshes are "
-        "relaxed pair by pair on a cubed sphere, each pair aligned over the sphere's "
-        "rotations and a reflection.",
-    )
+    p = _subparser(sub, common, "similarity", cmd_similarity, "strain-based shape distances",
+                   "Area-weighted mean strain energy after relaxation between each pair of shapes "
+                   "(dimensionless; about 0 for a reparameterised copy). All meshes must share the "
+                   "topology: disks, tubes, or closed (genus 0); closed meshes are relaxed pair by "
+                   "pair on a cubed sphere, each pair aligned over the sphere's rotations and a "
+                   "reflection.")
     p.add_argument("shapes", nargs="+", metavar="MESH", help="two or more mesh files")
-    _add_grid_argument(
-        p,
-        "grid size (default 16 11); closed meshes: N N, the cubed sphere's N cells per "
-        "face side (6 N^2 points; the two numbers must be equal), default from the meshes "
-        "(6 N^2 near a quarter of the smallest vertex count, N in 8..32), one N for all pairs",
-    )
+    _add_grid_argument(p, "grid size (default 16 11); closed meshes: N N, the cubed sphere's N "
+                       "cells per face side (6 N^2 points; the two numbers must be equal), default "
+                       "from the meshes (6 N^2 near a quarter of the smallest vertex count, N in "
+                       "8..32), one N for all pairs")
     p.add_argument("--csv", metavar="FILE", help="also write the table (or matrix) as CSV")
-    _flags(
-        p,
-        ("--matrix", "print the distance matrix, not pairs"),
-        ("--symmetric", "average both directions (a symmetric matrix)"),
-    )
+    _flags(p, ("--matrix", "print the distance matrix, not pairs"),
+           ("--symmetric", "average both directions (a symmetric matrix)"))
     _add_holes_argument(p)
     _add_align_arguments(p)
-    p.set_defaults(func=cmd_similarity)
 
 
 def build_parser() -> argparse.ArgumentParser:
