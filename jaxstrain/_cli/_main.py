@@ -39,15 +39,23 @@ cmd_demo, cmd_relax, cmd_similarity, cmd_strain = (
 )
 
 
+def _choice(p, flag: str, choices: list[str], text: str) -> None:
+    """An option with `choices`, the first of them the default."""
+    p.add_argument(flag, choices=choices, default=choices[0], help=text)
+
+
+def _flags(p, *flags) -> None:
+    """`store_true` options `(flag, help)`, in order."""
+    for flag, text in flags:
+        p.add_argument(flag, action="store_true", help=text)
+
+
 def _add_align_arguments(p) -> None:
     """`--align` and `--landmarks` on a subcommand's parser (read in `_align`)."""
-    p.add_argument(
-        "--align",
-        choices=["auto", "none"],
-        default="auto",
-        help="auto (default): align the parameterisations of two meshes with their own uv "
-        "(tube: rotation, reflection, loop order; disk: boundary placement; the same faces: "
-        "vertex i <-> vertex i); none: the identity on the parameter domain as computed",
+    _choice(
+        p, "--align", ["auto", "none"], "auto (default): align the parameterisations of two meshes "
+        "with their own uv (tube: rotation, reflection, loop order; disk: boundary placement; the "
+        "same faces: vertex i <-> vertex i); none: the identity on the parameter domain as computed"
     )
     p.add_argument(
         "--landmarks",
@@ -60,16 +68,25 @@ def _add_align_arguments(p) -> None:
 
 
 def _add_holes_argument(p, more: str = "") -> None:
-    p.add_argument(
-        "--holes",
-        choices=["auto", "keep", "cap"],
-        default="auto",
-        help="open meshes, as the library's MeshSurface(V, F, holes=...): 'keep' maps a tube to the "
-        "strip and a disk to the square; 'cap' closes every boundary loop by a fan around its "
-        "centre and maps the closed mesh to the sphere (any number of loops); 'auto' (default) "
-        "caps meshes with more than two loops and tubes whose strip map has needle cells (the "
-        "LV's two valve rings, side by side), and keeps the rest" + more,
+    _choice(
+        p, "--holes", ["auto", "keep", "cap"], "open meshes, as the library's MeshSurface(V, F, "
+        "holes=...): 'keep' maps a tube to the strip and a disk to the square; 'cap' closes every "
+        "boundary loop by a fan around its centre and maps the closed mesh to the sphere (any "
+        "number of loops); 'auto' (default) caps meshes with more than two loops and tubes whose "
+        "strip map has needle cells (the LV's two valve rings, side by side), and keeps the rest"
+        + more,
     )
+
+
+def _add_grid_argument(p, text: str) -> None:
+    p.add_argument("--grid", nargs=2, type=int, default=None, metavar=("NS", "NT"), help=text)
+
+
+def _add_mesh_pair(p, formats: str, output: str) -> None:
+    """`REF`, `DEF` and `-o/--output`."""
+    p.add_argument("reference", metavar="REF", help="reference mesh" + formats)
+    p.add_argument("deformed", metavar="DEF", help="deformed mesh" + formats)
+    p.add_argument("-o", "--output", required=True, metavar="OUT", help=output)
 
 
 def _version() -> str:
@@ -78,40 +95,121 @@ def _version() -> str:
     return __version__
 
 
-def build_parser() -> argparse.ArgumentParser:
-    common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("--json", action="store_true", help="print a machine-readable JSON result")
-    common.add_argument(
-        "--overwrite", action="store_true", help="replace existing outputs (default: refuse)"
-    )
-    bar = common.add_mutually_exclusive_group()
-    bar.add_argument(
-        "--progress",
-        dest="progress",
-        action="store_true",
-        default=None,
-        help="show progress bars on stderr (default: when stderr is a terminal)",
-    )
-    bar.add_argument(
-        "--no-progress", dest="progress", action="store_false", help="no progress bars"
-    )
-    common.add_argument(
-        "--float64",
-        action="store_true",
-        help="compute in float64 (jax_enable_x64); default float32",
-    )
-    common.add_argument(
-        "--strict",
-        action="store_true",
-        help="exit with status 3 when a relaxation did not converge (default: warn, exit 0)",
-    )
-    common.add_argument(
-        "--debug",
-        action="store_true",
-        default=argparse.SUPPRESS,
-        help="show the full traceback on errors",
-    )
+def _subparser(sub, common, name: str, func, text: str, description: str):
+    """A subcommand with the common options, running `func`."""
+    p = sub.add_parser(name, parents=[common], help=text, description=description)
+    p.set_defaults(func=func)
+    return p
 
+
+def _common_parser() -> argparse.ArgumentParser:
+    """The options every subcommand has (`--json`, `--overwrite`, `--progress`, ...)."""
+    common = argparse.ArgumentParser(add_help=False)
+    _flags(common, ("--json", "print a machine-readable JSON result"),
+           ("--overwrite", "replace existing outputs (default: refuse)"))
+    bar = common.add_mutually_exclusive_group()
+    bar.add_argument("--progress", dest="progress", action="store_true", default=None,
+                     help="show progress bars on stderr (default: when stderr is a terminal)")
+    bar.add_argument("--no-progress", dest="progress", action="store_false",
+                     help="no progress bars")
+    _flags(common, ("--float64", "compute in float64 (jax_enable_x64); default float32"),
+           ("--strict", "exit with status 3 when a relaxation did not converge (default: warn, "
+                        "exit 0)"))
+    common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                        help="show the full traceback on errors")
+    return common
+
+
+def _add_demo_parser(sub, common) -> None:
+    p = _subparser(sub, common, "demo", cmd_demo, "run the paper's examples and the real heart",
+                   "Reproduce paper Figs. 1 (also relaxed on the sphere), 8, 9, 10, a Fig. 12 "
+                   "analogue and the real LV endocardium (000 -> 008) on embedded data; writes PNG "
+                   "figures and summary.json.")
+    p.add_argument("--out", default="jaxstrain-demo", metavar="DIR",
+                   help="output folder (default: ./jaxstrain-demo)")
+    _flags(p, ("--quick", "smaller grids, six frames of the beat (a fast smoke run)"))
+    parts = ["fig1", "fig1_sphere", "fig8", "fig9", "fig10", "fig12", "heart", "track"]
+    p.add_argument("--parts", nargs="+", metavar="PART", choices=parts,
+                   help=f"run only these parts ({' '.join(parts)})")
+
+
+def _add_strain_parser(sub, common) -> None:
+    p = _subparser(sub, common, "strain", cmd_strain, "strain between two meshes",
+                   "Strain of the map REF -> DEF. Same connectivity: exact per-face strain (vertex "
+                   "i <-> vertex i). Otherwise both meshes are parameterised (disk -> square, tube "
+                   "-> periodic strip) and correspond through the parameter domain. Writes "
+                   "per-face and area-weighted per-vertex fields E1, E2, energy, J (and per-face "
+                   "stretches, principal directions) on the reference mesh.")
+    _add_mesh_pair(p, " (.obj .ply .off .stl)", "output mesh (.ply or .vtk)")
+    _choice(p, "--method", ["auto", "faces", "domain"], "faces: same connectivity, per face; "
+            "domain: through the parameter domain; auto (default): faces when the connectivity "
+            "matches")
+    _choice(p, "--on", ["reference", "deformed"],
+            "which vertex positions the output mesh carries (default: reference)")
+    p.add_argument("--figure", metavar="PNG", help="also draw E1, E2 into this PNG")
+    _add_holes_argument(p, " (with --method domain)")
+    _add_align_arguments(p)
+
+
+def _add_relax_parser(sub, common) -> None:
+    p = _subparser(sub, common, "relax", cmd_relax,
+                   "refine the correspondence by strain relaxation",
+                   "Relax the correspondence REF -> DEF on an NS x NT grid so that strain varies "
+                   "smoothly (paper Sec. 5; two closed meshes: on a cubed sphere, after aligning "
+                   "their spherical maps). Writes the refined correspondence and strain "
+                   "before/after (.npz arrays, including for every reference vertex its "
+                   "corresponding point on DEF: vertex_xyz, vertex_face, vertex_bary, and the "
+                   "strain of the reference mesh before and after, per face and per vertex; or "
+                   "that mesh with those fields as .vtk/.vtu/.ply, --mesh grid for the deformed "
+                   "grid) and a before/after figure.")
+    _add_mesh_pair(p, "", "output (.npz, .ply or .vtk)")
+    _add_grid_argument(p, "grid size (default: from the meshes, about a third as many points as "
+                       "REF has vertices, 64 to 512, in the proportion of its lengths along s and "
+                       "t; closed meshes: N N cells per cube face side, default from the meshes)")
+    p.add_argument("--levels", type=int, default=None, metavar="N",
+                   help="hierarchy levels (default: 2 after a searched alignment, else 1)")
+    _choice(p, "--boundary", ["slide", "fixed"],
+            "boundary rows slide along their boundary (default) or stay fixed")
+    p.add_argument(
+        "--pins",
+        metavar="FILE",
+        help="text file of pins, one per line: reference parameter points 's t' (square, strip) "
+        "or points 'x y z' on the reference mesh (snapped to it; any domain, closed meshes too)",
+    )
+    _flags(p, ("--raw-mesh", "relax on the piecewise-flat meshes themselves (default: on smooth "
+                             "bicubic surfaces through samples of each mesh, which the "
+                             "relaxation's linearisation needs)"))
+    _add_holes_argument(p, "; and a tube kept on the strip whose strip relaxation does not converge is "
+                        "relaxed again capped (the library's relax does the same)")
+    _choice(p, "--mesh", ["reference", "grid"], "what a .vtk/.vtu/.ply OUT holds: REF's mesh "
+            "with the strain before and after, per face and vertex (default), or the relaxation's "
+            "deformed grid")
+    p.add_argument("--figure", metavar="PNG", help="figure path (default: OUT with .png)")
+    _flags(p, ("--no-figure", "do not draw the figure"))
+    _add_align_arguments(p)
+
+
+def _add_similarity_parser(sub, common) -> None:
+    p = _subparser(sub, common, "similarity", cmd_similarity, "strain-based shape distances",
+                   "Area-weighted mean strain energy after relaxation between each pair of shapes "
+                   "(dimensionless; about 0 for a reparameterised copy). All meshes must share the "
+                   "topology: disks, tubes, or closed (genus 0); closed meshes are relaxed pair by "
+                   "pair on a cubed sphere, each pair aligned over the sphere's rotations and a "
+                   "reflection.")
+    p.add_argument("shapes", nargs="+", metavar="MESH", help="two or more mesh files")
+    _add_grid_argument(p, "grid size (default 16 11); closed meshes: N N, the cubed sphere's N "
+                       "cells per face side (6 N^2 points; the two numbers must be equal), default "
+                       "from the meshes (6 N^2 near a quarter of the smallest vertex count, N in "
+                       "8..32), one N for all pairs")
+    p.add_argument("--csv", metavar="FILE", help="also write the table (or matrix) as CSV")
+    _flags(p, ("--matrix", "print the distance matrix, not pairs"),
+           ("--symmetric", "average both directions (a symmetric matrix)"))
+    _add_holes_argument(p)
+    _add_align_arguments(p)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    common = _common_parser()
     parser = argparse.ArgumentParser(
         prog=PROG,
         description="Mechanical strain between surfaces in 3D, strain-relaxed correspondence "
@@ -121,157 +219,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"{PROG} {_version()}")
     parser.add_argument("--debug", action="store_true", help="show the full traceback on errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-
-    p = sub.add_parser(
-        "demo",
-        parents=[common],
-        help="run the paper's examples and the real heart",
-        description="Reproduce paper Figs. 1 (also relaxed on the sphere), 8, 9, 10, a Fig. 12 analogue and "
-        "the real LV endocardium (000 -> 008) on embedded data; writes PNG figures "
-        "and summary.json.",
-    )
-    p.add_argument(
-        "--out",
-        default="jaxstrain-demo",
-        metavar="DIR",
-        help="output folder (default: ./jaxstrain-demo)",
-    )
-    p.add_argument("--quick", action="store_true", help="smaller grids, six frames of the beat (a fast smoke run)")
-    p.add_argument(
-        "--parts",
-        nargs="+",
-        metavar="PART",
-        choices=["fig1", "fig1_sphere", "fig8", "fig9", "fig10", "fig12", "heart", "track"],
-        help="run only these parts (fig1 fig1_sphere fig8 fig9 fig10 fig12 heart track)",
-    )
-    p.set_defaults(func=cmd_demo)
-
-    p = sub.add_parser(
-        "strain",
-        parents=[common],
-        help="strain between two meshes",
-        description="Strain of the map REF -> DEF. Same connectivity: exact "
-        "per-face strain (vertex i <-> vertex i). Otherwise both meshes are "
-        "parameterised (disk -> square, tube -> periodic strip) and correspond "
-        "through the parameter domain. Writes per-face and area-weighted "
-        "per-vertex fields E1, E2, energy, J (and per-face stretches, principal "
-        "directions) on the reference mesh.",
-    )
-    p.add_argument("reference", metavar="REF", help="reference mesh (.obj .ply .off .stl)")
-    p.add_argument("deformed", metavar="DEF", help="deformed mesh (.obj .ply .off .stl)")
-    p.add_argument(
-        "-o", "--output", required=True, metavar="OUT", help="output mesh (.ply or .vtk)"
-    )
-    p.add_argument(
-        "--method",
-        choices=["auto", "faces", "domain"],
-        default="auto",
-        help="faces: same connectivity, per face; domain: through the parameter "
-        "domain; auto (default): faces when the connectivity matches",
-    )
-    p.add_argument(
-        "--on",
-        choices=["reference", "deformed"],
-        default="reference",
-        help="which vertex positions the output mesh carries (default: reference)",
-    )
-    p.add_argument("--figure", metavar="PNG", help="also draw E1, E2 into this PNG")
-    _add_holes_argument(p, " (with --method domain)")
-    _add_align_arguments(p)
-    p.set_defaults(func=cmd_strain)
-
-    p = sub.add_parser(
-        "relax",
-        parents=[common],
-        help="refine the correspondence by strain relaxation",
-        description="Relax the correspondence REF -> DEF on an NS x NT grid so "
-        "that strain varies smoothly (paper Sec. 5; two closed meshes: on a cubed sphere, "
-        "after aligning their spherical maps). Writes the refined "
-        "correspondence and strain before/after (.npz arrays, including for every "
-        "reference vertex its corresponding point on DEF: vertex_xyz, vertex_face, "
-        "vertex_bary, and the strain of the reference mesh before and after, per face and per "
-        "vertex; or that mesh with those fields as .vtk/.vtu/.ply, --mesh grid for the "
-        "deformed grid) and a before/after figure.",
-    )
-    p.add_argument("reference", metavar="REF", help="reference mesh")
-    p.add_argument("deformed", metavar="DEF", help="deformed mesh")
-    p.add_argument(
-        "-o", "--output", required=True, metavar="OUT", help="output (.npz, .ply or .vtk)"
-    )
-    p.add_argument(
-        "--grid",
-        nargs=2,
-        type=int,
-        default=None,
-        metavar=("NS", "NT"),
-        help="grid size (default: from the meshes, about a third as many points as REF has "
-        "vertices, 64 to 512, in the proportion of its lengths along s and t; closed meshes: "
-        "N N cells per cube face side, default from the meshes)",
-    )
-    p.add_argument(
-        "--levels",
-        type=int,
-        default=None,
-        metavar="N",
-        help="hierarchy levels (default: 2 after a searched alignment, else 1)",
-    )
-    p.add_argument(
-        "--boundary",
-        choices=["slide", "fixed"],
-        default="slide",
-        help="boundary rows slide along their boundary (default) or stay fixed",
-    )
-    p.add_argument(
-        "--pins",
-        metavar="FILE",
-        help="text file of pins, one per line: reference parameter points 's t' (square, strip) "
-        "or points 'x y z' on the reference mesh (snapped to it; any domain, closed meshes too)",
-    )
-    p.add_argument(
-        "--raw-mesh",
-        action="store_true",
-        help="relax on the piecewise-flat meshes themselves (default: on smooth bicubic "
-        "surfaces through samples of each mesh, which the relaxation's linearisation needs)",
-    )
-    _add_holes_argument(p, "; and a tube kept on the strip whose strip relaxation does not converge is "
-                        "relaxed again capped (the library's relax does the same)")
-    p.add_argument("--mesh", choices=["reference", "grid"], default="reference", help="what a "
-                   ".vtk/.vtu/.ply OUT holds: REF's mesh with the strain before and after, per face "
-                   "and vertex (default), or the relaxation's deformed grid")
-    p.add_argument("--figure", metavar="PNG", help="figure path (default: OUT with .png)")
-    p.add_argument("--no-figure", action="store_true", help="do not draw the figure")
-    _add_align_arguments(p)
-    p.set_defaults(func=cmd_relax)
-
-    p = sub.add_parser(
-        "similarity",
-        parents=[common],
-        help="strain-based shape distances",
-        description="Area-weighted mean strain energy after relaxation between "
-        "each pair of shapes (dimensionless; about 0 for a reparameterised copy). All meshes "
-        "must share the topology: disks, tubes, or closed (genus 0); closed meshes are "
-        "relaxed pair by pair on a cubed sphere, each pair aligned over the sphere's "
-        "rotations and a reflection.",
-    )
-    p.add_argument("shapes", nargs="+", metavar="MESH", help="two or more mesh files")
-    p.add_argument(
-        "--grid",
-        nargs=2,
-        type=int,
-        default=None,
-        metavar=("NS", "NT"),
-        help="grid size (default 16 11); closed meshes: N N, the cubed sphere's N cells per "
-        "face side (6 N^2 points; the two numbers must be equal), default from the meshes "
-        "(6 N^2 near a quarter of the smallest vertex count, N in 8..32), one N for all pairs",
-    )
-    p.add_argument("--csv", metavar="FILE", help="also write the table (or matrix) as CSV")
-    p.add_argument("--matrix", action="store_true", help="print the distance matrix, not pairs")
-    p.add_argument(
-        "--symmetric", action="store_true", help="average both directions (a symmetric matrix)"
-    )
-    _add_holes_argument(p)
-    _add_align_arguments(p)
-    p.set_defaults(func=cmd_similarity)
+    for add in (_add_demo_parser, _add_strain_parser, _add_relax_parser, _add_similarity_parser):
+        add(sub, common)
     add_track_parser(sub, common)
     return parser
 

@@ -27,7 +27,6 @@ from ._sphere import sphere_grid_arg
 
 
 def cmd_similarity(args) -> int:
-    from .._relax._results import ACCEPTED
     from .._similarity._pairs import similarity_matrix
     from .._similarity._plan import DEFAULT_GRID
     from .._similarity._sphere import sphere_grid_n
@@ -43,30 +42,12 @@ def cmd_similarity(args) -> int:
         grid = tuple(args.grid or DEFAULT_GRID)
     if args.csv:
         reserve_output(args, args.csv, (".csv",), "CSV table")
-    kwargs = {
-        "grid": grid,
-        "symmetric": args.symmetric,
-        "throw": False,
-        "align": align_mode(args),
-    }
+    kwargs = {"grid": grid, "symmetric": args.symmetric, "throw": False, "align": align_mode(args)}
     if progress_enabled(args):
         kwargs["progress"] = True
     fixed = None
     if getattr(args, "landmarks", None):  # they fix the alignment of the second shape to the first
-        if len(surfaces) != 2:
-            raise InputError(
-                f"--landmarks needs exactly two shapes (pairs between them), got {len(surfaces)}"
-            )
-        landmarks, lines = file_landmarks(args, inputs)
-        surfaces = list(surfaces)
-        if sphere:
-            (Va, Fa), (Vb, Fb) = inputs.meshes[:2]
-            same = Va.shape == Vb.shape and np.array_equal(Fa, Fb)
-            surfaces[1], fixed = align_sphere_meshes(
-                args, surfaces[0], surfaces[1], same, landmarks, lines
-            )
-        else:
-            surfaces[1], fixed = align_meshes(args, surfaces[0], surfaces[1], landmarks, lines)
+        surfaces, fixed = _landmark_alignment(args, inputs, sphere)
         kwargs["align"] = None
     D, info = similarity_matrix(surfaces, return_info=True, **kwargs)
     n = len(surfaces)
@@ -75,31 +56,12 @@ def cmd_similarity(args) -> int:
         if fixed is not None:
             pair_alignment[0, 1] = fixed
     else:
-        pair_alignment = np.full((n, n), None, dtype=object)
+        pair_alignment = None
         alignments = [None, fixed] if fixed is not None else info.get("alignment") or [None] * n
     D = np.asarray(D, float)
-    codes = np.asarray(info.get("result", np.zeros_like(D))).astype(int)
-    off = ~np.eye(len(surfaces), dtype=bool)
-    accepted = [int(c) for c in ACCEPTED]
-    failed = off & ~np.isin(codes, accepted)  # entries (with --symmetric: either direction)
-    directed = np.asarray(info.get("result_directed", codes)).astype(int)  # each relaxation's
-    failed_runs = [(i, j, directed[i, j]) for i, j in np.argwhere(off & ~np.isin(directed, accepted))]
-    not_converged = len(failed_runs)
     names = [str(p) for p in args.shapes]
     _similarity_guard(inputs, D, names)
-    pairs = [
-        {
-            "a": names[i],
-            "b": names[j],
-            "distance": float(D[i, j]),
-            "result": int(codes[i, j]),
-            **({"message": outcome(codes[i, j])} if failed[i, j] else {}),
-            **({"alignment": describe(pair_alignment[i, j])} if sphere else {}),
-        }
-        for i in range(len(names))
-        for j in range(len(names))
-        if i != j
-    ]
+    pairs, failed_runs = _pair_rows(names, D, info, pair_alignment)
     if args.csv:
         _write_csv(args, names, D, pairs)
     commit(args)
@@ -112,10 +74,64 @@ def cmd_similarity(args) -> int:
         "csv": args.csv,
         "symmetric": args.symmetric,
         "alignment": None if alignments is None else [describe(a) for a in alignments],
-        "not_converged": not_converged,  # relaxations, not matrix entries
-        "relaxations": int(np.count_nonzero(off)),
+        "not_converged": len(failed_runs),  # relaxations, not matrix entries
+        "relaxations": n * (n - 1),
         "units": "area-weighted mean strain energy (dimensionless)",
     }
+    emit(args, result, _similarity_lines(args, names, D, pairs))
+    if failed_runs:
+        for line in not_converged_lines(names, failed_runs, n * (n - 1), args.symmetric):
+            print(line, file=sys.stderr)
+    return 3 if failed_runs and args.strict else 0
+
+
+def _landmark_alignment(args, inputs: MeshInputs, sphere: bool):
+    """`(surfaces, alignment)`: the second of two surfaces aligned to the first by `--landmarks`."""
+    surfaces = inputs.surfaces
+    if len(surfaces) != 2:
+        raise InputError(
+            f"--landmarks needs exactly two shapes (pairs between them), got {len(surfaces)}"
+        )
+    landmarks, lines = file_landmarks(args, inputs)
+    surfaces = list(surfaces)
+    if sphere:
+        (Va, Fa), (Vb, Fb) = inputs.meshes[:2]
+        same = Va.shape == Vb.shape and np.array_equal(Fa, Fb)
+        surfaces[1], fixed = align_sphere_meshes(args, *surfaces, same, landmarks, lines)
+    else:
+        surfaces[1], fixed = align_meshes(args, *surfaces, landmarks, lines)
+    return surfaces, fixed
+
+
+def _pair_rows(names, D, info: dict, pair_alignment):
+    """The rows `i -> j` (`i != j`) of the table, and the relaxations `(i, j, code)` that were not
+    accepted (with --symmetric an entry fails when either direction did)."""
+    from .._relax._results import ACCEPTED
+
+    codes = np.asarray(info.get("result", np.zeros_like(D))).astype(int)
+    off = ~np.eye(len(names), dtype=bool)
+    accepted = [int(c) for c in ACCEPTED]
+    failed = off & ~np.isin(codes, accepted)  # entries (with --symmetric: either direction)
+    directed = np.asarray(info.get("result_directed", codes)).astype(int)  # each relaxation's
+    failed_runs = [(i, j, directed[i, j]) for i, j in np.argwhere(off & ~np.isin(directed, accepted))]
+    pairs = [
+        {
+            "a": names[i],
+            "b": names[j],
+            "distance": float(D[i, j]),
+            "result": int(codes[i, j]),
+            **({"message": outcome(codes[i, j])} if failed[i, j] else {}),
+            **({} if pair_alignment is None else {"alignment": describe(pair_alignment[i, j])}),
+        }
+        for i in range(len(names))
+        for j in range(len(names))
+        if i != j
+    ]
+    return pairs, failed_runs
+
+
+def _similarity_lines(args, names, D, pairs) -> list[str]:
+    """The distances as a matrix (`--matrix`) or as a table of pairs."""
     if args.matrix:
         lines = [f"[{i}] {n}" for i, n in enumerate(names)]
         lines.append("distance (row: reference, column: deformed; mean strain energy)")
@@ -126,11 +142,7 @@ def cmd_similarity(args) -> int:
         lines += [f"{p['a']}\t{p['b']}\t{p['distance']:.6g}" for p in pairs]
     if args.csv:
         lines.append(f"wrote {args.csv}")
-    emit(args, result, lines)
-    if not_converged:
-        for line in not_converged_lines(names, failed_runs, int(np.count_nonzero(off)), args.symmetric):
-            print(line, file=sys.stderr)
-    return 3 if not_converged and args.strict else 0
+    return lines
 
 
 def not_converged_lines(names, failed_runs, relaxations: int, symmetric: bool) -> list[str]:
