@@ -199,21 +199,21 @@ class SphereScorer:
         # in batches of CHUNK rotations (the last one padded): one program shape per mesh
         Cp = -(-C // CHUNK) * CHUNK
         Rp = np.concatenate([Rs, np.broadcast_to(Rs[:1], (Cp - C, 3, 3))])
-        q = np.matmul(self.p, np.swapaxes(Rp, 1, 2)).reshape(-1, CHUNK * n, 3)
-        out = [self.deformed.point_and_jacobian(device_array(qq, self.dtype)) for qq in q]
-        x = np.concatenate([np.asarray(device_array(qq, self.dtype), np.float64) for qq in q])
-        P = np.concatenate([np.asarray(o[0], np.float64) for o in out])[: C * n]
-        J = np.concatenate([np.asarray(o[1], np.float64) for o in out])[: C * n]
-        q = x[: C * n].reshape(C, n, 3)
+        # rounded to the device's dtype here (what `device_array` sends), so that the host's
+        # work below runs while the device evaluates (no round trip for the rounded points)
+        qd = np.matmul(self.p, np.swapaxes(Rp, 1, 2)).astype(np.dtype(self.dtype), copy=False)
+        out = [self.deformed.point_and_jacobian(device_array(qq)) for qq in qd.reshape(-1, CHUNK * n, 3)]
+        q = qd[:C].astype(np.float64)
         t1, t2 = _tangent_frames(q / np.linalg.norm(q, axis=-1, keepdims=True))
         # d q / d delta_k = R (e_k x p) = det(R) r_k x q (r_k = R e_k), whose frame coordinates
         # are det(R) T^T (r_k x q) = det(R) (r_k . t2, -r_k . t1); its image is J times those
         det = np.sign(np.linalg.det(Rs))[:, None, None, None]
         a = det * np.swapaxes(np.matmul(t2, Rs), 1, 2)[..., None]  # (C, 3, n, 1)
         b = det * np.swapaxes(np.matmul(t1, Rs), 1, 2)[..., None]
-        J = J.reshape(C, 1, n, 3, 2)
         X = np.empty((C, 4, n, 3))
-        X[:, 0] = P.reshape(C, n, 3)
+        X[:, 0] = np.concatenate([np.asarray(o[0]) for o in out])[: C * n].reshape(C, n, 3)
+        J = np.concatenate([np.asarray(o[1]) for o in out])[: C * n].astype(np.float64)
+        J = J.reshape(C, 1, n, 3, 2)
         X[:, 1:] = J[..., 0] * a - J[..., 1] * b  # (C, 3, n, 3): d B / d delta_k
         X -= np.matmul(self.w, X)[:, :, None]
         Xw = (X * self.sw[:, None]).reshape(C, 4, 3 * n)
