@@ -40,17 +40,17 @@ def orthogonal_fit(x, y) -> np.ndarray:
     return U @ Vt
 
 
-def closest_point_params(reference, deformed, R, x) -> np.ndarray:
+def closest_point_params(reference, deformed, R, x, memo=None) -> np.ndarray:
     """Where the reference's grid points (unit vectors `x` (N, 3) on its spherical map) land on
     the closed `deformed` mesh by closest point, as parameters of `deformed` (its own spherical
     map; unit vectors (N, 3)), after a rigid fit of the reference's vertices onto `deformed`
-    (`rigid_fit`)."""
+    (`rigid_fit`; `memo` a `ClosestMemo` of the deformed mesh, shared by the fits of one pair)."""
     x = np.asarray(x, np.float64)
     V, F = np.asarray(deformed.V, np.float64), np.asarray(deformed.F, np.int64)
-    closest = _closest_points(V, F)
-    A, b = rigid_fit(reference, deformed, R, closest)
+    memo = ClosestMemo(V, F) if memo is None else memo
+    A, b = rigid_fit(reference, deformed, R, memo=memo)
     P = np.asarray(reference(x), np.float64)
-    _, face, cp = closest(P @ A.T + b)
+    _, face, cp = memo.closest(P @ A.T + b)
     bary = _barycentric(cp, V[F[face]])
     X = np.asarray(deformed.uv, np.float64)
     phi = np.einsum("nk,nkd->nd", bary, X[F[face]])
@@ -71,7 +71,42 @@ def _closest_points(V, F):
     return lambda X: tree.squared_distance(V, F, np.ascontiguousarray(X))
 
 
-def rigid_fit(reference, deformed, R, closest=None):
+class ClosestMemo:
+    """The closest points of the deformed mesh `(V, F)` for `rigid_fit`, remembered per start:
+    `memo(X, K)`, the moved points of `K` starts stacked (K m, 3), asks the mesh (`closest`,
+    default `_closest_points`, built on first use) only for the starts whose points it has not
+    seen; the same points get the same answers, so a fit gives what it gives without the memo,
+    bit for bit. The fits from several alignments of one pair (`choose_by_relaxation`'s
+    alternatives, then the chosen one again) differ only in the alignment's start: 24 of their
+    25 starts, and the fit from an alignment already tried, are answered from the memo."""
+
+    def __init__(self, V, F, closest=None):
+        self._V, self._F, self._closest = V, F, closest
+        self._known: dict[bytes, tuple] = {}
+
+    @property
+    def closest(self):
+        """The mesh's `_closest_points`."""
+        if self._closest is None:
+            self._closest = _closest_points(self._V, self._F)
+        return self._closest
+
+    def __call__(self, X, K: int):
+        X = np.ascontiguousarray(X).reshape(K, -1, 3)
+        keys = [x.tobytes() for x in X]
+        miss = [k for k, key in enumerate(keys) if key not in self._known]
+        if miss:
+            m = X.shape[1]
+            d, face, cp = self.closest(np.ascontiguousarray(X[miss].reshape(-1, 3)))
+            for j, k in enumerate(miss):
+                self._known[keys[k]] = (d[j * m : (j + 1) * m], face[j * m : (j + 1) * m], cp[j * m : (j + 1) * m])
+            if len(miss) == K:
+                return d, face, cp
+        parts = [self._known[key] for key in keys]
+        return tuple(np.concatenate([p[i] for p in parts]) for i in range(3))
+
+
+def rigid_fit(reference, deformed, R, closest=None, memo=None):
     """The rigid motion `(A, b)` (`x -> x @ A.T + b`) of the reference's vertices onto the
     deformed mesh with the least RMS closest-point distance, from each of 25 starts: the
     principal axes of the two vertex clouds aligned, the longest either way round and the others
@@ -82,10 +117,11 @@ def rigid_fit(reference, deformed, R, closest=None):
     alignment's and the best three then take `PLANE_ITERATIONS` rounds point to plane
     (`_plane_step`, `ICP_POINTS` vertices: a fixed random subset, the first `SCREEN_POINTS` of it
     screen). The alignment's fit is kept unless another is `CLEARLY_CLOSER`. Every start of a
-    round is in one closest-point query. `closest`: `_closest_points` of the deformed mesh (built here by default)."""
+    round is in one closest-point query. `closest`: `_closest_points` of the deformed mesh (built
+    here by default); `memo`: a `ClosestMemo` of it instead (shared by the fits of one pair)."""
     P = np.asarray(reference.V, np.float64)
     V, F = np.asarray(deformed.V, np.float64), np.asarray(deformed.F, np.int64)
-    closest = _closest_points(V, F) if closest is None else closest
+    memo = ClosestMemo(V, F, closest) if memo is None else memo
     ep, eq, shift = _axes(P), _axes(V), V.mean(axis=0) - P.mean(axis=0)
     keep = np.random.default_rng(0).permutation(len(P))[:ICP_POINTS]
     P, x = P[keep], np.asarray(reference.uv, np.float64)[keep]
@@ -98,15 +134,17 @@ def rigid_fit(reference, deformed, R, closest=None):
             As.append(eq @ turn @ ep.T)
             bs.append(shift + P.mean(axis=0) - P.mean(axis=0) @ As[-1].T)
     A, b, S = np.stack(As), np.stack(bs), P[:SCREEN_POINTS]
+    K = len(A)
     for _ in range(ICP_ITERATIONS):  # point to point: ranks the starts' basins
-        A, b = _kabsch(S, closest(_moved(S, A, b))[2].reshape(len(A), len(S), 3))
-    d2 = closest(_moved(S, A, b))[0].reshape(len(A), len(S))
+        A, b = _kabsch(S, memo(_moved(S, A, b), K)[2].reshape(K, len(S), 3))
+    d2 = memo(_moved(S, A, b), K)[0].reshape(K, len(S))
     pick = np.concatenate([[0], 1 + np.argsort(d2[1:].mean(axis=1), kind="stable")[:3]])  # alignment's, best 3
     A, b = A[pick], b[pick]
+    K = len(A)
     normals = _face_normals(V, F)
     for _ in range(PLANE_ITERATIONS):
-        A, b = _plane_step(P, A, b, closest, normals)
-    rms = np.sqrt(closest(_moved(P, A, b))[0].reshape(len(A), len(P)).mean(axis=1))
+        A, b = _plane_step(P, A, b, lambda X: memo(X, K), normals)
+    rms = np.sqrt(memo(_moved(P, A, b), K)[0].reshape(K, len(P)).mean(axis=1))
     best = 1 + int(np.argmin(rms[1:]))
     # the alignment's fit unless another is clearly closer: on a symmetric shape the copies tie,
     # and the alignment (or its landmarks) chose among them

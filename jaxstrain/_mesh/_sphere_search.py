@@ -115,13 +115,26 @@ def rotvec_exp(omega):
 
 def _tangent_frames(q):
     """`tangent_frame` (`_surfaces._sphere`) on the host: its columns `(t1, t2)` (..., 3) at the
-    unit vectors `q` (..., 3)."""
-    e1 = FACE_FRAMES[np.argmax(q @ FACE_FRAMES[:, 0].T, axis=-1), 1]
-    t1 = e1 - np.sum(e1 * q, axis=-1, keepdims=True) * q
-    t1 /= np.linalg.norm(t1, axis=-1, keepdims=True)
-    x, y, z = (q[..., i] for i in range(3))
-    a, b, c = (t1[..., i] for i in range(3))
-    return t1, np.stack([y * c - z * b, z * a - x * c, x * b - y * a], axis=-1)
+    unit vectors `q` (..., 3) (the same arithmetic per coordinate as on whole vectors, so the
+    same bits, without NumPy's loops over axes of length 3)."""
+    idx = np.argmax(q @ FACE_FRAMES[:, 0].T, axis=-1)
+    x, y, z = q[..., 0], q[..., 1], q[..., 2]
+    ex, ey, ez = (_E1[i][idx] for i in range(3))
+    dot = ex * x + ey * y + ez * z
+    a, b, c = ex - dot * x, ey - dot * y, ez - dot * z
+    norm = np.sqrt(a * a + b * b + c * c)
+    a, b, c = a / norm, b / norm, c / norm
+    return np.stack([a, b, c], axis=-1), np.stack([y * c - z * b, z * a - x * c, x * b - y * a], axis=-1)
+
+
+_E1 = tuple(np.ascontiguousarray(FACE_FRAMES[:, 1, i]) for i in range(3))  # the frames' first axes
+
+
+def _unit(q):
+    """`q / |q|` (..., 3) per coordinate (the same bits as `np.linalg.norm(q, axis=-1)`)."""
+    x, y, z = q[..., 0], q[..., 1], q[..., 2]
+    norm = np.sqrt(x * x + y * y + z * z)
+    return np.stack([x / norm, y / norm, z / norm], axis=-1)
 
 
 @functools.lru_cache(maxsize=4)
@@ -204,7 +217,7 @@ class SphereScorer:
         qd = np.matmul(self.p, np.swapaxes(Rp, 1, 2)).astype(np.dtype(self.dtype), copy=False)
         out = [self.deformed.point_and_jacobian(device_array(qq)) for qq in qd.reshape(-1, CHUNK * n, 3)]
         q = qd[:C].astype(np.float64)
-        t1, t2 = _tangent_frames(q / np.linalg.norm(q, axis=-1, keepdims=True))
+        t1, t2 = _tangent_frames(_unit(q))
         # d q / d delta_k = R (e_k x p) = det(R) r_k x q (r_k = R e_k), whose frame coordinates
         # are det(R) T^T (r_k x q) = det(R) (r_k . t2, -r_k . t1); its image is J times those
         det = np.sign(np.linalg.det(Rs))[:, None, None, None]
@@ -213,8 +226,12 @@ class SphereScorer:
         X = np.empty((C, 4, n, 3))
         X[:, 0] = np.concatenate([np.asarray(o[0]) for o in out])[: C * n].reshape(C, n, 3)
         J = np.concatenate([np.asarray(o[1]) for o in out])[: C * n].astype(np.float64)
-        J = J.reshape(C, 1, n, 3, 2)
-        X[:, 1:] = J[..., 0] * a - J[..., 1] * b  # (C, 3, n, 3): d B / d delta_k
+        # d B / d delta_k = J (a_k, -b_k) (C, 3, n, 3), over the flattened (n, 3) samples: the
+        # frame coordinates repeated per component (NumPy is slow broadcasting over an axis of 3)
+        J = J.reshape(C, 1, 3 * n, 2)
+        G = X.reshape(C, 4, 3 * n)[:, 1:]
+        np.multiply(J[..., 0], np.repeat(a[..., 0], 3, axis=-1), out=G)
+        G -= J[..., 1] * np.repeat(b[..., 0], 3, axis=-1)
         X -= np.matmul(self.w, X)[:, :, None]
         Xw = (X * self.sw[:, None]).reshape(C, 4, 3 * n)
         H = np.matmul(Xw, np.swapaxes(Xw, 1, 2))

@@ -45,6 +45,7 @@ from ._sphere_start import (  # noqa: F401 (_carried, _snap, _constraints: used 
     _snap,
     ambiguity_words,
     choose_by_relaxation,
+    closest_memo,
     closest_starts,
 )
 
@@ -170,13 +171,14 @@ def sphere_setup(
     if smooth_meshes:
         reference, deformed = smooth_if_mesh(reference), smooth_if_mesh(deformed)
     closest = align and pins is None and landmarks is None and _meshes(*originals) and start_from == "closest"
+    memo = closest_memo(originals) if closest else None  # the rigid fits of the pair share it
     if alignment is not None and landmarks is None:  # each alternative from the start it would take
-        starts = closest_starts(originals, reference, deformed) if closest else None
+        starts = closest_starts(originals, reference, deformed, memo) if closest else None
         alignment = choose_by_relaxation(reference, deformed, alignment, starts)
         R = alignment.rotation
     start = None  # after a search: the closest points, where they strain less than the rotation
     if closest:
-        start, R = _less_strained_start(originals, reference, deformed, sphere_grid(sizes[0], dtype), R)
+        start, R = _less_strained_start(originals, reference, deformed, sphere_grid(sizes[0], dtype), R, memo)
         if start is not None:
             alignment = dataclasses.replace(alignment, rotation=R, reflected=bool(np.linalg.det(R) < 0))
     work = deformed if not align else RotatedSphereSurface(deformed, R)

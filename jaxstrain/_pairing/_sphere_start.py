@@ -177,17 +177,18 @@ def _meshes(*surfaces) -> bool:
     return all(isinstance(s, MeshSurface) for s in surfaces)
 
 
-def _less_strained_start(meshes, reference, deformed, g, R):
+def _less_strained_start(meshes, reference, deformed, g, R, memo=None):
     """`(y0, R)` of the closest-point start (`closest_point_params`; the orthogonal matrix that
     takes the grid onto those points best becomes the alignment, `y0` the non-rigid rest) where
     its mean grid strain energy is below the rotation start's (`y = 0` under `R`), else
     `(None, R)`: the method's own measure decides. Measured on a capsule (radius 1, length 5,
     one bump) and a re-meshed, permuted, moved copy: the rotation start relaxed to a median
-    4.5 from the truth; this start to 0.28 (0.24 with the unbatched rigid fit before)."""
+    4.5 from the truth; this start to 0.28 (0.24 with the unbatched rigid fit before). `memo`:
+    a `ClosestMemo` of the deformed mesh (`closest_memo`)."""
     from .._mesh._closest_start import closest_point_params, orthogonal_fit
 
     x = np.asarray(g.x, np.float64)
-    phi = closest_point_params(*meshes, R, x)
+    phi = closest_point_params(*meshes, R, x, memo=memo)
     R2 = orthogonal_fit(x, phi)
     y = _closest_point_start(phi, g, R2, g.x.dtype)
     zero = jnp.zeros_like(y)
@@ -202,11 +203,23 @@ def _start_energy(reference, work, y, g):
     return local_step(geometry(reference, g), work, y).energy
 
 
-def closest_starts(meshes, reference, deformed):
+def closest_starts(meshes, reference, deformed, memo=None):
     """`start(R, g) -> (y, R2)` for `choose_by_relaxation`: the start `relax` takes from the
     alignment `R` of the two `meshes` (`reference`, `deformed`: the surfaces relaxed, e.g. their
-    smooth patches), the closest points where they strain less than the rotation."""
-    return lambda R, g: _less_strained_start(meshes, reference, deformed, g, R)
+    smooth patches), the closest points where they strain less than the rotation. The starts
+    share one `ClosestMemo` (`memo`, default a new one): their rigid fits differ only in the
+    alignment's start."""
+    memo = closest_memo(meshes) if memo is None else memo
+    return lambda R, g: _less_strained_start(meshes, reference, deformed, g, R, memo)
+
+
+def closest_memo(meshes):
+    """A `ClosestMemo` of the deformed mesh of `meshes` (reference, deformed): the rigid fits of
+    one pair share it."""
+    from .._mesh._closest_start import ClosestMemo
+
+    dfm = meshes[1]
+    return ClosestMemo(np.asarray(dfm.V, np.float64), np.asarray(dfm.F, np.int64))
 
 
 def _closest_point_start(phi, g, R, dtype):
