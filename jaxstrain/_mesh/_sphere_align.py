@@ -24,6 +24,7 @@ the alternatives by the strain energy left after a coarse relaxation from each.
 
 from __future__ import annotations
 
+import functools
 import warnings
 from dataclasses import dataclass
 
@@ -245,6 +246,16 @@ def _distinct(refined):
     return alternatives
 
 
+@functools.lru_cache(maxsize=4)
+def _scan_candidates(n: int):
+    """`scan_rotations(n)` and which candidates are reflections, built once (read-only)."""
+    reps, cands = scan_rotations(n)
+    out = reps, cands, np.linalg.det(cands) < 0
+    for a in out:
+        a.flags.writeable = False
+    return out
+
+
 def align_sphere(reference, deformed, landmarks=None, *, warn: bool = True):
     """Choose the rotation (or reflection) `R` of the sphere for which `deformed(R p)` best matches
     `reference(p)` (module docstring), so that the identity is a good start for `relax`.
@@ -265,8 +276,7 @@ def align_sphere(reference, deformed, landmarks=None, *, warn: bool = True):
         if not isinstance(s, AbstractSurface) or s.domain != "sphere":
             raise ValueError(f"align_sphere: {name} must be a surface on the sphere domain")
     lm = _parse_landmarks(reference, deformed, landmarks)
-    reps, cands = scan_rotations(N_CANDIDATES)
-    refl = np.linalg.det(cands) < 0
+    reps, cands, refl = _scan_candidates(N_CANDIDATES)
     ok = np.ones(len(cands), bool) if lm is None else _landmark_mismatch(cands, lm) < LANDMARK_TOL
     if not ok.any():
         raise _contradiction(cands, lm)

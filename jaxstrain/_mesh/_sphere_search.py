@@ -21,11 +21,13 @@ from __future__ import annotations
 
 import functools
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from .._surfaces._cubed_sphere import FACE_FRAMES, cubed_sphere
 from .._util.arrays import device_array
+from .._util.derived import derived
 
 MIRROR = np.diag([1.0, 1.0, -1.0])
 CHUNK = 6  # rotations per evaluation of the deformed surface and its Jacobian
@@ -149,24 +151,38 @@ def _grid_symmetry(n: int) -> np.ndarray:
     return np.argsort(perm, axis=1)
 
 
+def _reference_samples(reference, n, dtype):
+    """What a `SphereScorer` takes from the reference (once per surface): the grid points `p`,
+    their area weights `w`, the samples `A` (1, N, 3), centred and weighted `Aw`, their RMS
+    `na` and `sqrt(w)` (host arrays, read-only)."""
+    g = cubed_sphere(n)
+    p = np.asarray(g.points, np.float64)
+    P, J = reference.point_and_jacobian(device_array(p, dtype))
+    J = np.asarray(J, np.float64)
+    area = np.linalg.norm(np.cross(J[..., 0], J[..., 1]), axis=-1) * g.cell_areas
+    w = area / area.sum()
+    A = np.asarray(P, np.float64)[None]
+    Ac = A[0] - w @ A[0]
+    Aw, na = Ac * w[:, None], float(np.sqrt(w @ np.sum(Ac * Ac, axis=1)))
+    out = (p, w, A, Aw, na, np.sqrt(w))
+    for a in out:
+        if isinstance(a, np.ndarray):
+            a.flags.writeable = False
+    return out
+
+
 class SphereScorer:
     """Samples of the reference (`cubed_sphere(n)`, area weights) and the candidates' scores on
     the deformed surface."""
 
     def __init__(self, reference, deformed, n):
-        g = cubed_sphere(n)
-        self.p = np.asarray(g.points, np.float64)
         self.dtype = jnp.result_type(float)
-        P, J = reference.point_and_jacobian(device_array(self.p, self.dtype))
-        J = np.asarray(J, np.float64)
-        area = np.linalg.norm(np.cross(J[..., 0], J[..., 1]), axis=-1) * g.cell_areas
-        self.w = area / area.sum()
-        self.A = np.asarray(P, np.float64)[None]
+        self.p, self.w, self.A, self.Aw, self.na, self.sw = derived(
+            reference, ("sphere-scorer", n, self.dtype), lambda: _reference_samples(reference, n, self.dtype),
+            *jax.tree.leaves(reference),
+        )
         self.deformed = deformed
-        Ac = self.A[0] - self.w @ self.A[0]
-        self.Aw, self.na = Ac * self.w[:, None], float(np.sqrt(self.w @ np.sum(Ac * Ac, axis=1)))
         self.n = n
-        self.sw = np.sqrt(self.w)
 
     def _points(self, Rs):
         q = np.matmul(self.p, np.swapaxes(Rs, 1, 2)).reshape(-1, 3)

@@ -9,6 +9,7 @@ from .._mesh._align import align_pair, carry_uv
 from .._mesh._landmarks import LANDMARK_WEIGHT, landmark_features
 from .._mesh._surface import MeshSurface
 from .._relax._setup import check_grid, level_sizes
+from .._util.derived import derived
 
 # Levels `relax(levels=None)` uses for two independently parameterised meshes (an alignment was
 # searched). Measured on LV tube pairs 000 -> 004/008/012/016/020 (the deformed frame re-meshed,
@@ -89,4 +90,5 @@ def smooth_if_mesh(surface, traced: bool = False):
             "relax under jax.jit/jax.vmap with a MeshSurface: pass mesh.to_grid_surface(shape) "
             "(or smooth_meshes=False)"
         )
-    return surface.to_grid_surface()
+    # once per mesh (a reference relaxed against many frames, a similarity matrix's meshes)
+    return derived(surface, "smooth", surface.to_grid_surface, surface.V, surface.uv)
