@@ -3,6 +3,7 @@ turned into feature rows, and the default number of levels."""
 
 from __future__ import annotations
 
+import jax.numpy as jnp
 import numpy as np
 
 from .._mesh._align import align_pair, carry_uv
@@ -91,4 +92,4 @@ def smooth_if_mesh(surface, traced: bool = False):
             "(or smooth_meshes=False)"
         )
     # once per mesh (a reference relaxed against many frames, a similarity matrix's meshes)
-    return derived(surface, "smooth", surface.to_grid_surface, surface.V, surface.uv)
+    return derived(surface, ("smooth", jnp.result_type(float)), surface.to_grid_surface, surface.V, surface.uv)
