@@ -61,6 +61,28 @@ def test_a_different_shape_or_static_value_is_another_program(store):
     assert len(list(store.iterdir())) == 3
 
 
+def _points(surface, st):
+    return surface(st), surface.jacobian(st)
+
+
+def test_a_repeated_call_skips_the_key_and_gives_the_same_result(store, monkeypatch):
+    """The same Module object and points of the same type: the last call's key is taken as it is
+    (it held all that decides the program); anything else computes the key."""
+    g, st, _ = _args()
+    f = programs.stored_jit(_points)
+    f(g, st)
+    keys = []
+    real = programs._call_key
+    monkeypatch.setattr(programs, "_call_key", lambda *a: keys.append(a[0]) or real(*a))
+    st2 = st[::-1] + 0.01
+    assert _equal(f(g, st2), eqx.filter_jit(_points)(g, st2)) and not keys
+    f(g, st[:3])  # another shape
+    f(js.GridSurface(g.points, periodic_s=False), st)  # another object (another static field)
+    f(js.GridSurface(g.points, periodic_s=g.periodic_s), st)  # an equal one: keyed again, same program
+    f(g, np.asarray(st))  # a NumPy argument
+    assert len(keys) == 4 and len(list(store.iterdir())) == 3
+
+
 def test_statics_without_a_stable_value_are_not_stored(store):
     ps = shapes.cylinder(1.0, 2.0)  # a ParametricSurface: its function is static
     st = _args()[1]
