@@ -59,9 +59,11 @@ def closest_point_params(reference, deformed, R, x, memo=None) -> np.ndarray:
 
 def _closest_points(V, F):
     """`X -> (squared distances, faces, closest points)` of points `X` on the mesh `(V, F)`
-    (`igl.point_mesh_squared_distance`; its AABB tree built once where `igl.AABB` exists: the
-    fit and the start ask 23 times (440 before the batched fit), and rebuilding the tree was half
-    of each query)."""
+    (`igl.point_mesh_squared_distance`; its AABB tree built once where `igl.AABB` exists, and
+    kept per mesh by `relax` (`closest_memo`): the fit and the start ask 23 times (440 before the
+    batched fit), and rebuilding the tree was half of each query). Measured on a re-meshed LV
+    pair (3k faces): 0.15 s of queries, most of the closest-point start; they hold the GIL, so
+    neither a thread nor their pieces run beside the alignment's device work saved time (tried)."""
     import igl
 
     if not hasattr(igl, "AABB"):

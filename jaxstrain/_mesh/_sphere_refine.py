@@ -2,7 +2,8 @@
 local minima of the Procrustes score, all in the same rounds, one batched evaluation of the
 deformed surface per round (issue 26: the Nelder-Mead it replaced took ~115 sequential
 evaluations per candidate, most of a re-meshed LV pair's 1.0-1.1 s warm alignment; now the
-alignment takes 0.2-0.35 s, 2 shared cores).
+alignment takes 0.16-0.20 s, 2 shared cores at load ~1: the bench's `align_sphere` row; 0.19-0.25 s
+before `SphereScorer.local`'s host work ran beside the device and its calls' keys were reused).
 
 The model (`SphereScorer.local`): the deformed samples at `R exp(delta)` to first order, `B + G
 delta`, in the Procrustes score exactly. It is maximised in closed form (`_model_steps`); being
