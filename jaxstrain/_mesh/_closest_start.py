@@ -86,6 +86,14 @@ class ClosestMemo:
         self._V, self._F, self._closest = V, F, closest
         self._known: dict[bytes, tuple] = {}
 
+    @classmethod
+    def of_mesh(cls, mesh):
+        """A memo of the `MeshSurface` `mesh`, its AABB tree built once per mesh (`derived`)."""
+        from .._util.derived import derived
+
+        V, F = np.asarray(mesh.V, np.float64), np.asarray(mesh.F, np.int64)
+        return cls(V, F, derived(mesh, "closest-points", lambda: _closest_points(V, F), mesh.V, mesh.F))
+
     @property
     def closest(self):
         """The mesh's `_closest_points`."""

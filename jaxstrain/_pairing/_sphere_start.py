@@ -216,12 +216,9 @@ def closest_starts(meshes, reference, deformed, memo=None):
 def closest_memo(meshes):
     """A `ClosestMemo` of the deformed mesh of `meshes` (reference, deformed): the rigid fits of
     one pair share it."""
-    from .._mesh._closest_start import ClosestMemo, _closest_points
-    from .._util.derived import derived
+    from .._mesh._closest_start import ClosestMemo
 
-    dfm = meshes[1]
-    V, F = np.asarray(dfm.V, np.float64), np.asarray(dfm.F, np.int64)
-    return ClosestMemo(V, F, derived(dfm, "closest-points", lambda: _closest_points(V, F), dfm.V, dfm.F))
+    return ClosestMemo.of_mesh(meshes[1])
 
 
 def _closest_point_start(phi, g, R, dtype):

@@ -38,7 +38,6 @@ import pickle
 import sys
 import threading
 import types
-import weakref
 from collections.abc import Callable
 from importlib import metadata
 from pathlib import Path
@@ -50,6 +49,7 @@ import numpy as np
 from . import preload
 from .arrays import device_array
 from .mode import in_trace, one_shot
+from .repeats import Repeat, call_state
 
 FORMAT = b"jaxstrain-program-1\n"
 _DIR: Path | None = None  # set by cache.enable_compilation_cache (the library's own cache)
@@ -336,15 +336,14 @@ def stored_jit(
             jits[key] = eqx.filter_jit(fn, compiler_options=opts or None)
         return jits[key](*args, **kwargs)
 
-    last: list = [None]  # the last stored call like `_Repeat` describes it
+    last: list = [None]  # the last stored call (`Repeat`: the next may repeat it)
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
-        repeat = last[0]
-        if repeat is not None and not kwargs:
-            leaves = repeat.leaves(args, options)
-            if leaves is not None and programs.get(repeat.key) is not None:
-                return programs[repeat.key](leaves)
+        if last[0] is not None and not kwargs:  # a repeat of the last stored call: its key
+            leaves, key = last[0].leaves(args, call_state(options, _environment, _DIR)), last[0].key
+            if leaves is not None and programs.get(key) is not None:
+                return programs[key](leaves)
         leaves_all = jax.tree.leaves((args, kwargs))
         if in_trace() or any(isinstance(x, jax.core.Tracer) for x in leaves_all):
             return inline(*args, **kwargs)
@@ -375,79 +374,10 @@ def stored_jit(
         program = programs[key]
         if program is None:  # not exportable: the ordinary jit
             return plain_jit(*args)
-        last[0] = _Repeat.of(args, key, options)
+        last[0] = Repeat.of(args, key, call_state(options, _environment, _DIR))
         return program(leaves)
 
     return wrapper
-
-
-class _Repeat:
-    """A stored call that the next may repeat without its key computed again (a loop calling a
-    program with one mesh and new points of the same shape: the key took 0.3 ms of a 0.5 ms
-    call): every argument either the same `equinox.Module` object (immutable; kept by a weak
-    reference) whose array leaves are all JAX arrays, or a JAX array of the same shape, dtype
-    and weak type; the same compiler options, JAX settings and device (`_environment`), the
-    store on, jit on and the one-shot mode the same. Then the tree structure, the array types
-    and the static values, all that the key holds, are the same, and so is the key."""
-
-    def __init__(self, parts, key, opts, env, state):
-        self.parts, self.key, self.opts, self.env, self.state = parts, key, opts, env, state
-
-    @staticmethod
-    def _state():
-        return (_DIR, jax.config.jax_disable_jit, one_shot())
-
-    @classmethod
-    def of(cls, args, key, options):
-        """The record of a call `args` that was stored under `key`, or `None` where a repeat
-        could not be recognised by identity and types."""
-        parts, record = [], cls((), key, options(), _environment(), cls._state())
-        for a in args:
-            if isinstance(a, jax.Array) and not isinstance(a, jax.core.Tracer):
-                parts.append((None, _aval(a), None))
-            elif isinstance(a, eqx.Module):
-                leaves, plain = eqx.partition(a, eqx.is_array)
-                leaves = jax.tree.leaves(leaves)
-                if not all(isinstance(x, jax.Array) and not isinstance(x, jax.core.Tracer) for x in leaves):
-                    return None  # NumPy leaves may change in place
-                if not all(isinstance(x, _IMMUTABLE) for x in jax.tree.leaves(plain)):
-                    return None  # e.g. a list, which may change in place
-                try:  # the leaves are let go with the Module
-                    parts.append((weakref.ref(a, record._forget), None, leaves))
-                except TypeError:
-                    return None
-            else:
-                return None
-        record.parts = tuple(parts)
-        return record
-
-    def _forget(self, _ref):
-        self.parts = ()
-
-    def leaves(self, args, options):
-        """The program's argument leaves for `args` when they repeat this call, else `None`."""
-        if not args or len(args) != len(self.parts) or in_trace():
-            return None
-        out = []
-        for a, (ref, aval, leaves) in zip(args, self.parts, strict=True):
-            if ref is None:
-                if not isinstance(a, jax.Array) or isinstance(a, jax.core.Tracer) or _aval(a) != aval:
-                    return None
-                out.append(a)
-            elif ref() is a:
-                out.extend(leaves)
-            else:
-                return None
-        if self._state() != self.state or options() != self.opts or _environment() != self.env:
-            return None
-        return out
-
-
-_IMMUTABLE = (bool, int, float, complex, str, bytes, np.generic, np.dtype, types.FunctionType)
-
-
-def _aval(x) -> tuple:
-    return (tuple(x.shape), str(x.dtype), bool(getattr(x, "weak_type", False)))
 
 
 def _export(fn, dyn_tree, static, leaves, options, path: Path, key: str):
