@@ -21,11 +21,13 @@ from __future__ import annotations
 
 import functools
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from .._surfaces._cubed_sphere import FACE_FRAMES, cubed_sphere
 from .._util.arrays import device_array
+from .._util.derived import derived
 
 MIRROR = np.diag([1.0, 1.0, -1.0])
 CHUNK = 6  # rotations per evaluation of the deformed surface and its Jacobian
@@ -115,13 +117,26 @@ def rotvec_exp(omega):
 
 def _tangent_frames(q):
     """`tangent_frame` (`_surfaces._sphere`) on the host: its columns `(t1, t2)` (..., 3) at the
-    unit vectors `q` (..., 3)."""
-    e1 = FACE_FRAMES[np.argmax(q @ FACE_FRAMES[:, 0].T, axis=-1), 1]
-    t1 = e1 - np.sum(e1 * q, axis=-1, keepdims=True) * q
-    t1 /= np.linalg.norm(t1, axis=-1, keepdims=True)
-    x, y, z = (q[..., i] for i in range(3))
-    a, b, c = (t1[..., i] for i in range(3))
-    return t1, np.stack([y * c - z * b, z * a - x * c, x * b - y * a], axis=-1)
+    unit vectors `q` (..., 3) (the same arithmetic per coordinate as on whole vectors, so the
+    same bits, without NumPy's loops over axes of length 3)."""
+    idx = np.argmax(q @ FACE_FRAMES[:, 0].T, axis=-1)
+    x, y, z = q[..., 0], q[..., 1], q[..., 2]
+    ex, ey, ez = (_E1[i][idx] for i in range(3))
+    dot = ex * x + ey * y + ez * z
+    a, b, c = ex - dot * x, ey - dot * y, ez - dot * z
+    norm = np.sqrt(a * a + b * b + c * c)
+    a, b, c = a / norm, b / norm, c / norm
+    return np.stack([a, b, c], axis=-1), np.stack([y * c - z * b, z * a - x * c, x * b - y * a], axis=-1)
+
+
+_E1 = tuple(np.ascontiguousarray(FACE_FRAMES[:, 1, i]) for i in range(3))  # the frames' first axes
+
+
+def _unit(q):
+    """`q / |q|` (..., 3) per coordinate (the same bits as `np.linalg.norm(q, axis=-1)`)."""
+    x, y, z = q[..., 0], q[..., 1], q[..., 2]
+    norm = np.sqrt(x * x + y * y + z * z)
+    return np.stack([x / norm, y / norm, z / norm], axis=-1)
 
 
 @functools.lru_cache(maxsize=4)
@@ -136,24 +151,38 @@ def _grid_symmetry(n: int) -> np.ndarray:
     return np.argsort(perm, axis=1)
 
 
+def _reference_samples(reference, n, dtype):
+    """What a `SphereScorer` takes from the reference (once per surface): the grid points `p`,
+    their area weights `w`, the samples `A` (1, N, 3), centred and weighted `Aw`, their RMS
+    `na` and `sqrt(w)` (host arrays, read-only)."""
+    g = cubed_sphere(n)
+    p = np.asarray(g.points, np.float64)
+    P, J = reference.point_and_jacobian(device_array(p, dtype))
+    J = np.asarray(J, np.float64)
+    area = np.linalg.norm(np.cross(J[..., 0], J[..., 1]), axis=-1) * g.cell_areas
+    w = area / area.sum()
+    A = np.asarray(P, np.float64)[None]
+    Ac = A[0] - w @ A[0]
+    Aw, na = Ac * w[:, None], float(np.sqrt(w @ np.sum(Ac * Ac, axis=1)))
+    out = (p, w, A, Aw, na, np.sqrt(w))
+    for a in out:
+        if isinstance(a, np.ndarray):
+            a.flags.writeable = False
+    return out
+
+
 class SphereScorer:
     """Samples of the reference (`cubed_sphere(n)`, area weights) and the candidates' scores on
     the deformed surface."""
 
     def __init__(self, reference, deformed, n):
-        g = cubed_sphere(n)
-        self.p = np.asarray(g.points, np.float64)
         self.dtype = jnp.result_type(float)
-        P, J = reference.point_and_jacobian(device_array(self.p, self.dtype))
-        J = np.asarray(J, np.float64)
-        area = np.linalg.norm(np.cross(J[..., 0], J[..., 1]), axis=-1) * g.cell_areas
-        self.w = area / area.sum()
-        self.A = np.asarray(P, np.float64)[None]
+        self.p, self.w, self.A, self.Aw, self.na, self.sw = derived(
+            reference, ("sphere-scorer", n, self.dtype), lambda: _reference_samples(reference, n, self.dtype),
+            *jax.tree.leaves(reference),
+        )
         self.deformed = deformed
-        Ac = self.A[0] - self.w @ self.A[0]
-        self.Aw, self.na = Ac * self.w[:, None], float(np.sqrt(self.w @ np.sum(Ac * Ac, axis=1)))
         self.n = n
-        self.sw = np.sqrt(self.w)
 
     def _points(self, Rs):
         q = np.matmul(self.p, np.swapaxes(Rs, 1, 2)).reshape(-1, 3)
@@ -199,22 +228,26 @@ class SphereScorer:
         # in batches of CHUNK rotations (the last one padded): one program shape per mesh
         Cp = -(-C // CHUNK) * CHUNK
         Rp = np.concatenate([Rs, np.broadcast_to(Rs[:1], (Cp - C, 3, 3))])
-        q = np.matmul(self.p, np.swapaxes(Rp, 1, 2)).reshape(-1, CHUNK * n, 3)
-        out = [self.deformed.point_and_jacobian(device_array(qq, self.dtype)) for qq in q]
-        x = np.concatenate([np.asarray(device_array(qq, self.dtype), np.float64) for qq in q])
-        P = np.concatenate([np.asarray(o[0], np.float64) for o in out])[: C * n]
-        J = np.concatenate([np.asarray(o[1], np.float64) for o in out])[: C * n]
-        q = x[: C * n].reshape(C, n, 3)
-        t1, t2 = _tangent_frames(q / np.linalg.norm(q, axis=-1, keepdims=True))
+        # rounded to the device's dtype here (what `device_array` sends), so that the host's
+        # work below runs while the device evaluates (no round trip for the rounded points)
+        qd = np.matmul(self.p, np.swapaxes(Rp, 1, 2)).astype(np.dtype(self.dtype), copy=False)
+        out = [self.deformed.point_and_jacobian(device_array(qq)) for qq in qd.reshape(-1, CHUNK * n, 3)]
+        q = qd[:C].astype(np.float64)
+        t1, t2 = _tangent_frames(_unit(q))
         # d q / d delta_k = R (e_k x p) = det(R) r_k x q (r_k = R e_k), whose frame coordinates
         # are det(R) T^T (r_k x q) = det(R) (r_k . t2, -r_k . t1); its image is J times those
         det = np.sign(np.linalg.det(Rs))[:, None, None, None]
         a = det * np.swapaxes(np.matmul(t2, Rs), 1, 2)[..., None]  # (C, 3, n, 1)
         b = det * np.swapaxes(np.matmul(t1, Rs), 1, 2)[..., None]
-        J = J.reshape(C, 1, n, 3, 2)
         X = np.empty((C, 4, n, 3))
-        X[:, 0] = P.reshape(C, n, 3)
-        X[:, 1:] = J[..., 0] * a - J[..., 1] * b  # (C, 3, n, 3): d B / d delta_k
+        X[:, 0] = np.concatenate([np.asarray(o[0]) for o in out])[: C * n].reshape(C, n, 3)
+        J = np.concatenate([np.asarray(o[1]) for o in out])[: C * n].astype(np.float64)
+        # d B / d delta_k = J (a_k, -b_k) (C, 3, n, 3), over the flattened (n, 3) samples: the
+        # frame coordinates repeated per component (NumPy is slow broadcasting over an axis of 3)
+        J = J.reshape(C, 1, 3 * n, 2)
+        G = X.reshape(C, 4, 3 * n)[:, 1:]
+        np.multiply(J[..., 0], np.repeat(a[..., 0], 3, axis=-1), out=G)
+        G -= J[..., 1] * np.repeat(b[..., 0], 3, axis=-1)
         X -= np.matmul(self.w, X)[:, :, None]
         Xw = (X * self.sw[:, None]).reshape(C, 4, 3 * n)
         H = np.matmul(Xw, np.swapaxes(Xw, 1, 2))

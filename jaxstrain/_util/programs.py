@@ -49,6 +49,7 @@ import numpy as np
 from . import preload
 from .arrays import device_array
 from .mode import in_trace, one_shot
+from .repeats import Repeat, call_state
 
 FORMAT = b"jaxstrain-program-1\n"
 _DIR: Path | None = None  # set by cache.enable_compilation_cache (the library's own cache)
@@ -335,8 +336,14 @@ def stored_jit(
             jits[key] = eqx.filter_jit(fn, compiler_options=opts or None)
         return jits[key](*args, **kwargs)
 
+    last: list = [None]  # the last stored call (`Repeat`: the next may repeat it)
+
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
+        if last[0] is not None and not kwargs:  # a repeat of the last stored call: its key
+            leaves, key = last[0].leaves(args, call_state(options, _environment, _DIR)), last[0].key
+            if leaves is not None and programs.get(key) is not None:
+                return programs[key](leaves)
         leaves_all = jax.tree.leaves((args, kwargs))
         if in_trace() or any(isinstance(x, jax.core.Tracer) for x in leaves_all):
             return inline(*args, **kwargs)
@@ -367,6 +374,7 @@ def stored_jit(
         program = programs[key]
         if program is None:  # not exportable: the ordinary jit
             return plain_jit(*args)
+        last[0] = Repeat.of(args, key, call_state(options, _environment, _DIR))
         return program(leaves)
 
     return wrapper
