@@ -34,7 +34,9 @@ def _pair_seconds(meshes, repeats):
 
     ref = jaxstrain.MeshSurface(*meshes[0])
     dfm = ref.with_input_vertices(meshes[FRAMES.index(8)][0])
-    return measure(lambda: jaxstrain.relax(ref, dfm, throw=False), repeats=repeats, budget=10.0)["median_s"]
+    # at least 7 timed calls: the first ones after the compilation run slower (0.46 and 0.24 s
+    # against 0.11 s, measured), and a median of 3 took the second
+    return measure(lambda: jaxstrain.relax(ref, dfm, throw=False), repeats=max(repeats, 7), budget=30.0)["median_s"]
 
 
 def _case(meshes, method, pair_s):

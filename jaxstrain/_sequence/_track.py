@@ -100,12 +100,12 @@ def track(
 
     **Which default:** `"direct"`, from the shipped LV cycle (22 frames of one template,
     periodic, float32, 2-core CPU; docs/sequences.md): the per-frame median distance from the
-    template's correspondence is at most 1.63 mm with direct maps (one frame above 1.5 mm),
-    1.78 mm blended (7 frames), 3.38 mm composed frame to frame and 3.90 mm warm-started (the
+    template's correspondence is at most 1.75 mm with direct maps (4 frames above 1.5 mm),
+    1.74 mm blended (5 frames), 3.24 mm composed frame to frame and 3.48 mm warm-started (the
     start from the neighbour's map carries its error along, where the identity is the template's
-    correspondence); the closure 0.03 mm against 0.14 mm blended and 3.2 mm composed.
-    `"blend"` gives the smoothest trajectories (`Track.smoothness` 1.77 mm against 2.13 mm
-    direct) for about twice the relaxations.
+    correspondence); the closure 0.03 mm against 0.13 mm blended and 3.0 mm composed.
+    `"blend"` gives the smoothest trajectories (`Track.smoothness` 1.78 mm against 2.05 mm
+    direct) for 1.6x the iterations.
 
     **Returns:** a `Track`.
     """

@@ -28,7 +28,7 @@ def test_every_frame_converges_and_the_cycle_closes(cycle):
     assert np.all(errors <= 2.5), errors  # what the default call reaches (see the xfail below)
 
 
-@pytest.mark.xfail(strict=True, reason="measured: the median error exceeds 1.5 mm at one frame (1.63 mm at frame 21)")
+@pytest.mark.xfail(strict=True, reason="measured: the median error exceeds 1.5 mm at 4 frames (at most 1.75 mm, frame 16)")
 def test_tracked_positions_within_1_5_mm_of_the_template_at_every_frame(cycle):
     _, errors = cycle
     assert np.all(errors <= 1.5), errors
@@ -45,9 +45,9 @@ def blended(cycle):
 def test_blend_closes_the_cycle_and_is_smoother_than_direct(cycle, blended):
     (direct, _), (tr, errors) = cycle, blended
     assert tr.all_converged, tr.result
-    assert tr.closure <= 0.5, tr.closure  # measured 0.14 mm
-    assert np.all(errors <= 2.5), errors  # measured at most 1.78 mm
-    assert tr.smoothness < 0.9 * direct.smoothness, (tr.smoothness, direct.smoothness)  # 1.77 vs 2.13 mm
+    assert tr.closure <= 0.5, tr.closure  # measured 0.13 mm
+    assert np.all(errors <= 2.5), errors  # measured at most 1.74 mm
+    assert tr.smoothness < 0.9 * direct.smoothness, (tr.smoothness, direct.smoothness)  # 1.78 vs 2.05 mm
 
 
 def test_the_curves_look_like_a_heart_beat(cycle):
