@@ -112,9 +112,13 @@ def _common_parser() -> argparse.ArgumentParser:
                      help="show progress bars on stderr (default: when stderr is a terminal)")
     bar.add_argument("--no-progress", dest="progress", action="store_false",
                      help="no progress bars")
-    _flags(common, ("--float64", "compute in float64 (jax_enable_x64); default float32"),
-           ("--strict", "exit with status 3 when a relaxation did not converge (default: warn, "
-                        "exit 0)"))
+    _flags(common, ("--float64", "compute in float64 (jax_enable_x64); default float32"))
+    strict = common.add_mutually_exclusive_group()
+    strict.add_argument("--strict", dest="strict", action="store_true", default=True,
+                        help="exit with status 3 when a relaxation did not converge, the outputs "
+                             "written (the default)")
+    strict.add_argument("--no-strict", dest="strict", action="store_false",
+                        help="exit with status 0 when a relaxation did not converge (still warned)")
     common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                         help="show the full traceback on errors")
     return common
@@ -244,7 +248,7 @@ def main(argv: list[str] | None = None, *, exit_on_interrupt: bool | None = None
     """Run the command line; returns the exit status.
 
     0: done; 1: unexpected failure; 2: usage or input error; 3: a relaxation
-    did not converge and `--strict` was given; 130: interrupted (Ctrl-C), no
+    did not converge (unless `--no-strict`); 130: interrupted (Ctrl-C), no
     output written; 143: terminated (SIGTERM), no output written. The command
     runs in a worker thread while this thread waits, so a signal is seen at
     once. `exit_on_interrupt` (default: when `argv` is `None`, i.e. the

@@ -86,7 +86,7 @@ def _relax(args) -> int:
     if not converged:
         print(
             f"{PROG}: warning: the relaxation did not converge ({outcome(summary['result'])}); "
-            "the result was written anyway",
+            "the result was written anyway" + ("; exit status 3 (--no-strict: 0)" if args.strict else ""),
             file=sys.stderr,
         )
     return 3 if not converged and args.strict else 0

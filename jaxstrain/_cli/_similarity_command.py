@@ -82,6 +82,8 @@ def cmd_similarity(args) -> int:
     if failed_runs:
         for line in not_converged_lines(names, failed_runs, n * (n - 1), args.symmetric):
             print(line, file=sys.stderr)
+        if args.strict:
+            print(f"{PROG}: exit status 3 (--no-strict: 0)", file=sys.stderr)
     return 3 if failed_runs and args.strict else 0
 
 

@@ -86,7 +86,8 @@ def cmd_track(args) -> int:
     emit(args, result, lines)
     if failed:
         print(f"jaxstrain: warning: {len(failed)} of {tr.n_frames - 1} frames did not converge: "
-              + ", ".join(f"[{k}] {args.frames[k]}" for k in failed), file=sys.stderr)
+              + ", ".join(f"[{k}] {args.frames[k]}" for k in failed)
+              + ("; exit status 3 (--no-strict: 0)" if args.strict else ""), file=sys.stderr)
     return 3 if failed and args.strict else 0
 
 

@@ -331,6 +331,7 @@ def test_similarity_heart_small(tmp_path, capsys):
             "--no-progress",
             "--holes",
             "keep",  # the strip's grid (--holes auto caps the raw two-valve LV: the sphere)
+            "--no-strict",  # the raw LV's strip relaxations diverge (result 5): exit 3 by default
         ],
         capsys,
     )

@@ -344,7 +344,9 @@ def test_similarity_csv_is_quoted(tmp_path, capsys):
     b = _obj(tmp_path / 'the "8" frame.obj', V8, F0)
     for extra, name in (([], "pairs.csv"), (["--matrix"], "matrix.csv")):
         code, _, err = _run(
-            ["similarity", a, b, "--grid", "8", "6", "--holes", "keep", "--csv", tmp_path / name, "--no-progress", *extra],
+            # --no-strict: the raw LV's strip relaxations diverge (result 5), exit 3 by default
+            ["similarity", a, b, "--grid", "8", "6", "--holes", "keep", "--csv", tmp_path / name, "--no-progress",
+             "--no-strict", *extra],
             capsys,
         )
         assert code == 0, err
@@ -401,7 +403,7 @@ def test_stl_copy_in_relax_and_similarity(tmp_path, capsys):
     b = _obj(tmp_path / "b.obj", V8, F0)
     shapes = [a, b, stl]
     code, out, err = _run(["similarity", *shapes, "--grid", "8", "6", "--holes", "keep", "--no-progress", "--json"], capsys)
-    assert code == 0, err
+    assert code == 3 and "did not converge" in err  # the raw LV's strip pairs diverge (result 5)
     D = np.asarray(_json(out)["matrix"])
     assert D[0, 2] < 0.1 * D[0, 1] and D[2, 0] < 0.1 * D[2, 1]
     code, _, err = _run(

@@ -87,12 +87,14 @@ def test_a_frame_that_fails_to_read_is_named(frames, tmp_path, capsys):
     assert not (tmp_path / "t.npz").exists()
 
 
-def test_strict_exits_3_when_a_frame_does_not_converge(frames, tmp_path, capsys, monkeypatch):
+def test_a_frame_that_does_not_converge_exits_3_unless_no_strict(frames, tmp_path, capsys, monkeypatch):
     V, F = icosphere(1)
     frames[1] = str(_write_obj(tmp_path / "bent.obj", V * [1.6, 0.8, 1.0] + 0.3 * V[:, :1] ** 2, F))
     real = jaxstrain._sequence.track
     monkeypatch.setattr(jaxstrain._sequence, "track", lambda *a, **k: real(*a, max_iterations=2, **k))
     code, _, err = _run(["track", *frames, "-o", tmp_path / "t.npz", "--strict"], capsys)
     assert code == 3 and "did not converge" in err and "bent.obj" in err
-    code, _, err = _run(["track", *frames, "-o", tmp_path / "u.npz"], capsys)
-    assert code == 0 and "did not converge" in err
+    code, _, err = _run(["track", *frames, "-o", tmp_path / "d.npz"], capsys)  # the default
+    assert code == 3 and "exit status 3 (--no-strict: 0)" in err and (tmp_path / "d.npz").exists()
+    code, _, err = _run(["track", *frames, "-o", tmp_path / "u.npz", "--no-strict"], capsys)
+    assert code == 0 and "did not converge" in err and "exit status" not in err
