@@ -9,7 +9,7 @@ import pytest
 from jaxstrain import plot
 from jaxstrain._figures.base import _ordinal
 from jaxstrain._surfaces._cubed_sphere import cubed_sphere
-from jaxstrain._util.sphere_map import inside_any, lonlat_grid, locate, resample
+from jaxstrain._util.sphere_map import inside_any, locate, lonlat_grid, resample
 
 
 def _sphere_triangulation(n: int):

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 import jaxstrain
-from jaxstrain._mesh._caps import STRIP_SPREAD
-from jaxstrain._mesh._caps import strip_spread as _spread
 from jaxstrain._cli._inputs import load_mesh
 from jaxstrain._cli._parts import heart_frame
+from jaxstrain._mesh._caps import STRIP_SPREAD
+from jaxstrain._mesh._caps import strip_spread as _spread
 from tests.mesh_fixtures import jittered_cylinder, regular_cylinder
 
 

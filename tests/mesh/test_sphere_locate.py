@@ -7,13 +7,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxstrain._mesh._sphere_param import sphere_parameterization
 from jaxstrain._surfaces._sphere_locate import (
     brute_force_locate,
     build_sphere_locator,
     interpolate,
     locate_sphere,
 )
-from jaxstrain._mesh._sphere_param import sphere_parameterization
 from tests.sphere_fixtures import capped_lv, icosphere, random_directions, star
 
 

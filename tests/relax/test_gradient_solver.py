@@ -8,10 +8,10 @@ import pytest
 
 import jaxstrain as js
 from jaxstrain import parameter_grid, shapes
-from jaxstrain._relax._setup import make_constraints
 from jaxstrain._relax._core import RelaxConfig, geometry, global_step, local_step
 from jaxstrain._relax._gradient import GradientOptions, gradient_global_step
 from jaxstrain._relax._grid import SquareGrid
+from jaxstrain._relax._setup import make_constraints
 from jaxstrain._relax._steps import _row_coefficients, dense_global_step, tikhonov_mu
 
 REFERENCE = shapes.cylinder(1.0, 2.0)

@@ -8,7 +8,6 @@ import pytest
 
 import jaxstrain
 from jaxstrain import ParametricSurface, parameter_grid, relax, shapes
-from jaxstrain._relax._setup import make_constraints
 from jaxstrain._relax._core import (
     RelaxConfig,
     geometry,
@@ -19,6 +18,7 @@ from jaxstrain._relax._core import (
 from jaxstrain._relax._grid import SquareGrid, cell_areas, wrap_delta
 from jaxstrain._relax._levels import run_level_jit
 from jaxstrain._relax._pcg import dense_matrix
+from jaxstrain._relax._setup import make_constraints
 from jaxstrain._relax._steps import (
     _relax_linear,
     _relax_residual,

@@ -25,9 +25,9 @@ import jaxstrain
 from jaxstrain import GridSurface, MeshSurface, ParametricSurface, parameter_grid, shapes
 from jaxstrain._mesh._param import _boundary_ears, mesh_topology
 from jaxstrain._mesh._ventricle import _compact, _edge_graph
-from jaxstrain._relax._results import ACCEPTED
 from jaxstrain._relax._core import DIVERGED, STALLED, geometry, local_step
 from jaxstrain._relax._grid import SquareGrid, cell_areas, wrap_delta
+from jaxstrain._relax._results import ACCEPTED
 
 GRID = (16, 11)
 SAMPLES = (48, 25)

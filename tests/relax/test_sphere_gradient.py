@@ -11,8 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxstrain as js
-from jaxstrain._relax._gradient import GradientOptions, gradient_global_step
 from jaxstrain._pairing._sphere_api import _constraints
+from jaxstrain._relax._gradient import GradientOptions, gradient_global_step
 from jaxstrain._relax._sphere_grid import sphere_grid
 from jaxstrain._relax._steps import RelaxConfig, geometry, global_step, local_step
 from jaxstrain._surfaces._surface import reparameterize

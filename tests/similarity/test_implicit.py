@@ -160,9 +160,9 @@ def test_envelope_gradient_is_not_enough(x64):
     """Holding the relaxed map (envelope theorem) misses the map's motion: measurably off,
     while the implicit gradient matches finite differences (previous test)."""
     from jaxstrain import parameter_grid
-    from jaxstrain._relax._setup import make_constraints
     from jaxstrain._relax._core import RelaxConfig, run_level
     from jaxstrain._relax._grid import SquareGrid
+    from jaxstrain._relax._setup import make_constraints
     from jaxstrain._similarity._implicit import _grid_energy
 
     config = RelaxConfig(rtol=1e-7, atol=1e-12, tikhonov=1e-3, hold_rotation=True)
@@ -187,9 +187,9 @@ def test_last_solve_gradient_is_not_enough(x64):
     import lineax as lx
 
     from jaxstrain import parameter_grid
-    from jaxstrain._relax._setup import make_constraints
     from jaxstrain._relax._core import RelaxConfig, geometry, local_step, run_level
     from jaxstrain._relax._grid import SquareGrid, ring_projector
+    from jaxstrain._relax._setup import make_constraints
     from jaxstrain._relax._steps import _row_coefficients, normal_stencil, tikhonov_mu
     from jaxstrain._similarity._implicit import _grid_energy, fixed_point_residual
 
