@@ -65,7 +65,9 @@ def _case(a, b, remeshed, repeats):
         Vm, Fm, Vh, home = V1, F1, V1, (lambda X: X)
     ref, dfm = _surface(V0, F0), _surface(Vm, Fm)
     result = jaxstrain.relax(ref, dfm, throw=False)
-    timing = measure(lambda: jaxstrain.relax(ref, dfm, throw=False), repeats=repeats, budget=10.0)
+    # at least 7 timed calls: the first ones after the compilation can run several times slower
+    # (bench_sequence's pair), and a median of 3 took one
+    timing = measure(lambda: jaxstrain.relax(ref, dfm, throw=False), repeats=max(repeats, 7), budget=30.0)
     extra = dict(result=int(result.result), converged=bool(result.converged), iterations=list(result.iterations),
                  domain=ref.domain, faces=int(len(F0)))
     if remeshed:
