@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+import warnings
 
 CSV_FIELDS = ("E1", "E2", "J", "E_ll", "E_cc", "E_lc")
 
@@ -59,8 +60,10 @@ def cmd_track(args) -> int:
             reserve_output(args, path, (".csv",) if what == "CSV table" else (".png",), what)
     meshes = _read_frames(args.frames)
     try:
-        tr = track(meshes, args.times, reference=args.reference, periodic=args.periodic, method=args.method,
-                   period=args.period, progress=progress_enabled(args))
+        with warnings.catch_warnings():  # the frames that did not converge: named below, by file
+            warnings.filterwarnings("ignore", message="track: .* did not converge")
+            tr = track(meshes, args.times, reference=args.reference, periodic=args.periodic, method=args.method,
+                       period=args.period, progress=progress_enabled(args))
     except ValueError as err:
         raise InputError(str(err)) from err
     curves = {k: np.asarray(v, np.float64) for k, v in tr.curves(axis=axis).items()}

@@ -11,6 +11,7 @@ import numpy as np
 
 from .._mesh import transfer_correspondence
 from .._pairing import relax
+from .._relax import RESULTS
 from .._strain import mesh_strain
 from ._dask import check_client, run_tasks
 from ._frames import as_frames
@@ -86,7 +87,8 @@ def track(
       around the cycle (the closing leg runs here). The other methods are one chain of legs and
       refuse a client. The result is the same as without one.
     - `relax_options`: passed to every `relax` (`grid`, `levels`, `tol`, `max_iterations`, ...);
-      `throw` is always False (each frame's outcome is in `Track.converged` / `Track.result`).
+      `throw` is always False (each frame's outcome is in `Track.converged` / `Track.result`;
+      the frames that did not converge are named in one `UserWarning`).
 
     **Closure** (periodic): the reference vertices follow the frame-to-frame maps once around the
     cycle, `r -> r+1 -> ... -> r-1 -> r`, and `Track.closure` is the median distance (surface
@@ -134,6 +136,7 @@ def track(
         direct = xyz if method == "direct" else _direct(frames, reference, False, relax_options, progress)[0]
         drift_curve = median_distance(composed, direct)
     xyz[reference] = V_ref
+    _warn_unconverged(info, reference)
     strain = _strain(V_ref, xyz, F_ref)
     return Track(
         vertex_xyz=xyz, strain=strain, reference_V=V_ref, reference_F=np.asarray(F_ref, np.int64),
@@ -143,6 +146,19 @@ def track(
         closure_max=closure[1], closure_result=None if back is None else back[1], drift=drift_curve,
         seconds=time.perf_counter() - start,
     )
+
+
+def _warn_unconverged(info, reference):
+    """One warning naming the frames whose relaxation did not converge (result 1, 2, 3 or 5),
+    with what happened: their positions are kept, but a user looping over frames should know."""
+    failed = [k for k in range(len(info["converged"])) if k != reference and not info["converged"][k]]
+    if failed:
+        words = "; ".join(f"frame {k}: {RESULTS(int(info['result'][k])).message}" for k in failed)
+        warnings.warn(
+            f"track: {len(failed)} of {len(info['converged']) - 1} frames did not converge ({words}); "
+            "their positions are the relaxation's returned maps (Track.converged, Track.result)",
+            UserWarning, stacklevel=3,
+        )
 
 
 def _bar(total, progress, desc):

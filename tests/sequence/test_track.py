@@ -169,3 +169,14 @@ def test_a_frame_that_is_not_a_mesh_is_named(frames):
     seq = frames[0]
     with pytest.raises(ValueError, match="frame 1"):
         jaxstrain.track([seq[0], "not a mesh"])
+
+
+def test_frames_that_do_not_converge_are_warned_about_by_name(frames):
+    """A stall must not pass in silence: the frames whose relaxation did not converge are named
+    in one warning, with what happened, and kept in `Track.converged` / `Track.result`."""
+    _, V, F = frames
+    bent = V * [1.6, 0.8, 1.0] + 0.3 * V[:, :1] ** 2
+    with pytest.warns(UserWarning, match=r"track: 1 of 2 frames did not converge \(frame 2: .+\)") as caught:
+        tr = jaxstrain.track([(V, F), (1.05 * V, F), (bent, F)], max_iterations=2)
+    assert not tr.converged[2] and tr.converged[1] and int(tr.result[2]) == 1
+    assert "the maximum number of iterations was reached" in str(caught[0].message)
