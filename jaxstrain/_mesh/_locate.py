@@ -16,78 +16,55 @@ leaf size (exact for points beyond a convex cover such as the square or strip).
 
 from __future__ import annotations
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from .._util.arrays import device_arange, device_array, pad_rows, padded_length
-from .._util.boxes import box_pairs as _box_pairs
+from .._util.boxes import (
+    BucketGrid,
+    bucket_fields,
+    checked_resolution,
+    leaf_candidates,
+    leaf_lists,
+    leaf_sizes,
+    locate_batch,
+    sub_cells,
+    top_cells,
+)
 
 INSIDE_TOL = 1e-6  # distance in parameter units below which a point counts as covered
-TARGET_BUCKET = 16  # buckets holding more candidates are split into a sub-grid
 EMPTY_FILL = 8  # nearest triangles stored for an empty leaf
 
 
-class TriangleGrid(eqx.Module):
+class TriangleGrid(BucketGrid):
     """Adaptive bucket grid over `[0,1]^2` for locating points in 2D triangles.
 
     Fields (all pytree leaves, so meshes can be jitted and vmapped): `data`
     (#T, 10) per triangle its corners `a, b, c` and the inverse of the edge
     matrix `[b - a, c - a]` (row-major), packed so that one gather fetches a
     candidate; `tri_id` (#T,) the caller's id of each triangle (the mesh face a
-    shifted copy comes from); `top` (g, g, 2) first leaf and sub-grid size `n` of
-    each bucket; `leaf` (#L, 2) start and count of each leaf's candidates in
-    `items` (#P,); `slots` (K,) = `arange(K)`, `K` the largest leaf count. `#T`, `#L`, `#P`
-    and `K` are padded up to `padded_length` (copies of the first triangle and leaves that no
-    query reaches, slots that repeat a leaf's last candidate), so that meshes of one template
-    share shapes.
+    shifted copy comes from); and the bucket structure of `BucketGrid`: `top` (g, g, 2) first
+    leaf and sub-grid size `n` of each bucket; `leaf` (#L, 2) start and count of each leaf's
+    candidates in `items` (#P,); `slots` (K,) = `arange(K)`, `K` the largest leaf count. `#T`,
+    `#L`, `#P` and `K` are padded up to `padded_length` (copies of the first triangle and leaves
+    that no query reaches, slots that repeat a leaf's last candidate), so that meshes of one
+    template share shapes.
     """
 
     data: Float[Array, "nt 10"]
     tri_id: Int[Array, " nt"]
-    top: Int[Array, "g g 2"]
-    leaf: Int[Array, "nl 2"]
-    items: Int[Array, " np"]
-    slots: Int[Array, " k"]
 
     @property
     def tri_uv(self) -> Float[Array, "nt 3 2"]:
         """Triangle corners (#T, 3, 2)."""
         return self.data[..., :6].reshape(self.data.shape[:-1] + (3, 2))
 
-    @property
-    def tri_inv(self) -> Float[Array, "nt 2 2"]:
-        """Inverse edge matrices (#T, 2, 2): barycentrics `(l1, l2) = tri_inv @ (st - a)`."""
-        return self.data[..., 6:].reshape(self.data.shape[:-1] + (2, 2))
-
-    @property
-    def resolution(self) -> int:
-        """Top-level buckets per side `g`."""
-        return self.top.shape[-3]
-
-    @property
-    def bucket_size(self) -> int:
-        """Candidates tested per query `K` (the fullest leaf's count)."""
-        return self.slots.shape[-1]
-
     def locate(self, st: Float[ArrayLike, " 2"]):
         """Locate ONE point `st` (2,): `(triangle, bary (3,), inside)`; see the module docstring."""
         tri, bary, inside = locate_flat(self, device_array(st)[None, :])
         return tri[0], bary[0], inside[0]
-
-
-def _candidates(grid: TriangleGrid, st):
-    """Candidate triangles (N, K) of the leaves holding points `st` (N, 2)."""
-    g = grid.top.shape[-3]
-    x = st * g
-    ij = jnp.clip(jnp.floor(x).astype(jnp.int32), 0, g - 1)
-    top = grid.top[ij[:, 0], ij[:, 1]]  # N, 2
-    off, n = top[:, 0], top[:, 1]
-    loc = jnp.clip(jnp.floor((x - ij) * n[:, None]).astype(jnp.int32), 0, n[:, None] - 1)
-    se = grid.leaf[off + loc[:, 0] * n + loc[:, 1]]  # N, 2
-    return grid.items[se[:, :1] + jnp.minimum(grid.slots[None, :], se[:, 1:] - 1)]
 
 
 def locate_flat(grid: TriangleGrid, st):
@@ -98,7 +75,7 @@ def locate_flat(grid: TriangleGrid, st):
     lies in no candidate (outside the cover) are the point-triangle distances
     computed (`lax.cond`, a real branch unless vmapped) and the nearest taken.
     """
-    cand = _candidates(grid, st)  # N, K
+    cand = leaf_candidates(grid, st, grid.slots)[0]  # N, K
     d = grid.data[cand]  # N, K, 10
     px = st[:, None, 0] - d[..., 0]
     py = st[:, None, 1] - d[..., 1]
@@ -175,36 +152,17 @@ def build_grid(
     nt = tri_uv.shape[0]
     if tri_id is None:
         tri_id = np.arange(nt)
-    if resolution is not None and int(resolution) < 1:
-        raise ValueError(f"resolution must be a positive integer, got {resolution}")
-    g = (
-        int(resolution)
-        if resolution is not None
-        else int(np.clip(np.ceil(2 * np.sqrt(nt)), 1, 1024))
-    )
+    g = checked_resolution(resolution, int(np.clip(np.ceil(2 * np.sqrt(nt)), 1, 1024)))
     lo, hi = tri_uv.min(1), tri_uv.max(1)
-    # top level: the unit square as one box split g x g
-    one = np.ones(nt, dtype=np.int64)
-    bucket, tri = _box_pairs(lo, hi, np.zeros((nt, 2)), np.ones(nt), g * one)
-    counts = np.bincount(bucket, minlength=g * g)
-    n = np.where(counts > TARGET_BUCKET, np.ceil(2 * np.sqrt(counts / TARGET_BUCKET)), 1)
-    n = np.minimum(n, 32).astype(np.int64)
-    off = np.cumsum(n * n) - n * n
+    bucket, tri = top_cells(lo, hi, g)  # top level: the unit square split g x g
+    n, off = leaf_sizes(bucket, g * g)
     # second level: split each bucket's pairs over its leaves
-    bi, bj = bucket // g, bucket % g
-    origin = np.stack([bi, bj], axis=1) / g
-    sub, rep = _box_pairs(lo[tri], hi[tri], origin, np.full(len(tri), 1.0 / g), n[bucket])
-    leaf_of = off[bucket[rep]] + sub
-    item = tri[rep]
-    order = np.lexsort((item, leaf_of))
-    leaf_of, item = leaf_of[order], item[order]
-    n_leaves = int((n * n).sum())
-    lcount = np.bincount(leaf_of, minlength=n_leaves)
-    lstart = np.cumsum(lcount) - lcount
+    sub, rep, _ = sub_cells(lo[tri], hi[tri], bucket, g, n)
+    item, lcount, lstart = leaf_lists(off[bucket[rep]] + sub, tri[rep], int((n * n).sum()))
     empty = np.flatnonzero(lcount == 0)
     if empty.size:  # store the triangles nearest to the leaf centre
         b_of_leaf = np.repeat(np.arange(g * g), n * n)
-        loc = np.arange(n_leaves) - off[b_of_leaf]
+        loc = np.arange(len(lcount)) - off[b_of_leaf]
         nb = n[b_of_leaf]
         centre = (
             np.stack([b_of_leaf // g, b_of_leaf % g], 1) / g
@@ -225,19 +183,13 @@ def build_grid(
     a = tri_uv[:, 0]
     M = np.stack([tri_uv[:, 1] - a, tri_uv[:, 2] - a], axis=-1)  # nt, 2, 2 (columns: edges)
     dtype = jnp.result_type(float)
-    i32 = jnp.int32
     data = np.concatenate([tri_uv.reshape(nt, 6), np.linalg.inv(M).reshape(nt, 4)], axis=1)
-    # lengths that depend on the map are padded (`padded_length`: rows no query reaches, slots
-    # repeating a leaf's last candidate), so that meshes of one template share shapes
-    leaf = np.stack([lstart, lcount], axis=1)
-    rows = padded_length(nt)
+    rows = padded_length(nt)  # (rows no query reaches: meshes of one template share shapes)
     return TriangleGrid(
         data=device_array(pad_rows(data, rows), dtype=dtype),
-        tri_id=device_array(pad_rows(tri_id, rows), dtype=i32),
-        top=device_array(np.stack([off, n], axis=1).reshape(g, g, 2), dtype=i32),
-        leaf=device_array(pad_rows(leaf, padded_length(len(leaf)), (0, 1)), dtype=i32),
-        items=device_array(pad_rows(item, padded_length(len(item)), 0), dtype=i32),
-        slots=device_arange(padded_length(int(lcount.max()), steps=1), i32),
+        tri_id=device_array(pad_rows(tri_id, rows), dtype=jnp.int32),
+        **bucket_fields(off, n, (g, g, 2), lstart, lcount, item),
+        slots=device_arange(padded_length(int(lcount.max()), steps=1), jnp.int32),
     )
 
 
@@ -248,11 +200,4 @@ def locate_points(
 
     Triangle indices refer to the grid's rows (`grid.tri_id[tri]` gives the mesh face).
     """
-    return _locate_points(grid, device_array(st, dtype=grid.data.dtype))
-
-
-@eqx.filter_jit
-def _locate_points(grid, st):
-    batch = st.shape[:-1]
-    tri, bary, inside = locate_flat(grid, st.reshape(-1, 2))
-    return tri.reshape(batch), bary.reshape(batch + (3,)), inside.reshape(batch)
+    return locate_batch(locate_flat, grid, device_array(st, dtype=grid.data.dtype), 2)

@@ -26,30 +26,39 @@ NumPy, queried with fixed-shape gathers so that `jax.jit` and `jax.vmap` apply.
 
 from __future__ import annotations
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
-from .._util.arrays import device_arange, device_array, pad_rows, padded_length
-from .._util.boxes import box_pairs as _box_pairs
+from .._util.arrays import device_arange, device_array, padded_length
+from .._util.boxes import (
+    BucketGrid,
+    bucket_fields,
+    checked_resolution,
+    leaf_candidates,
+    leaf_lists,
+    leaf_sizes,
+    locate_batch,
+    sub_cells,
+    top_cells,
+)
 from ._cubed_sphere import FACE_FRAMES
 
 INSIDE_TOL = 1e-5  # smallest barycentric coordinate above -INSIDE_TOL counts as inside
-TARGET_BUCKET = 16  # buckets holding more candidates are split into a sub-grid
 CLIP_EPS = 1e-6  # chord triangles are clipped to y . e >= CLIP_EPS before projecting
 _QUARTER = np.pi / 4
 
 
-class SphereLocator(eqx.Module):
+class SphereLocator(BucketGrid):
     """Cube-map bucket grid for locating unit vectors in spherical triangles (a pytree).
 
     Fields: `data` (9, #T) per triangle the normals `x_i x x_j` of its three edge planes (see
     `_triangle_data`), stored as rows (one 1D gather per coefficient); `frames` (6, 3, 3) the
-    cube-face frames; `top` (6, g, g, 2) first leaf and sub-grid size `n` of each bucket;
-    `leaf` (#L, 2) start and count of each leaf's candidates in `items` (#P,); `slots` (K,)
-    `= arange(K)`, `slots_all` (Kmax,) `= arange(Kmax)`. `#L`, `#P`, `K` and `Kmax` are padded
+    cube-face frames; `slots_all` (Kmax,) `= arange(Kmax)`; and the bucket structure of
+    `BucketGrid`: `top` (6, g, g, 2) first leaf and sub-grid size `n` of each bucket; `leaf`
+    (#L, 2) start and count of each leaf's candidates in `items` (#P,); `slots` (K,)
+    `= arange(K)`. `#L`, `#P`, `K` and `Kmax` are padded
     up to `padded_length` (rows no query reaches; slots that repeat a leaf's last candidate).
 
     Every query tests `K` candidates (`K` covers all but the fullest leaves, at most 0.1% of
@@ -60,21 +69,7 @@ class SphereLocator(eqx.Module):
 
     data: Float[Array, "9 nt"]
     frames: Float[Array, "6 3 3"]
-    top: Int[Array, "6 g g 2"]
-    leaf: Int[Array, "nl 2"]
-    items: Int[Array, " np"]
-    slots: Int[Array, " k"]
     slots_all: Int[Array, " kmax"]
-
-    @property
-    def resolution(self) -> int:
-        """Top-level buckets per cube-face side `g`."""
-        return self.top.shape[-2]
-
-    @property
-    def bucket_size(self) -> int:
-        """Candidates tested per query `K` in the first pass."""
-        return self.slots.shape[-1]
 
     @property
     def max_bucket_size(self) -> int:
@@ -181,23 +176,14 @@ def build_sphere_locator(X, F, resolution: int | None = None) -> SphereLocator:
             f"first {bad[:5].tolist()}): the map is not bijective"
         )
     nt = len(F)
-    if resolution is not None and int(resolution) < 1:
-        raise ValueError(f"resolution must be a positive integer, got {resolution}")
-    g = int(resolution) if resolution is not None else int(np.clip(np.ceil(np.sqrt(2 * nt / 6)), 1, 512))
+    g = checked_resolution(resolution, int(np.clip(np.ceil(np.sqrt(2 * nt / 6)), 1, 512)))
     tri0, face0, lo, hi, corners, whole = _face_boxes(X, F)
-    m = tri0.size
-    one = np.ones(m, dtype=np.int64)
-    cell, rep0 = _box_pairs(lo, hi, np.zeros((m, 2)), np.ones(m), g * one)
+    cell, rep0 = top_cells(lo, hi, g)
     bucket = face0[rep0] * g * g + cell
     tri = tri0[rep0]
     lo_b, hi_b = lo[rep0], hi[rep0]
-    counts = np.bincount(bucket, minlength=6 * g * g)
-    n = np.where(counts > TARGET_BUCKET, np.ceil(2 * np.sqrt(counts / TARGET_BUCKET)), 1)
-    n = np.minimum(n, 32).astype(np.int64)
-    off = np.cumsum(n * n) - n * n
-    local = bucket % (g * g)
-    origin = np.stack([local // g, local % g], axis=1) / g
-    sub, rep = _box_pairs(lo_b, hi_b, origin, np.full(len(tri), 1.0 / g), n[bucket])
+    n, off = leaf_sizes(bucket, 6 * g * g)
+    sub, rep, origin = sub_cells(lo_b, hi_b, bucket, g, n)
     # drop (triangle, leaf) pairs whose leaf box lies outside one edge line of the projected
     # triangle (separating axis test in the gnomonic plane, where the triangle is straight)
     pair = rep0[rep]  # index into the (triangle, face) list
@@ -208,17 +194,8 @@ def build_sphere_locator(X, F, resolution: int | None = None) -> SphereLocator:
     box_hi = np.tan((2 * i1 - 1) * _QUARTER)
     sep = _separated(corners[pair], box_lo, box_hi) & whole[pair]
     sub, rep = sub[~sep], rep[~sep]
-    leaf_of = off[bucket[rep]] + sub
-    item = tri[rep]
-    order = np.lexsort((item, leaf_of))
-    leaf_of, item = leaf_of[order], item[order]
     # a triangle met by the same leaf through two cube faces' boxes is listed once
-    keep = np.ones(item.size, bool)
-    keep[1:] = (leaf_of[1:] != leaf_of[:-1]) | (item[1:] != item[:-1])
-    leaf_of, item = leaf_of[keep], item[keep]
-    n_leaves = int((n * n).sum())
-    lcount = np.bincount(leaf_of, minlength=n_leaves)
-    lstart = np.cumsum(lcount) - lcount
+    item, lcount, lstart = leaf_lists(off[bucket[rep]] + sub, tri[rep], int((n * n).sum()), unique=True)
     if np.any(lcount == 0):  # only if the triangles do not cover the sphere
         empty = np.flatnonzero(lcount == 0)
         lstart = lstart.copy()
@@ -228,24 +205,19 @@ def build_sphere_locator(X, F, resolution: int | None = None) -> SphereLocator:
     # candidate slots repeating a leaf's last one), so that meshes of one template share shapes
     kmax = padded_length(int(lcount.max()), steps=1)
     k1 = min(kmax, padded_length(max(8, int(np.ceil(np.percentile(lcount, 99.9)))), steps=1))
-    leaf = np.stack([lstart, lcount], axis=1)
     dtype = jnp.result_type(float)
-    i32 = jnp.int32
     return SphereLocator(
         data=device_array(_triangle_data(X, F), dtype=dtype),
         frames=device_array(FACE_FRAMES, dtype=dtype),
-        top=device_array(np.stack([off, n], axis=1).reshape(6, g, g, 2), dtype=i32),
-        leaf=device_array(pad_rows(leaf, padded_length(len(leaf)), (0, 1)), dtype=i32),
-        items=device_array(pad_rows(item, padded_length(len(item)), 0), dtype=i32),
-        slots=device_arange(k1, i32),
-        slots_all=device_arange(kmax, i32),
+        **bucket_fields(off, n, (6, g, g, 2), lstart, lcount, item),
+        slots=device_arange(k1, jnp.int32),
+        slots_all=device_arange(kmax, jnp.int32),
     )
 
 
 def _candidates(loc: SphereLocator, P, slots):
     """Candidate triangles (N, len(slots)) of the leaves holding unit vectors `P` (N, 3), and
     each leaf's count (N,)."""
-    g = loc.top.shape[-2]
     proj = P @ loc.frames[:, 0].T  # N, 6
     face = jnp.argmax(proj, axis=1)
     fr = loc.frames[face]  # N, 3, 3
@@ -253,13 +225,7 @@ def _candidates(loc: SphereLocator, P, slots):
     a = jnp.sum(P * fr[:, 1], axis=1) / den
     b = jnp.sum(P * fr[:, 2], axis=1) / den
     uv = jnp.stack([jnp.arctan(a), jnp.arctan(b)], axis=1) * (0.5 / _QUARTER) + 0.5
-    x = uv * g
-    ij = jnp.clip(jnp.floor(x).astype(jnp.int32), 0, g - 1)
-    top = loc.top[face, ij[:, 0], ij[:, 1]]  # N, 2
-    off, n = top[:, 0], top[:, 1]
-    sub = jnp.clip(jnp.floor((x - ij) * n[:, None]).astype(jnp.int32), 0, n[:, None] - 1)
-    se = loc.leaf[off + sub[:, 0] * n + sub[:, 1]]  # N, 2
-    return loc.items[se[:, :1] + jnp.minimum(slots[None, :], se[:, 1:] - 1)], se[:, 1]
+    return leaf_candidates(loc, uv, slots, face)
 
 
 def _test(loc: SphereLocator, P, cand):
@@ -330,14 +296,7 @@ def locate_sphere(
     continuous across edges), and whether it was found within `INSIDE_TOL` (always, for a
     bijective map, up to rounding). `jax.vmap` and `jax.jit` apply (the locator is a pytree).
     """
-    return _locate_sphere(loc, device_array(P, dtype=loc.data.dtype))
-
-
-@eqx.filter_jit
-def _locate_sphere(loc, P):
-    batch = P.shape[:-1]
-    face, bary, inside = locate_sphere_flat(loc, P.reshape(-1, 3))
-    return face.reshape(batch), bary.reshape(batch + (3,)), inside.reshape(batch)
+    return locate_batch(locate_sphere_flat, loc, device_array(P, dtype=loc.data.dtype), 3)
 
 
 def interpolate(F, values, face, bary):
