@@ -21,24 +21,14 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
+from .._util import boxes
 from .._util.arrays import device_arange, device_array, pad_rows, padded_length
-from .._util.boxes import (
-    BucketGrid,
-    bucket_fields,
-    checked_resolution,
-    leaf_candidates,
-    leaf_lists,
-    leaf_sizes,
-    locate_batch,
-    sub_cells,
-    top_cells,
-)
 
 INSIDE_TOL = 1e-6  # distance in parameter units below which a point counts as covered
 EMPTY_FILL = 8  # nearest triangles stored for an empty leaf
 
 
-class TriangleGrid(BucketGrid):
+class TriangleGrid(boxes.BucketGrid):
     """Adaptive bucket grid over `[0,1]^2` for locating points in 2D triangles.
 
     Fields (all pytree leaves, so meshes can be jitted and vmapped): `data`
@@ -75,7 +65,7 @@ def locate_flat(grid: TriangleGrid, st):
     lies in no candidate (outside the cover) are the point-triangle distances
     computed (`lax.cond`, a real branch unless vmapped) and the nearest taken.
     """
-    cand = leaf_candidates(grid, st, grid.slots)[0]  # N, K
+    cand = boxes.leaf_candidates(grid, st, grid.slots)[0]  # N, K
     d = grid.data[cand]  # N, K, 10
     px = st[:, None, 0] - d[..., 0]
     py = st[:, None, 1] - d[..., 1]
@@ -152,13 +142,12 @@ def build_grid(
     nt = tri_uv.shape[0]
     if tri_id is None:
         tri_id = np.arange(nt)
-    g = checked_resolution(resolution, int(np.clip(np.ceil(2 * np.sqrt(nt)), 1, 1024)))
+    g = boxes.checked_resolution(resolution, int(np.clip(np.ceil(2 * np.sqrt(nt)), 1, 1024)))
     lo, hi = tri_uv.min(1), tri_uv.max(1)
-    bucket, tri = top_cells(lo, hi, g)  # top level: the unit square split g x g
-    n, off = leaf_sizes(bucket, g * g)
+    bucket, tri = boxes.top_cells(lo, hi, g)  # top level: the unit square split g x g
     # second level: split each bucket's pairs over its leaves
-    sub, rep, _ = sub_cells(lo[tri], hi[tri], bucket, g, n)
-    item, lcount, lstart = leaf_lists(off[bucket[rep]] + sub, tri[rep], int((n * n).sum()))
+    n, off, sub, rep, _ = boxes.split_buckets(lo[tri], hi[tri], bucket, g, g * g)
+    item, lcount, lstart = boxes.leaf_lists(off[bucket[rep]] + sub, tri[rep], int((n * n).sum()))
     empty = np.flatnonzero(lcount == 0)
     if empty.size:  # store the triangles nearest to the leaf centre
         b_of_leaf = np.repeat(np.arange(g * g), n * n)
@@ -188,7 +177,7 @@ def build_grid(
     return TriangleGrid(
         data=device_array(pad_rows(data, rows), dtype=dtype),
         tri_id=device_array(pad_rows(tri_id, rows), dtype=jnp.int32),
-        **bucket_fields(off, n, (g, g, 2), lstart, lcount, item),
+        **boxes.bucket_fields(off, n, (g, g, 2), lstart, lcount, item),
         slots=device_arange(padded_length(int(lcount.max()), steps=1), jnp.int32),
     )
 
@@ -200,4 +189,4 @@ def locate_points(
 
     Triangle indices refer to the grid's rows (`grid.tri_id[tri]` gives the mesh face).
     """
-    return locate_batch(locate_flat, grid, device_array(st, dtype=grid.data.dtype), 2)
+    return boxes.locate_batch(locate_flat, grid, device_array(st, dtype=grid.data.dtype), 2)

@@ -31,18 +31,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
+from .._util import boxes
 from .._util.arrays import device_arange, device_array, padded_length
-from .._util.boxes import (
-    BucketGrid,
-    bucket_fields,
-    checked_resolution,
-    leaf_candidates,
-    leaf_lists,
-    leaf_sizes,
-    locate_batch,
-    sub_cells,
-    top_cells,
-)
 from ._cubed_sphere import FACE_FRAMES
 
 INSIDE_TOL = 1e-5  # smallest barycentric coordinate above -INSIDE_TOL counts as inside
@@ -50,7 +40,7 @@ CLIP_EPS = 1e-6  # chord triangles are clipped to y . e >= CLIP_EPS before proje
 _QUARTER = np.pi / 4
 
 
-class SphereLocator(BucketGrid):
+class SphereLocator(boxes.BucketGrid):
     """Cube-map bucket grid for locating unit vectors in spherical triangles (a pytree).
 
     Fields: `data` (9, #T) per triangle the normals `x_i x x_j` of its three edge planes (see
@@ -176,14 +166,13 @@ def build_sphere_locator(X, F, resolution: int | None = None) -> SphereLocator:
             f"first {bad[:5].tolist()}): the map is not bijective"
         )
     nt = len(F)
-    g = checked_resolution(resolution, int(np.clip(np.ceil(np.sqrt(2 * nt / 6)), 1, 512)))
+    g = boxes.checked_resolution(resolution, int(np.clip(np.ceil(np.sqrt(2 * nt / 6)), 1, 512)))
     tri0, face0, lo, hi, corners, whole = _face_boxes(X, F)
-    cell, rep0 = top_cells(lo, hi, g)
+    cell, rep0 = boxes.top_cells(lo, hi, g)
     bucket = face0[rep0] * g * g + cell
     tri = tri0[rep0]
     lo_b, hi_b = lo[rep0], hi[rep0]
-    n, off = leaf_sizes(bucket, 6 * g * g)
-    sub, rep, origin = sub_cells(lo_b, hi_b, bucket, g, n)
+    n, off, sub, rep, origin = boxes.split_buckets(lo_b, hi_b, bucket, g, 6 * g * g)
     # drop (triangle, leaf) pairs whose leaf box lies outside one edge line of the projected
     # triangle (separating axis test in the gnomonic plane, where the triangle is straight)
     pair = rep0[rep]  # index into the (triangle, face) list
@@ -195,7 +184,8 @@ def build_sphere_locator(X, F, resolution: int | None = None) -> SphereLocator:
     sep = _separated(corners[pair], box_lo, box_hi) & whole[pair]
     sub, rep = sub[~sep], rep[~sep]
     # a triangle met by the same leaf through two cube faces' boxes is listed once
-    item, lcount, lstart = leaf_lists(off[bucket[rep]] + sub, tri[rep], int((n * n).sum()), unique=True)
+    leaf_of, n_leaves = off[bucket[rep]] + sub, int((n * n).sum())
+    item, lcount, lstart = boxes.leaf_lists(leaf_of, tri[rep], n_leaves, unique=True)
     if np.any(lcount == 0):  # only if the triangles do not cover the sphere
         empty = np.flatnonzero(lcount == 0)
         lstart = lstart.copy()
@@ -209,7 +199,7 @@ def build_sphere_locator(X, F, resolution: int | None = None) -> SphereLocator:
     return SphereLocator(
         data=device_array(_triangle_data(X, F), dtype=dtype),
         frames=device_array(FACE_FRAMES, dtype=dtype),
-        **bucket_fields(off, n, (6, g, g, 2), lstart, lcount, item),
+        **boxes.bucket_fields(off, n, (6, g, g, 2), lstart, lcount, item),
         slots=device_arange(k1, jnp.int32),
         slots_all=device_arange(kmax, jnp.int32),
     )
@@ -225,7 +215,7 @@ def _candidates(loc: SphereLocator, P, slots):
     a = jnp.sum(P * fr[:, 1], axis=1) / den
     b = jnp.sum(P * fr[:, 2], axis=1) / den
     uv = jnp.stack([jnp.arctan(a), jnp.arctan(b)], axis=1) * (0.5 / _QUARTER) + 0.5
-    return leaf_candidates(loc, uv, slots, face)
+    return boxes.leaf_candidates(loc, uv, slots, face)
 
 
 def _test(loc: SphereLocator, P, cand):
@@ -296,7 +286,7 @@ def locate_sphere(
     continuous across edges), and whether it was found within `INSIDE_TOL` (always, for a
     bijective map, up to rounding). `jax.vmap` and `jax.jit` apply (the locator is a pytree).
     """
-    return locate_batch(locate_sphere_flat, loc, device_array(P, dtype=loc.data.dtype), 3)
+    return boxes.locate_batch(locate_sphere_flat, loc, device_array(P, dtype=loc.data.dtype), 3)
 
 
 def interpolate(F, values, face, bary):

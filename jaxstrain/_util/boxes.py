@@ -77,24 +77,20 @@ def top_cells(lo, hi, g: int):
     return box_pairs(lo, hi, np.zeros((m, 2)), np.ones(m), g * np.ones(m, dtype=np.int64))
 
 
-def leaf_sizes(bucket, n_buckets: int):
-    """`(n, off)` (#B,): each bucket's sub-grid size and first leaf, from the bucket of each
-    (item, bucket) pair. A bucket with `c > TARGET_BUCKET` candidates is split into `n x n`
-    leaves, `n = ceil(2 sqrt(c / TARGET_BUCKET))` (at most 32)."""
+def split_buckets(lo, hi, bucket, g: int, n_buckets: int):
+    """The second level for the (item, bucket) pairs with boxes `[lo, hi]` (#P, 2), `bucket` flat
+    over `g x g` buckets (per cube face on the sphere): `(n, off, sub, rep, origin)`, each
+    bucket's sub-grid size and first leaf (#B,), the leaves (sub-cells) each pair meets and the
+    pair each repeats (`box_pairs`), and each pair's bucket corner (#P, 2). A bucket with `c >
+    TARGET_BUCKET` candidates is split into `n x n` leaves, `n = ceil(2 sqrt(c / TARGET_BUCKET))`
+    (at most 32)."""
     counts = np.bincount(bucket, minlength=n_buckets)
     n = np.where(counts > TARGET_BUCKET, np.ceil(2 * np.sqrt(counts / TARGET_BUCKET)), 1)
     n = np.minimum(n, 32).astype(np.int64)
-    return n, np.cumsum(n * n) - n * n
-
-
-def sub_cells(lo, hi, bucket, g: int, n):
-    """`(sub, rep, origin)`: the leaves (sub-cells) of its bucket that each (item, bucket) pair's
-    box `[lo, hi]` (#P, 2) meets, the pair each repeats (`box_pairs`), and each bucket's corner
-    (#P, 2) in `[0,1]^2` (`bucket` flat over `g x g` buckets, per face on the sphere)."""
     local = bucket % (g * g)
     origin = np.stack([local // g, local % g], axis=1) / g
     sub, rep = box_pairs(lo, hi, origin, np.full(len(bucket), 1.0 / g), n[bucket])
-    return sub, rep, origin
+    return n, np.cumsum(n * n) - n * n, sub, rep, origin
 
 
 def leaf_lists(leaf_of, item, n_leaves: int, unique: bool = False):
