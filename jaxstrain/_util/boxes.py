@@ -33,7 +33,8 @@ class BucketGrid(eqx.Module):
 
     @property
     def resolution(self) -> int:
-        """Top-level buckets per side `g`."""
+        """Top-level buckets per side `g` (per cube face on the sphere, where `top` is
+        (6, g, g, 2))."""
         return self.top.shape[-2]
 
     @property
