@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._checks import face_areas
+
 CRITERIA = ("procrustes", "affine")
 # The disk's coarse scan of boundary offsets scores at most this many deformed vertices (the
 # refinement all of them).
@@ -19,11 +21,6 @@ COARSE_VERTICES = 600
 def circ(x):
     """Signed circular difference in (-1/2, 1/2]."""
     return x - np.round(x)
-
-
-def face_areas(V, F):
-    """Triangle areas (#F,)."""
-    return 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
 
 
 def mesh_arrays(m):
@@ -36,22 +33,41 @@ def _eval(surface, st, center):
     return np.asarray(surface(np.asarray(st, np.float32)), np.float64) - center
 
 
-def procrustes(A, B, w):
+def procrustes(A, B, w, improper=False):
     """Similarity-invariant Procrustes distances between point sets A (C|1, n, 3), B (C|1, n, 3).
 
     Weighted (w (n,), sum 1), centred, each scaled to unit weighted RMS; `rho` is the largest
     `trace(R M)` over proper rotations `R` (Kabsch with the reflection case), and the distance is
     `sqrt(1 - rho^2)`: the RMS residual of the best similarity fit of B onto A relative to A's
-    RMS (0: equal up to a similarity; 1: unrelated). **Returns:** (C,).
+    RMS (0: equal up to a similarity; 1: unrelated). `improper` (bool or (C,)): over the improper
+    orthogonal maps of R^3 instead of the rotations (a mirror image; the sphere's alignment).
+    **Returns:** (C,).
     """
+    rho = correlations(A, B, w)
+    return fit_distance(np.where(np.asarray(improper, bool), rho[1], rho[0]))
+
+
+def correlations(A, B, w):
+    """`(rho_proper, rho_improper)` (2, C): the largest correlations of `procrustes` over
+    rotations and over improper orthogonal maps."""
     A = A - np.einsum("n,cnd->cd", w, A)[:, None]
     B = B - np.einsum("n,cnd->cd", w, B)[:, None]
     na = np.sqrt(np.einsum("n,cnd->c", w, A * A))
     nb = np.sqrt(np.einsum("n,cnd->c", w, B * B))
-    M = np.matmul(np.swapaxes(A * w[None, :, None], 1, 2), B)  # C, 3, 3
+    return kabsch_correlations(np.matmul(np.swapaxes(A * w[None, :, None], 1, 2), B), na, nb)
+
+
+def kabsch_correlations(M, na, nb):
+    """`(rho_proper, rho_improper)` (2, C) from the weighted cross-covariances `M` (C, 3, 3) of
+    centred point sets and their weighted RMS sizes `na`, `nb` (C,)."""
     sv = np.linalg.svd(M, compute_uv=False)
-    tr = sv[:, 0] + sv[:, 1] + np.sign(np.linalg.det(M)) * sv[:, 2]
-    rho = tr / np.maximum(na * nb, np.finfo(float).tiny)
+    d = np.sign(np.linalg.det(M)) * sv[:, 2]
+    den = np.maximum(na * nb, np.finfo(float).tiny)
+    return np.stack([sv[:, 0] + sv[:, 1] + d, sv[:, 0] + sv[:, 1] - d]) / den
+
+
+def fit_distance(rho):
+    """The Procrustes distance `sqrt(1 - rho^2)` of a correlation `rho`."""
     return np.sqrt(np.clip(1.0 - rho * rho, 0.0, None))
 
 

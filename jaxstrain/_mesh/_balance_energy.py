@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._distortion import _areas_3d, _face_uv
+from ._checks import face_areas
+from ._distortion import _face_uv
 
 _J2 = np.array([[0.0, 1.0], [-1.0, 0.0]])
 _S = np.zeros((6, 6))  # uv area of a triangle (p0, p1, p2) flattened to 6 = 1/2 p^T S p
@@ -99,7 +100,7 @@ class BalanceEnergy:
         fix = np.zeros((nv, 2), bool)
         fix[on_s0 | on_s1, 0] = True
         fix[on_t0 | on_t1, 1] = True
-        a3 = _areas_3d(V, F)
+        a3 = face_areas(V, F)
         a3 = np.maximum(a3, 1e-12 * a3.mean())  # a zero-area 3D face still keeps its barrier
         self.m = a3 / a3.sum()
         self.mu = float(mu)

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._checks import face_areas
+
 __all__ = ["cell_area_shares", "face_jacobians", "uv_distortion"]
 
 
@@ -56,10 +58,6 @@ def _signed_uv_areas(uv, F, periodic_s):
     e1 = tri[:, 1] - tri[:, 0]
     e2 = tri[:, 2] - tri[:, 0]
     return 0.5 * (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
-
-
-def _areas_3d(V, F):
-    return 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
 
 
 def face_jacobians(V, F, uv, periodic_s):
@@ -111,7 +109,7 @@ def cell_area_shares(V, F, uv, periodic_s, grid=(24, 20)) -> np.ndarray:
         tri[..., 0] -= np.floor(tri[..., 0].min(axis=1, keepdims=True))
     a_uv = np.abs(_signed_uv_areas(uv, F, periodic_s))
     with np.errstate(divide="ignore", invalid="ignore"):
-        rho = np.where(a_uv > 0, _areas_3d(V, F) / a_uv, 0.0)
+        rho = np.where(a_uv > 0, face_areas(V, F) / a_uv, 0.0)
     lo = np.floor(tri.min(axis=1) * [cs, ct]).astype(np.int64)
     hi = np.floor(tri.max(axis=1) * [cs, ct]).astype(np.int64)
     if not periodic_s:
@@ -196,7 +194,7 @@ def uv_distortion(V, F, uv, periodic_s, *, grid=(24, 20)) -> dict:
     J, a_uv = face_jacobians(V, F, uv, periodic_s)
     sign = 1.0 if np.sum(a_uv > 0) >= np.sum(a_uv < 0) else -1.0
     flipped = int(np.sum(sign * a_uv <= 0))
-    a3 = _areas_3d(V, F)
+    a3 = face_areas(V, F)
     G = np.einsum("fki,fkj->fij", J, J)
     tr = G[:, 0, 0] + G[:, 1, 1]
     det = np.maximum(G[:, 0, 0] * G[:, 1, 1] - G[:, 0, 1] ** 2, 0.0)

@@ -34,6 +34,7 @@ def sphere_distortion(V, F, X, n: int) -> dict:
     `flipped`: faces with `det[x0, x1, x2] <= 0`.
     """
     from .._surfaces._cubed_sphere import cubed_sphere
+    from ._checks import face_areas
     from ._distortion import distortion_summary
 
     V, X, F = np.asarray(V, np.float64), np.asarray(X, np.float64), np.asarray(F, np.int64)
@@ -42,7 +43,7 @@ def sphere_distortion(V, F, X, n: int) -> dict:
     with np.errstate(divide="ignore", invalid="ignore"):
         s = np.linalg.svd(A3 @ np.linalg.inv(Ax), compute_uv=False)
         angle = s[:, 0] / s[:, 1]
-    a3 = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    a3 = face_areas(V, F)
     asph = _spherical_areas(X, F)
     w = a3 / a3.sum()
     with np.errstate(divide="ignore", invalid="ignore"):

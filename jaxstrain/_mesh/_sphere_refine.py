@@ -21,7 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._sphere_search import SphereScorer, _distance, rotvec_exp
+from ._align_score import fit_distance
+from ._sphere_search import SphereScorer, rotvec_exp
 
 TRUST_START, TRUST_MAX = 0.12, 0.6  # radians: the first step (Nelder-Mead's simplex) and the most
 STEP_TOL = 1e-5  # radians: a candidate stalls when its step or trust radius is below this
@@ -53,7 +54,7 @@ def _model_values(model, na, delta, improper):
     M = np.einsum("ca,caij->cij", y, Ms)
     Q = _orthogonal(M, improper)
     nb = np.sqrt(np.maximum(np.einsum("ca,cab,cb->c", y, H, y), _TINY))
-    return _distance(np.einsum("cij,cij->c", Q, M) / np.maximum(na * nb, _TINY)), Q
+    return fit_distance(np.einsum("cij,cij->c", Q, M) / np.maximum(na * nb, _TINY)), Q
 
 
 def _model_steps(model, na, improper, radius, iterations: int = 6):

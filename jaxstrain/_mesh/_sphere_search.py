@@ -26,6 +26,8 @@ import numpy as np
 
 from .._surfaces._cubed_sphere import FACE_FRAMES, cubed_sphere
 from .._util.arrays import device_array
+from ._align_score import fit_distance, kabsch_correlations
+from ._align_score import procrustes as procrustes_distance  # (with `improper`: a mirror image)
 
 MIRROR = np.diag([1.0, 1.0, -1.0])
 CHUNK = 6  # rotations per evaluation of the deformed surface and its Jacobian
@@ -75,33 +77,6 @@ def scan_rotations(n: int):
     tr = np.einsum("kij,sji->ks", R, OCTAHEDRAL[np.linalg.det(OCTAHEDRAL) > 0])
     reps = R[tr[:, 0] >= tr.max(axis=1) - 1e-12]
     return reps, np.matmul(reps[:, None], OCTAHEDRAL[None]).reshape(-1, 3, 3)
-
-
-def procrustes_distance(A, B, w, improper=False):
-    """Similarity-invariant Procrustes distances between A (C|1, n, 3) and B (C|1, n, 3), weights
-    `w` (n,) summing to 1 (the `_sphere_align` module docstring); `improper` (bool or (C,)): over
-    the improper orthogonal maps of R^3 instead of the rotations (a mirror image).
-    **Returns:** (C,)."""
-    rho = _correlations(A, B, w)
-    return _distance(np.where(np.asarray(improper, bool), rho[1], rho[0]))
-
-
-def _correlations(A, B, w):
-    """`(rho_proper, rho_improper)` (2, C): the largest correlations over rotations and over
-    improper orthogonal maps."""
-    A = A - np.einsum("n,cnd->cd", w, A)[:, None]
-    B = B - np.einsum("n,cnd->cd", w, B)[:, None]
-    na = np.sqrt(np.einsum("n,cnd->c", w, A * A))
-    nb = np.sqrt(np.einsum("n,cnd->c", w, B * B))
-    M = np.matmul(np.swapaxes(A * w[None, :, None], 1, 2), B)
-    sv = np.linalg.svd(M, compute_uv=False)
-    d = np.sign(np.linalg.det(M)) * sv[:, 2]
-    den = np.maximum(na * nb, np.finfo(float).tiny)
-    return np.stack([sv[:, 0] + sv[:, 1] + d, sv[:, 0] + sv[:, 1] - d]) / den
-
-
-def _distance(rho):
-    return np.sqrt(np.clip(1.0 - rho * rho, 0.0, None))
 
 
 def rotvec_exp(omega):
@@ -181,11 +156,8 @@ class SphereScorer:
         M = (As.reshape(-1, n) @ Bf).reshape(48, 3, K, 3).transpose(2, 0, 1, 3)
         mean = (Ws @ Bf).reshape(48, K, 3)
         nb2 = Ws @ np.sum(B * B, axis=-1).T - np.sum(mean * mean, axis=-1)  # (48, K)
-        sv = np.linalg.svd(M.reshape(-1, 3, 3), compute_uv=False)
-        d = np.sign(np.linalg.det(M.reshape(-1, 3, 3))) * sv[:, 2]
-        den = np.maximum(self.na * np.sqrt(np.maximum(nb2.T.ravel(), 0.0)), np.finfo(float).tiny)
-        rho = np.stack([sv[:, 0] + sv[:, 1] + d, sv[:, 0] + sv[:, 1] - d]) / den
-        return _distance(rho[0]), _distance(rho[1])
+        rho = kabsch_correlations(M.reshape(-1, 3, 3), self.na, np.sqrt(np.maximum(nb2.T.ravel(), 0.0)))
+        return fit_distance(rho[0]), fit_distance(rho[1])
 
     def local(self, Rs):
         """The local models `(Ms (C, 4, 3, 3), H (C, 4, 4))` at `Rs` (C, 3, 3): with `X = (B, G_1,
