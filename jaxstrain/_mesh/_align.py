@@ -190,6 +190,12 @@ def _balanced(V, F, uv):
         return uv
 
 
+def check_align(mode) -> None:
+    """`ValueError` unless `mode` is an `align=` value (`ALIGN_MODES`)."""
+    if mode not in ALIGN_MODES:
+        raise ValueError(f"align must be 'auto' or None, got {mode!r}")
+
+
 def _tracer(*arrays) -> bool:
     import jax
 
@@ -206,8 +212,7 @@ def align_pair(reference, deformed, mode="auto", landmarks=None, *, warn=True):
 
     **Returns:** `(deformed, alignment or None)`.
     """
-    if mode not in ALIGN_MODES:
-        raise ValueError(f"align must be 'auto' or None, got {mode!r}")
+    check_align(mode)
     meshes = isinstance(reference, MeshSurface) and isinstance(deformed, MeshSurface)
     if landmarks is not None and not meshes:
         raise ValueError(

@@ -5,6 +5,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jaxtyping import ArrayLike, Float
 
+from .._mesh._align import check_align
 from .._relax._run import Setup, run_relax
 from .._relax._setup import (
     RelaxOptions,
@@ -213,8 +214,7 @@ def relax_setup(
         tikhonov=tikhonov, sphere=sphere,
     )
     if sphere:  # closed surfaces: the cubed-sphere set-up
-        if align not in ("auto", None):
-            raise ValueError(f"align must be 'auto' or None, got {align!r}")
+        check_align(align)
         setup = sphere_setup(
             reference, deformed, grid, 1 if levels is None else levels, pins, features, options,
             smooth_meshes=smooth_meshes, align=None if align == "auto" else False, landmarks=landmarks,

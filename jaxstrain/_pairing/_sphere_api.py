@@ -133,9 +133,6 @@ def sphere_setup(
     from .._mesh._landmarks import LANDMARK_WEIGHT
     from .._mesh._sphere_align import align_sphere, parse_sphere_landmarks
 
-    for name, s in (("reference", reference), ("deformed", deformed)):
-        if not isinstance(s, AbstractSurface):
-            raise ValueError(f"{name} must be an AbstractSurface, got {type(s).__name__}")
     if reference.domain != "sphere" or deformed.domain != "sphere":
         raise ValueError(
             "reference and deformed must share the parameter domain: it is "

@@ -73,3 +73,14 @@ def assemble_matrix(n: int, m: int, ii, jj, values, symmetric: bool, all_pairs: 
             "raise max_iterations or pass throw=False to get the values anyway"
         )
     return D, R, IT
+
+
+def matrix_result(n: int, m: int, ii, jj, values, symmetric: bool, all_pairs: bool, throw: bool,
+                  return_info: bool, **info):
+    """What `similarity_matrix` returns from the per-pair `values` `(distance, result,
+    iterations)` (`assemble_matrix`): `D`, or with `return_info` `(D, info)`, `info` holding
+    `result`, `iterations`, the given entries and `relaxation_results`."""
+    D, R, IT = assemble_matrix(n, m, ii, jj, values, symmetric, all_pairs, throw)
+    if not return_info:
+        return D
+    return D, {"result": R, "iterations": IT, **info, **relaxation_results(n, m, ii, jj, values[1])}

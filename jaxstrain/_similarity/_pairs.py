@@ -7,7 +7,7 @@ from collections.abc import Sequence
 import numpy as np
 from jaxtyping import Array, Float
 
-from .._mesh._align import ALIGN_MODES, align_pair
+from .._mesh._align import align_pair, check_align
 from .._mesh._landmarks import reverse_landmarks
 from .._mesh._surface import MeshSurface
 from .._pairing._api import relax
@@ -16,7 +16,7 @@ from .._relax._setup import (
 )
 from .._surfaces._gridsurface import GridSurface
 from .._surfaces._surface import AbstractSurface
-from ._matrix import assemble_matrix, pair_indices, relaxation_results
+from ._matrix import matrix_result, pair_indices
 from ._plan import (
     DEFAULT_GRID,
     DEFAULT_MAX_ITERATIONS,
@@ -319,20 +319,16 @@ def similarity_matrix(
     if targets is not None:
         pool = np.concatenate([pool, np.asarray(B.points)])
     ii, jj, ref_idx, def_idx = pair_indices(n, None if targets is None else m, symmetric)
-    dist, code, its = run_pairs(pool, ref_idx, def_idx, cons, plan, devices=devices, **run)
-    D, R, IT = assemble_matrix(n, m, ii, jj, (dist, code, its), symmetric, targets is None, throw)
-    if return_info:
-        info = {"result": R, "iterations": IT, "alignment": alignments}
-        return D, {**info, **relaxation_results(n, m, ii, jj, code)}
-    return D
+    values = run_pairs(pool, ref_idx, def_idx, cons, plan, devices=devices, **run)
+    return matrix_result(n, m, ii, jj, values, symmetric, targets is None, throw, return_info, alignment=alignments)
 
 
 def align_to_first(shapes, targets, align):
     """`shapes` and `targets` with every `MeshSurface` aligned to `shapes[0]` (`align="auto"` and
     `shapes[0]` a `MeshSurface`), and the alignments (one per shape, then per target; `None`
     where nothing was aligned)."""
-    if align not in ALIGN_MODES:
-        raise ValueError(f"align must be 'auto' or None, got {align!r}")
+    check_align(align)
+
     def listed(g):
         return isinstance(g, Sequence) and not isinstance(g, AbstractSurface)
 

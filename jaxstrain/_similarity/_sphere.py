@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from .._mesh._align import ALIGN_MODES
+from .._mesh._align import check_align
 from .._pairing._api import relax, setup_with_defaults
 from .._pairing._sphere_api import check_sphere_grid
 from .._relax._levels import relax_levels
@@ -25,7 +25,7 @@ from .._relax._steps import geometry, grid_strain_field, local_step
 from .._relax._types import RelaxResult
 from .._surfaces._surface import AbstractSurface
 from .._util.compile import fast_jit
-from ._matrix import assemble_matrix, pair_indices, relaxation_results
+from ._matrix import matrix_result, pair_indices
 from ._plan import DEFAULT_GRID, _weighted_energy, map_pairs
 
 
@@ -196,8 +196,7 @@ def sphere_matrix(
 ):
     """`similarity_matrix` of closed surfaces: every entry one `similarity(a, b, grid=n)` (see its
     docstring; `run` holds `chunk_size`, `progress`, `client`)."""
-    if align not in ALIGN_MODES:
-        raise ValueError(f"align must be 'auto' or None, got {align!r}")
+    check_align(align)
     for key, value in (("samples", samples), ("devices", devices)):
         if value is not None:
             raise ValueError(
@@ -209,9 +208,6 @@ def sphere_matrix(
     ii, jj, ref_idx, def_idx = pair_indices(n, None if targets is None else m, symmetric)
     kwargs = {"align": align, **relax_kwargs}
     dist, code, its, al = run_sphere_pairs(pool, ref_idx, def_idx, n_grid, kwargs, **run)
-    D, R, IT = assemble_matrix(n, m, ii, jj, (dist, code, its), symmetric, targets is None, throw)
-    if not return_info:
-        return D
     k = len(ii)
 
     def objects(values):
@@ -219,8 +215,8 @@ def sphere_matrix(
         out[ii, jj] = values
         return out
 
-    info = {"result": R, "iterations": IT, "alignment": objects(al[:k]), "grid": n_grid}
-    info.update(relaxation_results(n, m, ii, jj, code))
-    if targets is not None and symmetric:
-        info["alignment_reverse"] = objects(al[k:])
-    return D, info
+    out = matrix_result(n, m, ii, jj, (dist, code, its), symmetric, targets is None, throw, return_info,
+                        alignment=objects(al[:k]), grid=n_grid)
+    if return_info and targets is not None and symmetric:
+        out[1]["alignment_reverse"] = objects(al[k:])
+    return out
