@@ -124,25 +124,27 @@ def _keep(own, score):
 # tube
 
 
-def _tube_mismatch(lm: Landmarks, uv_def, refl, swap, shift):
-    """Each landmark's distance in D from its partner (k,) under one tube transform."""
+def _tube_points(lm: Landmarks, uv_def, refl, swap):
+    """`(q (k, 2), s (k,), t (k,))`: the landmarks' deformed parameters and their reference
+    parameters under one tube class (before the shift)."""
     q = interp_uv(uv_def, lm.def_vertices, lm.def_bary, True)
     p = lm.st_ref
-    ps = -p[:, 0] if refl else p[:, 0]
-    pt = 1.0 - p[:, 1] if swap else p[:, 1]
+    return q, -p[:, 0] if refl else p[:, 0], 1.0 - p[:, 1] if swap else p[:, 1]
+
+
+def _tube_mismatch(lm: Landmarks, uv_def, refl, swap, shift):
+    """Each landmark's distance in D from its partner (k,) under one tube transform."""
+    q, ps, pt = _tube_points(lm, uv_def, refl, swap)
     return np.hypot(circ(ps + shift - q[:, 0]), pt - q[:, 1])
 
 
 def _tube_landmark_fit(lm: Landmarks, uv_def, refl, swap):
     """Best shift for a tube class from the landmarks (circular mean) and each landmark's
     mismatch in D. **Returns:** `(shift, mismatch (k,))`."""
-    q = interp_uv(uv_def, lm.def_vertices, lm.def_bary, True)
-    p = lm.st_ref
-    ps = -p[:, 0] if refl else p[:, 0]
-    pt = 1.0 - p[:, 1] if swap else p[:, 1]
+    q, ps, _ = _tube_points(lm, uv_def, refl, swap)
     ang = 2 * np.pi * (q[:, 0] - ps)
     shift = float(np.mod(np.angle(np.exp(1j * ang).sum()) / (2 * np.pi), 1.0))
-    return shift, np.hypot(circ(ps + shift - q[:, 0]), pt - q[:, 1])
+    return shift, _tube_mismatch(lm, uv_def, refl, swap, shift)
 
 
 def align_tube(reference, deformed, lm: Landmarks | None, criterion):

@@ -31,6 +31,8 @@ import numpy as np
 
 from .._surfaces._rotated import RotatedSphereSurface
 from .._surfaces._surface import AbstractSurface
+from ._align_search import AMBIGUOUS_GAP
+from ._closed import normalize_rows
 from ._sphere_refine import refine
 from ._sphere_search import (  # noqa: F401  (the last two: importable from here)
     MIRROR,
@@ -44,9 +46,8 @@ from ._sphere_search import (  # noqa: F401  (the last two: importable from here
 # average, 17 at most (`scan_rotations`)
 N_CANDIDATES = 2400
 FAR_ANGLE = np.radians(40.0)  # a runner-up of the same class is at least this far from the best
-# (runner_up - best) / runner_up below this: ambiguous (the open-surface alignment's threshold:
-# symmetric shapes tie to sampling noise, distinct alignments won by 0.04 or more there)
-AMBIGUOUS_GAP = 0.02
+# (runner_up - best) / runner_up below AMBIGUOUS_GAP: ambiguous (the open-surface alignment's
+# threshold: symmetric shapes tie to sampling noise, distinct alignments won by 0.04 or more there)
 SAME_BASIN = np.radians(10.0)  # refined alternatives closer than this are one
 MAX_ALTERNATIVES = 4  # distinct candidates refined (and offered to relax's energy check)
 ALTERNATIVE_FACTOR = 2.5  # ... whose scan score is within this factor of the best
@@ -196,7 +197,7 @@ def _parse_landmarks(reference, deformed, landmarks):
         lm = parse_landmarks(reference, deformed, landmarks)
         a = np.asarray(lm.st_ref, np.float64)
         b = interp_uv(np.asarray(deformed.uv, np.float64), lm.def_vertices, lm.def_bary, False)
-        return a / np.linalg.norm(a, axis=1, keepdims=True), b / np.linalg.norm(b, axis=1, keepdims=True)
+        return normalize_rows(a), normalize_rows(b)
     if not (isinstance(landmarks, tuple) and len(landmarks) == 2):
         raise ValueError(
             "landmarks: vertex pairs need two MeshSurfaces; for other surfaces on the sphere pass "
@@ -213,9 +214,7 @@ def _parse_landmarks(reference, deformed, landmarks):
         raise ValueError(
             f"landmarks must be two (k, 3) arrays of parameter points, got {a.shape} and {b.shape}"
         )
-    return a / np.linalg.norm(a, axis=1, keepdims=True), b / np.linalg.norm(
-        b, axis=1, keepdims=True
-    )
+    return normalize_rows(a), normalize_rows(b)
 
 
 def _picks(cands, refl, s):

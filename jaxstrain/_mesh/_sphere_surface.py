@@ -24,7 +24,7 @@ from .._surfaces._sphere_locate import build_sphere_locator, locate_sphere_flat
 def check_sphere_map(X, F, nv: int, name: str = "uv") -> np.ndarray:
     """Validate a user-supplied spherical map `X` (#V by 3 unit vectors, bijective: no flipped
     triangle, and the triangles cover the sphere once)."""
-    from ._closed import is_bijective, sphere_orientation
+    from ._closed import is_bijective, normalize_rows, sphere_orientation
 
     X = np.asarray(X, dtype=np.float64)
     if X.shape != (nv, 3):
@@ -34,7 +34,7 @@ def check_sphere_map(X, F, nv: int, name: str = "uv") -> np.ndarray:
     dev = np.abs(np.linalg.norm(X, axis=1) - 1.0)
     if dev.max() > 1e-6:
         raise ValueError(f"{name} must hold unit 3-vectors (|x| - 1 up to {dev.max():.3g}; normalise them)")
-    X = X / np.linalg.norm(X, axis=1, keepdims=True)
+    X = normalize_rows(X)
     if not is_bijective(X, F):
         n_flip = int(np.sum(sphere_orientation(X, F) <= 0))
         raise ValueError(
@@ -42,11 +42,6 @@ def check_sphere_map(X, F, nv: int, name: str = "uv") -> np.ndarray:
             "flipped (det[x0, x1, x2] <= 0) or the triangles do not cover the sphere once"
         )
     return X
-
-
-def sphere_locator(X, F, resolution=None):
-    """The point locator of the spherical triangles `X[F]` (raises for flipped triangles)."""
-    return build_sphere_locator(X, F, resolution)
 
 
 def interpolated(mesh, face, bary, inside, batch, want_point: bool):
@@ -106,6 +101,6 @@ def turned_map(mesh, R):
     F = np.asarray(mesh.F)
     if np.linalg.det(R) < 0:
         F = np.ascontiguousarray(F[:, ::-1])
-    grid = sphere_locator(X, F, mesh.grid.resolution)
+    grid = build_sphere_locator(X, F, mesh.grid.resolution)
     fields = (device_array(X, dtype=mesh.uv.dtype), device_array(F, dtype=mesh.F.dtype), grid)
     return eqx.tree_at(lambda m: (m.uv, m.F, m.grid), mesh, fields)

@@ -88,7 +88,8 @@ def _capped(V, F, report, holes: str, user_uv: bool, options: dict):
 def sphere_uv(V, F, report, uv, weights, resolution):
     """`(X, locator)` of a closed mesh: its spherical map (`uv`, checked, or computed; a capped
     mesh whose map fails says it was capped) and the location structure on it."""
-    from ._sphere_surface import check_sphere_map, sphere_locator
+    from .._surfaces._sphere_locate import build_sphere_locator
+    from ._sphere_surface import check_sphere_map
 
     if uv is None:
         from ._sphere_param import sphere_parameterization
@@ -101,7 +102,7 @@ def sphere_uv(V, F, report, uv, weights, resolution):
             raise capped_map_error(report, err) from err
     else:
         X = check_sphere_map(uv, F, V.shape[0])
-    return X, sphere_locator(X, F, resolution)
+    return X, build_sphere_locator(X, F, resolution)
 
 
 def capped_fields(mesh, reason: str) -> dict:

@@ -23,12 +23,6 @@ from ._cubed_sphere import FACE_FRAMES
 
 UNIT_TOL = 1e-4  # parameter points on the sphere must have |p| = 1 within this
 DOMAINS = ("square", "strip", "sphere")
-SPHERE_DOMAIN = (
-    "the unit sphere (parameter points are unit 3-vectors; a closed, connected, manifold "
-    "genus-0 surface)"
-)
-
-
 def tangent_frame(p):
     """Canonical orthonormal tangent frames `T(p)` (..., 3, 2) of the unit sphere at `p` (..., 3).
 
