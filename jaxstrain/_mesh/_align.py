@@ -38,7 +38,7 @@ def _check_pair(reference, deformed):
         )
 
 
-def _same_faces(reference, deformed) -> bool:
+def same_faces(reference, deformed) -> bool:
     """The same vertex count and the same faces (frames of one template: vertex i = vertex i)."""
     if reference.F.shape != deformed.F.shape or reference.V.shape != deformed.V.shape:
         return False
@@ -133,7 +133,7 @@ def align(
         criteria = ("procrustes",) if reference.on_sphere else CRITERIA
         raise ValueError(f"criterion must be one of {criteria}, got {criterion!r}")
     lm = parse_landmarks(reference, deformed, landmarks)  # validated even where not needed
-    if _same_faces(reference, deformed):
+    if same_faces(reference, deformed):
         return _share_uv(reference, deformed), _shared_alignment(criterion, 0 if lm is None else len(lm))
     if reference.on_sphere:
         aligned, al = align_closed(reference, deformed, landmarks)
@@ -196,7 +196,7 @@ def check_align(mode) -> None:
         raise ValueError(f"align must be 'auto' or None, got {mode!r}")
 
 
-def _tracer(*arrays) -> bool:
+def traced(*arrays) -> bool:
     import jax
 
     return any(isinstance(x, jax.core.Tracer) for x in arrays)
@@ -225,7 +225,7 @@ def align_pair(reference, deformed, mode="auto", landmarks=None, *, warn=True):
             parse_landmarks(reference, deformed, landmarks)
         return deformed, None
     r, d = reference, deformed
-    if not _tracer(r.V, r.F, r.uv, d.V, d.F, d.uv):
+    if not traced(r.V, r.F, r.uv, d.V, d.F, d.uv):
         return align(reference, deformed, landmarks, warn=warn)
     _check_pair(reference, deformed)
     if landmarks is not None:
@@ -233,7 +233,7 @@ def align_pair(reference, deformed, mode="auto", landmarks=None, *, warn=True):
             "landmarks cannot be used inside jit/grad/vmap (the meshes are traced): call "
             "jaxstrain.align(reference, deformed, landmarks) outside and pass its mesh with align=None"
         )
-    if not _tracer(r.F, d.F, r.uv, d.uv) and _same_faces(reference, deformed):
+    if not traced(r.F, d.F, r.uv, d.uv) and same_faces(reference, deformed):
         return _share_uv(reference, deformed), _shared_alignment("procrustes")
     return deformed, None  # traced: nothing can be searched, the identity as given
 
@@ -246,5 +246,3 @@ def carry_uv(source: MeshSurface, target: MeshSurface, st):
     idx = np.asarray(target.F, np.int64)[np.asarray(face)]
     return interp_uv(np.asarray(target.uv, np.float64), idx, np.asarray(bary, np.float64), target.periodic_s)
 
-
-same_faces, traced = _same_faces, _tracer  # for the relaxation stage (public names)

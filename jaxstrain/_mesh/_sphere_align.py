@@ -179,7 +179,7 @@ def _fits_without(angles, j: int) -> bool:
     return bool((np.delete(angles, j, axis=1).max(axis=1) < LANDMARK_TOL).any())
 
 
-def _parse_landmarks(reference, deformed, landmarks):
+def parse_sphere_landmarks(reference, deformed, landmarks):
     """Landmarks as unit vectors `(a, b)` (k, 3) on the two parameter spheres (`b` in the deformed
     surface's own parameters), or `None`.
 
@@ -263,7 +263,7 @@ def align_sphere(reference, deformed, landmarks=None, *, warn: bool = True):
     for name, s in (("reference", reference), ("deformed", deformed)):
         if not isinstance(s, AbstractSurface) or s.domain != "sphere":
             raise ValueError(f"align_sphere: {name} must be a surface on the sphere domain")
-    lm = _parse_landmarks(reference, deformed, landmarks)
+    lm = parse_sphere_landmarks(reference, deformed, landmarks)
     reps, cands = scan_rotations(N_CANDIDATES)
     refl = np.linalg.det(cands) < 0
     ok = np.ones(len(cands), bool) if lm is None else _landmark_mismatch(cands, lm) < LANDMARK_TOL
@@ -306,9 +306,6 @@ def align_sphere(reference, deformed, landmarks=None, *, warn: bool = True):
             stacklevel=2,
         )
     return RotatedSphereSurface(deformed, R), al
-
-
-parse_sphere_landmarks = _parse_landmarks  # for the relaxation stage (a public name)
 
 
 def align_closed(reference, deformed, landmarks=None):

@@ -33,8 +33,7 @@ from .._util.arrays import device_array
 from .._util.compile import glue_compile_options
 from .._util.programs import stored_jit
 from ._pair import smooth_if_mesh
-from ._sphere_start import (  # noqa: F401 (_carried, _snap, _constraints: used from here)
-    _carried,
+from ._sphere_start import (
     _carried_map,
     _constraints,
     _less_strained_start,
@@ -42,8 +41,6 @@ from ._sphere_start import (  # noqa: F401 (_carried, _snap, _constraints: used 
     _on_reference_map,
     _same_template,
     _shared,
-    _snap,
-    ambiguity_words,
     choose_by_relaxation,
     closest_starts,
 )
@@ -81,10 +78,7 @@ def _joined(feats, rows):
     return tuple(np.concatenate([p[i] for p in parts]) for i in range(4))
 
 
-_points = sphere_points
-
-
-def _features(features, R):
+def sphere_features(features, R):
     """`features` on the sphere, `p_def` in the aligned frame (`R^T p_def`)."""
     f = check_features(features, False, sphere=True)
     return None if f is None else (f[0], f[1] @ np.asarray(R), f[2])
@@ -177,8 +171,8 @@ def sphere_setup(
         if start is not None:
             alignment = dataclasses.replace(alignment, rotation=R, reflected=bool(np.linalg.det(R) < 0))
     work = deformed if not align else RotatedSphereSurface(deformed, R)
-    pins_arr = None if pins is None else _points(pins, "pins")
-    user = _features(features, R)
+    pins_arr = None if pins is None else sphere_points(pins, "pins")
+    user = sphere_features(features, R)
     if user is not None and own is not None:  # p_def given in the deformed mesh's own map
         user = (user[0], np.asarray(_carried_map(own[0], own[1], user[1]), np.float64), user[2])
     feats = _joined(user, _landmark_rows(lm, R, LANDMARK_WEIGHT))
@@ -213,7 +207,3 @@ def meshes_of_one_template(reference, deformed) -> bool:
     """Two meshes sharing their parameterisation (`with_vertices` of one mesh): the rotation held."""
     return _meshes(reference, deformed) and _shared(reference, deformed)
 
-
-# public names for the similarity stage's relaxed_energy on the sphere
-sphere_points = _points
-sphere_features = _features
