@@ -31,21 +31,17 @@ from ._closed import (
     sphere_orientation,
     vertex_areas,
 )
+from ._param import _weights
 from ._sphere_balance import _pinned_solver, balance_area
 
 
 def _laplacian(V, F, weights: str):
-    """Symmetric negative semidefinite Laplacian (#V by #V): cotangent or uniform weights."""
+    """Symmetric negative semidefinite Laplacian (#V by #V): cotangent or uniform weights (the
+    edge weights of the square's harmonic map, `_param._weights`)."""
     if weights == "cotan":
         return igl.cotmatrix(V, F).tocsr()
-    if weights == "uniform":
-        nv = V.shape[0]
-        i = np.concatenate([F[:, 0], F[:, 1], F[:, 2]])
-        j = np.concatenate([F[:, 1], F[:, 2], F[:, 0]])
-        W = sp.coo_matrix((np.ones(i.size), (i, j)), shape=(nv, nv)).tocsr()
-        W = ((W + W.T) > 0).astype(np.float64)
-        return (W - sp.diags(np.asarray(W.sum(axis=1)).ravel())).tocsr()
-    raise ValueError(f"weights must be 'cotan' or 'uniform', got {weights!r}")
+    W = _weights(V, F, weights)
+    return (W - sp.diags(np.asarray(W.sum(axis=1)).ravel())).tocsr()
 
 
 def _puncture_face(V, F):
