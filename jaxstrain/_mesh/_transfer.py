@@ -123,7 +123,7 @@ def transfer_correspondence(
             raise ValueError(f"phi must be callable (st -> st) or None, got {type(phi).__name__}")
     wait_prepared()  # a program compiled ahead (`prepare_transfer`) is in use below
     owner = getattr(phi, "__self__", None)
-    deformed = _relaxed_surface(deformed, owner)
+    deformed = relaxed_surface(deformed, owner)
     if callable(getattr(owner, "map_only", None)) and getattr(phi, "__func__", None) is getattr(type(owner), "map", None):
         phi = owner.map_only().map  # a result's map: the program is keyed by the grid, not the run
     st, face, bary, xyz, inside, bad = _transfer(reference, deformed, phi)
@@ -246,17 +246,14 @@ def _capped_pair(reference, deformed, phi):
     return given
 
 
-def _relaxed_surface(deformed, result):
+def relaxed_surface(deformed, result):
     """The mesh a `RelaxResult`'s `phi` maps onto, where `relax` aligned `deformed` (the same
     vertices and faces, other uv); else `deformed`."""
+    from ._align import same_faces
+
     surface = getattr(result, "deformed", None)
     if not isinstance(surface, MeshSurface) or surface is deformed:
         return deformed
-    same = surface.V.shape == deformed.V.shape and surface.F.shape == deformed.F.shape
-    if same and np.array_equal(np.asarray(surface.F), np.asarray(deformed.F)):
-        if np.array_equal(np.asarray(surface.V), np.asarray(deformed.V)):
-            return surface
+    if same_faces(surface, deformed) and np.array_equal(np.asarray(surface.V), np.asarray(deformed.V)):
+        return surface
     return deformed
-
-
-relaxed_surface = _relaxed_surface  # for the strain stage (a public name)
