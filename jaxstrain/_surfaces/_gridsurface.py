@@ -134,17 +134,26 @@ def _basis(a):
     return w, dw
 
 
+def spline_batch(what: str, batch, patch, *per_point):
+    """Points and/or Jacobians of bicubic B-spline patches, shared by the square's and the cubed
+    sphere's grid surfaces: `patch(*x)` gives one point's `(block, a, b, na, nb, jacobian)` (its
+    (4, 4, 3) coefficients, the cell fractions `(a, b)`, the cells `na`, `nb` per unit parameter,
+    and `jacobian(f_a, f_b)` the Jacobian from the patch's derivatives), vmapped over the flat
+    per-point arrays and reshaped to `batch`: the points or the Jacobians (`what` `"point"`,
+    `"jacobian"`), or both."""
 
-def bicubic(block, a, b, na, nb, what: str):
-    """One bicubic B-spline patch (`block` (4, 4, 3) coefficients) at the cell fractions
-    `(a, b)`, the cells `na`, `nb` per unit parameter: `(point, (f_a, f_b))`, each `None` where
-    `what` (`"point"`, `"jacobian"`, `"both"`) leaves it out. Shared by the square's and the cubed
-    sphere's grid surfaces."""
-    (wa, dwa), (wb, dwb) = _basis(a), _basis(b)
-    point = jnp.einsum("a,b,abk->k", wa, wb, block) if what in ("point", "both") else None
-    if what not in ("jacobian", "both"):
-        return point, (None, None)
-    return point, (jnp.einsum("a,b,abk->k", dwa * na, wb, block), jnp.einsum("a,b,abk->k", wa, dwb * nb, block))
+    def one(*x):
+        block, a, b, na, nb, jacobian = patch(*x)
+        (wa, dwa), (wb, dwb) = _basis(a), _basis(b)
+        out = [jnp.einsum("a,b,abk->k", wa, wb, block)] if what in ("point", "both") else []
+        if what in ("jacobian", "both"):
+            fa, fb = jnp.einsum("a,b,abk->k", dwa * na, wb, block), jnp.einsum("a,b,abk->k", wa, dwb * nb, block)
+            out.append(jacobian(fa, fb))
+        return tuple(out)
+
+    out = tuple(o.reshape(batch + o.shape[1:]) for o in jax.vmap(one)(*per_point))
+    return out if what == "both" else out[0]
+
 
 def _cell(x, m: int, periodic: bool):
     """Cell index, fraction and cells per unit for parameter `x` on an axis of `m` samples."""
@@ -286,19 +295,11 @@ def _evaluate(points, st, periodic: bool, what: str):
     """Spline points and/or Jacobians at `st` (..., 2); one coefficient solve for the batch."""
     ms, mt = points.shape[-3:-1]
     coef = _coefficients(points, periodic)
-    batch = st.shape[:-1]
-    flat = st.reshape(-1, 2)
 
-    def one(x):
+    def patch(x):
         i, a, ns = _cell(x[0], ms, periodic)
         j, b, nt = _cell(x[1], mt, False)
         block = jax.lax.dynamic_slice(coef, (i, j, jnp.zeros_like(i)), (4, 4, 3))
-        point, (fs, ft) = bicubic(block, a, b, ns, nt, what)
-        out = [] if point is None else [point]
-        if fs is not None:
-            out.append(jnp.stack([fs, ft], axis=-1))
-        return tuple(out)
+        return block, a, b, ns, nt, lambda fs, ft: jnp.stack([fs, ft], axis=-1)
 
-    out = jax.vmap(one)(flat)
-    out = tuple(o.reshape(batch + o.shape[1:]) for o in out)
-    return out if what == "both" else out[0]
+    return spline_batch(what, st.shape[:-1], patch, st.reshape(-1, 2))

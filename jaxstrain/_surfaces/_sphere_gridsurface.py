@@ -25,7 +25,7 @@ from jaxtyping import Array, Float
 
 from .._util.arrays import device_array
 from ._cubed_sphere import FACE_FRAMES, face_grid_points
-from ._gridsurface import _cell, _prefilter, bicubic
+from ._gridsurface import _cell, _prefilter, spline_batch
 from ._sphere import tangent_frame
 from ._surface import AbstractSurface
 
@@ -103,12 +103,11 @@ def _evaluate(points, p, what: str):
     m = points.shape[1]
     L = half_width(m)
     coef = _coefficients(points)
-    batch = p.shape[:-1]
     flat = p.reshape(-1, 3)
     frames = device_array(FACE_FRAMES, points.dtype)
     T = tangent_frame(flat)
 
-    def one(x, Tx):
+    def patch(x, Tx):
         face = jnp.argmax(frames[:, 0] @ x)
         e, e1, e2 = frames[face]
         pe = x @ e
@@ -120,15 +119,13 @@ def _evaluate(points, p, what: str):
         # one index dtype (argmax gives int64 under jax_enable_x64, the cells int32)
         start = tuple(k.astype(jnp.int32) for k in (face, i, j, jnp.zeros_like(i)))
         block = jax.lax.dynamic_slice(coef, start, (1, 4, 4, 3))[0]
-        point, (fu, fv) = bicubic(block, fa, fb, nu, nv, what)
-        out = [] if point is None else [point]
-        if fu is not None:
+
+        def jacobian(fu, fv):
             # d(u, v)/dp along the tangent frame: du/dp = (e1 - a e) / (pe (1 + a^2) 2L)
             du = (e1 - a * e) / (pe * (1 + a * a) * 2 * L) @ Tx
             dv = (e2 - b * e) / (pe * (1 + b * b) * 2 * L) @ Tx
-            out.append(fu[:, None] * du[None, :] + fv[:, None] * dv[None, :])
-        return tuple(out)
+            return fu[:, None] * du[None, :] + fv[:, None] * dv[None, :]
 
-    out = jax.vmap(one)(flat, T)
-    out = tuple(o.reshape(batch + o.shape[1:]) for o in out)
-    return out if what == "both" else out[0]
+        return block, fa, fb, nu, nv, jacobian
+
+    return spline_batch(what, p.shape[:-1], patch, flat, T)
