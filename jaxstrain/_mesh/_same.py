@@ -73,17 +73,11 @@ def _icp(Va, R, t, closest, diag: float, iterations: int):
 
 def _rotations(n: int, seed: int = 0) -> np.ndarray:
     """`n` rotations spread over SO(3) (uniform random unit quaternions, fixed seed)."""
+    from ._sphere_search import quaternion_matrices
+
     q = np.random.default_rng(seed).normal(size=(n, 4))
     q /= np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = q.T
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        axis=1,
-    )
+    return quaternion_matrices(*q.T)
 
 
 def _starts(tree, Va, ca, cb, axa, axb, keep: int = 3):

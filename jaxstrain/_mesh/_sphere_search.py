@@ -54,7 +54,11 @@ def super_fibonacci_rotations(n: int) -> np.ndarray:
     phi, psi = np.sqrt(2.0), 1.533751168755204288118041
     r, R = np.sqrt(s / n), np.sqrt(1.0 - s / n)
     a, b = 2 * np.pi * s / phi, 2 * np.pi * s / psi
-    w, x, y, z = r * np.sin(a), r * np.cos(a), R * np.sin(b), R * np.cos(b)
+    return quaternion_matrices(r * np.sin(a), r * np.cos(a), R * np.sin(b), R * np.cos(b))
+
+
+def quaternion_matrices(w, x, y, z) -> np.ndarray:
+    """The rotation matrices (n, 3, 3) of the unit quaternions `w + x i + y j + z k` (n,)."""
     return np.stack(
         [
             np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),

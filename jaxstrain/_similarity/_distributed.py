@@ -106,10 +106,11 @@ def run_chunk(pool, ref_idx, def_idx, cons, plan, devices=None):
     return tuple(np.asarray(o) for o in out)
 
 
-def _dask_chunk(pool, ref_idx, def_idx, cons, plan, x64: bool):
-    """A Dask task: one chunk on the worker's own JAX devices, in the client's precision."""
+def _in_precision(fn, x64: bool, *args):
+    """A Dask task: `fn(*args)` (one chunk) on the worker's own JAX devices, in the client's
+    precision (the square's chunks and the sphere's)."""
     with jax.enable_x64(x64):
-        return run_chunk(pool, ref_idx, def_idx, cons, plan)
+        return fn(*args)
 
 
 def run_pairs(
@@ -147,7 +148,6 @@ def run_pairs(
                 "devices= applies to the local path; Dask workers use their own devices"
             )
         size = _check_chunk_size(chunk_size, [None])  # default: 16 pairs per task
-    x64 = bool(jax.config.jax_enable_x64)
     cons_np = jax.tree.map(np.asarray, cons)
     return run_chunked(
         ref_idx,
@@ -157,15 +157,15 @@ def run_pairs(
         progress=progress,
         client=client,
         pool=pool,
-        task=(_dask_chunk, (cons_np, plan, x64)),
+        task=(run_chunk, (cons_np, plan)),
         pad=True,
     )
 
 
 def run_chunked(ref_idx, def_idx, size, local, *, progress, client, pool, task, pad):
     """Pairs `ref_idx[k] -> def_idx[k]` in chunks of `size`: `local(r, d)` for each chunk on this
-    machine, or (`client=`) one Dask task `task[0](pool, r, d, *task[1])` per chunk, `pool`
-    scattered to the workers once. `pad`: the last chunk is padded to `size` (one program).
+    machine, or (`client=`) one Dask task `task[0](pool, r, d, *task[1])` per chunk (in this
+    process's precision), `pool` scattered to the workers once. `pad`: the last chunk is padded to `size` (one program).
 
     **Returns:** the chunks' result tuples, concatenated entry by entry (length of `ref_idx`).
     """
@@ -203,10 +203,11 @@ def _run_dask(client, pool, chunks, counts, task, bar):
     from .._util.tasks import gather
 
     fn, args = task
+    x64 = bool(jax.config.jax_enable_x64)
     # hash=False: a key of its own. A content-hashed key is shared with any other scatter of
     # the same array (an earlier or concurrent call, the user's own); cancelling it below
     # then cancelled theirs too and their tasks failed ("lost dependencies", FutureCancelledError).
     # In a list: a list given alone is scattered element by element
     (pool_f,) = client.scatter([pool], broadcast=True, hash=False)
-    futures = [client.submit(fn, pool_f, r, d, *args, pure=False) for r, d in chunks]
+    futures = [client.submit(_in_precision, fn, x64, pool_f, r, d, *args, pure=False) for r, d in chunks]
     return gather(client, futures, counts, bar, also=(pool_f,))

@@ -150,12 +150,6 @@ def relax_batch(args, grids, config, sequential: bool):
     return map_pairs(one, args, sequential)
 
 
-def _dask_sphere_chunk(pool, ref_idx, def_idx, n, relax_kwargs, x64: bool):
-    """A Dask task: a chunk of sphere pairs on the worker, in the client's precision."""
-    with jax.enable_x64(x64):
-        return run_sphere_chunk(pool, ref_idx, def_idx, n, relax_kwargs)
-
-
 def run_sphere_pairs(
     pool, ref_idx, def_idx, n: int, relax_kwargs: dict, *, chunk_size, progress, client
 ):
@@ -176,7 +170,6 @@ def run_sphere_pairs(
         size = _check_chunk_size(chunk_size, [None])
     else:
         size = 1 if client is not None else default_chunk_size(jax.local_devices())
-    x64 = bool(jax.config.jax_enable_x64)
     pool = list(pool)
     return run_chunked(
         ref_idx,
@@ -186,7 +179,7 @@ def run_sphere_pairs(
         progress=progress,
         client=client,
         pool=pool,
-        task=(_dask_sphere_chunk, (n, relax_kwargs, x64)),
+        task=(run_sphere_chunk, (n, relax_kwargs)),
         pad=False,
     )
 
