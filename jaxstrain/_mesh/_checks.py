@@ -18,13 +18,24 @@ def check_mesh_shapes(V, F, name_v: str = "V", name_f: str = "F"):
     concrete and traced arrays. Returns `(V, F)` without copying JAX arrays to the host; a concrete
     floating `F` of whole numbers becomes an integer NumPy array (a traced one is refused)."""
     V, F = _as_array(V), _as_array(F)
+    _check_vertex_shape(V, name_v)
+    return V, _checked_face_shape(F, name_f)
+
+
+def _check_vertex_shape(V, name_v: str) -> None:
+    """Refuse vertices `V` of a wrong shape, empty, not numbers or complex (`_check_real`)."""
     if V.ndim != 2 or V.shape[1] != 3:
         raise ValueError(f"{name_v} must have shape (#V, 3), got {tuple(V.shape)}")
     if V.shape[0] == 0:
         raise ValueError(f"{name_v} is empty (0 vertices)")
     if not np.issubdtype(V.dtype, np.number):
         raise ValueError(f"{name_v} must be numeric, got dtype {V.dtype}")
-    _check_real(V, name_v, stacklevel=4)
+    _check_real(V, name_v, stacklevel=5)
+
+
+def _checked_face_shape(F, name_f: str):
+    """`F` checked for its shape and integer indices (a concrete floating `F` of whole numbers
+    as int64 NumPy)."""
     if F.ndim != 2 or F.shape[1] != 3:
         raise ValueError(f"{name_f} must have shape (#F, 3), got {tuple(F.shape)}")
     if F.shape[0] == 0:
@@ -36,7 +47,7 @@ def check_mesh_shapes(V, F, name_v: str = "V", name_f: str = "F"):
         if not np.all(F == np.round(F)):
             raise ValueError(f"{name_f} must hold integer vertex indices, got dtype {F.dtype}")
         F = F.astype(np.int64)
-    return V, F
+    return F
 
 
 def _check_real(V, name_v: str, stacklevel: int = 4) -> None:
@@ -89,26 +100,11 @@ def check_mesh(V, F, name_v: str = "V", name_f: str = "F", *, allow_degenerate=F
     zero-area faces.
     """
     V = np.asarray(V)
-    F = np.asarray(F)
-    if V.ndim != 2 or V.shape[1] != 3:
-        raise ValueError(f"{name_v} must have shape (#V, 3), got {V.shape}")
-    if V.shape[0] == 0:
-        raise ValueError(f"{name_v} is empty (0 vertices)")
-    if not np.issubdtype(V.dtype, np.number):
-        raise ValueError(f"{name_v} must be numeric, got dtype {V.dtype}")
-    _check_real(V, name_v)
+    _check_vertex_shape(V, name_v)
     if not np.all(np.isfinite(V)):
         bad = np.flatnonzero(~np.all(np.isfinite(V), axis=1))
         raise ValueError(f"{name_v} has NaN or inf coordinates at vertices {bad[:5].tolist()}")
-    if F.ndim != 2 or F.shape[1] != 3:
-        raise ValueError(f"{name_f} must have shape (#F, 3), got {F.shape}")
-    if F.shape[0] == 0:
-        raise ValueError(f"{name_f} is empty (0 faces)")
-    if not np.issubdtype(F.dtype, np.integer):
-        if np.issubdtype(F.dtype, np.floating) and np.all(F == np.round(F)):
-            F = F.astype(np.int64)
-        else:
-            raise ValueError(f"{name_f} must hold integer vertex indices, got dtype {F.dtype}")
+    F = _checked_face_shape(np.asarray(F), name_f)
     if F.min() < 0 or F.max() >= V.shape[0]:
         raise ValueError(
             f"{name_f} has vertex indices out of range [0, {V.shape[0] - 1}]: "
