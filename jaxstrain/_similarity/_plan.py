@@ -50,12 +50,14 @@ def area_weights(reference: AbstractSurface, st: Float[ArrayLike, "ns nt 2"]) ->
     of `1/(ns-1)`; the rows `t = 0, 1` likewise get half of `1/(nt-1)`.
     """
     J = reference.jacobian(st)
-    return _area_weights_from_jacobian(J, reference.periodic_s)
+    return jacobian_area_weights(J, SquareGrid(J.shape[0], J.shape[1], reference.periodic_s))
 
 
-def _area_weights_from_jacobian(J, periodic_s: bool):
+def jacobian_area_weights(J, grid):
+    """Area weights on a relaxation `grid` of any domain (`|J_1 x J_2|`, the reference Jacobians
+    at its points, times each point's `quadrature` share)."""
     dA = jnp.linalg.norm(jnp.cross(J[..., 0], J[..., 1]), axis=-1)
-    return dA * SquareGrid(J.shape[0], J.shape[1], periodic_s).quadrature(dA.dtype)
+    return dA * grid.quadrature(dA.dtype)
 
 
 def _weighted_energy(field, weights):
@@ -85,7 +87,7 @@ def pair_distance(reference: GridSurface, deformed: GridSurface, cons: tuple, pl
     phi, record = relax_levels(reference, deformed, plan.grids, cons, plan.config)
     geo = geometry(reference, grid)
     energy = energy_from_F(local_step(geo, deformed, phi).F)
-    weights = _area_weights_from_jacobian(reference.jacobian(geo.st), grid.periodic_s)
+    weights = jacobian_area_weights(reference.jacobian(geo.st), grid)
     return jnp.sum(weights * energy) / jnp.sum(weights), record.code(jnp), sum(record.iterations)
 
 

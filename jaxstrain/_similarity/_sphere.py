@@ -26,16 +26,14 @@ from .._relax._types import RelaxResult
 from .._surfaces._surface import AbstractSurface
 from .._util.compile import fast_jit
 from ._matrix import matrix_result, pair_indices
-from ._plan import DEFAULT_GRID, _weighted_energy, map_pairs
+from ._plan import DEFAULT_GRID, _weighted_energy, jacobian_area_weights, map_pairs
 
 
 def sphere_area_weights(reference: AbstractSurface, grid) -> Float[Array, " n"]:
     """Reference area of each point of the cubed-sphere `grid` (a `SphereGrid`, e.g. a result's
     `grid`): the area density `|J_1 x J_2|` (per unit solid angle, in any orthonormal tangent
     frame) times the point's cell solid angle."""
-    J = reference.jacobian(grid.x)
-    density = jnp.linalg.norm(jnp.cross(J[..., 0], J[..., 1]), axis=-1)
-    return density * grid.quadrature(density.dtype)
+    return jacobian_area_weights(reference.jacobian(grid.x), grid)
 
 
 def sphere_grid_n(grid, surfaces) -> int:
