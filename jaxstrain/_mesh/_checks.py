@@ -122,6 +122,15 @@ def check_mesh(V, F, name_v: str = "V", name_f: str = "F", *, allow_degenerate=F
     return V, F
 
 
+def unused_and_repeating(F, nv: int):
+    """`(vertices in no face, faces that repeat a vertex)`: index arrays, for the topology checks
+    of the square's and the sphere's parameterisations (each says what it supports)."""
+    used = np.zeros(nv, bool)
+    used[F.ravel()] = True
+    rep = (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 0] == F[:, 2])
+    return np.flatnonzero(~used), np.flatnonzero(rep)
+
+
 def face_areas(V, F) -> np.ndarray:
     """Triangle areas (#F,) with NumPy."""
     V = np.asarray(V, dtype=float)

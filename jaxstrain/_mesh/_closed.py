@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._surfaces._cubed_sphere import cube_cell_of
-from ._checks import check_mesh, face_areas
+from ._checks import check_mesh, face_areas, unused_and_repeating
 
 SUPPORTED_CLOSED = (
     "supported: a closed, connected, manifold genus-0 mesh (-> the sphere), a disk (one boundary "
@@ -87,20 +87,14 @@ def check_closed_genus0(V, F, name: str = "F"):
 
 def _check_faces(F, nv: int, pre: str) -> None:
     """Refuse vertices in no face and faces that repeat a vertex (`pre`: the message's start)."""
-    used = np.zeros(nv, bool)
-    used[F.ravel()] = True
-    if not used.all():
-        bad = np.flatnonzero(~used)
+    unused, rep = unused_and_repeating(F, nv)
+    if unused.size:
         raise ValueError(
-            f"{pre}: V has {bad.size} vertices in no face (first {bad[:5].tolist()}); remove "
+            f"{pre}: V has {unused.size} vertices in no face (first {unused[:5].tolist()}); remove "
             f"them (e.g. trimesh's remove_unreferenced_vertices); {SUPPORTED_CLOSED}"
         )
-    rep = (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 0] == F[:, 2])
-    if rep.any():
-        raise ValueError(
-            f"{pre}: {int(rep.sum())} faces repeat a vertex (first "
-            f"{np.flatnonzero(rep)[:5].tolist()}); {SUPPORTED_CLOSED}"
-        )
+    if rep.size:
+        raise ValueError(f"{pre}: {rep.size} faces repeat a vertex (first {rep[:5].tolist()}); {SUPPORTED_CLOSED}")
 
 
 def _half_edges(F, nv: int, pre: str):

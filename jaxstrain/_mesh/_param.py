@@ -10,7 +10,7 @@ import scipy.sparse as sp
 from scipy.sparse import csgraph
 from scipy.sparse.linalg import spsolve
 
-from ._checks import check_mesh
+from ._checks import check_mesh, unused_and_repeating
 
 SUPPORTED = (
     "supported: a disk (one boundary loop) -> the unit square, or an annulus/open tube "
@@ -61,17 +61,14 @@ def mesh_topology(V, F, name: str = "F") -> Topology:
     """
     V, F = check_mesh(V, F, "V", name, allow_degenerate=True)
     nv = V.shape[0]
-    used = np.zeros(nv, bool)
-    used[F.ravel()] = True
-    if not used.all():
-        bad = np.flatnonzero(~used)
+    unused, rep = unused_and_repeating(F, nv)
+    if unused.size:
         raise ValueError(
-            f"V has {bad.size} vertices in no face of {name} (first {bad[:5].tolist()}); "
+            f"V has {unused.size} vertices in no face of {name} (first {unused[:5].tolist()}); "
             "remove them (e.g. trimesh's remove_unreferenced_vertices)"
         )
-    if np.any(F[:, 0] == F[:, 1]) or np.any(F[:, 1] == F[:, 2]) or np.any(F[:, 0] == F[:, 2]):
-        bad = np.flatnonzero((F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 0] == F[:, 2]))
-        raise ValueError(f"{name} has faces repeating a vertex (first {bad[:5].tolist()})")
+    if rep.size:
+        raise ValueError(f"{name} has faces repeating a vertex (first {rep[:5].tolist()})")
     he, uniq, inv, cnt = _edges(F)
     if np.any(cnt > 2):
         bad = uniq[cnt > 2]
