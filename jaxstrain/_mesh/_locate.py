@@ -165,7 +165,6 @@ def build_grid(
         near = np.asarray(near).reshape(empty.size, kq)
         dist = _np_point_triangle_distance(centre[empty], tri_uv[near])
         near = np.take_along_axis(near, np.argsort(dist, axis=1)[:, :kf], axis=1)
-        lstart = lstart.copy()
         lstart[empty] = item.size + kf * np.arange(empty.size)
         lcount[empty] = kf
         item = np.concatenate([item, near.ravel()])

@@ -48,8 +48,8 @@ class SphereLocator(boxes.BucketGrid):
     cube-face frames; `slots_all` (Kmax,) `= arange(Kmax)`; and the bucket structure of
     `BucketGrid`: `top` (6, g, g, 2) first leaf and sub-grid size `n` of each bucket; `leaf`
     (#L, 2) start and count of each leaf's candidates in `items` (#P,); `slots` (K,)
-    `= arange(K)`. `#L`, `#P`, `K` and `Kmax` are padded
-    up to `padded_length` (rows no query reaches; slots that repeat a leaf's last candidate).
+    `= arange(K)`. `#L`, `#P`, `K` and `Kmax` are padded up to `padded_length` (rows no query
+    reaches; slots that repeat a leaf's last candidate).
 
     Every query tests `K` candidates (`K` covers all but the fullest leaves, at most 0.1% of
     them, e.g. the leaf at a high-valence vertex, where every incident triangle is a candidate);
@@ -188,7 +188,6 @@ def build_sphere_locator(X, F, resolution: int | None = None) -> SphereLocator:
     item, lcount, lstart = boxes.leaf_lists(leaf_of, tri[rep], n_leaves, unique=True)
     if np.any(lcount == 0):  # only if the triangles do not cover the sphere
         empty = np.flatnonzero(lcount == 0)
-        lstart = lstart.copy()
         lstart[empty] = 0
         lcount[empty] = 1
     # lengths that depend on the map are padded (`padded_length`: unused leaves, unused items,
