@@ -165,7 +165,8 @@ def run_pairs(
 def run_chunked(ref_idx, def_idx, size, local, *, progress, client, pool, task, pad):
     """Pairs `ref_idx[k] -> def_idx[k]` in chunks of `size`: `local(r, d)` for each chunk on this
     machine, or (`client=`) one Dask task `task[0](pool, r, d, *task[1])` per chunk (in this
-    process's precision), `pool` scattered to the workers once. `pad`: the last chunk is padded to `size` (one program).
+    process's precision), `pool` scattered to the workers once. `pad`: the last chunk is padded
+    to `size` (one program).
 
     **Returns:** the chunks' result tuples, concatenated entry by entry (length of `ref_idx`).
     """
