@@ -127,7 +127,7 @@ def align_meshes(args, ref, dfm, landmarks=None, lines=()):
 def align_sphere_meshes(args, ref, dfm, same: bool, landmarks=None, lines=()):
     """`(deformed, alignment)` of two closed meshes: over the sphere's rotations and a reflection
     (`--align none` or the same faces: the maps as computed, `alignment` `None`)."""
-    from .._mesh._sphere_align import align_sphere
+    from .._mesh._sphere_align import align_sphere, warn_if_mirror
 
     if align_mode(args) is None or (same and landmarks is None):
         return dfm, None
@@ -139,12 +139,7 @@ def align_sphere_meshes(args, ref, dfm, same: bool, landmarks=None, lines=()):
         raise
     if landmarks is not None:
         return aligned, alignment
-    if alignment.mirror_3d:  # one line, as relax says it
-        import warnings
-
-        from .._mesh._sphere_align import mirror_words
-
-        warnings.warn(mirror_words(alignment), UserWarning, stacklevel=2)
+    warn_if_mirror(alignment, 2)  # one line, as relax says it
     # as relax decides (and warns about a tie): the least strain energy after a coarse relaxation
     # from each close alternative, so that a symmetric shape is never passed off as certain
     from .._pairing._sphere_api import choose_by_relaxation, closest_starts, smooth_if_mesh

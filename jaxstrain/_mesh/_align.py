@@ -12,15 +12,13 @@ off (a tube's rings keep their mean rotation), so these are chosen first. The re
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 
 from ._align_score import CRITERIA, mesh_arrays
 from ._align_search import align_disk, align_tube
 from ._alignment import Alignment, _caller_level, _warn_ambiguous, transform_words  # noqa: F401
 from ._landmarks import interp_uv, parse_landmarks
-from ._sphere_align import align_closed, mirror_words
+from ._sphere_align import align_closed, warn_if_mirror
 from ._surface import MeshSurface
 
 ALIGN_MODES = ("auto", None)
@@ -173,8 +171,7 @@ def align(
 
 def _warn(al: Alignment):
     """The alignment's warnings: a mirror image (the sphere), an ambiguous choice."""
-    if al.mirror_3d:
-        warnings.warn(mirror_words(al), UserWarning, stacklevel=_caller_level())
+    warn_if_mirror(al, _caller_level())
     if al.ambiguous:
         _warn_ambiguous(al)
 

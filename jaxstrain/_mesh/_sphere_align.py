@@ -146,6 +146,13 @@ def mirror_words(al) -> str:
     )
 
 
+def warn_if_mirror(al, stacklevel: int) -> None:
+    """The one-line warning (`mirror_words`) where `al` fitted a mirror image (`stacklevel` as
+    for a `warnings.warn` in the caller)."""
+    if al.mirror_3d:
+        warnings.warn(mirror_words(al), UserWarning, stacklevel=stacklevel + 1)
+
+
 def _landmark_mismatch(Rs, lm):
     """Largest angle (C,) between `R a_k` and `b_k` over the landmark pairs `(a, b)`."""
     a, b = lm
@@ -296,8 +303,8 @@ def align_sphere(reference, deformed, landmarks=None, *, warn: bool = True):
         R, reflected, score, float(runner), R2, bool(gap < AMBIGUOUS_GAP), n_lm, lm_max,
         alternatives=tuple((a, float(b)) for a, b in alternatives), mirror_3d=mirror_3d,
     )
-    if warn and mirror_3d:
-        warnings.warn(mirror_words(al), UserWarning, stacklevel=2)
+    if warn:
+        warn_if_mirror(al, 2)
     if warn and al.ambiguous:
         warnings.warn(
             f"align_sphere: the alignment is ambiguous ({al.describe()}; gap {al.gap:.3g} < "

@@ -125,7 +125,7 @@ def sphere_setup(
     per cube face), as on the square.
     """
     from .._mesh._landmarks import LANDMARK_WEIGHT
-    from .._mesh._sphere_align import align_sphere, parse_sphere_landmarks
+    from .._mesh._sphere_align import align_sphere, parse_sphere_landmarks, warn_if_mirror
 
     if reference.domain != "sphere" or deformed.domain != "sphere":
         raise ValueError(
@@ -151,12 +151,7 @@ def sphere_setup(
     if align:
         _, alignment = align_sphere(reference, deformed, landmarks, warn=False)
         R = alignment.rotation
-        if alignment.mirror_3d:  # one line: said here, where the search's other warnings are
-            import warnings
-
-            from .._mesh._sphere_align import mirror_words
-
-            warnings.warn(mirror_words(alignment), UserWarning, stacklevel=3)
+        warn_if_mirror(alignment, 3)  # said here, where the search's other warnings are
     originals = (reference, deformed)  # a far-away MeshSurface's origin is added to its points
     if smooth_meshes:
         reference, deformed = smooth_if_mesh(reference), smooth_if_mesh(deformed)
