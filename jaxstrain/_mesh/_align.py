@@ -12,15 +12,13 @@ off (a tube's rings keep their mean rotation), so these are chosen first. The re
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 
 from ._align_score import CRITERIA, mesh_arrays
 from ._align_search import align_disk, align_tube
 from ._alignment import Alignment, _caller_level, _warn_ambiguous, transform_words  # noqa: F401
 from ._landmarks import interp_uv, parse_landmarks
-from ._sphere_align import align_closed, mirror_words
+from ._sphere_align import align_closed, warn_if_mirror
 from ._surface import MeshSurface
 
 ALIGN_MODES = ("auto", None)
@@ -38,7 +36,7 @@ def _check_pair(reference, deformed):
         )
 
 
-def _same_faces(reference, deformed) -> bool:
+def same_faces(reference, deformed) -> bool:
     """The same vertex count and the same faces (frames of one template: vertex i = vertex i)."""
     if reference.F.shape != deformed.F.shape or reference.V.shape != deformed.V.shape:
         return False
@@ -133,7 +131,7 @@ def align(
         criteria = ("procrustes",) if reference.on_sphere else CRITERIA
         raise ValueError(f"criterion must be one of {criteria}, got {criterion!r}")
     lm = parse_landmarks(reference, deformed, landmarks)  # validated even where not needed
-    if _same_faces(reference, deformed):
+    if same_faces(reference, deformed):
         return _share_uv(reference, deformed), _shared_alignment(criterion, 0 if lm is None else len(lm))
     if reference.on_sphere:
         aligned, al = align_closed(reference, deformed, landmarks)
@@ -173,8 +171,7 @@ def align(
 
 def _warn(al: Alignment):
     """The alignment's warnings: a mirror image (the sphere), an ambiguous choice."""
-    if al.mirror_3d:
-        warnings.warn(mirror_words(al), UserWarning, stacklevel=_caller_level())
+    warn_if_mirror(al, _caller_level())
     if al.ambiguous:
         _warn_ambiguous(al)
 
@@ -190,7 +187,13 @@ def _balanced(V, F, uv):
         return uv
 
 
-def _tracer(*arrays) -> bool:
+def check_align(mode) -> None:
+    """`ValueError` unless `mode` is an `align=` value (`ALIGN_MODES`)."""
+    if mode not in ALIGN_MODES:
+        raise ValueError(f"align must be 'auto' or None, got {mode!r}")
+
+
+def traced(*arrays) -> bool:
     import jax
 
     return any(isinstance(x, jax.core.Tracer) for x in arrays)
@@ -206,8 +209,7 @@ def align_pair(reference, deformed, mode="auto", landmarks=None, *, warn=True):
 
     **Returns:** `(deformed, alignment or None)`.
     """
-    if mode not in ALIGN_MODES:
-        raise ValueError(f"align must be 'auto' or None, got {mode!r}")
+    check_align(mode)
     meshes = isinstance(reference, MeshSurface) and isinstance(deformed, MeshSurface)
     if landmarks is not None and not meshes:
         raise ValueError(
@@ -220,7 +222,7 @@ def align_pair(reference, deformed, mode="auto", landmarks=None, *, warn=True):
             parse_landmarks(reference, deformed, landmarks)
         return deformed, None
     r, d = reference, deformed
-    if not _tracer(r.V, r.F, r.uv, d.V, d.F, d.uv):
+    if not traced(r.V, r.F, r.uv, d.V, d.F, d.uv):
         return align(reference, deformed, landmarks, warn=warn)
     _check_pair(reference, deformed)
     if landmarks is not None:
@@ -228,7 +230,7 @@ def align_pair(reference, deformed, mode="auto", landmarks=None, *, warn=True):
             "landmarks cannot be used inside jit/grad/vmap (the meshes are traced): call "
             "jaxstrain.align(reference, deformed, landmarks) outside and pass its mesh with align=None"
         )
-    if not _tracer(r.F, d.F, r.uv, d.uv) and _same_faces(reference, deformed):
+    if not traced(r.F, d.F, r.uv, d.uv) and same_faces(reference, deformed):
         return _share_uv(reference, deformed), _shared_alignment("procrustes")
     return deformed, None  # traced: nothing can be searched, the identity as given
 
@@ -241,5 +243,3 @@ def carry_uv(source: MeshSurface, target: MeshSurface, st):
     idx = np.asarray(target.F, np.int64)[np.asarray(face)]
     return interp_uv(np.asarray(target.uv, np.float64), idx, np.asarray(bary, np.float64), target.periodic_s)
 
-
-same_faces, traced = _same_faces, _tracer  # for the relaxation stage (public names)

@@ -32,6 +32,8 @@ import numpy as np
 
 from .._surfaces._rotated import RotatedSphereSurface
 from .._surfaces._surface import AbstractSurface
+from ._align_search import AMBIGUOUS_GAP
+from ._closed import normalize_rows
 from ._sphere_refine import refine
 from ._sphere_search import (  # noqa: F401  (the last two: importable from here)
     MIRROR,
@@ -45,9 +47,8 @@ from ._sphere_search import (  # noqa: F401  (the last two: importable from here
 # average, 17 at most (`scan_rotations`)
 N_CANDIDATES = 2400
 FAR_ANGLE = np.radians(40.0)  # a runner-up of the same class is at least this far from the best
-# (runner_up - best) / runner_up below this: ambiguous (the open-surface alignment's threshold:
-# symmetric shapes tie to sampling noise, distinct alignments won by 0.04 or more there)
-AMBIGUOUS_GAP = 0.02
+# (runner_up - best) / runner_up below AMBIGUOUS_GAP: ambiguous (the open-surface alignment's
+# threshold: symmetric shapes tie to sampling noise, distinct alignments won by 0.04 or more there)
 SAME_BASIN = np.radians(10.0)  # refined alternatives closer than this are one
 MAX_ALTERNATIVES = 4  # distinct candidates refined (and offered to relax's energy check)
 ALTERNATIVE_FACTOR = 2.5  # ... whose scan score is within this factor of the best
@@ -146,6 +147,13 @@ def mirror_words(al) -> str:
     )
 
 
+def warn_if_mirror(al, stacklevel: int) -> None:
+    """The one-line warning (`mirror_words`) where `al` fitted a mirror image (`stacklevel` as
+    for a `warnings.warn` in the caller)."""
+    if al.mirror_3d:
+        warnings.warn(mirror_words(al), UserWarning, stacklevel=stacklevel + 1)
+
+
 def _landmark_mismatch(Rs, lm):
     """Largest angle (C,) between `R a_k` and `b_k` over the landmark pairs `(a, b)`."""
     a, b = lm
@@ -179,7 +187,7 @@ def _fits_without(angles, j: int) -> bool:
     return bool((np.delete(angles, j, axis=1).max(axis=1) < LANDMARK_TOL).any())
 
 
-def _parse_landmarks(reference, deformed, landmarks):
+def parse_sphere_landmarks(reference, deformed, landmarks):
     """Landmarks as unit vectors `(a, b)` (k, 3) on the two parameter spheres (`b` in the deformed
     surface's own parameters), or `None`.
 
@@ -197,7 +205,7 @@ def _parse_landmarks(reference, deformed, landmarks):
         lm = parse_landmarks(reference, deformed, landmarks)
         a = np.asarray(lm.st_ref, np.float64)
         b = interp_uv(np.asarray(deformed.uv, np.float64), lm.def_vertices, lm.def_bary, False)
-        return a / np.linalg.norm(a, axis=1, keepdims=True), b / np.linalg.norm(b, axis=1, keepdims=True)
+        return normalize_rows(a), normalize_rows(b)
     if not (isinstance(landmarks, tuple) and len(landmarks) == 2):
         raise ValueError(
             "landmarks: vertex pairs need two MeshSurfaces; for other surfaces on the sphere pass "
@@ -214,9 +222,7 @@ def _parse_landmarks(reference, deformed, landmarks):
         raise ValueError(
             f"landmarks must be two (k, 3) arrays of parameter points, got {a.shape} and {b.shape}"
         )
-    return a / np.linalg.norm(a, axis=1, keepdims=True), b / np.linalg.norm(
-        b, axis=1, keepdims=True
-    )
+    return normalize_rows(a), normalize_rows(b)
 
 
 def _picks(cands, refl, s):
@@ -275,7 +281,7 @@ def align_sphere(reference, deformed, landmarks=None, *, warn: bool = True):
     for name, s in (("reference", reference), ("deformed", deformed)):
         if not isinstance(s, AbstractSurface) or s.domain != "sphere":
             raise ValueError(f"align_sphere: {name} must be a surface on the sphere domain")
-    lm = _parse_landmarks(reference, deformed, landmarks)
+    lm = parse_sphere_landmarks(reference, deformed, landmarks)
     reps, cands, refl = _scan_candidates(N_CANDIDATES)
     ok = np.ones(len(cands), bool) if lm is None else _landmark_mismatch(cands, lm) < LANDMARK_TOL
     if not ok.any():
@@ -307,8 +313,8 @@ def align_sphere(reference, deformed, landmarks=None, *, warn: bool = True):
         R, reflected, score, float(runner), R2, bool(gap < AMBIGUOUS_GAP), n_lm, lm_max,
         alternatives=tuple((a, float(b)) for a, b in alternatives), mirror_3d=mirror_3d,
     )
-    if warn and mirror_3d:
-        warnings.warn(mirror_words(al), UserWarning, stacklevel=2)
+    if warn:
+        warn_if_mirror(al, 2)
     if warn and al.ambiguous:
         warnings.warn(
             f"align_sphere: the alignment is ambiguous ({al.describe()}; gap {al.gap:.3g} < "
@@ -317,9 +323,6 @@ def align_sphere(reference, deformed, landmarks=None, *, warn: bool = True):
             stacklevel=2,
         )
     return RotatedSphereSurface(deformed, R), al
-
-
-parse_sphere_landmarks = _parse_landmarks  # for the relaxation stage (a public name)
 
 
 def align_closed(reference, deformed, landmarks=None):

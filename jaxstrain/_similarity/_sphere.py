@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from .._mesh._align import ALIGN_MODES
+from .._mesh._align import check_align
 from .._pairing._api import relax, setup_with_defaults
 from .._pairing._sphere_api import check_sphere_grid
 from .._relax._levels import relax_levels
@@ -25,17 +25,15 @@ from .._relax._steps import geometry, grid_strain_field, local_step
 from .._relax._types import RelaxResult
 from .._surfaces._surface import AbstractSurface
 from .._util.compile import fast_jit
-from ._matrix import assemble_matrix, pair_indices, relaxation_results
-from ._plan import DEFAULT_GRID, _weighted_energy, map_pairs
+from ._matrix import matrix_result, pair_indices
+from ._plan import DEFAULT_GRID, _weighted_energy, jacobian_area_weights, map_pairs
 
 
 def sphere_area_weights(reference: AbstractSurface, grid) -> Float[Array, " n"]:
     """Reference area of each point of the cubed-sphere `grid` (a `SphereGrid`, e.g. a result's
     `grid`): the area density `|J_1 x J_2|` (per unit solid angle, in any orthonormal tangent
     frame) times the point's cell solid angle."""
-    J = reference.jacobian(grid.x)
-    density = jnp.linalg.norm(jnp.cross(J[..., 0], J[..., 1]), axis=-1)
-    return density * grid.quadrature(density.dtype)
+    return jacobian_area_weights(reference.jacobian(grid.x), grid)
 
 
 def sphere_grid_n(grid, surfaces) -> int:
@@ -150,12 +148,6 @@ def relax_batch(args, grids, config, sequential: bool):
     return map_pairs(one, args, sequential)
 
 
-def _dask_sphere_chunk(pool, ref_idx, def_idx, n, relax_kwargs, x64: bool):
-    """A Dask task: a chunk of sphere pairs on the worker, in the client's precision."""
-    with jax.enable_x64(x64):
-        return run_sphere_chunk(pool, ref_idx, def_idx, n, relax_kwargs)
-
-
 def run_sphere_pairs(
     pool, ref_idx, def_idx, n: int, relax_kwargs: dict, *, chunk_size, progress, client
 ):
@@ -176,7 +168,6 @@ def run_sphere_pairs(
         size = _check_chunk_size(chunk_size, [None])
     else:
         size = 1 if client is not None else default_chunk_size(jax.local_devices())
-    x64 = bool(jax.config.jax_enable_x64)
     pool = list(pool)
     return run_chunked(
         ref_idx,
@@ -186,7 +177,7 @@ def run_sphere_pairs(
         progress=progress,
         client=client,
         pool=pool,
-        task=(_dask_sphere_chunk, (n, relax_kwargs, x64)),
+        task=(run_sphere_chunk, (n, relax_kwargs)),
         pad=False,
     )
 
@@ -196,8 +187,7 @@ def sphere_matrix(
 ):
     """`similarity_matrix` of closed surfaces: every entry one `similarity(a, b, grid=n)` (see its
     docstring; `run` holds `chunk_size`, `progress`, `client`)."""
-    if align not in ALIGN_MODES:
-        raise ValueError(f"align must be 'auto' or None, got {align!r}")
+    check_align(align)
     for key, value in (("samples", samples), ("devices", devices)):
         if value is not None:
             raise ValueError(
@@ -209,9 +199,6 @@ def sphere_matrix(
     ii, jj, ref_idx, def_idx = pair_indices(n, None if targets is None else m, symmetric)
     kwargs = {"align": align, **relax_kwargs}
     dist, code, its, al = run_sphere_pairs(pool, ref_idx, def_idx, n_grid, kwargs, **run)
-    D, R, IT = assemble_matrix(n, m, ii, jj, (dist, code, its), symmetric, targets is None, throw)
-    if not return_info:
-        return D
     k = len(ii)
 
     def objects(values):
@@ -219,8 +206,8 @@ def sphere_matrix(
         out[ii, jj] = values
         return out
 
-    info = {"result": R, "iterations": IT, "alignment": objects(al[:k]), "grid": n_grid}
-    info.update(relaxation_results(n, m, ii, jj, code))
-    if targets is not None and symmetric:
-        info["alignment_reverse"] = objects(al[k:])
-    return D, info
+    out = matrix_result(n, m, ii, jj, (dist, code, its), symmetric, targets is None, throw, return_info,
+                        alignment=objects(al[:k]), grid=n_grid)
+    if return_info and targets is not None and symmetric:
+        out[1]["alignment_reverse"] = objects(al[k:])
+    return out
