@@ -112,7 +112,7 @@ SLOW_CASES = {
     "cli/test_relax_reference_strain.py::test_npz_has_the_reference_strain_before_and_after": 11,
     "cli/test_cli_sphere.py::test_a_symmetric_closed_shape_is_not_passed_off_as_certain": 11,
     "relax/test_sphere_landmarks.py::test_landmarks_attract_on_the_sphere_without_a_rotation_search_on_one_template": 9,
-    "cli/test_track_cli.py::test_strict_exits_3_when_a_frame_does_not_converge": 9,
+    "cli/test_track_cli.py::test_a_frame_that_does_not_converge_exits_3_unless_no_strict": 9,
     "cli/test_cli_sphere.py::test_vertex_landmarks_of_a_triangle_soup_are_read_in_the_file_numbering": 9,
     "cli/test_cli_outputs.py::test_relax_vertex_inside_is_false_for_a_vertex_in_no_face[strip]": 9,
     "relax/test_domain_parity.py::test_landmarks_mean_the_same_and_attract[strip]": 8,
