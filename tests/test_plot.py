@@ -186,7 +186,7 @@ def test_pinned_points_are_marked_and_the_difference_row_is_drawn():
     try:
         panels = [ax for ax in fig.axes if ax.get_title()]
         assert len(panels) == 12
-        marked = [ax.get_title() for ax in panels if any(l.get_label() == "pinned" for l in ax.lines)]
+        marked = [ax.get_title() for ax in panels if any(line.get_label() == "pinned" for line in ax.lines)]
         assert all(t.startswith(("after", "|Δφ|", "Δ")) for t in marked) and len(marked) == 8
         diff = {ax.get_title().split(":")[0]: ax.collections[0] for ax in panels[8:]}
         assert set(diff) == {"|Δφ|", "Δenergy", "ΔE1", "ΔE2"}

@@ -167,7 +167,7 @@ def refine(scorer: SphereScorer, starts, improper, allowed):
                 turns = [sc / length[j] * step[j] for sc in scales]
                 kind = "line"
                 base[c] = length[j]
-            for t, sc in zip(turns, scales):
+            for t, sc in zip(turns, scales, strict=True):
                 P = R[c] @ rotvec_exp(t)
                 if allowed(P):
                     props.append(P), owner.append(c), info.append((kind, sc))
@@ -186,7 +186,7 @@ def refine(scorer: SphereScorer, starts, improper, allowed):
             better = fp[k] < f[c] - (DECREASE_TOL if kind == "kick" else 0.0)
             if better:
                 R[c], f[c] = props[k], fp[k]
-                for m, t in zip(model, tried):
+                for m, t in zip(model, tried, strict=True):
                     m[c] = t[k]
             if kind == "kick":  # a lower probe: descend from it (and probe again where it stalls)
                 radius[c] = sc if better else radius[c]

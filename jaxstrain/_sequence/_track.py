@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import time
 import warnings
 
@@ -161,17 +162,26 @@ def _warn_unconverged(info, reference):
         )
 
 
-def _bar(total, progress, desc):
+@contextlib.contextmanager
+def _progress(total, progress):
+    """A tqdm bar over `total` relaxations (None without `progress`), closed at the end."""
     if not progress:
-        return None
+        yield None
+        return
     from tqdm.auto import tqdm
 
-    return tqdm(total=total, desc=desc, unit="frame")
+    with tqdm(total=total, desc="track", unit="frame") as bar:
+        yield bar
 
 
-def _record(n):
-    return dict(converged=np.ones(n, bool), result=np.zeros(n, np.int64), iterations=np.zeros(n, np.int64),
+def _outputs(frames, r):
+    """`(reference, T, positions (T, #V_in, 3), outcomes)`: the reference's own row filled in."""
+    ref, n = frames[r], len(frames)
+    xyz = np.full((n, ref.repair.n_vertices_in, 3), np.nan)
+    xyz[r] = positions(ref, ref, ref.uv)
+    info = dict(converged=np.ones(n, bool), result=np.zeros(n, np.int64), iterations=np.zeros(n, np.int64),
                 results=[None] * n)
+    return ref, n, xyz, info
 
 
 def _note(info, k, result):
@@ -185,15 +195,11 @@ def _direct(frames, r, periodic, options, progress, warm=None, client=None):
     """Relax `r -> k` for every frame (with `client` as Dask tasks); the closing leg `r-1 -> r`
     from the direct map's points. `warm`: `(k, neighbour)` in the order to relax them, each
     frame's relaxation started from the neighbour's map (`_warm_leg`)."""
-    ref = frames[r]
-    n = len(frames)
-    xyz = np.full((n, ref.repair.n_vertices_in, 3), np.nan)
-    info, points, surfaces = _record(n), [None] * n, [None] * n
+    ref, n, xyz, info = _outputs(frames, r)
+    points, surfaces = [None] * n, [None] * n
     points[r], surfaces[r] = ref.uv, ref
-    xyz[r] = positions(ref, ref, ref.uv)
     order = [(k, r) for k in range(n) if k != r] if warm is None else warm
-    bar = _bar(n - 1 + bool(periodic), progress, "track")
-    try:
+    with _progress(n - 1 + bool(periodic), progress) as bar:
         if warm is None:  # independent frames: here, or one Dask task each
             legs = run_tasks(relax_leg, [(ref, frames[k], ref.uv, options) for k, _ in order], client, bar)
         for i, (k, nb) in enumerate(order):
@@ -208,9 +214,6 @@ def _direct(frames, r, periodic, options, progress, warm=None, client=None):
             if warm is not None:
                 _tick(bar)
         back = _close(frames, r, points[(r - 1) % n], options, bar) if periodic else None
-    finally:
-        if bar is not None:
-            bar.close()
     return xyz, info, back
 
 
@@ -243,14 +246,9 @@ def _warm_order(n, r, periodic, times, period):
 
 def _frame_to_frame(frames, r, periodic, options, progress):
     """Relax each leg `k -> k+1` (`leg_order`) and carry the reference vertices' points along."""
-    ref = frames[r]
-    n = len(frames)
-    xyz = np.full((n, ref.repair.n_vertices_in, 3), np.nan)
-    info = _record(n)
-    xyz[r] = positions(ref, ref, ref.uv)
+    ref, n, xyz, info = _outputs(frames, r)
     legs = leg_order(n, r, periodic)
-    bar = _bar(len(legs) + bool(periodic), progress, "track")
-    try:
+    with _progress(len(legs) + bool(periodic), progress) as bar:
         points, surfaces, results = _compose(frames, r, legs, options, bar)
         for _, b in legs:
             _note(info, b, results[b])
@@ -259,9 +257,6 @@ def _frame_to_frame(frames, r, periodic, options, progress):
         if periodic:
             last = (r - 1) % n
             back = _close({last: surfaces[last], r: ref}, r, points[last], options, bar, last)
-    finally:
-        if bar is not None:
-            bar.close()
     return xyz, info, back
 
 
@@ -281,14 +276,9 @@ def _blend(frames, r, options, progress, times, period, client=None):
     reference (`(t_k - t_r) / period`, wrapped): near the reference on either side the short
     composition dominates, and the blended trajectory returns to the reference at the end of the
     cycle (as UK Biobank's cardiac pipeline, MIRTK, blends its registrations)."""
-    ref = frames[r]
-    n = len(frames)
-    xyz = np.full((n, ref.repair.n_vertices_in, 3), np.nan)
-    info = _record(n)
-    xyz[r] = positions(ref, ref, ref.uv)
-    bar = _bar(2 * (n - 1) + 1, progress, "track")
+    ref, n, xyz, info = _outputs(frames, r)
     ways = (leg_order(n, r, True), reverse_leg_order(n, r))  # forward, backward
-    try:
+    with _progress(2 * (n - 1) + 1, progress) as bar:
         if client is None:
             done = [_compose(frames, r, legs, options, bar) for legs in ways]
         else:  # one Dask task per way, the bar advanced as each finishes
@@ -309,9 +299,6 @@ def _blend(frames, r, options, progress, times, period, client=None):
             _note_pair(info, k, rf[k], rb[k])
         last = (r - 1) % n
         back = _close({last: sf[last], r: ref}, r, blended[last], options, bar, last)
-    finally:
-        if bar is not None:
-            bar.close()
     return xyz, info, back
 
 

@@ -39,7 +39,7 @@ class AxisStrain(eqx.Module):
     E_ll: Float[Array, "..."]
     E_cc: Float[Array, "..."]
     E_lc: Float[Array, "..."]
-    l: Float[Array, "... 3"]
+    l: Float[Array, "... 3"]  # noqa: E741 (the longitudinal direction, public)
     c: Float[Array, "... 3"]
 
     @property

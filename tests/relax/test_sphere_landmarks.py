@@ -34,7 +34,7 @@ def _ellipsoid_case(seed=0):
     perm = rng.permutation(len(B))
     B = STRETCH * B[perm] @ Q.T + t
     Fu = np.argsort(perm)[Fu]
-    move = lambda X, S=np.eye(3): STRETCH * (np.asarray(X) @ S.T) @ Q.T + t  # noqa: E731
+    move = lambda X, S=np.eye(3): STRETCH * (np.asarray(X) @ S.T) @ Q.T + t  # noqa: E731, B008
     return (A, Fi), (B, Fu), move, float(np.ptp(A, axis=0).max())
 
 
