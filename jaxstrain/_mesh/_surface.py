@@ -13,6 +13,7 @@ from .._surfaces._surface import AbstractSurface
 from .._util.arrays import device_array
 from .._util.compile import glue_compile_options
 from .._util.programs import stored_jit
+from ._arrays import mesh_arrays
 from ._checks import check_mesh, check_uv, check_uv_triangles, triangulate, unwrap_triangles
 from ._locate import TriangleGrid, build_grid, locate_flat
 from ._repair_report import RepairReport
@@ -192,15 +193,15 @@ class MeshSurface(AbstractSurface):
     # -- batched, jitted (eager vmap of the location would dispatch op by op) --
     def __call__(self, st: Float[ArrayLike, "... d"]) -> Float[Array, "... 3"]:
         """Points `f(st)`, shape `st.shape[:-1] + (3,)`."""
-        return _points(self, _check_st(st, self.on_sphere))
+        return _points(mesh_arrays(self), _check_st(st, self.on_sphere))
 
     def jacobian(self, st: Float[ArrayLike, "... d"]) -> Float[Array, "... 3 2"]:
         """Jacobians `[df/ds, df/dt]` (constant per triangle), shape (..., 3, 2)."""
-        return _jacobians(self, _check_st(st, self.on_sphere))
+        return _jacobians(mesh_arrays(self), _check_st(st, self.on_sphere))
 
     def point_and_jacobian(self, st):
         """`(f(st), Jf(st))` in one pass."""
-        return _points_and_jacobians(self, _check_st(st, self.on_sphere))
+        return _points_and_jacobians(mesh_arrays(self), _check_st(st, self.on_sphere))
 
     # -- public -------------------------------------------------------------
     def locate(
@@ -215,7 +216,7 @@ class MeshSurface(AbstractSurface):
         nearest candidate triangle).
         """
 
-        return _locate_batch(self, _check_st(st, self.on_sphere))
+        return _locate_batch(mesh_arrays(self), _check_st(st, self.on_sphere))
 
     def to_grid_surface(self, shape: tuple[int, int] | int | None = None):
         """A smooth (`C^2`, bicubic) `GridSurface` through samples of this mesh on a parameter grid.

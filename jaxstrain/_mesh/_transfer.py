@@ -16,6 +16,7 @@ from .._util.arrays import device_array
 from .._util.compile import glue_compile_options
 from .._util.precision import float64_array, with_origin
 from .._util.programs import stored_jit
+from ._arrays import mesh_arrays
 from ._checks import raise_or_error_if
 from ._surface import MeshSurface, _evaluate
 
@@ -126,7 +127,7 @@ def transfer_correspondence(
     deformed = relaxed_surface(deformed, owner)
     if callable(getattr(owner, "map_only", None)) and getattr(phi, "__func__", None) is getattr(type(owner), "map", None):
         phi = owner.map_only().map  # a result's map: the program is keyed by the grid, not the run
-    st, face, bary, xyz, inside, bad = _transfer(reference, deformed, phi)
+    st, face, bary, xyz, inside, bad = _transfer(reference.uv, mesh_arrays(deformed), phi)
     xyz = with_origin(xyz, deformed)  # in the input coordinates (float64 where far from 0)
 
     def explain():
@@ -188,10 +189,9 @@ def _same_type(value: np.ndarray, like):
 
 
 @stored_jit(compiler_options=glue_compile_options)
-def _transfer(reference, deformed, phi):
-    """The transfer as one program: `phi` at the reference UV, location and interpolation on
-    `deformed`, and whether `phi` gave non-finite points."""
-    uv = reference.uv
+def _transfer(uv, deformed, phi):
+    """The transfer as one program: `phi` at the reference's `uv`, location and interpolation on
+    `deformed` (its `MeshArrays`), and whether `phi` gave non-finite points."""
     st = uv if phi is None else device_array(phi(uv)).astype(uv.dtype)
     if st.shape != uv.shape:
         raise ValueError(
@@ -216,7 +216,7 @@ def prepare_transfer(reference: MeshSurface, deformed: MeshSurface, phi) -> None
 
     def work():
         try:
-            _transfer(reference, deformed, phi)
+            _transfer(reference.uv, mesh_arrays(deformed), phi)
         except Exception:  # noqa: BLE001 - the real call reports what is wrong
             pass
 

@@ -14,6 +14,7 @@ from .._mesh import transfer_correspondence
 from .._pairing import relax
 from .._relax import RESULTS
 from .._strain import mesh_strain
+from .._util.arrays import device_array
 from ._dask import check_client, run_tasks
 from ._frames import as_frames
 from ._maps import (
@@ -378,4 +379,5 @@ def _strain(V_ref, xyz, F):
     like = next(f for f in fields if f is not None)
     nan = jax.tree.map(lambda a: jnp.full_like(a, jnp.nan), like)
     fields = [nan if f is None else f for f in fields]
-    return jax.tree.map(lambda *a: jnp.stack(a), *fields)
+    # stacked on the host: an eager jnp.stack compiles once per frame count and field shape
+    return jax.tree.map(lambda *a: device_array(np.stack([np.asarray(x) for x in a])), *fields)

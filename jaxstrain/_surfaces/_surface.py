@@ -42,6 +42,17 @@ def normal_from_jacobian(J: Float[ArrayLike, "... 3 2"]) -> Float[Array, "... 3"
     return normalize(jnp.cross(J[..., 0], J[..., 1]))
 
 
+def wrap_parameters(st, periodic_s: bool, on_sphere: bool):
+    """`st` in the parameter domain: `s` modulo 1 on a periodic surface, normalised on the
+    sphere, otherwise as it is (`AbstractSurface.wrap`)."""
+    st = device_array(st)
+    if on_sphere:
+        return normalize(st)
+    if not periodic_s:
+        return st
+    return _wrap_s(st)
+
+
 @jax.jit
 def _wrap_s(st):
     """`s` modulo 1 (one program: eagerly, the update would dispatch three)."""
@@ -82,12 +93,7 @@ class AbstractSurface(eqx.Module):
 
     def wrap(self, st: Float[ArrayLike, "... d"]) -> Float[Array, "... d"]:
         """Take `s` modulo 1 on a periodic surface, normalise on the sphere; otherwise return `st`."""
-        st = device_array(st)
-        if self.on_sphere:
-            return normalize(st)
-        if not self.periodic_s:
-            return st
-        return _wrap_s(st)
+        return wrap_parameters(st, self.periodic_s, self.on_sphere)
 
     def chart_points(self, st: Float[ArrayLike, "... d"], delta: Float[ArrayLike, "... K 2"]) -> Float[Array, "... K d"]:
         """Parameter points displaced from `st` by `delta` in the coordinates of the Jacobian.
