@@ -299,7 +299,8 @@ def test_relax_raw_two_valve_lv_strict_converges(tmp_path, capsys, frame):
 
 @pytest.mark.slow
 def test_relax_raw_two_valve_lv_kept_on_the_strip_is_not_converged(tmp_path, capsys):
-    """`--holes keep`: the strip relaxation's fold stop is reported, exit 3 under --strict."""
+    """`--holes keep`: the strip relaxation's fold stop is reported, exit 3 (the default, and
+    `--strict`); `--no-strict` exits 0 with the warning."""
     code, stdout, err = _run(
         ["relax", HEART0, HEART8, "-o", tmp_path / "r.npz", "--strict", "--no-figure", "--no-progress",
          "--holes", "keep", "--json"],
@@ -307,6 +308,12 @@ def test_relax_raw_two_valve_lv_kept_on_the_strip_is_not_converged(tmp_path, cap
     )
     assert code == 3 and "did not converge" in err
     assert json.loads(stdout)["holes_capped"] == 0
+    # the default is --strict: the result is written, and the status says it did not converge
+    args = ["relax", HEART0, HEART8, "--no-figure", "--no-progress", "--holes", "keep"]
+    code, _, err = _run([*args, "-o", tmp_path / "d.npz"], capsys)
+    assert code == 3 and "exit status 3 (--no-strict: 0)" in err and (tmp_path / "d.npz").exists()
+    code, _, err = _run([*args, "-o", tmp_path / "n.npz", "--no-strict"], capsys)
+    assert code == 0 and "did not converge" in err and (tmp_path / "n.npz").exists()
 
 
 @pytest.mark.skipif(
