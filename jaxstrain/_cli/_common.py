@@ -75,6 +75,20 @@ def absolute(points, scale: float):
     return np.asarray(points, dtype=np.float64) / scale
 
 
+STRICT_EXIT = "exit status 3 (--no-strict: 0)"  # a relaxation did not converge, --strict (the default)
+
+
+def strict_suffix(args) -> str:
+    """What ends the warning about a relaxation that did not converge: the exit status it gives."""
+    return f"; {STRICT_EXIT}" if args.strict else ""
+
+
+def unconverged_status(args, failed: bool) -> int:
+    """The exit status after a run: 3 where a relaxation did not converge under `--strict` (the
+    default), else 0."""
+    return 3 if failed and args.strict else 0
+
+
 def outcome(code) -> str:  # an int or a NumPy integer
     from .._relax._results import RESULT_MESSAGES
 

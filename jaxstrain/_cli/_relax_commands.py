@@ -27,6 +27,8 @@ from ._common import (
     outcome,
     progress_enabled,
     stats,
+    strict_suffix,
+    unconverged_status,
 )
 from ._guards import reserve_output, same_surface_guard
 from ._inputs import MeshInputs, mesh_surfaces, pins_on_reference, read_pins, write_mesh_fields
@@ -86,10 +88,10 @@ def _relax(args) -> int:
     if not converged:
         print(
             f"{PROG}: warning: the relaxation did not converge ({outcome(summary['result'])}); "
-            "the result was written anyway" + ("; exit status 3 (--no-strict: 0)" if args.strict else ""),
+            "the result was written anyway" + strict_suffix(args),
             file=sys.stderr,
         )
-    return 3 if not converged and args.strict else 0
+    return unconverged_status(args, not converged)
 
 
 def _pins(args, inputs: MeshInputs, holes: str):

@@ -14,11 +14,13 @@ from ._align import (
 )
 from ._common import (
     PROG,
+    STRICT_EXIT,
     InputError,
     commit,
     emit,
     outcome,
     progress_enabled,
+    unconverged_status,
 )
 from ._guards import reserve_output, same_surface_guard
 from ._inputs import MeshInputs, mesh_surfaces
@@ -83,8 +85,8 @@ def cmd_similarity(args) -> int:
         for line in not_converged_lines(names, failed_runs, n * (n - 1), args.symmetric):
             print(line, file=sys.stderr)
         if args.strict:
-            print(f"{PROG}: exit status 3 (--no-strict: 0)", file=sys.stderr)
-    return 3 if failed_runs and args.strict else 0
+            print(f"{PROG}: {STRICT_EXIT}", file=sys.stderr)
+    return unconverged_status(args, bool(failed_runs))
 
 
 def _landmark_alignment(args, inputs: MeshInputs, sphere: bool):

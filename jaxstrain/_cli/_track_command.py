@@ -41,8 +41,16 @@ def add_track_parser(sub, common) -> None:
 def cmd_track(args) -> int:
     import numpy as np
 
-    from .._sequence import track
-    from ._common import InputError, commit, emit, outcome, progress_enabled
+    from .._sequence import UNCONVERGED, track
+    from ._common import (
+        InputError,
+        commit,
+        emit,
+        outcome,
+        progress_enabled,
+        strict_suffix,
+        unconverged_status,
+    )
     from ._guards import reserve_output
 
     if len(args.frames) < 2:
@@ -61,7 +69,7 @@ def cmd_track(args) -> int:
     meshes = _read_frames(args.frames)
     try:
         with warnings.catch_warnings():  # the frames that did not converge: named below, by file
-            warnings.filterwarnings("ignore", message="track: .* did not converge")
+            warnings.filterwarnings("ignore", message=UNCONVERGED)
             tr = track(meshes, args.times, reference=args.reference, periodic=args.periodic, method=args.method,
                        period=args.period, progress=progress_enabled(args))
     except ValueError as err:
@@ -90,8 +98,8 @@ def cmd_track(args) -> int:
     if failed:
         print(f"jaxstrain: warning: {len(failed)} of {tr.n_frames - 1} frames did not converge: "
               + ", ".join(f"[{k}] {args.frames[k]}" for k in failed)
-              + ("; exit status 3 (--no-strict: 0)" if args.strict else ""), file=sys.stderr)
-    return 3 if failed and args.strict else 0
+              + strict_suffix(args), file=sys.stderr)
+    return unconverged_status(args, bool(failed))
 
 
 def _read_frames(paths):

@@ -5,8 +5,6 @@ the other methods are one chain of legs, each leg starting where the previous on
 
 from __future__ import annotations
 
-import jax
-
 # methods whose relaxations `client=` spreads, and what is spread
 SPREAD = {"direct": "one task per frame", "blend": "one task per way around the cycle"}
 
@@ -21,12 +19,6 @@ def check_client(client, method: str) -> None:
         )
 
 
-def _task(fn, args, x64: bool):
-    """A Dask task: `fn(*args)` on the worker, in the client's precision."""
-    with jax.enable_x64(x64):
-        return fn(*args)
-
-
 def run_tasks(fn, calls, client, bar, weights=None) -> list:
     """`fn(*args)` for each `args` in `calls`, in order: here one after the other, or with
     `client` one Dask task each (results gathered in the order of `calls`). `bar` (tqdm or
@@ -39,8 +31,7 @@ def run_tasks(fn, calls, client, bar, weights=None) -> list:
             if bar is not None:
                 bar.update(w)
         return out
-    from .._util.tasks import gather
+    from .._util.tasks import gather, submit
 
-    x64 = bool(jax.config.jax_enable_x64)
-    futures = [client.submit(_task, fn, args, x64, pure=False) for args in calls]
+    futures = [submit(client, fn, *args) for args in calls]
     return gather(client, futures, weights, bar)

@@ -33,6 +33,7 @@ from ._maps import (
 from ._types import Track
 
 METHODS = ("direct", "direct-warm", "frame-to-frame", "blend")
+UNCONVERGED = r"track: \d+ of \d+ frames did not converge"  # the warning's start (a regex)
 
 
 def track(

@@ -106,13 +106,6 @@ def run_chunk(pool, ref_idx, def_idx, cons, plan, devices=None):
     return tuple(np.asarray(o) for o in out)
 
 
-def _in_precision(fn, x64: bool, *args):
-    """A Dask task: `fn(*args)` (one chunk) on the worker's own JAX devices, in the client's
-    precision (the square's chunks and the sphere's)."""
-    with jax.enable_x64(x64):
-        return fn(*args)
-
-
 def run_pairs(
     pool,
     ref_idx,
@@ -201,14 +194,13 @@ def run_chunked(ref_idx, def_idx, size, local, *, progress, client, pool, task, 
 
 
 def _run_dask(client, pool, chunks, counts, task, bar):
-    from .._util.tasks import gather
+    from .._util.tasks import gather, submit
 
     fn, args = task
-    x64 = bool(jax.config.jax_enable_x64)
     # hash=False: a key of its own. A content-hashed key is shared with any other scatter of
     # the same array (an earlier or concurrent call, the user's own); cancelling it below
     # then cancelled theirs too and their tasks failed ("lost dependencies", FutureCancelledError).
     # In a list: a list given alone is scattered element by element
     (pool_f,) = client.scatter([pool], broadcast=True, hash=False)
-    futures = [client.submit(_in_precision, fn, x64, pool_f, r, d, *args, pure=False) for r, d in chunks]
+    futures = [submit(client, fn, pool_f, r, d, *args) for r, d in chunks]
     return gather(client, futures, counts, bar, also=(pool_f,))

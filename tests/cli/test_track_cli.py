@@ -96,5 +96,6 @@ def test_a_frame_that_does_not_converge_exits_3_unless_no_strict(frames, tmp_pat
     assert code == 3 and "did not converge" in err and "bent.obj" in err
     code, _, err = _run(["track", *frames, "-o", tmp_path / "d.npz"], capsys)  # the default
     assert code == 3 and "exit status 3 (--no-strict: 0)" in err and (tmp_path / "d.npz").exists()
+    assert "did not converge (frame" not in err  # the library's warning: said once, by file
     code, _, err = _run(["track", *frames, "-o", tmp_path / "u.npz", "--no-strict"], capsys)
     assert code == 0 and "did not converge" in err and "exit status" not in err
